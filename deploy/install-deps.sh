@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Installs every Debian 12 package calmon needs to build, test and run.
+# Idempotent: packages already present are not fetched again.
+set -euo pipefail
+packages=(
+  build-essential cmake pkg-config
+  libeigen3-dev
+  libboost-dev libboost-program-options-dev
+  libspdlog-dev libfmt-dev
+  libtomlplusplus-dev
+  nlohmann-json3-dev
+  libcli11-dev
+  libgeographiclib-dev
+  cyclonedds-dev cyclonedds-tools
+  libsystemd-dev
+  libgtest-dev libgmock-dev libbenchmark-dev
+)
+missing=()
+for p in "${packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -eq 0 ]; then
+  echo "deploy/install-deps.sh: all ${#packages[@]} packages present"
+  exit 0
+fi
+if [ "$(id -u)" -ne 0 ]; then SUDO=sudo; else SUDO=; fi
+echo "deploy/install-deps.sh: installing ${missing[*]}"
+export DEBIAN_FRONTEND=noninteractive
+$SUDO apt-get update -q
+$SUDO apt-get install -y -q --no-install-recommends "${missing[@]}"

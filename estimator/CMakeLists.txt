@@ -1,0 +1,16 @@
+# Pure estimation core: C++20, Eigen and GeographicLib only. No DDS, Asio, files or logging.
+add_library(calmon_estimator
+  src/params.cpp
+  src/rotation.cpp
+  src/geodesy.cpp
+  src/sensor_model.cpp
+  src/trajectory.cpp
+  src/observation.cpp
+  src/adjustment.cpp
+)
+add_library(calmon::estimator ALIAS calmon_estimator)
+target_include_directories(calmon_estimator PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_include_directories(calmon_estimator SYSTEM PUBLIC ${GeographicLib_INCLUDE_DIRS})
+target_compile_features(calmon_estimator PUBLIC cxx_std_20)
+target_link_libraries(calmon_estimator PUBLIC Eigen3::Eigen ${GeographicLib_LIBRARIES}
+                                       PRIVATE calmon::warnings)

@@ -1,0 +1,149 @@
+// The general least-squares (Gauss-Helmert) adjustment of the seed paper's equation (4):
+//   delta = (C_x0^-1 + A^T W A)^-1 A^T W g,   W = diag(1 / (D C_l D^T + roughness^2))
+// over every return's surface condition g (observation.hpp), with per-segment surface height
+// and tilt as nuisance parameters eliminated by Schur complement. Iterated from the initial values
+// with Levenberg-Marquardt damping, so that misalignments of tens of degrees converge.
+//
+// Robustness: each pass gates returns whose normalised misclosure |g| sqrt(w) exceeds
+// gate_sigma times a robust scale (1.4826 MAD of the previous pass); gated returns are counted as
+// rejected and carry no weight. Segments with too few surviving returns are dropped whole.
+//
+// Covariance: (A^T W A + C_x0^-1)^-1 scaled by max(1, sigma0^2), so an optimistic noise model
+// never makes the reported sigma smaller than the data support.
+//
+// Observability: a parameter is reported unobservable (never with a confident value) when
+//   - the data carry no information on it, or it lies in a near-null direction of the data's own
+//     information matrix (rank), or
+//   - its correlation with another estimated parameter exceeds max_correlation, or
+//   - its sigma exceeds the bound for its kind, or
+//   - its posterior sigma is more than prior_ratio of its prior sigma (the prior decided it).
+#pragma once
+
+#include "calmon/observation.hpp"
+#include "calmon/params.hpp"
+#include "calmon/sensor_model.hpp"
+#include "calmon/trajectory.hpp"
+
+#include <Eigen/Core>
+
+#include <cstdint>
+#include <limits>
+#include <span>
+#include <string>
+#include <vector>
+
+namespace calmon {
+
+inline constexpr double kNoPrior = std::numeric_limits<double>::infinity();
+
+struct ObservabilityOptions {
+  double max_sigma_angle_rad = 8.726646259971648e-4;  // 0.05 degree
+  double max_sigma_length_m = 0.10;
+  double max_sigma_time_s = 0.005;
+  double max_correlation = 0.999;
+  double prior_ratio = 0.5;
+  double rank_tolerance = 1e-7;  // eigenvalue of the data's correlation-normalised information
+};
+
+struct AdjustmentOptions {
+  ParamMask estimate{};                         // which parameters are adjusted
+  ParamVector initial = ParamVector::Zero();    // start values, prior mean, and fixed values
+  ParamVector prior_sigma = ParamVector::Constant(kNoPrior);  // for estimated ones; kNoPrior = none
+  double sigma_range_m = 0.02;
+  double sigma_scan_angle_rad = 1.745329251994e-5;  // 0.001 degree
+  double surface_roughness_m = 0.05;            // sea: about significant wave height / 4
+  double tilt_prior_sigma_rad = 1e-5;           // sea: level up to geoid slope; kNoPrior: runway
+  int max_iterations = 60;
+  double convergence_sigma_ratio = 1e-4;        // stop when every |delta| < ratio * sigma
+  double gate_sigma = 4.0;
+  std::size_t min_returns_per_segment = 20;
+  ObservabilityOptions observability;
+};
+
+enum class AdjustmentStatus : std::uint8_t {
+  ok,
+  not_converged,        // estimate from the last accepted iteration; treat with care
+  not_enough_returns,
+  nothing_to_estimate,
+};
+std::string_view to_string(AdjustmentStatus s);
+
+struct UnobservableParam {
+  Param param;
+  std::string reason;
+};
+
+struct AdjustmentResult {
+  AdjustmentStatus status = AdjustmentStatus::not_enough_returns;
+  ParamVector estimate = ParamVector::Zero();   // all thirteen; fixed ones at their initial value
+  ParamVector sigma = ParamVector::Zero();      // zero for fixed parameters
+  std::vector<Param> estimated;                 // order of covariance rows
+  Eigen::MatrixXd covariance;                   // of the estimated parameters, SI/radians
+  Eigen::MatrixXd correlation;
+  double sigma0_squared = 0.0;                  // a-posteriori variance factor
+  double residual_rms_m = 0.0;
+  std::size_t returns_used = 0;
+  std::size_t returns_rejected = 0;             // gated as outliers, or in an unusable segment
+  std::size_t segments_used = 0;
+  int iterations = 0;
+  std::vector<UnobservableParam> unobservable;
+  double tpu_horizontal_m = 0.0;                // max over the scan of the calibration's 1-sigma
+  double tpu_vertical_m = 0.0;
+  std::vector<SurfaceSegment> surfaces;         // per segment index
+  bool observable(Param p) const;
+};
+
+/// Adjusts the estimated parameters to fit every observation to its segment's level surface.
+/// Iterations start from `start` (default: options.initial, which is also the prior mean and
+/// the value of every parameter that is not estimated).
+AdjustmentResult adjust(const SensorModel& sensor, std::span<const Observation> observations,
+                        int num_segments, const AdjustmentOptions& options,
+                        const ParamVector* start = nullptr);
+
+/// Maximum horizontal (semi-major axis) and vertical 1-sigma that the calibration covariance adds
+/// to a return, over a full scan at level attitude and the given range.
+void propagate_tpu(const SensorModel& sensor, const ParamVector& x, std::span<const Param> estimated,
+                   const Eigen::MatrixXd& covariance, double range_m, double& horizontal_m,
+                   double& vertical_m);
+
+/// A reported laser return (replay files, DDS).
+struct ReturnSample {
+  std::int64_t time_ns = 0;
+  double range_m = 0.0;
+  double scan_angle_rad = 0.0;
+  std::uint32_t flags = 0;  // bit 0: the sensor classified the return as water surface
+};
+inline constexpr std::uint32_t kFlagWaterSurface = 1u;
+
+struct PreparationOptions {
+  std::int64_t segment_ns = 10'000'000'000;  // surface nuisance segment length
+  double latency_s = 0.0;                    // latency to interpolate the INS at
+  bool surface_flag_required = true;
+  double min_range_m = 1.0;
+  double max_range_m = 10'000.0;
+};
+
+struct PreparedData {
+  std::vector<Observation> observations;
+  int num_segments = 0;
+  std::size_t dropped_not_surface = 0;
+  std::size_t dropped_outside_ins = 0;
+  std::size_t dropped_ins_gap = 0;
+  std::size_t dropped_invalid = 0;
+  std::size_t dropped() const {
+    return dropped_not_surface + dropped_outside_ins + dropped_ins_gap + dropped_invalid;
+  }
+};
+
+/// Georeferences returns with the trajectory and assigns surface segments (by time).
+PreparedData prepare_observations(const Trajectory& trajectory, std::span<const ReturnSample> returns,
+                                  const PreparationOptions& options);
+
+/// prepare_observations + adjust, re-interpolating the INS while the latency estimate moves by
+/// more than a millisecond.
+AdjustmentResult calibrate_batch(const SensorModel& sensor, const Trajectory& trajectory,
+                                 std::span<const ReturnSample> returns,
+                                 const PreparationOptions& preparation,
+                                 const AdjustmentOptions& options, PreparedData* prepared = nullptr);
+
+}  // namespace calmon

@@ -1,0 +1,89 @@
+// One laser return with the INS solution it was georeferenced with, and the geometry of the
+// conventions:
+//   p_n = P_n + R_n_b * (R_b_v * a_v + R_b_s * (range + range_bias) * u_s(az + az_offset, nu + nu_offset))
+// with the INS interpolated at t + time_latency.
+//
+// The INS was interpolated at t + latency_lin_s. A latency estimate tau that differs from it is
+// applied to first order: P_n moves by v_n (tau - latency_lin_s) and R_n_b by
+// Exp(omega_b (tau - latency_lin_s)). Callers re-interpolate when tau has moved by more than a
+// millisecond (calibrate_batch does).
+//
+// The surface condition of a return is g = h(p) - h_surface(p) = 0, with h the ellipsoidal height
+// and h_surface = height_m + tilt_north * north + tilt_east * east of its segment (north, east in
+// metres in the segment's tangent frame, tilts in radians of slope).
+#pragma once
+
+#include "calmon/geodesy.hpp"
+#include "calmon/params.hpp"
+#include "calmon/sensor_model.hpp"
+
+#include <Eigen/Core>
+
+#include <cstdint>
+
+namespace calmon {
+
+/// Observables whose errors enter a return's condition, in the order of the D row.
+enum class Observable : std::uint8_t { range, scan_angle, roll, pitch, heading, north, east, down };
+inline constexpr int kNumObservables = 8;
+
+struct Observation {
+  std::int64_t time_ns = 0;        // laser time, sensor time base (GPS), before latency
+  double range_m = 0.0;            // reported range
+  double scan_angle_rad = 0.0;     // scan azimuth (Palmer) or beam angle (fan), reported
+  Eigen::Matrix3d R_n_b = Eigen::Matrix3d::Identity();  // INS attitude at t + latency_lin_s
+  // Columns map small changes of (roll, pitch, heading) to a rotation vector in n:
+  // d R_n_b = [E_n * d(roll, pitch, heading)]x R_n_b.
+  Eigen::Matrix3d E_n = Eigen::Matrix3d::Identity();
+  Eigen::Vector3d v_n_mps = Eigen::Vector3d::Zero();        // INS velocity, NED
+  Eigen::Vector3d omega_b_radps = Eigen::Vector3d::Zero();  // INS angular rate in b
+  double height_m = 0.0;           // INS reference point, ellipsoidal
+  double north_m = 0.0;            // INS reference point in the segment's tangent frame
+  double east_m = 0.0;
+  LocalRadii radii;                // at the INS reference point
+  double latency_lin_s = 0.0;      // latency used when the INS was interpolated
+  Eigen::Vector3d sigma_attitude_rad = Eigen::Vector3d::Zero();  // roll, pitch, heading
+  Eigen::Vector3d sigma_position_m = Eigen::Vector3d::Zero();    // north, east, down
+  std::int32_t segment = 0;        // surface segment index
+};
+
+/// Fills R_n_b and E_n from INS angles (R_n_b = Rz(heading) Ry(pitch) Rx(roll)).
+void set_attitude(Observation& obs, double roll_rad, double pitch_rad, double heading_rad);
+
+/// Surface of one segment: level in ellipsoidal height up to a small tilt.
+struct SurfaceSegment {
+  double height_m = 0.0;
+  double tilt_north_rad = 0.0;
+  double tilt_east_rad = 0.0;
+};
+
+/// Jacobians of the geolocated offset d_n (from the INS reference point, NED).
+struct GeolocationJacobians {
+  Eigen::Matrix<double, 3, kNumParams> d_dparams;
+  Eigen::Matrix<double, 3, kNumObservables> d_dobservables;  // position columns: identity
+};
+
+/// Offset of the return from the INS reference point, NED metres.
+Eigen::Vector3d geolocate(const SensorModel& sensor, const ParamVector& x, const Observation& obs,
+                          GeolocationJacobians* jac = nullptr);
+
+/// The linearised condition of one return.
+struct Condition {
+  double misclosure_m = 0.0;                              // g
+  Eigen::Matrix<double, 1, kNumParams> d_dparams;         // A row
+  Eigen::Matrix<double, 1, kNumObservables> d_dobservables;  // D row
+  Eigen::Vector3d d_dsurface;                             // d g / d(height, tilt_n, tilt_e)
+  double point_height_m = 0.0;                            // h(p)
+};
+
+/// The condition and, when wanted, all its partials. Parameters not in `needed` get no column
+/// computed (left at zero), to keep the per-return cost at O(n).
+void surface_condition(const SensorModel& sensor, const ParamVector& x, const Observation& obs,
+                       const SurfaceSegment& surface, const ParamMask& needed, Condition& out,
+                       bool with_partials = true);
+
+/// Variance of g from the observables: D C_l D^T, C_l diagonal, from obs sigmas and the sensor's.
+double condition_variance(const Condition& c, const Observation& obs, double sigma_range_m,
+                          double sigma_scan_angle_rad);
+
+}  // namespace calmon
