@@ -1,1 +1,16 @@
-# placeholder
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# One test executable per unit.
+function(calmon_add_test name)
+  add_executable(${name} ${name}.cpp)
+  target_link_libraries(${name} PRIVATE ${ARGN} GTest::gtest_main calmon::warnings)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit)
+endfunction()
+
+calmon_add_test(test_rotation calmon::estimator)
+calmon_add_test(test_geodesy calmon::estimator)
+calmon_add_test(test_jacobians calmon::estimator)
+calmon_add_test(test_trajectory calmon::estimator)
+calmon_add_test(test_adjustment calmon::estimator calmon::sim)
+calmon_add_test(test_simulator calmon::sim)

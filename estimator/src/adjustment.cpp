@@ -96,6 +96,7 @@ class Adjuster {
   std::vector<Param> estimated_;
   ParamMask needed_{};
   int n_ = 0;
+  int passes_ = 0;
   std::vector<float> z_;  // |normalised misclosure| of every return in the last pass
 };
 
@@ -118,8 +119,9 @@ void Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment
                                 double& scale) {
   std::vector<std::vector<double>> heights(static_cast<std::size_t>(num_segments_));
   Condition c;
+  const Geolocator geo(sensor_, x);
   for (const auto& o : obs_) {
-    surface_condition(sensor_, x, o, SurfaceSegment{}, needed_, c, false);
+    geo.condition(o, SurfaceSegment{}, needed_, c, false);
     heights[static_cast<std::size_t>(o.segment)].push_back(c.point_height_m);
   }
   s.assign(static_cast<std::size_t>(num_segments_), SurfaceSegment{});
@@ -132,7 +134,7 @@ void Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment
   // Robust scale of the normalised misclosures about the median surfaces.
   std::size_t i = 0;
   for (const auto& o : obs_) {
-    surface_condition(sensor_, x, o, s[static_cast<std::size_t>(o.segment)], needed_, c, true);
+    geo.condition(o, s[static_cast<std::size_t>(o.segment)], needed_, c, true);
     const double var = condition_variance(c, o, opt_.sigma_range_m, opt_.sigma_scan_angle_rad) +
                        opt_.surface_roughness_m * opt_.surface_roughness_m;
     z_[i++] = static_cast<float>(std::abs(c.misclosure_m) / std::sqrt(var));
@@ -150,6 +152,7 @@ double Adjuster::robust_scale(std::size_t count) {
 
 void Adjuster::linearise(const ParamVector& x, const std::vector<SurfaceSegment>& s, double scale,
                          Linearisation& lin) {
+  ++passes_;
   lin.segments.resize(static_cast<std::size_t>(num_segments_));
   for (auto& seg : lin.segments) seg.reset(n_);
   const double gate = opt_.gate_sigma * scale;
@@ -159,9 +162,10 @@ void Adjuster::linearise(const ParamVector& x, const std::vector<SurfaceSegment>
   Condition c;
   VecN a(n_);
   std::size_t i = 0;
+  const Geolocator geo(sensor_, x);
   for (const auto& o : obs_) {
     auto& seg = lin.segments[static_cast<std::size_t>(o.segment)];
-    surface_condition(sensor_, x, o, s[static_cast<std::size_t>(o.segment)], needed_, c, true);
+    geo.condition(o, s[static_cast<std::size_t>(o.segment)], needed_, c, true);
     const double w =
         1.0 / (condition_variance(c, o, opt_.sigma_range_m, opt_.sigma_scan_angle_rad) + rough2);
     const double z = std::abs(c.misclosure_m) * std::sqrt(w);
@@ -312,6 +316,7 @@ AdjustmentResult Adjuster::run() {
   }
 
   r.iterations = it;
+  r.passes = passes_ + 2;  // plus the two passes of initial_surfaces
   r.returns_used = lin.used;
   r.returns_rejected = lin.rejected;
   r.segments_used = lin.segments_used;
@@ -424,6 +429,24 @@ void Adjuster::analyse_observability(const Linearisation& lin, AdjustmentResult&
 
 }  // namespace
 
+ParamVector default_prior_sigma() {
+  ParamVector s;
+  for (Param p : all_params()) {
+    switch (kind(p)) {
+      case ParamKind::angle:
+        s[index(p)] = 30.0 * std::numbers::pi / 180.0;
+        break;
+      case ParamKind::length:
+        s[index(p)] = 10.0;
+        break;
+      case ParamKind::time:
+        s[index(p)] = 1.0;
+        break;
+    }
+  }
+  return s;
+}
+
 std::string_view to_string(AdjustmentStatus s) {
   switch (s) {
     case AdjustmentStatus::ok:
@@ -461,11 +484,12 @@ void propagate_tpu(const SensorModel& sensor, const ParamVector& x,
   set_attitude(o, 0.0, 0.0, 0.0);
   o.latency_lin_s = x[index(Param::time_latency)];
   GeolocationJacobians jac;
+  const Geolocator geo(sensor, x);
   Eigen::MatrixXd J(3, static_cast<Eigen::Index>(estimated.size()));
   constexpr int kSteps = 72;
   for (int k = 0; k < kSteps; ++k) {
     o.scan_angle_rad = 2.0 * std::numbers::pi * k / kSteps - std::numbers::pi;
-    geolocate(sensor, x, o, &jac);
+    geo.offset(o, &jac);
     for (std::size_t j = 0; j < estimated.size(); ++j) {
       J.col(static_cast<Eigen::Index>(j)) = jac.d_dparams.col(index(estimated[j]));
     }

@@ -2,64 +2,82 @@
 
 #include "calmon/rotation.hpp"
 
+#include <Eigen/Geometry>
+
 namespace calmon {
 namespace {
 
 double at(const ParamVector& x, Param p) { return x[index(p)]; }
+ParamMask all_params_mask() {
+  ParamMask m{};
+  m.fill(true);
+  return m;
+}
 bool wanted(const ParamMask& m, Param p) { return m[static_cast<std::size_t>(index(p))]; }
 
-// Everything geolocation needs from the parameter vector, once per call.
-struct Mounting {
-  EulerWithDerivatives boresight;  // R_b_s and its derivatives
-  EulerWithDerivatives vessel;     // R_b_v and its derivatives
-  Eigen::Vector3d lever_arm_v;
-};
+}  // namespace
 
-Mounting mounting_of(const ParamVector& x) {
-  return {euler_zyx_with_derivatives(at(x, Param::boresight_roll), at(x, Param::boresight_pitch),
-                                     at(x, Param::boresight_yaw)),
-          euler_zyx_with_derivatives(at(x, Param::ins_vessel_roll), at(x, Param::ins_vessel_pitch),
-                                     at(x, Param::ins_vessel_yaw)),
-          {at(x, Param::lever_arm_x), at(x, Param::lever_arm_y), at(x, Param::lever_arm_z)}};
+void set_attitude(Observation& obs, double roll, double pitch, double heading) {
+  const Eigen::Matrix3d Rz = rot_z(heading);
+  const Eigen::Matrix3d RzRy = Rz * rot_y(pitch);
+  obs.R_n_b = RzRy * rot_x(roll);
+  obs.E_n.col(0) = RzRy.col(0);  // roll axis: Rz Ry e_x
+  obs.E_n.col(1) = Rz.col(1);    // pitch axis: Rz e_y
+  obs.E_n.col(2) = Eigen::Vector3d::UnitZ();
 }
 
-// d_n and its partials, with the columns of parameters outside `needed` left untouched.
-Eigen::Vector3d geolocate_impl(const SensorModel& sensor, const ParamVector& x,
-                               const Observation& obs, const ParamMask& needed,
-                               GeolocationJacobians* jac) {
-  const Mounting m = mounting_of(x);
-  const double dt = at(x, Param::time_latency) - obs.latency_lin_s;
-  const Beam beam = sensor.beam(obs.scan_angle_rad, at(x, Param::scan_azimuth_offset),
-                                at(x, Param::nadir_angle_offset));
-  const double range = obs.range_m + at(x, Param::range_bias);
+Geolocator::Geolocator(const SensorModel& sensor, const ParamVector& x)
+    : sensor_(sensor),
+      x_(x),
+      boresight_(euler_zyx_with_derivatives(at(x, Param::boresight_roll),
+                                            at(x, Param::boresight_pitch),
+                                            at(x, Param::boresight_yaw))),
+      vessel_(euler_zyx_with_derivatives(at(x, Param::ins_vessel_roll),
+                                         at(x, Param::ins_vessel_pitch),
+                                         at(x, Param::ins_vessel_yaw))),
+      lever_arm_v_(at(x, Param::lever_arm_x), at(x, Param::lever_arm_y), at(x, Param::lever_arm_z)),
+      lever_b_(vessel_.R * lever_arm_v_) {}
 
-  const Eigen::Vector3d lever_b = m.vessel.R * m.lever_arm_v;
-  const Eigen::Vector3d beam_b = m.boresight.R * beam.u_s;
-  const Eigen::Vector3d q_b = lever_b + range * beam_b;
+Eigen::Vector3d Geolocator::offset(const Observation& obs, GeolocationJacobians* jac) const {
+  return offset_impl(obs, all_params_mask(), jac);
+}
+
+Eigen::Vector3d Geolocator::offset_impl(const Observation& obs, const ParamMask& needed,
+                                        GeolocationJacobians* jac) const {
+  const double dt = at(x_, Param::time_latency) - obs.latency_lin_s;
+  const Beam beam = sensor_.beam(obs.scan_angle_rad, at(x_, Param::scan_azimuth_offset),
+                                 at(x_, Param::nadir_angle_offset));
+  const double range = obs.range_m + at(x_, Param::range_bias);
+
+  const Eigen::Vector3d beam_b = boresight_.R * beam.u_s;
+  const Eigen::Vector3d q_b = lever_b_ + range * beam_b;
   // INS attitude moved to t + tau to first order.
   const Eigen::Vector3d rate_q_b = obs.omega_b_radps.cross(q_b);
   const Eigen::Vector3d d_n = obs.v_n_mps * dt + obs.R_n_b * (q_b + dt * rate_q_b);
   if (jac == nullptr) return d_n;
 
-  const Eigen::Matrix3d R_eff = obs.R_n_b * (Eigen::Matrix3d::Identity() + dt * skew(obs.omega_b_radps));
+  const Eigen::Matrix3d R_eff =
+      obs.R_n_b * (Eigen::Matrix3d::Identity() + dt * skew(obs.omega_b_radps));
   auto& J = jac->d_dparams;
   auto col = [&](Param p, const Eigen::Vector3d& v_b) {
     if (wanted(needed, p)) J.col(index(p)) = R_eff * v_b;
   };
   const Eigen::Vector3d ru = range * beam.u_s;
-  col(Param::boresight_roll, m.boresight.dR_droll * ru);
-  col(Param::boresight_pitch, m.boresight.dR_dpitch * ru);
-  col(Param::boresight_yaw, m.boresight.dR_dyaw * ru);
-  col(Param::lever_arm_x, m.vessel.R.col(0));
-  col(Param::lever_arm_y, m.vessel.R.col(1));
-  col(Param::lever_arm_z, m.vessel.R.col(2));
+  if (wanted(needed, Param::boresight_roll)) col(Param::boresight_roll, boresight_.dR_droll * ru);
+  if (wanted(needed, Param::boresight_pitch)) col(Param::boresight_pitch, boresight_.dR_dpitch * ru);
+  if (wanted(needed, Param::boresight_yaw)) col(Param::boresight_yaw, boresight_.dR_dyaw * ru);
+  col(Param::lever_arm_x, vessel_.R.col(0));
+  col(Param::lever_arm_y, vessel_.R.col(1));
+  col(Param::lever_arm_z, vessel_.R.col(2));
   col(Param::range_bias, beam_b);
-  const Eigen::Vector3d d_dangle_b = range * (m.boresight.R * beam.du_dangle);
+  const Eigen::Vector3d d_dangle_b = range * (boresight_.R * beam.du_dangle);
   col(Param::scan_azimuth_offset, d_dangle_b);
-  col(Param::nadir_angle_offset, range * (m.boresight.R * beam.du_dnadir));
-  col(Param::ins_vessel_roll, m.vessel.dR_droll * m.lever_arm_v);
-  col(Param::ins_vessel_pitch, m.vessel.dR_dpitch * m.lever_arm_v);
-  col(Param::ins_vessel_yaw, m.vessel.dR_dyaw * m.lever_arm_v);
+  if (wanted(needed, Param::nadir_angle_offset)) {
+    col(Param::nadir_angle_offset, range * (boresight_.R * beam.du_dnadir));
+  }
+  if (wanted(needed, Param::ins_vessel_roll)) col(Param::ins_vessel_roll, vessel_.dR_droll * lever_arm_v_);
+  if (wanted(needed, Param::ins_vessel_pitch)) col(Param::ins_vessel_pitch, vessel_.dR_dpitch * lever_arm_v_);
+  if (wanted(needed, Param::ins_vessel_yaw)) col(Param::ins_vessel_yaw, vessel_.dR_dyaw * lever_arm_v_);
   if (wanted(needed, Param::time_latency)) {
     J.col(index(Param::time_latency)) = obs.v_n_mps + obs.R_n_b * rate_q_b;
   }
@@ -74,30 +92,10 @@ Eigen::Vector3d geolocate_impl(const SensorModel& sensor, const ParamVector& x,
   return d_n;
 }
 
-}  // namespace
-
-void set_attitude(Observation& obs, double roll, double pitch, double heading) {
-  const Eigen::Matrix3d Rz = rot_z(heading);
-  const Eigen::Matrix3d RzRy = Rz * rot_y(pitch);
-  obs.R_n_b = RzRy * rot_x(roll);
-  obs.E_n.col(0) = RzRy.col(0);  // roll axis: Rz Ry e_x
-  obs.E_n.col(1) = Rz.col(1);    // pitch axis: Rz e_y
-  obs.E_n.col(2) = Eigen::Vector3d::UnitZ();
-}
-
-Eigen::Vector3d geolocate(const SensorModel& sensor, const ParamVector& x, const Observation& obs,
-                          GeolocationJacobians* jac) {
-  ParamMask all{};
-  all.fill(true);
-  return geolocate_impl(sensor, x, obs, all, jac);
-}
-
-void surface_condition(const SensorModel& sensor, const ParamVector& x, const Observation& obs,
-                       const SurfaceSegment& s, const ParamMask& needed, Condition& out,
-                       bool with_partials) {
+void Geolocator::condition(const Observation& obs, const SurfaceSegment& s,
+                           const ParamMask& needed, Condition& out, bool with_partials) const {
   GeolocationJacobians jac;
-  const Eigen::Vector3d d_n =
-      geolocate_impl(sensor, x, obs, needed, with_partials ? &jac : nullptr);
+  const Eigen::Vector3d d_n = offset_impl(obs, needed, with_partials ? &jac : nullptr);
   const double north = obs.north_m + d_n.x();
   const double east = obs.east_m + d_n.y();
   out.point_height_m = height_at_offset(obs.height_m, d_n, obs.radii);
@@ -118,6 +116,17 @@ void surface_condition(const SensorModel& sensor, const ParamVector& x, const Ob
   out.d_dobservables[static_cast<int>(Observable::east)] = -s.tilt_east_rad;
   out.d_dobservables[static_cast<int>(Observable::down)] = -1.0;
   out.d_dsurface = {-1.0, -north, -east};
+}
+
+Eigen::Vector3d geolocate(const SensorModel& sensor, const ParamVector& x, const Observation& obs,
+                          GeolocationJacobians* jac) {
+  return Geolocator(sensor, x).offset(obs, jac);
+}
+
+void surface_condition(const SensorModel& sensor, const ParamVector& x, const Observation& obs,
+                       const SurfaceSegment& surface, const ParamMask& needed, Condition& out,
+                       bool with_partials) {
+  Geolocator(sensor, x).condition(obs, surface, needed, out, with_partials);
 }
 
 double condition_variance(const Condition& c, const Observation& obs, double sigma_range_m,

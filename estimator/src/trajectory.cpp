@@ -8,7 +8,8 @@
 
 namespace calmon {
 
-Trajectory::Trajectory(std::vector<InsSample> samples, std::int64_t max_gap_ns)
+Trajectory::Trajectory(std::vector<InsSample> samples, std::int64_t max_gap_ns,
+                       std::int64_t rate_baseline_ns)
     : samples_(std::move(samples)), max_gap_ns_(max_gap_ns) {
   std::stable_sort(samples_.begin(), samples_.end(),
                    [](const InsSample& a, const InsSample& b) { return a.time_ns < b.time_ns; });
@@ -23,6 +24,25 @@ Trajectory::Trajectory(std::vector<InsSample> samples, std::int64_t max_gap_ns)
   for (const auto& s : samples_) {
     ecef_.push_back(to_ecef(s.position));
     R_n_b_.push_back(euler_zyx(s.roll_rad, s.pitch_rad, s.heading_rad));
+  }
+  const std::size_t n = samples_.size();
+  run_first_.resize(n);
+  run_last_.resize(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    const bool joined = i > 0 && samples_[i].time_ns - samples_[i - 1].time_ns <= max_gap_ns_;
+    run_first_[i] = joined ? run_first_[i - 1] : i;
+  }
+  for (std::size_t i = n; i-- > 0;) {
+    const bool joined = i + 1 < n && samples_[i + 1].time_ns - samples_[i].time_ns <= max_gap_ns_;
+    run_last_[i] = joined ? run_last_[i + 1] : i;
+  }
+  if (n >= 2) {
+    std::vector<std::int64_t> steps(n - 1);
+    for (std::size_t i = 0; i + 1 < n; ++i) steps[i] = samples_[i + 1].time_ns - samples_[i].time_ns;
+    std::nth_element(steps.begin(), steps.begin() + static_cast<std::ptrdiff_t>(steps.size() / 2),
+                     steps.end());
+    const std::int64_t step = std::max<std::int64_t>(steps[steps.size() / 2], 1);
+    rate_half_width_ = std::max<std::size_t>(1, static_cast<std::size_t>(rate_baseline_ns / (2 * step)));
   }
 }
 
@@ -40,7 +60,6 @@ PoseStatus Trajectory::pose_at(std::int64_t t, InterpolatedPose& out) const {
   const std::int64_t span_ns = b.time_ns - a.time_ns;
   if (span_ns > max_gap_ns_) return PoseStatus::in_gap;
 
-  const double dt_s = static_cast<double>(span_ns) * 1e-9;
   const double f = static_cast<double>(t - a.time_ns) / static_cast<double>(span_ns);
   const Eigen::Vector3d p_e = ecef_[k0] + f * (ecef_[k1] - ecef_[k0]);
   out.position = from_ecef(p_e);
@@ -55,9 +74,12 @@ PoseStatus Trajectory::pose_at(std::int64_t t, InterpolatedPose& out) const {
   out.roll_rad = angles.x();
   out.pitch_rad = angles.y();
   out.heading_rad = angles.z();
-  out.omega_b_radps = phi_b / dt_s;
+  const std::size_t i0 = std::max(run_first_[k0], k0 >= rate_half_width_ ? k0 - rate_half_width_ : 0);
+  const std::size_t i1 = std::min(run_last_[k1], k1 + rate_half_width_);
+  const double rate_dt_s = static_cast<double>(samples_[i1].time_ns - samples_[i0].time_ns) * 1e-9;
+  out.omega_b_radps = so3_log(R_n_b_[i0].transpose() * R_n_b_[i1]) / rate_dt_s;
   out.v_n_mps = R_e_n(out.position.latitude_rad, out.position.longitude_rad).transpose() *
-                (ecef_[k1] - ecef_[k0]) / dt_s;
+                (ecef_[i1] - ecef_[i0]) / rate_dt_s;
   out.sigma_attitude_rad = (1.0 - f) * a.sigma_attitude_rad + f * b.sigma_attitude_rad;
   out.sigma_position_m = (1.0 - f) * a.sigma_position_m + f * b.sigma_position_m;
   return PoseStatus::ok;

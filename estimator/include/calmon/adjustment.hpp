@@ -45,10 +45,15 @@ struct ObservabilityOptions {
   double rank_tolerance = 1e-7;  // eigenvalue of the data's correlation-normalised information
 };
 
+/// Weak priors that keep the normal matrix regular without deciding anything the data can:
+/// 30 degrees, 10 m, 1 s. In a direction the data cannot see, the reported sigma is then this
+/// prior's (large and honest), never the small sigma of a pseudo-inverse that hides it.
+ParamVector default_prior_sigma();
+
 struct AdjustmentOptions {
   ParamMask estimate{};                         // which parameters are adjusted
   ParamVector initial = ParamVector::Zero();    // start values, prior mean, and fixed values
-  ParamVector prior_sigma = ParamVector::Constant(kNoPrior);  // for estimated ones; kNoPrior = none
+  ParamVector prior_sigma = default_prior_sigma();  // of estimated ones; kNoPrior = none
   double sigma_range_m = 0.02;
   double sigma_scan_angle_rad = 1.745329251994e-5;  // 0.001 degree
   double surface_roughness_m = 0.05;            // sea: about significant wave height / 4
@@ -86,6 +91,7 @@ struct AdjustmentResult {
   std::size_t returns_rejected = 0;             // gated as outliers, or in an unusable segment
   std::size_t segments_used = 0;
   int iterations = 0;
+  int passes = 0;                               // linearisation passes over all returns
   std::vector<UnobservableParam> unobservable;
   double tpu_horizontal_m = 0.0;                // max over the scan of the calibration's 1-sigma
   double tpu_vertical_m = 0.0;

@@ -15,6 +15,7 @@
 
 #include "calmon/geodesy.hpp"
 #include "calmon/params.hpp"
+#include "calmon/rotation.hpp"
 #include "calmon/sensor_model.hpp"
 
 #include <Eigen/Core>
@@ -63,10 +64,6 @@ struct GeolocationJacobians {
   Eigen::Matrix<double, 3, kNumObservables> d_dobservables;  // position columns: identity
 };
 
-/// Offset of the return from the INS reference point, NED metres.
-Eigen::Vector3d geolocate(const SensorModel& sensor, const ParamVector& x, const Observation& obs,
-                          GeolocationJacobians* jac = nullptr);
-
 /// The linearised condition of one return.
 struct Condition {
   double misclosure_m = 0.0;                              // g
@@ -76,8 +73,34 @@ struct Condition {
   double point_height_m = 0.0;                            // h(p)
 };
 
-/// The condition and, when wanted, all its partials. Parameters not in `needed` get no column
-/// computed (left at zero), to keep the per-return cost at O(n).
+/// Geolocation at one parameter vector. The mounting rotations and their derivatives are
+/// computed once here, not per return.
+class Geolocator {
+ public:
+  Geolocator(const SensorModel& sensor, const ParamVector& x);
+
+  /// Offset of the return from the INS reference point, NED metres.
+  Eigen::Vector3d offset(const Observation& obs, GeolocationJacobians* jac = nullptr) const;
+
+  /// The condition and, when wanted, all its partials. Parameters outside `needed` get no
+  /// column computed (left at zero), keeping the per-return cost at O(n).
+  void condition(const Observation& obs, const SurfaceSegment& surface, const ParamMask& needed,
+                 Condition& out, bool with_partials = true) const;
+
+ private:
+  Eigen::Vector3d offset_impl(const Observation& obs, const ParamMask& needed,
+                              GeolocationJacobians* jac) const;
+  const SensorModel& sensor_;
+  ParamVector x_;
+  EulerWithDerivatives boresight_;  // R_b_s
+  EulerWithDerivatives vessel_;     // R_b_v
+  Eigen::Vector3d lever_arm_v_;
+  Eigen::Vector3d lever_b_;         // R_b_v * lever_arm_v
+};
+
+/// Convenience forms of Geolocator for one return.
+Eigen::Vector3d geolocate(const SensorModel& sensor, const ParamVector& x, const Observation& obs,
+                          GeolocationJacobians* jac = nullptr);
 void surface_condition(const SensorModel& sensor, const ParamVector& x, const Observation& obs,
                        const SurfaceSegment& surface, const ParamMask& needed, Condition& out,
                        bool with_partials = true);

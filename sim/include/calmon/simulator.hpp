@@ -1,0 +1,127 @@
+// Simulated sorties with known truth: flight lines over a WGS84 sea surface, a circular scanner,
+// INS and laser errors as real sensors make them, and calibration that may change in flight.
+//
+// The true trajectory is analytic (straight or constant-turn track, attitude and heave
+// oscillations), so a sortie of any length streams with constant memory (SortieSimulator).
+// Each return is the exact intersection of the true beam with the sea surface (GeographicLib's
+// geodetic inverse inside a Newton iteration), never the estimator's own height expansion.
+#pragma once
+
+#include "calmon/adjustment.hpp"
+#include "calmon/params.hpp"
+#include "calmon/trajectory.hpp"
+
+#include <cstdint>
+#include <memory>
+#include <random>
+#include <vector>
+
+namespace calmon::sim {
+
+struct Oscillation {
+  double amplitude = 0.0;  // radians, or metres for heave
+  double period_s = 10.0;
+  double phase_rad = 0.0;
+};
+
+struct FlightLine {
+  double start_s = 0.0;           // from sortie start
+  double duration_s = 20.0;
+  double start_north_m = 0.0;     // in the tangent frame of Scenario::origin
+  double start_east_m = 0.0;
+  double course_rad = 0.0;        // track direction, clockwise from north
+  double speed_mps = 60.0;
+  double turn_rate_radps = 0.0;   // constant turn; bank follows (coordinated turn)
+  double altitude_m = 400.0;      // INS height above the mean sea surface
+  double roll_rad = 0.0;          // constant attitude offsets
+  double pitch_rad = 0.0;
+  std::vector<Oscillation> roll, pitch, yaw, heave;  // yaw: heading about the track
+};
+
+/// INS error model. Attitude errors in roll, pitch, heading; position in north, east, down.
+struct InsErrors {
+  Eigen::Vector3d white_attitude_rad = Eigen::Vector3d::Zero();
+  Eigen::Vector3d markov_attitude_rad = Eigen::Vector3d::Zero();  // first-order Gauss-Markov
+  double markov_attitude_tau_s = 60.0;
+  Eigen::Vector3d white_position_m = Eigen::Vector3d::Zero();
+  Eigen::Vector3d markov_position_m = Eigen::Vector3d::Zero();
+  double markov_position_tau_s = 300.0;
+  /// POS AV 610-class post-processed solution: roll/pitch 0.0025 deg, heading 0.005 deg,
+  /// position 0.05 m horizontal, 0.10 m vertical (RMS), mostly time-correlated.
+  static InsErrors pos_av_class();
+  /// The same total RMS, all white (the case where least squares' sigma is exact).
+  static InsErrors pos_av_white();
+  Eigen::Vector3d total_attitude_rad() const;
+  Eigen::Vector3d total_position_m() const;
+};
+
+struct CalibrationChange {
+  Param param = Param::boresight_roll;
+  double start_s = 0.0;
+  double amount = 0.0;       // SI/radians, added to the truth
+  double ramp_s = 0.0;       // 0: a step; otherwise reached linearly over ramp_s
+};
+
+struct Scenario {
+  GeodeticPoint origin{0.5 * 0.5235987755982988, -1.4, 0.0};  // lat 15 deg, lon -80.2 deg
+  double sea_height_m = -25.0;             // ellipsoidal height of mean sea level
+  double wave_height_m = 0.0;              // significant wave height (4 x surface RMS)
+  double wave_length_m = 40.0;             // dominant wavelength
+  double surface_white_noise_m = 0.0;      // independent per-return surface noise
+  std::vector<FlightLine> lines;
+  double ins_rate_hz = 200.0;
+  double pulse_rate_hz = 10'000.0;
+  double scan_rate_hz = 20.0;
+  double nadir_angle_rad = 0.3490658503988659;  // 20 degrees
+  ParamVector truth = ParamVector::Zero();
+  std::vector<CalibrationChange> changes;
+  InsErrors ins = InsErrors::pos_av_class();
+  double sigma_range_m = 0.02;
+  double sigma_scan_angle_rad = 1.745329251994e-5;  // 0.001 degree
+  double outlier_fraction = 0.0;
+  std::int64_t start_time_ns = 1'400'000'000'000'000'000;  // GPS time of sortie start
+  double ins_margin_s = 1.0;               // INS runs this long before and after each line
+  std::uint64_t seed = 1;
+};
+
+/// A whole sortie in memory.
+struct SimulatedSortie {
+  std::vector<InsSample> ins;
+  std::vector<ReturnSample> returns;
+  std::vector<bool> outlier;  // per return: injected non-surface return
+};
+
+class SortieSimulator {
+ public:
+  explicit SortieSimulator(Scenario scenario);
+  ~SortieSimulator();
+  SortieSimulator(const SortieSimulator&) = delete;
+  SortieSimulator& operator=(const SortieSimulator&) = delete;
+
+  /// Appends all INS solutions and returns with time before until_s (sortie seconds), in time
+  /// order per stream. Returns false once the sortie has ended.
+  bool advance(double until_s, std::vector<InsSample>& ins, std::vector<ReturnSample>& returns,
+               std::vector<bool>* outlier = nullptr);
+  double duration_s() const;
+  const Scenario& scenario() const;
+  /// True calibration at sortie time t_s.
+  ParamVector truth_at(double t_s) const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+SimulatedSortie simulate(const Scenario& scenario);
+
+/// Sortie time (seconds) of a sensor time stamp.
+double sortie_time_s(const Scenario& scenario, std::int64_t time_ns);
+
+// Scenarios of the seed paper's Table 1 (pulse rate as given), with POS AV-class noise.
+Scenario seed_two_opposite_lines(double pulse_rate_hz);   // +10/-10 degree pitch, 2 x 19 s
+Scenario seed_one_dynamic_line(double pulse_rate_hz, double duration_s);  // slow roll + heading
+Scenario seed_four_lines(double pulse_rate_hz);           // roll/yaw and pitch/heave, 2 heights
+/// A production line: straight, +-2 degree roll and pitch, gentle heading oscillation.
+FlightLine production_line(double start_s, double duration_s, double course_rad);
+
+}  // namespace calmon::sim

@@ -1,0 +1,302 @@
+#include "calmon/simulator.hpp"
+
+#include "calmon/geodesy.hpp"
+#include "calmon/rotation.hpp"
+#include "calmon/sensor_model.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+
+namespace calmon::sim {
+namespace {
+
+constexpr double kGravity = 9.80665;
+constexpr double kTwoPi = 2.0 * std::numbers::pi;
+
+double sum(const std::vector<Oscillation>& o, double t) {
+  double v = 0.0;
+  for (const auto& c : o) v += c.amplitude * std::sin(kTwoPi * t / c.period_s + c.phase_rad);
+  return v;
+}
+
+struct TruePose {
+  Eigen::Vector3d ned;  // north, east in the sortie tangent frame; down = -height above sea
+  double height_m;      // ellipsoidal
+  double roll, pitch, heading;
+};
+
+TruePose true_pose(const Scenario& sc, const FlightLine& l, double t) {
+  const double tau = t - l.start_s;
+  const double chi = l.course_rad + l.turn_rate_radps * tau;
+  TruePose p{};
+  double n = l.start_north_m, e = l.start_east_m;
+  if (std::abs(l.turn_rate_radps) < 1e-12) {
+    n += l.speed_mps * tau * std::cos(l.course_rad);
+    e += l.speed_mps * tau * std::sin(l.course_rad);
+  } else {
+    const double r = l.speed_mps / l.turn_rate_radps;
+    n += r * (std::sin(chi) - std::sin(l.course_rad));
+    e -= r * (std::cos(chi) - std::cos(l.course_rad));
+  }
+  p.height_m = sc.sea_height_m + l.altitude_m + sum(l.heave, t);
+  p.ned = {n, e, -(p.height_m - sc.sea_height_m)};
+  p.roll = l.roll_rad + std::atan(l.speed_mps * l.turn_rate_radps / kGravity) + sum(l.roll, t);
+  p.pitch = l.pitch_rad + sum(l.pitch, t);
+  p.heading = wrap_pi(chi + sum(l.yaw, t));
+  return p;
+}
+
+// First-order Gauss-Markov process per axis, stationary from the start.
+struct Markov3 {
+  Eigen::Vector3d state = Eigen::Vector3d::Zero();
+  Eigen::Vector3d sigma = Eigen::Vector3d::Zero();
+  double phi = 0.0;
+  void init(const Eigen::Vector3d& s, double tau_s, double dt_s, std::mt19937_64& rng) {
+    sigma = s;
+    phi = std::exp(-dt_s / tau_s);
+    std::normal_distribution<double> n01;
+    for (int i = 0; i < 3; ++i) state[i] = sigma[i] * n01(rng);
+  }
+  const Eigen::Vector3d& step(std::mt19937_64& rng) {
+    std::normal_distribution<double> n01;
+    const double q = std::sqrt(1.0 - phi * phi);
+    for (int i = 0; i < 3; ++i) state[i] = phi * state[i] + q * sigma[i] * n01(rng);
+    return state;
+  }
+};
+
+}  // namespace
+
+InsErrors InsErrors::pos_av_class() {
+  InsErrors e;
+  const double deg = std::numbers::pi / 180.0;
+  // Most of an integrated solution's error is slow; a small white part remains.
+  e.white_attitude_rad = Eigen::Vector3d(0.0008, 0.0008, 0.0015) * deg;
+  e.markov_attitude_rad = Eigen::Vector3d(0.0024, 0.0024, 0.0048) * deg;
+  e.markov_attitude_tau_s = 60.0;
+  e.white_position_m = {0.01, 0.01, 0.02};
+  e.markov_position_m = {0.049, 0.049, 0.098};
+  e.markov_position_tau_s = 300.0;
+  return e;
+}
+
+InsErrors InsErrors::pos_av_white() {
+  const InsErrors c = pos_av_class();
+  InsErrors e;
+  e.white_attitude_rad = c.total_attitude_rad();
+  e.white_position_m = c.total_position_m();
+  return e;
+}
+
+Eigen::Vector3d InsErrors::total_attitude_rad() const {
+  return (white_attitude_rad.array().square() + markov_attitude_rad.array().square()).sqrt();
+}
+Eigen::Vector3d InsErrors::total_position_m() const {
+  return (white_position_m.array().square() + markov_position_m.array().square()).sqrt();
+}
+
+struct SortieSimulator::Impl {
+  Scenario sc;
+  LocalTangentFrame frame;
+  PalmerScanner scanner;
+  std::mt19937_64 rng;
+  Markov3 att_markov, pos_markov;
+  std::size_t line = 0;
+  std::int64_t ins_index = 0;    // next INS epoch of the current line
+  std::int64_t pulse_index = 0;  // next pulse of the current line
+  bool line_started = false;
+  // Sea surface: a few long-crested components of one dominant wavelength.
+  struct Wave {
+    double k_n, k_e, omega, amplitude, phase;
+  };
+  std::vector<Wave> waves;
+
+  explicit Impl(Scenario s)
+      : sc(std::move(s)), frame(sc.origin), scanner(sc.nadir_angle_rad), rng(sc.seed) {
+    const double dt = 1.0 / sc.ins_rate_hz;
+    att_markov.init(sc.ins.markov_attitude_rad, sc.ins.markov_attitude_tau_s, dt, rng);
+    pos_markov.init(sc.ins.markov_position_m, sc.ins.markov_position_tau_s, dt, rng);
+    if (sc.wave_height_m > 0) {
+      constexpr int kComponents = 6;
+      std::uniform_real_distribution<double> u(0.0, 1.0);
+      const double rms = sc.wave_height_m / 4.0;
+      for (int i = 0; i < kComponents; ++i) {
+        const double lambda = sc.wave_length_m * (0.7 + 0.6 * u(rng));
+        const double dir = 0.5 + 0.6 * (u(rng) - 0.5);  // a dominant direction, spread
+        const double k = kTwoPi / lambda;
+        waves.push_back({k * std::cos(dir), k * std::sin(dir), std::sqrt(kGravity * k),
+                         rms * std::sqrt(2.0 / kComponents), kTwoPi * u(rng)});
+      }
+    }
+  }
+
+  double wave(double n, double e, double t) const {
+    double h = 0.0;
+    for (const auto& w : waves) h += w.amplitude * std::cos(w.k_n * n + w.k_e * e - w.omega * t + w.phase);
+    return h;
+  }
+
+  ParamVector truth_at(double t) const {
+    ParamVector x = sc.truth;
+    for (const auto& c : sc.changes) {
+      if (t < c.start_s) continue;
+      const double f = c.ramp_s > 0 ? std::min(1.0, (t - c.start_s) / c.ramp_s) : 1.0;
+      x[index(c.param)] += f * c.amount;
+    }
+    return x;
+  }
+
+  std::int64_t to_ns(double t) const {
+    return sc.start_time_ns + static_cast<std::int64_t>(std::llround(t * 1e9));
+  }
+
+  GeodeticPoint geodetic(const TruePose& p) const {
+    GeodeticPoint g = frame.geodetic_of({p.ned.x(), p.ned.y(), 0.0});
+    g.height_m = p.height_m;
+    return g;
+  }
+
+  InsSample ins_sample(const FlightLine& l, double t) {
+    const TruePose p = true_pose(sc, l, t);
+    std::normal_distribution<double> n01;
+    const Eigen::Vector3d& am = att_markov.step(rng);
+    const Eigen::Vector3d& pm = pos_markov.step(rng);
+    InsSample s;
+    s.time_ns = to_ns(t);
+    Eigen::Vector3d dpos;
+    for (int i = 0; i < 3; ++i) dpos[i] = pm[i] + sc.ins.white_position_m[i] * n01(rng);
+    TruePose m = p;
+    m.ned.x() += dpos.x();
+    m.ned.y() += dpos.y();
+    m.height_m -= dpos.z();
+    s.position = geodetic(m);
+    s.roll_rad = p.roll + am[0] + sc.ins.white_attitude_rad[0] * n01(rng);
+    s.pitch_rad = p.pitch + am[1] + sc.ins.white_attitude_rad[1] * n01(rng);
+    s.heading_rad = wrap_pi(p.heading + am[2] + sc.ins.white_attitude_rad[2] * n01(rng));
+    s.sigma_attitude_rad = sc.ins.total_attitude_rad();
+    s.sigma_position_m = sc.ins.total_position_m();
+    return s;
+  }
+
+  // One laser pulse at reported time t; false if the beam misses the surface.
+  bool pulse(const FlightLine& l, double t, std::int64_t k, ReturnSample& out, bool& is_outlier) {
+    const ParamVector x = truth_at(t);
+    const double t_true = t + x[index(Param::time_latency)];
+    const TruePose p = true_pose(sc, l, t_true);
+    const Eigen::Matrix3d R_n_b = euler_zyx(p.roll, p.pitch, p.heading);
+    const Eigen::Matrix3d R_b_s = euler_zyx(x[index(Param::boresight_roll)],
+                                            x[index(Param::boresight_pitch)],
+                                            x[index(Param::boresight_yaw)]);
+    const Eigen::Matrix3d R_b_v = euler_zyx(x[index(Param::ins_vessel_roll)],
+                                            x[index(Param::ins_vessel_pitch)],
+                                            x[index(Param::ins_vessel_yaw)]);
+    const Eigen::Vector3d lever_v(x[index(Param::lever_arm_x)], x[index(Param::lever_arm_y)],
+                                  x[index(Param::lever_arm_z)]);
+    const double az_true = wrap_pi(kTwoPi * sc.scan_rate_hz * static_cast<double>(k) / sc.pulse_rate_hz);
+    const Beam b = scanner.beam(az_true, 0.0, x[index(Param::nadir_angle_offset)]);
+    const GeodeticPoint g = geodetic(p);
+    const Eigen::Matrix3d Ren = R_e_n(g.latitude_rad, g.longitude_rad);
+    const Eigen::Vector3d origin_n = R_n_b * (R_b_v * lever_v);
+    const Eigen::Vector3d dir_n = R_n_b * (R_b_s * b.u_s);
+    if (dir_n.z() <= 0.05) return false;
+    const Eigen::Vector3d origin_e = to_ecef(g) + Ren * origin_n;
+    const Eigen::Vector3d dir_e = Ren * dir_n;
+    // Newton on h(origin + s dir) = sea + wave, with dh/ds ~ -dir_D.
+    double s = (g.height_m - origin_n.z() - sc.sea_height_m) / dir_n.z();
+    for (int it = 0; it < 6; ++it) {
+      const GeodeticPoint q = from_ecef(origin_e + s * dir_e);
+      const double n = p.ned.x() + origin_n.x() + s * dir_n.x();
+      const double e = p.ned.y() + origin_n.y() + s * dir_n.y();
+      const double f = q.height_m - (sc.sea_height_m + wave(n, e, t_true));
+      s += f / dir_n.z();
+      if (std::abs(f) < 1e-6) break;
+    }
+    std::normal_distribution<double> n01;
+    std::uniform_real_distribution<double> u01(0.0, 1.0);
+    double range = s + sc.surface_white_noise_m * n01(rng) / dir_n.z();
+    out.flags = kFlagWaterSurface;
+    is_outlier = sc.outlier_fraction > 0 && u01(rng) < sc.outlier_fraction;
+    if (is_outlier) {
+      // Birds, spray, fog and ships return above the surface; volume backscatter below.
+      range = u01(rng) < 0.7 ? range - (5.0 + 95.0 * u01(rng)) : range + 0.5 + 4.5 * u01(rng);
+      range = std::max(range, 1.0);
+      if (u01(rng) < 0.2) out.flags = 0;
+    }
+    out.time_ns = to_ns(t);
+    out.range_m = range - x[index(Param::range_bias)] + sc.sigma_range_m * n01(rng);
+    out.scan_angle_rad = wrap_pi(az_true - x[index(Param::scan_azimuth_offset)] +
+                                 sc.sigma_scan_angle_rad * n01(rng));
+    return true;
+  }
+
+  bool advance(double until, std::vector<InsSample>& ins, std::vector<ReturnSample>& returns,
+               std::vector<bool>* outlier) {
+    while (line < sc.lines.size()) {
+      const FlightLine& l = sc.lines[line];
+      const double ins_t0 = l.start_s - sc.ins_margin_s;
+      const double ins_t1 = l.start_s + l.duration_s + sc.ins_margin_s;
+      const double dt_ins = 1.0 / sc.ins_rate_hz;
+      // Pulses are produced only once the INS is ahead of them by the margin, so that each
+      // stream comes out in time order.
+      for (;;) {
+        const double t = ins_t0 + static_cast<double>(ins_index) * dt_ins;
+        if (t > ins_t1 || t >= until) break;
+        ins.push_back(ins_sample(l, t));
+        ++ins_index;
+      }
+      const double ins_done = std::min(until, ins_t1);
+      for (;;) {
+        const double t = l.start_s + static_cast<double>(pulse_index) / sc.pulse_rate_hz;
+        if (t >= l.start_s + l.duration_s || t >= ins_done - 0.5 * sc.ins_margin_s) break;
+        ReturnSample r;
+        bool is_outlier = false;
+        if (pulse(l, t, pulse_index, r, is_outlier)) {
+          returns.push_back(r);
+          if (outlier) outlier->push_back(is_outlier);
+        }
+        ++pulse_index;
+      }
+      const double t_next_ins = ins_t0 + static_cast<double>(ins_index) * dt_ins;
+      if (t_next_ins > ins_t1 &&
+          l.start_s + static_cast<double>(pulse_index) / sc.pulse_rate_hz >= l.start_s + l.duration_s) {
+        ++line;
+        ins_index = pulse_index = 0;
+        continue;
+      }
+      return true;
+    }
+    return false;
+  }
+
+  double duration() const {
+    double d = 0.0;
+    for (const auto& l : sc.lines) d = std::max(d, l.start_s + l.duration_s + sc.ins_margin_s);
+    return d;
+  }
+};
+
+SortieSimulator::SortieSimulator(Scenario scenario)
+    : impl_(std::make_unique<Impl>(std::move(scenario))) {}
+SortieSimulator::~SortieSimulator() = default;
+
+bool SortieSimulator::advance(double until_s, std::vector<InsSample>& ins,
+                              std::vector<ReturnSample>& returns, std::vector<bool>* outlier) {
+  return impl_->advance(until_s, ins, returns, outlier);
+}
+double SortieSimulator::duration_s() const { return impl_->duration(); }
+const Scenario& SortieSimulator::scenario() const { return impl_->sc; }
+ParamVector SortieSimulator::truth_at(double t_s) const { return impl_->truth_at(t_s); }
+
+SimulatedSortie simulate(const Scenario& scenario) {
+  SortieSimulator sim(scenario);
+  SimulatedSortie out;
+  sim.advance(sim.duration_s() + 1.0, out.ins, out.returns, &out.outlier);
+  return out;
+}
+
+double sortie_time_s(const Scenario& scenario, std::int64_t time_ns) {
+  return static_cast<double>(time_ns - scenario.start_time_ns) * 1e-9;
+}
+
+}  // namespace calmon::sim
