@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 
@@ -60,6 +61,172 @@ TEST(Adjustment, SeedTwoOppositeLinesConvergeFromLargeMisalignment) {
   // The seed reports 0.0022/0.0023/0.0118 degrees; same order with POS AV-class noise.
   EXPECT_LT(to_display(Param::boresight_yaw, r.result.sigma[index(Param::boresight_yaw)]), 0.05);
   EXPECT_NEAR(r.result.sigma0_squared, 1.0, 0.15);
+}
+
+TEST(Adjustment, SeedOneDynamicLineAtLowAndHighRate) {
+  for (double rate : {50.0, 2000.0}) {
+    const sim::Scenario sc = sim::seed_one_dynamic_line(rate, rate < 100 ? 38.0 : 18.8);
+    const SimRun r = run(sc, options_for(sc, kBoresight));
+    ASSERT_EQ(r.result.status, AdjustmentStatus::ok) << rate;
+    expect_within_3_sigma(r.result, sc.truth);
+    EXPECT_TRUE(r.result.unobservable.empty()) << rate;
+  }
+}
+
+// One return per INS solution, so that the white INS errors of the simulation are independent
+// between returns, as the adjustment's weights assume. (At higher rates returns share INS errors
+// and the white-noise sigma is optimistic: bench/ measures it, the windowed estimator corrects it.)
+TEST(Adjustment, SmallMisalignmentsWithLeverArmRangeBiasAndLatency) {
+  sim::Scenario sc = sim::seed_four_lines(200.0);
+  const ParamMask nine = mask_of({Param::boresight_roll, Param::boresight_pitch, Param::boresight_yaw,
+                                  Param::lever_arm_x, Param::lever_arm_y, Param::lever_arm_z,
+                                  Param::range_bias, Param::nadir_angle_offset, Param::time_latency});
+  // Parameters left out keep their true values (the survey's figures are right for those).
+  AdjustmentOptions o = options_for(sc, nine);
+  o.initial = sc.truth;
+  for (Param p : all_params()) {
+    if (nine[static_cast<std::size_t>(index(p))]) o.initial[index(p)] = 0.0;
+  }
+  const SimRun r = run(sc, o);
+  ASSERT_EQ(r.result.status, AdjustmentStatus::ok);
+  expect_within_3_sigma(r.result, sc.truth);
+  EXPECT_NEAR(r.result.estimate[index(Param::time_latency)], 0.004, 3.0 * r.result.sigma[index(Param::time_latency)]);
+}
+
+TEST(Adjustment, OutliersAreRejectedAndCounted) {
+  sim::Scenario sc = sim::seed_one_dynamic_line(1000.0, 20.0);
+  sc.outlier_fraction = 0.05;
+  const sim::SimulatedSortie s = sim::simulate(sc);
+  const Trajectory traj(s.ins, 20'000'000);
+  PreparedData d;
+  const AdjustmentResult r = calibrate_batch(PalmerScanner(sc.nadir_angle_rad), traj, s.returns,
+                                             PreparationOptions{}, options_for(sc, kBoresight), &d);
+  ASSERT_EQ(r.status, AdjustmentStatus::ok);
+  expect_within_3_sigma(r, sc.truth);
+  // Injected outliers flagged as surface that reached the adjustment, against those it rejected.
+  std::size_t flagged_outliers = 0;
+  for (std::size_t i = 0; i < s.returns.size(); ++i) {
+    if (s.outlier[i] && (s.returns[i].flags & kFlagWaterSurface)) ++flagged_outliers;
+  }
+  ASSERT_GT(flagged_outliers, 500u);
+  EXPECT_EQ(d.dropped_not_surface + d.observations.size(), s.returns.size());
+  // The outliers above the surface are metres away (tens of sigma); those just below (0.5 m or
+  // more) are 4+ sigma at 0.05 m roughness; a 4-sigma gate rejects nearly all and only 6e-5 of
+  // good returns: rejected within [0.9, 1.05] of the injected count.
+  EXPECT_GT(static_cast<double>(r.returns_rejected), 0.9 * static_cast<double>(flagged_outliers));
+  EXPECT_LT(static_cast<double>(r.returns_rejected), 1.05 * static_cast<double>(flagged_outliers));
+  // sigma0^2 is not checked here: at 1 kHz the simulator's white 200 Hz INS errors, interpolated,
+  // have 2/3 of the variance the INS reports (real INS errors are smooth and do not shrink so).
+}
+
+// Degenerate geometry, with the small misalignments of a real installation, whose surveyed
+// boresight is known to a degree (the prior), over a runway: one plane for the whole calibration
+// (one segment) with a free tilt, as in the seed.
+constexpr double kOnePlane_s = 1e4;
+AdjustmentOptions runway_options(const sim::Scenario& sc) {
+  AdjustmentOptions o = options_for(sc, kBoresight);
+  o.tilt_prior_sigma_rad = kNoPrior;
+  for (Param p : {Param::boresight_roll, Param::boresight_pitch, Param::boresight_yaw}) {
+    o.prior_sigma[index(p)] = 1.0 * kDeg;
+  }
+  return o;
+}
+
+sim::Scenario small_misalignment(sim::Scenario sc) {
+  sc.truth[index(Param::boresight_roll)] = 0.3 * kDeg;
+  sc.truth[index(Param::boresight_pitch)] = -0.2 * kDeg;
+  sc.truth[index(Param::boresight_yaw)] = 0.5 * kDeg;
+  return sc;
+}
+
+TEST(Adjustment, OppositeLinesWithOppositePitchDecideAllThreeOnARunway) {
+  const sim::Scenario sc = small_misalignment(sim::seed_two_opposite_lines(50.0));
+  const SimRun r = run(sc, runway_options(sc), kOnePlane_s);
+  ASSERT_EQ(r.result.status, AdjustmentStatus::ok);
+  EXPECT_TRUE(r.result.unobservable.empty());
+  expect_within_3_sigma(r.result, sc.truth);
+}
+
+TEST(Adjustment, OppositeLinesWithTheSamePitchCannotDecideYaw) {
+  sim::Scenario sc = small_misalignment(sim::seed_two_opposite_lines(50.0));
+  sc.lines[1].pitch_rad = sc.lines[0].pitch_rad;  // both nose-up 10 degrees
+  const SimRun r = run(sc, runway_options(sc), kOnePlane_s);
+  EXPECT_FALSE(r.result.observable(Param::boresight_yaw));
+  EXPECT_TRUE(r.result.observable(Param::boresight_pitch));
+}
+
+TEST(Adjustment, LevelStraightLineWithFreeTiltCannotDecideYawOrRoll) {
+  sim::Scenario sc = small_misalignment(sim::seed_one_dynamic_line(50.0, 38.0));
+  sc.lines[0].roll.clear();
+  sc.lines[0].yaw.clear();
+  const SimRun r = run(sc, runway_options(sc), kOnePlane_s);
+  EXPECT_FALSE(r.result.observable(Param::boresight_yaw));
+  EXPECT_FALSE(r.result.observable(Param::boresight_roll));
+  // Pitch shows as the helix of the seed's FIG. 8 and stays observable.
+  EXPECT_TRUE(r.result.observable(Param::boresight_pitch));
+  const auto it = std::find_if(r.result.unobservable.begin(), r.result.unobservable.end(),
+                               [](const UnobservableParam& u) { return u.param == Param::boresight_yaw; });
+  ASSERT_NE(it, r.result.unobservable.end());
+  EXPECT_FALSE(it->reason.empty());
+  // Its sigma is the prior's, not a confident figure, and its value stays at the start value.
+  EXPECT_NEAR(r.result.sigma[index(Param::boresight_yaw)], 1.0 * kDeg, 0.01 * kDeg);
+  // (The frozen direction turns slightly between iterations: 1e-5 rad is 1/87 of the 0.05 deg bound.)
+  EXPECT_NEAR(r.result.estimate[index(Param::boresight_yaw)], 0.0, 1e-5);
+}
+
+TEST(Adjustment, LevelLineOverTheSeaDecidesRollFromTheLevelSurface) {
+  // Over the sea the surface is level (tight tilt prior), so one level line shows roll as tilt.
+  sim::Scenario sc = small_misalignment(sim::seed_one_dynamic_line(50.0, 38.0));
+  sc.lines[0].roll.clear();
+  sc.lines[0].yaw.clear();
+  const SimRun r = run(sc, options_for(sc, kBoresight));
+  EXPECT_TRUE(r.result.observable(Param::boresight_roll));
+  EXPECT_FALSE(r.result.observable(Param::boresight_yaw));
+}
+
+TEST(Adjustment, TooFewReturnsIsAStatusNotACrash) {
+  const sim::Scenario sc = sim::seed_two_opposite_lines(50.0);
+  const sim::SimulatedSortie s = sim::simulate(sc);
+  const Trajectory traj(s.ins, 20'000'000);
+  const std::vector<ReturnSample> few(s.returns.begin(), s.returns.begin() + 5);
+  const AdjustmentResult r = calibrate_batch(PalmerScanner(sc.nadir_angle_rad), traj, few,
+                                             PreparationOptions{}, options_for(sc, kBoresight));
+  EXPECT_EQ(r.status, AdjustmentStatus::not_enough_returns);
+  const AdjustmentResult none = calibrate_batch(PalmerScanner(sc.nadir_angle_rad), traj, s.returns,
+                                                PreparationOptions{}, options_for(sc, ParamMask{}));
+  EXPECT_EQ(none.status, AdjustmentStatus::nothing_to_estimate);
+}
+
+// Sigma honesty: with white noise whose sigma the adjustment is told, the spread of estimates over
+// many seeds equals the reported sigma. 200 seeds estimate a standard deviation to about 5 %
+// (1/sqrt(2N)), so the required ratio window [0.8, 1.25] is a 4-sigma test.
+TEST(Adjustment, MonteCarloSpreadMatchesReportedSigma) {
+  constexpr int kSeeds = 200;
+  std::vector<Eigen::Vector3d> err;
+  Eigen::Vector3d mean_sigma = Eigen::Vector3d::Zero();
+  for (int seed = 1; seed <= kSeeds; ++seed) {
+    sim::Scenario sc = sim::seed_two_opposite_lines(50.0);
+    sc.seed = static_cast<std::uint64_t>(seed);
+    const SimRun r = run(sc, options_for(sc, kBoresight));
+    ASSERT_EQ(r.result.status, AdjustmentStatus::ok);
+    Eigen::Vector3d e, s;
+    for (int k = 0; k < 3; ++k) {
+      e[k] = r.result.estimate[k] - sc.truth[k];
+      s[k] = r.result.sigma[k];
+    }
+    err.push_back(e);
+    mean_sigma += s / kSeeds;
+  }
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero(), var = Eigen::Vector3d::Zero();
+  for (const auto& e : err) mean += e / kSeeds;
+  for (const auto& e : err) var += (e - mean).cwiseAbs2() / (kSeeds - 1);
+  for (int k = 0; k < 3; ++k) {
+    const double ratio = std::sqrt(var[k]) / mean_sigma[k];
+    EXPECT_GT(ratio, 0.8) << name(param_at(k));
+    EXPECT_LT(ratio, 1.25) << name(param_at(k));
+    // And no bias: the mean error is within 4 standard errors of zero.
+    EXPECT_LT(std::abs(mean[k]), 4.0 * mean_sigma[k] / std::sqrt(kSeeds)) << name(param_at(k));
+  }
 }
 
 }  // namespace

@@ -61,6 +61,8 @@ struct Linearisation {
   std::size_t prior_equations = 0;
 };
 
+struct DeterminedSubspace;
+
 class Adjuster {
  public:
   Adjuster(const SensorModel& sensor, std::span<const Observation> obs, int num_segments,
@@ -85,6 +87,9 @@ class Adjuster {
                  Linearisation& lin);
   bool solve(const Linearisation& lin, double lambda, VecN& dx,
              std::vector<Eigen::Vector3d>& ds) const;
+  DeterminedSubspace determined(const Linearisation& lin) const;
+  MatN information(const Linearisation& lin, const DeterminedSubspace& d) const;
+  double bound(Param p) const;
   double robust_scale(std::size_t count);
   void analyse_observability(const Linearisation& lin, AdjustmentResult& r) const;
 
@@ -243,11 +248,72 @@ void Adjuster::linearise(const ParamVector& x, const std::vector<SurfaceSegment>
   }
 }
 
+// The directions that the data determine. In bound-scaled coordinates y = S^-1 delta (S the
+// observability bound of each parameter's kind), the data's information is M = S N_data S; an
+// eigen-direction with eigenvalue below 1 is one whose data-sigma exceeds the bound. Such a
+// direction is not estimated: the iterate does not move along it (otherwise an unobservable
+// combination drifts, within its weak prior, to where nonlinear coupling contaminates the
+// observable parameters), and the covariance there is the prior's, consistent with the value.
+struct DeterminedSubspace {
+  VecN scale;  // S
+  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kNumParams, kNumParams> V;  // columns
+  VecN eigenvalues;
+};
+
+DeterminedSubspace Adjuster::determined(const Linearisation& lin) const {
+  DeterminedSubspace d;
+  d.scale.resize(n_);
+  for (int j = 0; j < n_; ++j) d.scale[j] = bound(estimated_[static_cast<std::size_t>(j)]);
+  const MatN M = d.scale.asDiagonal() * lin.N_data * d.scale.asDiagonal();
+  const Eigen::SelfAdjointEigenSolver<MatN> es(M);
+  int free = 0;
+  for (int e = 0; e < n_; ++e) free += es.eigenvalues()[e] >= 1.0 ? 1 : 0;
+  d.V = es.eigenvectors().rightCols(free);  // eigenvalues ascend
+  d.eigenvalues = es.eigenvalues().tail(free);
+  return d;
+}
+
+double Adjuster::bound(Param p) const {
+  switch (kind(p)) {
+    case ParamKind::angle:
+      return opt_.observability.max_sigma_angle_rad;
+    case ParamKind::length:
+      return opt_.observability.max_sigma_length_m;
+    case ParamKind::time:
+      return opt_.observability.max_sigma_time_s;
+  }
+  return 1.0;
+}
+
+// Information of the estimate: the priors plus the data's information in the determined
+// directions only. A parameter without a prior gets a vanishing one (1000 times the default
+// sigma), so that an undetermined direction shows a huge sigma instead of a pseudo-inverse's zero.
+MatN Adjuster::information(const Linearisation& lin, const DeterminedSubspace& d) const {
+  const VecN lam = d.eigenvalues;
+  MatN N = d.scale.cwiseInverse().asDiagonal() * (d.V * lam.asDiagonal() * d.V.transpose()) *
+           d.scale.cwiseInverse().asDiagonal();
+  const ParamVector fallback = default_prior_sigma();
+  for (int j = 0; j < n_; ++j) {
+    const int i = index(estimated_[static_cast<std::size_t>(j)]);
+    const double sigma = std::isfinite(opt_.prior_sigma[i]) ? opt_.prior_sigma[i] : 1e3 * fallback[i];
+    N(j, j) += 1.0 / (sigma * sigma);
+  }
+  return N;
+}
+
+// The damped Gauss-Newton step within the determined directions.
 bool Adjuster::solve(const Linearisation& lin, double lambda, VecN& dx,
                      std::vector<Eigen::Vector3d>& ds) const {
-  MatN N = lin.N;
-  N.diagonal() *= (1.0 + lambda);
-  dx = -(pseudo_inverse(N) * lin.b);
+  const DeterminedSubspace d = determined(lin);
+  dx.setZero(n_);
+  if (d.V.cols() > 0) {
+    MatN M = d.scale.asDiagonal() * lin.N * d.scale.asDiagonal();
+    M.diagonal() *= (1.0 + lambda);
+    const MatN Mr = d.V.transpose() * M * d.V;
+    const VecN br = d.V.transpose() * (d.scale.asDiagonal() * lin.b);
+    const VecN z = -(pseudo_inverse(Mr) * br);
+    dx = d.scale.asDiagonal() * (d.V * z);
+  }
   if (!dx.allFinite()) return false;
   ds.assign(lin.segments.size(), Eigen::Vector3d::Zero());
   for (std::size_t k = 0; k < lin.segments.size(); ++k) {
@@ -293,7 +359,7 @@ AdjustmentResult Adjuster::run() {
     }
     linearise(xt, st, scale, trial);
     if (trial.cost <= lin.cost * (1.0 + 1e-12)) {
-      const MatN cov = pseudo_inverse(lin.N);
+      const MatN cov = pseudo_inverse(information(lin, determined(lin)));
       double step_ratio = 0.0;
       for (int j = 0; j < n_; ++j) {
         step_ratio = std::max(step_ratio, std::abs(dx[j]) / std::sqrt(std::max(cov(j, j), 1e-300)));
@@ -331,7 +397,8 @@ AdjustmentResult Adjuster::run() {
   r.status = converged ? AdjustmentStatus::ok : AdjustmentStatus::not_converged;
   r.sigma0_squared = lin.omega / static_cast<double>(equations - unknowns);
   r.residual_rms_m = std::sqrt(lin.sum_g2 / static_cast<double>(lin.used));
-  const MatN cov = pseudo_inverse(lin.N) * std::max(1.0, r.sigma0_squared);
+  const MatN cov =
+      pseudo_inverse(information(lin, determined(lin))) * std::max(1.0, r.sigma0_squared);
   r.covariance = cov;
   r.correlation.resize(n_, n_);
   for (int i = 0; i < n_; ++i) {

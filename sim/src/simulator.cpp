@@ -100,7 +100,9 @@ struct SortieSimulator::Impl {
   Scenario sc;
   LocalTangentFrame frame;
   PalmerScanner scanner;
-  std::mt19937_64 rng;
+  // One random stream per sensor, so that the data do not depend on how a sortie is chunked.
+  std::mt19937_64 ins_rng;
+  std::mt19937_64 laser_rng;
   Markov3 att_markov, pos_markov;
   std::size_t line = 0;
   std::int64_t ins_index = 0;    // next INS epoch of the current line
@@ -113,12 +115,17 @@ struct SortieSimulator::Impl {
   std::vector<Wave> waves;
 
   explicit Impl(Scenario s)
-      : sc(std::move(s)), frame(sc.origin), scanner(sc.nadir_angle_rad), rng(sc.seed) {
+      : sc(std::move(s)),
+        frame(sc.origin),
+        scanner(sc.nadir_angle_rad),
+        ins_rng(sc.seed),
+        laser_rng(sc.seed ^ 0x9e3779b97f4a7c15ULL) {
     const double dt = 1.0 / sc.ins_rate_hz;
-    att_markov.init(sc.ins.markov_attitude_rad, sc.ins.markov_attitude_tau_s, dt, rng);
-    pos_markov.init(sc.ins.markov_position_m, sc.ins.markov_position_tau_s, dt, rng);
+    att_markov.init(sc.ins.markov_attitude_rad, sc.ins.markov_attitude_tau_s, dt, ins_rng);
+    pos_markov.init(sc.ins.markov_position_m, sc.ins.markov_position_tau_s, dt, ins_rng);
     if (sc.wave_height_m > 0) {
       constexpr int kComponents = 6;
+      std::mt19937_64 rng(sc.seed ^ 0x5851f42d4c957f2dULL);
       std::uniform_real_distribution<double> u(0.0, 1.0);
       const double rms = sc.wave_height_m / 4.0;
       for (int i = 0; i < kComponents; ++i) {
@@ -160,6 +167,7 @@ struct SortieSimulator::Impl {
   InsSample ins_sample(const FlightLine& l, double t) {
     const TruePose p = true_pose(sc, l, t);
     std::normal_distribution<double> n01;
+    std::mt19937_64& rng = ins_rng;
     const Eigen::Vector3d& am = att_markov.step(rng);
     const Eigen::Vector3d& pm = pos_markov.step(rng);
     InsSample s;
@@ -212,6 +220,7 @@ struct SortieSimulator::Impl {
       s += f / dir_n.z();
       if (std::abs(f) < 1e-6) break;
     }
+    std::mt19937_64& rng = laser_rng;
     std::normal_distribution<double> n01;
     std::uniform_real_distribution<double> u01(0.0, 1.0);
     double range = s + sc.surface_white_noise_m * n01(rng) / dir_n.z();
