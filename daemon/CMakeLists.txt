@@ -1,1 +1,18 @@
-# placeholder
+# Application layer: configuration, replay files, reports. Later also the daemon calmond.
+file(READ src/default_config.toml CALMON_DEFAULT_CONFIG)
+configure_file(src/default_config.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/default_config.cpp @ONLY)
+
+add_library(calmon_app
+  src/config.cpp
+  src/replay.cpp
+  src/report.cpp
+  ${CMAKE_CURRENT_BINARY_DIR}/default_config.cpp
+)
+add_library(calmon::app ALIAS calmon_app)
+target_include_directories(calmon_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_include_directories(calmon_app SYSTEM PRIVATE /usr/include/libfccp)
+target_compile_features(calmon_app PUBLIC cxx_std_20)
+target_link_libraries(calmon_app PUBLIC calmon::estimator nlohmann_json::nlohmann_json
+                                 PRIVATE tomlplusplus::tomlplusplus calmon::warnings)
+# The fccp header's own strncpy into its fixed error buffer warns when inlined here.
+set_source_files_properties(src/replay.cpp PROPERTIES COMPILE_OPTIONS -Wno-stringop-truncation)

@@ -10,6 +10,7 @@ packages=(
   libtomlplusplus-dev
   nlohmann-json3-dev
   libcli11-dev
+  libfccp-dev
   libgeographiclib-dev
   cyclonedds-dev cyclonedds-tools
   libsystemd-dev

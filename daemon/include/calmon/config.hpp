@@ -1,0 +1,80 @@
+// calmon's configuration: one TOML file, read by the batch command and the daemon alike.
+//
+// Angles are in degrees in the file (keys end in _deg), lengths in metres (_m), times in seconds
+// (_s); the Config holds SI units and radians. Unknown tables and keys are errors, so that a typo
+// never passes silently; every error names the file, the line and the key.
+// `calmon --print-default-config` prints the embedded default with every key documented.
+#pragma once
+
+#include "calmon/adjustment.hpp"
+#include "calmon/params.hpp"
+#include "calmon/sensor_model.hpp"
+
+#include <Eigen/Core>
+
+#include <filesystem>
+#include <memory>
+#include <stdexcept>
+#include <string>
+
+namespace calmon {
+
+class ConfigError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+struct Config {
+  std::string source = "<embedded default>";
+
+  // [sensor]
+  std::string sensor_id = "lidar0";
+  std::string sensor_model = "palmer";              // "palmer" or "multibeam_fan"
+  double nadir_angle_rad = 0.3490658503988659;      // 20 degrees
+  double sigma_range_m = 0.02;
+  double sigma_scan_angle_rad = 1.745329251994e-5;  // 0.001 degree
+
+  // [ins]: sigmas used where ins.csv has no sigma columns
+  Eigen::Vector3d ins_sigma_attitude_rad{4.36e-5, 4.36e-5, 8.73e-5};  // 0.0025, 0.0025, 0.005 deg
+  Eigen::Vector3d ins_sigma_position_m{0.05, 0.05, 0.10};
+  double ins_max_gap_s = 0.05;
+  double sbet_time_offset_s = 0.0;  // added to SBET time (seconds of GPS week) for sensor time
+
+  // [surface]
+  double segment_s = 10.0;
+  double roughness_m = 0.05;
+  double tilt_prior_sigma_rad = 1e-5;  // kNoPrior when "free"
+  bool require_surface_flag = true;
+
+  // [adjustment]
+  int max_iterations = 60;
+  double gate_sigma = 4.0;
+  std::size_t min_returns_per_segment = 20;
+
+  // [observability]
+  ObservabilityOptions observability;
+
+  // [parameters.<name>]: reference value (start and prior mean), its sigma, the operational
+  // tolerance (for drift detection), and whether it is estimated.
+  ParamMask estimate = mask_of({Param::boresight_roll, Param::boresight_pitch, Param::boresight_yaw});
+  ParamVector reference = ParamVector::Zero();
+  ParamVector reference_sigma = default_prior_sigma();
+  ParamVector tolerance = default_tolerance();
+
+  static ParamVector default_tolerance();
+};
+
+/// Reads and validates a configuration file; throws ConfigError naming file, line and key.
+Config load_config(const std::filesystem::path& file);
+/// Parses configuration text (`source` names it in errors).
+Config parse_config(std::string_view text, const std::string& source);
+/// The embedded default configuration, as TOML text with comments.
+std::string_view default_config_text();
+/// The effective configuration as TOML (what --check-config prints).
+std::string to_toml(const Config& config);
+
+std::unique_ptr<SensorModel> make_sensor(const Config& config);
+AdjustmentOptions adjustment_options(const Config& config);
+PreparationOptions preparation_options(const Config& config);
+
+}  // namespace calmon

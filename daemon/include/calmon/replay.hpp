@@ -1,0 +1,58 @@
+// Replay files of ../shared/CONVENTIONS.md: ins.csv, returns.csv (columns found by header name,
+// extra columns allowed, any order), Applanix SBET, and calmon's own truth.csv from the simulator.
+//
+// Times: `time_s` is decimal seconds of the sensor time base, converted exactly to int64
+// nanoseconds (a double cannot hold GPS seconds to the nanosecond). Errors throw ReplayError
+// naming the file, the line and the column.
+#pragma once
+
+#include "calmon/adjustment.hpp"
+#include "calmon/trajectory.hpp"
+
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <optional>
+#include <stdexcept>
+#include <string_view>
+#include <vector>
+
+namespace calmon {
+
+class ReplayError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+/// Decimal seconds ("1400000000.123456789", "-0.5", "1.4e9") to nanoseconds; nullopt if malformed.
+std::optional<std::int64_t> parse_time_ns(std::string_view text);
+/// Nanoseconds to decimal seconds with nine decimals.
+std::string format_time_s(std::int64_t time_ns);
+
+struct InsDefaults {
+  Eigen::Vector3d sigma_attitude_rad;  // used where the file has no sigma columns
+  Eigen::Vector3d sigma_position_m;
+};
+
+std::vector<InsSample> read_ins_csv(const std::filesystem::path& file, const InsDefaults& defaults);
+std::vector<ReturnSample> read_returns_csv(const std::filesystem::path& file);
+/// SBET: 17 little-endian float64 per record (time of week s, lat, lon rad, height m, 3 velocities,
+/// roll, pitch, platform heading, wander angle rad, 3 accelerations, 3 angular rates). Heading is
+/// platform heading minus wander angle. time_offset_s is added to the time of week.
+std::vector<InsSample> read_sbet(const std::filesystem::path& file, double time_offset_s,
+                                 const InsDefaults& defaults);
+
+void write_ins_csv(const std::filesystem::path& file, const std::vector<InsSample>& ins);
+void write_returns_csv(const std::filesystem::path& file, const std::vector<ReturnSample>& returns);
+void write_sbet(const std::filesystem::path& file, const std::vector<InsSample>& ins,
+                double time_offset_s);
+
+/// truth.csv: time_s and one column per parameter in display units (boresight_roll_deg, ...).
+struct TruthRow {
+  std::int64_t time_ns;
+  ParamVector values;
+};
+void write_truth_csv(const std::filesystem::path& file, const std::vector<TruthRow>& rows);
+std::vector<TruthRow> read_truth_csv(const std::filesystem::path& file);
+
+}  // namespace calmon

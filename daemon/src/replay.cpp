@@ -1,0 +1,306 @@
+#include "calmon/replay.hpp"
+
+#define CSV_IO_NO_THREAD
+#include <csv.h>
+
+#include <array>
+#include <bit>
+#include <charconv>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <numbers>
+#include <sstream>
+
+namespace calmon {
+namespace {
+
+constexpr double kDeg = std::numbers::pi / 180.0;
+using Reader13 = io::CSVReader<13, io::trim_chars<' ', '\t'>, io::double_quote_escape<',', '"'>>;
+
+[[noreturn]] void fail(const std::filesystem::path& f, unsigned line, std::string_view column,
+                       const std::string& msg) {
+  std::ostringstream os;
+  os << f.string() << ':' << line << ": column '" << column << "': " << msg;
+  throw ReplayError(os.str());
+}
+
+double number(const char* text, const std::filesystem::path& f, unsigned line, std::string_view col) {
+  if (text == nullptr || *text == '\0') fail(f, line, col, "empty value");
+  double v = 0.0;
+  const char* end = text + std::char_traits<char>::length(text);
+  const auto [p, ec] = std::from_chars(text, end, v);
+  if (ec != std::errc() || p != end) fail(f, line, col, "'" + std::string(text) + "' is not a number");
+  if (!std::isfinite(v)) fail(f, line, col, "'" + std::string(text) + "' is not finite");
+  return v;
+}
+
+std::int64_t time_value(const char* text, const std::filesystem::path& f, unsigned line) {
+  const auto t = parse_time_ns(text == nullptr ? "" : text);
+  if (!t) fail(f, line, "time_s", "'" + std::string(text ? text : "") + "' is not a time in seconds");
+  return *t;
+}
+
+}  // namespace
+
+std::optional<std::int64_t> parse_time_ns(std::string_view s) {
+  if (s.empty()) return std::nullopt;
+  bool negative = false;
+  std::size_t i = 0;
+  if (s[0] == '-' || s[0] == '+') {
+    negative = s[0] == '-';
+    i = 1;
+  }
+  std::int64_t whole = 0, frac = 0;
+  int frac_digits = 0;
+  bool any_digit = false, dot = false;
+  for (; i < s.size(); ++i) {
+    const char c = s[i];
+    if (c >= '0' && c <= '9') {
+      any_digit = true;
+      if (!dot) {
+        if (whole > 9'000'000'000) return std::nullopt;  // beyond int64 nanoseconds
+        whole = whole * 10 + (c - '0');
+      } else if (frac_digits < 9) {
+        frac = frac * 10 + (c - '0');
+        ++frac_digits;
+      } else if (frac_digits == 9) {
+        // Round half up on the tenth decimal, ignore the rest.
+        if (c >= '5') ++frac;
+        ++frac_digits;
+      }
+    } else if (c == '.' && !dot) {
+      dot = true;
+    } else if (c == 'e' || c == 'E') {
+      // Exponent form: through double, to the nanosecond only where double allows.
+      double v = 0.0;
+      const auto [p, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+      if (ec != std::errc() || p != s.data() + s.size() || !std::isfinite(v) || std::abs(v) > 9e9) {
+        return std::nullopt;
+      }
+      return static_cast<std::int64_t>(std::llround(v * 1e9));
+    } else {
+      return std::nullopt;
+    }
+  }
+  if (!any_digit) return std::nullopt;
+  for (int k = std::min(frac_digits, 9); k < 9; ++k) frac *= 10;
+  const std::int64_t ns = whole * 1'000'000'000 + frac;
+  return negative ? -ns : ns;
+}
+
+std::string format_time_s(std::int64_t t) {
+  const bool neg = t < 0;
+  const std::uint64_t a = neg ? static_cast<std::uint64_t>(-(t + 1)) + 1 : static_cast<std::uint64_t>(t);
+  char buf[48];
+  std::snprintf(buf, sizeof buf, "%s%llu.%09llu", neg ? "-" : "",
+                static_cast<unsigned long long>(a / 1'000'000'000ULL),
+                static_cast<unsigned long long>(a % 1'000'000'000ULL));
+  return buf;
+}
+
+std::vector<InsSample> read_ins_csv(const std::filesystem::path& file, const InsDefaults& d) {
+  std::vector<InsSample> out;
+  try {
+    Reader13 in(file.string());
+    in.read_header(io::ignore_extra_column | io::ignore_missing_column, "time_s", "latitude_deg",
+                   "longitude_deg", "height_m", "roll_deg", "pitch_deg", "heading_deg",
+                   "sigma_roll_deg", "sigma_pitch_deg", "sigma_heading_deg", "sigma_north_m",
+                   "sigma_east_m", "sigma_down_m");
+    for (const char* required : {"time_s", "latitude_deg", "longitude_deg", "height_m", "roll_deg",
+                                 "pitch_deg", "heading_deg"}) {
+      if (!in.has_column(required)) fail(file, 1, required, "missing from the header");
+    }
+    std::array<char*, 13> f{};
+    while (in.read_row(f[0], f[1], f[2], f[3], f[4], f[5], f[6], f[7], f[8], f[9], f[10], f[11], f[12])) {
+      const unsigned line = in.get_file_line();
+      static constexpr std::array<std::string_view, 13> names = {
+          "time_s", "latitude_deg", "longitude_deg", "height_m", "roll_deg", "pitch_deg", "heading_deg",
+          "sigma_roll_deg", "sigma_pitch_deg", "sigma_heading_deg", "sigma_north_m", "sigma_east_m",
+          "sigma_down_m"};
+      auto num = [&](int k) { return number(f[static_cast<std::size_t>(k)], file, line, names[static_cast<std::size_t>(k)]); };
+      InsSample s;
+      s.time_ns = time_value(f[0], file, line);
+      const double lat = num(1), lon = num(2);
+      if (std::abs(lat) > 90.0) fail(file, line, "latitude_deg", "outside [-90, 90]");
+      if (std::abs(lon) > 360.0) fail(file, line, "longitude_deg", "outside [-360, 360]");
+      s.position = {lat * kDeg, lon * kDeg, num(3)};
+      s.roll_rad = num(4) * kDeg;
+      s.pitch_rad = num(5) * kDeg;
+      s.heading_rad = num(6) * kDeg;
+      if (std::abs(s.pitch_rad) > 0.5 * std::numbers::pi) fail(file, line, "pitch_deg", "outside [-90, 90]");
+      s.sigma_attitude_rad = d.sigma_attitude_rad;
+      s.sigma_position_m = d.sigma_position_m;
+      for (int k = 0; k < 3; ++k) {
+        if (f[static_cast<std::size_t>(7 + k)] != nullptr) s.sigma_attitude_rad[k] = num(7 + k) * kDeg;
+        if (f[static_cast<std::size_t>(10 + k)] != nullptr) s.sigma_position_m[k] = num(10 + k);
+      }
+      out.push_back(s);
+    }
+  } catch (const io::error::base& e) {
+    throw ReplayError(file.string() + ": " + e.what());
+  }
+  return out;
+}
+
+std::vector<ReturnSample> read_returns_csv(const std::filesystem::path& file) {
+  std::vector<ReturnSample> out;
+  try {
+    io::CSVReader<4, io::trim_chars<' ', '\t'>, io::double_quote_escape<',', '"'>> in(file.string());
+    in.read_header(io::ignore_extra_column, "time_s", "range_m", "scan_azimuth_deg", "flags");
+    char *t = nullptr, *r = nullptr, *a = nullptr, *fl = nullptr;
+    while (in.read_row(t, r, a, fl)) {
+      const unsigned line = in.get_file_line();
+      ReturnSample s;
+      s.time_ns = time_value(t, file, line);
+      s.range_m = number(r, file, line, "range_m");
+      s.scan_angle_rad = number(a, file, line, "scan_azimuth_deg") * kDeg;
+      const double flags = number(fl, file, line, "flags");
+      if (flags < 0 || flags > 4294967295.0 || flags != std::floor(flags)) {
+        fail(file, line, "flags", "expected an unsigned integer");
+      }
+      s.flags = static_cast<std::uint32_t>(flags);
+      out.push_back(s);
+    }
+  } catch (const io::error::base& e) {
+    throw ReplayError(file.string() + ": " + e.what());
+  }
+  return out;
+}
+
+namespace {
+constexpr int kSbetFields = 17;
+static_assert(std::endian::native == std::endian::little, "SBET reading assumes a little-endian host");
+}  // namespace
+
+std::vector<InsSample> read_sbet(const std::filesystem::path& file, double offset_s,
+                                 const InsDefaults& d) {
+  std::ifstream in(file, std::ios::binary);
+  if (!in) throw ReplayError(file.string() + ": cannot open");
+  std::vector<InsSample> out;
+  std::array<double, kSbetFields> rec{};
+  std::size_t n = 0;
+  while (in.read(reinterpret_cast<char*>(rec.data()), sizeof rec)) {
+    ++n;
+    for (double v : rec) {
+      if (!std::isfinite(v)) {
+        throw ReplayError(file.string() + ": record " + std::to_string(n) + ": non-finite value");
+      }
+    }
+    InsSample s;
+    s.time_ns = static_cast<std::int64_t>(std::llround((rec[0] + offset_s) * 1e9));
+    s.position = {rec[1], rec[2], rec[3]};
+    s.roll_rad = rec[7];
+    s.pitch_rad = rec[8];
+    s.heading_rad = rec[9] - rec[10];
+    s.sigma_attitude_rad = d.sigma_attitude_rad;
+    s.sigma_position_m = d.sigma_position_m;
+    out.push_back(s);
+  }
+  if (in.gcount() != 0) {
+    throw ReplayError(file.string() + ": truncated record after record " + std::to_string(n) +
+                      " (an SBET record is 136 bytes)");
+  }
+  return out;
+}
+
+namespace {
+std::ofstream open_out(const std::filesystem::path& f) {
+  std::ofstream out(f, std::ios::binary | std::ios::trunc);
+  if (!out) throw ReplayError(f.string() + ": cannot create");
+  return out;
+}
+void close_out(std::ofstream& out, const std::filesystem::path& f) {
+  out.flush();
+  if (!out) throw ReplayError(f.string() + ": write failed");
+}
+}  // namespace
+
+void write_ins_csv(const std::filesystem::path& file, const std::vector<InsSample>& ins) {
+  std::ofstream out = open_out(file);
+  out << "time_s,latitude_deg,longitude_deg,height_m,roll_deg,pitch_deg,heading_deg,"
+         "sigma_roll_deg,sigma_pitch_deg,sigma_heading_deg,sigma_north_m,sigma_east_m,sigma_down_m\n";
+  char buf[512];
+  for (const auto& s : ins) {
+    std::snprintf(buf, sizeof buf, "%s,%.11f,%.11f,%.4f,%.7f,%.7f,%.7f,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g\n",
+                  format_time_s(s.time_ns).c_str(), s.position.latitude_rad / kDeg,
+                  s.position.longitude_rad / kDeg, s.position.height_m, s.roll_rad / kDeg,
+                  s.pitch_rad / kDeg, s.heading_rad / kDeg, s.sigma_attitude_rad[0] / kDeg,
+                  s.sigma_attitude_rad[1] / kDeg, s.sigma_attitude_rad[2] / kDeg,
+                  s.sigma_position_m[0], s.sigma_position_m[1], s.sigma_position_m[2]);
+    out << buf;
+  }
+  close_out(out, file);
+}
+
+void write_returns_csv(const std::filesystem::path& file, const std::vector<ReturnSample>& returns) {
+  std::ofstream out = open_out(file);
+  out << "time_s,range_m,scan_azimuth_deg,flags\n";
+  char buf[160];
+  for (const auto& r : returns) {
+    std::snprintf(buf, sizeof buf, "%s,%.4f,%.6f,%u\n", format_time_s(r.time_ns).c_str(), r.range_m,
+                  r.scan_angle_rad / kDeg, r.flags);
+    out << buf;
+  }
+  close_out(out, file);
+}
+
+void write_sbet(const std::filesystem::path& file, const std::vector<InsSample>& ins, double offset_s) {
+  std::ofstream out = open_out(file);
+  for (const auto& s : ins) {
+    std::array<double, kSbetFields> rec{};
+    rec[0] = static_cast<double>(s.time_ns) * 1e-9 - offset_s;
+    rec[1] = s.position.latitude_rad;
+    rec[2] = s.position.longitude_rad;
+    rec[3] = s.position.height_m;
+    rec[7] = s.roll_rad;
+    rec[8] = s.pitch_rad;
+    rec[9] = s.heading_rad;  // wander angle zero
+    out.write(reinterpret_cast<const char*>(rec.data()), sizeof rec);
+  }
+  close_out(out, file);
+}
+
+void write_truth_csv(const std::filesystem::path& file, const std::vector<TruthRow>& rows) {
+  std::ofstream out = open_out(file);
+  out << "time_s";
+  for (Param p : all_params()) out << ',' << name(p) << '_' << display_unit(p);
+  out << '\n';
+  char buf[64];
+  for (const auto& r : rows) {
+    out << format_time_s(r.time_ns);
+    for (Param p : all_params()) {
+      std::snprintf(buf, sizeof buf, ",%.10g", to_display(p, r.values[index(p)]));
+      out << buf;
+    }
+    out << '\n';
+  }
+  close_out(out, file);
+}
+
+std::vector<TruthRow> read_truth_csv(const std::filesystem::path& file) {
+  std::ifstream in(file);
+  if (!in) throw ReplayError(file.string() + ": cannot open");
+  std::string line;
+  std::getline(in, line);
+  std::vector<TruthRow> rows;
+  unsigned n = 1;
+  while (std::getline(in, line)) {
+    ++n;
+    std::stringstream ss(line);
+    std::string cell;
+    TruthRow r{};
+    std::getline(ss, cell, ',');
+    const auto t = parse_time_ns(cell);
+    if (!t) fail(file, n, "time_s", "not a time");
+    r.time_ns = *t;
+    for (Param p : all_params()) {
+      if (!std::getline(ss, cell, ',')) fail(file, n, name(p), "missing");
+      r.values[index(p)] = from_display(p, number(cell.c_str(), file, n, name(p)));
+    }
+    rows.push_back(r);
+  }
+  return rows;
+}
+
+}  // namespace calmon

@@ -1,0 +1,89 @@
+#include "calmon/report.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <sstream>
+
+namespace calmon {
+namespace {
+nlohmann::json finite_or_null(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); }
+}  // namespace
+
+nlohmann::json to_json(const AdjustmentResult& r, const PreparedData& d) {
+  nlohmann::json j;
+  j["status"] = std::string(to_string(r.status));
+  nlohmann::json params = nlohmann::json::object();
+  for (Param p : r.estimated) {
+    params[std::string(name(p))] = {
+        {"value", to_display(p, r.estimate[index(p)])},
+        {"sigma", finite_or_null(to_display(p, r.sigma[index(p)]))},
+        {"unit", std::string(display_unit(p))},
+        {"observable", r.observable(p)},
+    };
+  }
+  j["parameters"] = params;
+  j["sigma0_squared"] = r.sigma0_squared;
+  j["residual_rms_m"] = r.residual_rms_m;
+  j["returns_used"] = r.returns_used;
+  j["returns_rejected"] = r.returns_rejected;
+  j["returns_dropped"] = {{"not_surface", d.dropped_not_surface},
+                          {"outside_ins", d.dropped_outside_ins},
+                          {"ins_gap", d.dropped_ins_gap},
+                          {"invalid", d.dropped_invalid}};
+  j["segments_used"] = r.segments_used;
+  j["iterations"] = r.iterations;
+  nlohmann::json names = nlohmann::json::array();
+  for (Param p : r.estimated) names.push_back(std::string(name(p)));
+  nlohmann::json matrix = nlohmann::json::array();
+  for (Eigen::Index i = 0; i < r.correlation.rows(); ++i) {
+    nlohmann::json row = nlohmann::json::array();
+    for (Eigen::Index k = 0; k < r.correlation.cols(); ++k) row.push_back(finite_or_null(r.correlation(i, k)));
+    matrix.push_back(row);
+  }
+  j["correlation"] = {{"parameters", names}, {"matrix", matrix}};
+  nlohmann::json un = nlohmann::json::array();
+  for (const auto& u : r.unobservable) un.push_back({{"parameter", std::string(name(u.param))}, {"reason", u.reason}});
+  j["unobservable"] = un;
+  j["tpu_horizontal_m"] = finite_or_null(r.tpu_horizontal_m);
+  j["tpu_vertical_m"] = finite_or_null(r.tpu_vertical_m);
+  return j;
+}
+
+std::string format_table(const AdjustmentResult& r, const PreparedData& d, const ParamVector& reference) {
+  std::ostringstream os;
+  char buf[256];
+  std::snprintf(buf, sizeof buf, "calibration: %s after %d iterations\n", std::string(to_string(r.status)).c_str(),
+                r.iterations);
+  os << buf;
+  std::snprintf(buf, sizeof buf, "returns: %zu used, %zu rejected, %zu dropped (%zu not surface, %zu outside INS, %zu in INS gaps, %zu invalid)\n",
+                r.returns_used, r.returns_rejected, d.dropped(), d.dropped_not_surface, d.dropped_outside_ins,
+                d.dropped_ins_gap, d.dropped_invalid);
+  os << buf;
+  std::snprintf(buf, sizeof buf, "sigma0^2 %.3f, residual RMS %.4f m, %zu surface segments\n\n", r.sigma0_squared,
+                r.residual_rms_m, r.segments_used);
+  os << buf;
+  std::snprintf(buf, sizeof buf, "  %-20s %14s %12s %14s  %s\n", "parameter", "estimate", "1-sigma", "reference", "unit");
+  os << buf;
+  for (Param p : r.estimated) {
+    const std::string unit(display_unit(p));
+    if (r.observable(p)) {
+      std::snprintf(buf, sizeof buf, "  %-20s %14.6f %12.6f %14.6f  %s\n", std::string(name(p)).c_str(),
+                    to_display(p, r.estimate[index(p)]), to_display(p, r.sigma[index(p)]),
+                    to_display(p, reference[index(p)]), unit.c_str());
+    } else {
+      std::snprintf(buf, sizeof buf, "  %-20s %14s %12s %14.6f  %s\n", std::string(name(p)).c_str(), "UNOBSERVABLE",
+                    "-", to_display(p, reference[index(p)]), unit.c_str());
+    }
+    os << buf;
+  }
+  if (!r.unobservable.empty()) {
+    os << "\nunobservable:\n";
+    for (const auto& u : r.unobservable) os << "  " << name(u.param) << ": " << u.reason << '\n';
+  }
+  std::snprintf(buf, sizeof buf, "\ncalibration TPU (max over the scan, 1 sigma): horizontal %.4f m, vertical %.4f m\n",
+                r.tpu_horizontal_m, r.tpu_vertical_m);
+  os << buf;
+  return os.str();
+}
+
+}  // namespace calmon

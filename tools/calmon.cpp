@@ -1,0 +1,201 @@
+// calmon: batch calibration and simulation.
+//   calmon calibrate --config calmon.toml --ins ins.csv --returns returns.csv [--json]
+//   calmon simulate --scenario seed-two-lines --out DIR
+#include "calmon/config.hpp"
+#include "calmon/replay.hpp"
+#include "calmon/report.hpp"
+#include "calmon/simulator.hpp"
+
+#include <CLI/CLI.hpp>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <numbers>
+
+namespace fs = std::filesystem;
+using namespace calmon;
+
+namespace {
+
+constexpr double kDeg = std::numbers::pi / 180.0;
+
+struct CalibrateArgs {
+  fs::path config, ins, sbet, returns;
+  bool json = false;
+};
+
+int calibrate(const CalibrateArgs& a) {
+  const Config cfg = a.config.empty() ? parse_config(default_config_text(), "<embedded default>")
+                                      : load_config(a.config);
+  const InsDefaults defaults{cfg.ins_sigma_attitude_rad, cfg.ins_sigma_position_m};
+  std::vector<InsSample> ins = a.sbet.empty() ? read_ins_csv(a.ins, defaults)
+                                              : read_sbet(a.sbet, cfg.sbet_time_offset_s, defaults);
+  const std::vector<ReturnSample> returns = read_returns_csv(a.returns);
+  const Trajectory traj(std::move(ins), static_cast<std::int64_t>(std::llround(cfg.ins_max_gap_s * 1e9)));
+  const auto sensor = make_sensor(cfg);
+  PreparedData data;
+  const AdjustmentResult r =
+      calibrate_batch(*sensor, traj, returns, preparation_options(cfg), adjustment_options(cfg), &data);
+  if (a.json) {
+    std::cout << to_json(r, data).dump(2) << '\n';
+  } else {
+    std::cout << format_table(r, data, cfg.reference);
+  }
+  return r.status == AdjustmentStatus::ok || r.status == AdjustmentStatus::not_converged ? 0 : 3;
+}
+
+struct SimulateArgs {
+  std::string scenario = "seed-two-lines";
+  double pulse_rate_hz = 0.0;  // 0: the scenario's own
+  double duration_s = 0.0;
+  std::uint64_t seed = 1;
+  double outlier_fraction = 0.0;
+  double wave_height_m = -1.0;
+  bool correlated_ins = false;
+  bool sbet = false;
+  std::vector<std::string> truth, steps;
+  fs::path out = "sim-out";
+};
+
+// "name=value" in display units.
+std::pair<Param, double> param_value(const std::string& s, const std::string& option) {
+  const auto eq = s.find('=');
+  const auto p = param_from_name(s.substr(0, eq));
+  if (eq == std::string::npos || !p) throw CLI::ValidationError(option, "expected PARAMETER=VALUE, got '" + s + "'");
+  return {*p, from_display(*p, std::stod(s.substr(eq + 1)))};
+}
+
+sim::Scenario make_scenario(const SimulateArgs& a) {
+  sim::Scenario sc;
+  const double rate = a.pulse_rate_hz > 0 ? a.pulse_rate_hz : 10'000.0;
+  if (a.scenario == "seed-two-lines") {
+    sc = sim::seed_two_opposite_lines(a.pulse_rate_hz > 0 ? a.pulse_rate_hz : 50.0);
+  } else if (a.scenario == "seed-one-line") {
+    sc = sim::seed_one_dynamic_line(a.pulse_rate_hz > 0 ? a.pulse_rate_hz : 50.0, a.duration_s > 0 ? a.duration_s : 38.0);
+  } else if (a.scenario == "seed-four-lines") {
+    sc = sim::seed_four_lines(rate);
+  } else {  // production
+    sc.pulse_rate_hz = rate;
+    sc.wave_height_m = 1.0;
+    sc.lines = {sim::production_line(0.0, a.duration_s > 0 ? a.duration_s : 120.0, 0.3)};
+  }
+  sc.seed = a.seed;
+  sc.outlier_fraction = a.outlier_fraction;
+  if (a.wave_height_m >= 0) sc.wave_height_m = a.wave_height_m;
+  if (a.correlated_ins) sc.ins = sim::InsErrors::pos_av_class();
+  for (const auto& t : a.truth) {
+    const auto [p, v] = param_value(t, "--truth");
+    sc.truth[index(p)] = v;
+  }
+  for (const auto& s : a.steps) {
+    const auto at = s.find('@');
+    if (at == std::string::npos) throw CLI::ValidationError("--step", "expected PARAMETER=AMOUNT@TIME_S, got '" + s + "'");
+    const auto [p, v] = param_value(s.substr(0, at), "--step");
+    sc.changes.push_back({p, std::stod(s.substr(at + 1)), v, 0.0});
+  }
+  return sc;
+}
+
+// A configuration matching the simulated sensors, for `calmon calibrate` on the output.
+std::string matching_config(const sim::Scenario& sc) {
+  Config c = parse_config(default_config_text(), "<embedded default>");
+  c.source = "calmon simulate";
+  c.nadir_angle_rad = sc.nadir_angle_rad;
+  c.sigma_range_m = sc.sigma_range_m;
+  c.sigma_scan_angle_rad = sc.sigma_scan_angle_rad;
+  c.ins_sigma_attitude_rad = sc.ins.total_attitude_rad();
+  c.ins_sigma_position_m = sc.ins.total_position_m();
+  c.roughness_m = std::max({sc.surface_white_noise_m, sc.wave_height_m / 4.0, 0.01});
+  return to_toml(c);
+}
+
+int simulate(const SimulateArgs& a) {
+  const sim::Scenario sc = make_scenario(a);
+  sim::SortieSimulator simulator(sc);
+  std::vector<InsSample> ins;
+  std::vector<ReturnSample> returns;
+  simulator.advance(simulator.duration_s() + 1.0, ins, returns);
+  fs::create_directories(a.out);
+  write_ins_csv(a.out / "ins.csv", ins);
+  write_returns_csv(a.out / "returns.csv", returns);
+  if (a.sbet) write_sbet(a.out / "ins.sbet", ins, 0.0);
+  std::vector<TruthRow> truth;
+  for (double t = 0.0; t <= simulator.duration_s(); t += 1.0) {
+    truth.push_back({sc.start_time_ns + static_cast<std::int64_t>(std::llround(t * 1e9)), simulator.truth_at(t)});
+  }
+  write_truth_csv(a.out / "truth.csv", truth);
+  std::ofstream(a.out / "calmon.toml") << matching_config(sc);
+  std::cout << "wrote " << ins.size() << " INS solutions and " << returns.size() << " returns to "
+            << a.out.string() << " (ins.csv, returns.csv, truth.csv, calmon.toml"
+            << (a.sbet ? ", ins.sbet" : "") << ")\n";
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"calmon: background boresight calibration for airborne bathymetric lidar"};
+  app.option_defaults()->always_capture_default();
+  bool print_default = false;
+  app.add_flag("--print-default-config", print_default, "Print the embedded default configuration");
+  app.require_subcommand(0, 1);
+
+  CalibrateArgs ca;
+  CLI::App* cal = app.add_subcommand("calibrate", "Batch calibration from replay files");
+  cal->add_option("--config,-c", ca.config, "Configuration file (default: the embedded default)")->check(CLI::ExistingFile);
+  cal->add_option("--ins", ca.ins, "INS solutions, ins.csv")->check(CLI::ExistingFile);
+  cal->add_option("--sbet", ca.sbet, "INS solutions as an Applanix SBET instead of ins.csv")->check(CLI::ExistingFile);
+  cal->add_option("--returns", ca.returns, "Laser returns, returns.csv")->required()->check(CLI::ExistingFile);
+  cal->add_flag("--json", ca.json, "Print one JSON object instead of a table");
+
+  SimulateArgs sa;
+  CLI::App* simc = app.add_subcommand("simulate", "Write a simulated sortie as replay files");
+  simc->add_option("--scenario", sa.scenario, "seed-two-lines, seed-one-line, seed-four-lines or production")
+      ->check(CLI::IsMember({"seed-two-lines", "seed-one-line", "seed-four-lines", "production"}));
+  simc->add_option("--pulse-rate-hz", sa.pulse_rate_hz, "Laser pulse rate (0: the scenario's)")->check(CLI::NonNegativeNumber);
+  simc->add_option("--duration-s", sa.duration_s, "Line duration (0: the scenario's)")->check(CLI::NonNegativeNumber);
+  simc->add_option("--seed", sa.seed, "Random seed");
+  simc->add_option("--outliers", sa.outlier_fraction, "Fraction of non-surface returns")->check(CLI::Range(0.0, 0.9));
+  simc->add_option("--wave-height-m", sa.wave_height_m, "Significant wave height (-1: the scenario's)");
+  simc->add_flag("--correlated-ins", sa.correlated_ins, "POS AV-class time-correlated INS errors instead of white");
+  simc->add_flag("--sbet", sa.sbet, "Also write the trajectory as ins.sbet");
+  simc->add_option("--truth", sa.truth, "True calibration, PARAMETER=VALUE in degrees, metres or seconds");
+  simc->add_option("--step", sa.steps, "Calibration step in flight, PARAMETER=AMOUNT@TIME_S");
+  simc->add_option("--out,-o", sa.out, "Output directory");
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  }
+  try {
+    if (print_default) {
+      std::cout << default_config_text();
+      return 0;
+    }
+    if (*cal) {
+      if (ca.ins.empty() == ca.sbet.empty()) {
+        std::cerr << "calmon calibrate: give exactly one of --ins and --sbet\n";
+        return 2;
+      }
+      return calibrate(ca);
+    }
+    if (*simc) return simulate(sa);
+    std::cout << app.help();
+    return 0;
+  } catch (const ConfigError& e) {
+    std::cerr << "calmon: configuration error: " << e.what() << '\n';
+    return 2;
+  } catch (const ReplayError& e) {
+    std::cerr << "calmon: input error: " << e.what() << '\n';
+    return 2;
+  } catch (const CLI::ValidationError& e) {
+    std::cerr << "calmon: " << e.what() << '\n';
+    return 2;
+  } catch (const std::exception& e) {
+    std::cerr << "calmon: " << e.what() << '\n';
+    return 1;
+  }
+}
