@@ -14,3 +14,8 @@ calmon_add_test(test_jacobians calmon::estimator)
 calmon_add_test(test_trajectory calmon::estimator)
 calmon_add_test(test_adjustment calmon::estimator calmon::sim)
 calmon_add_test(test_simulator calmon::sim)
+calmon_add_test(test_config calmon::app)
+calmon_add_test(test_replay calmon::app calmon::sim)
+
+add_test(NAME cli_roundtrip COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli_roundtrip.sh $<TARGET_FILE:calmon>)
+set_tests_properties(cli_roundtrip PROPERTIES LABELS integration)

@@ -3,6 +3,8 @@
 #include <toml++/toml.h>
 
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
 #include <fstream>
 #include <map>
 #include <numbers>
@@ -244,9 +246,19 @@ Config load_config(const std::filesystem::path& file) {
   return parse_config(text.str(), file.string());
 }
 
+namespace {
+// Twelve significant digits: what a person wrote, without the binary tail of a conversion.
+double tidy(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.12g", v);
+  return std::strtod(buf, nullptr);
+}
+
+}  // namespace
+
 std::string to_toml(const Config& c) {
   toml::table root;
-  auto deg = [](double rad) { return rad / kDeg; };
+  auto deg = [](double rad) { return tidy(rad / kDeg); };
   root.insert("sensor", toml::table{{"id", c.sensor_id},
                                     {"model", c.sensor_model},
                                     {"nadir_angle_deg", deg(c.nadir_angle_rad)},
@@ -283,9 +295,9 @@ std::string to_toml(const Config& c) {
     const std::string u(display_unit(p));
     params.insert(std::string(name(p)),
                   toml::table{{"estimate", c.estimate[static_cast<std::size_t>(index(p))]},
-                              {"reference_" + u, to_display(p, c.reference[index(p)])},
-                              {"sigma_" + u, to_display(p, c.reference_sigma[index(p)])},
-                              {"tolerance_" + u, to_display(p, c.tolerance[index(p)])}});
+                              {"reference_" + u, tidy(to_display(p, c.reference[index(p)]))},
+                              {"sigma_" + u, tidy(to_display(p, c.reference_sigma[index(p)]))},
+                              {"tolerance_" + u, tidy(to_display(p, c.tolerance[index(p)]))}});
   }
   root.insert("parameters", std::move(params));
   std::ostringstream os;

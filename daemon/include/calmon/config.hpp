@@ -19,6 +19,8 @@
 
 namespace calmon {
 
+inline constexpr double kRadPerDeg = 0.017453292519943295;
+
 class ConfigError : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
@@ -30,12 +32,12 @@ struct Config {
   // [sensor]
   std::string sensor_id = "lidar0";
   std::string sensor_model = "palmer";              // "palmer" or "multibeam_fan"
-  double nadir_angle_rad = 0.3490658503988659;      // 20 degrees
+  double nadir_angle_rad = 20.0 * kRadPerDeg;
   double sigma_range_m = 0.02;
-  double sigma_scan_angle_rad = 1.745329251994e-5;  // 0.001 degree
+  double sigma_scan_angle_rad = 0.001 * kRadPerDeg;
 
   // [ins]: sigmas used where ins.csv has no sigma columns
-  Eigen::Vector3d ins_sigma_attitude_rad{4.36e-5, 4.36e-5, 8.73e-5};  // 0.0025, 0.0025, 0.005 deg
+  Eigen::Vector3d ins_sigma_attitude_rad{0.0025 * kRadPerDeg, 0.0025 * kRadPerDeg, 0.005 * kRadPerDeg};
   Eigen::Vector3d ins_sigma_position_m{0.05, 0.05, 0.10};
   double ins_max_gap_s = 0.05;
   double sbet_time_offset_s = 0.0;  // added to SBET time (seconds of GPS week) for sensor time
@@ -43,7 +45,7 @@ struct Config {
   // [surface]
   double segment_s = 10.0;
   double roughness_m = 0.05;
-  double tilt_prior_sigma_rad = 1e-5;  // kNoPrior when "free"
+  double tilt_prior_sigma_rad = 0.0006 * kRadPerDeg;  // about 1e-5; kNoPrior when "free"
   bool require_surface_flag = true;
 
   // [adjustment]

@@ -1,0 +1,82 @@
+#include "calmon/config.hpp"
+
+#include <gtest/gtest.h>
+
+#include <numbers>
+
+namespace calmon {
+namespace {
+
+constexpr double kDeg = std::numbers::pi / 180.0;
+
+std::string error_of(const std::string& text) {
+  try {
+    parse_config(text, "test.toml");
+  } catch (const ConfigError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(Config, EmbeddedDefaultEqualsTheBuiltInDefaults) {
+  // The documented default file and the struct's defaults are one configuration.
+  Config a = parse_config(default_config_text(), "x");
+  Config b;
+  b.source = a.source;
+  EXPECT_EQ(to_toml(a), to_toml(b));
+}
+
+TEST(Config, ReadsUnitsIntoSI) {
+  const Config c = parse_config(R"(
+[sensor]
+nadir_angle_deg = 15.0
+[surface]
+tilt_prior_sigma_deg = "free"
+segment_s = 30
+[parameters.lever_arm_x]
+estimate = true
+reference_m = 1.25
+sigma_m = 0.1
+[parameters.boresight_yaw]
+estimate = false
+reference_deg = 0.5
+)", "t.toml");
+  EXPECT_DOUBLE_EQ(c.nadir_angle_rad, 15.0 * kDeg);
+  EXPECT_FALSE(std::isfinite(c.tilt_prior_sigma_rad));
+  EXPECT_DOUBLE_EQ(c.segment_s, 30.0);  // an integer is a number too
+  EXPECT_TRUE(c.estimate[static_cast<std::size_t>(index(Param::lever_arm_x))]);
+  EXPECT_DOUBLE_EQ(c.reference[index(Param::lever_arm_x)], 1.25);
+  EXPECT_FALSE(c.estimate[static_cast<std::size_t>(index(Param::boresight_yaw))]);
+  EXPECT_DOUBLE_EQ(c.reference[index(Param::boresight_yaw)], 0.5 * kDeg);
+}
+
+TEST(Config, ErrorsNameFileLineAndKey) {
+  EXPECT_EQ(error_of("[sensor]\nnadir_angle_deg = \"x\"\n"), "test.toml:2:19: sensor.nadir_angle_deg: expected a number");
+  EXPECT_EQ(error_of("[surface]\n\nroughnes_m = 0.1\n"), "test.toml:3:14: surface.roughnes_m: unknown key");
+  EXPECT_EQ(error_of("[sensor]\nmodel = \"sonar\"\n"),
+            "test.toml:2:9: sensor.model: 'sonar' is not one of: palmer, multibeam_fan");
+  EXPECT_EQ(error_of("[sensor]\nsigma_range_m = -1\n"),
+            "test.toml:2:17: sensor.sigma_range_m: value -1 outside [0, 1e+300]");
+  EXPECT_NE(error_of("[parameters.boresight_roll]\nreference_m = 0\n").find("use reference_deg"), std::string::npos);
+  EXPECT_NE(error_of("[parameters.boresite_roll]\n").find("unknown calibration parameter"), std::string::npos);
+  EXPECT_NE(error_of("[sensor\n").find("test.toml:1:"), std::string::npos);
+  EXPECT_NE(error_of("[nonsense]\n").find("nonsense: unknown key"), std::string::npos);
+}
+
+TEST(Config, EffectiveConfigParsesBackToTheSame) {
+  Config c = parse_config("[parameters.time_latency]\nestimate = true\nreference_s = 0.002\n", "t");
+  const std::string text = to_toml(c);
+  Config d = parse_config(text, "t");
+  EXPECT_EQ(to_toml(d), text);
+}
+
+TEST(Config, OptionsCarryTheConfiguration) {
+  const Config c = parse_config("[parameters.range_bias]\nestimate = true\nsigma_m = 0.5\n", "t");
+  const AdjustmentOptions o = adjustment_options(c);
+  EXPECT_TRUE(o.estimate[static_cast<std::size_t>(index(Param::range_bias))]);
+  EXPECT_DOUBLE_EQ(o.prior_sigma[index(Param::range_bias)], 0.5);
+  EXPECT_EQ(preparation_options(c).segment_ns, 10'000'000'000);
+}
+
+}  // namespace
+}  // namespace calmon

@@ -1,0 +1,111 @@
+#include "calmon/replay.hpp"
+#include "calmon/simulator.hpp"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <numbers>
+
+namespace calmon {
+namespace {
+
+namespace fs = std::filesystem;
+
+fs::path temp_dir() {
+  const fs::path d = fs::temp_directory_path() / ("calmon_test_replay_" + std::to_string(::getpid()));
+  fs::create_directories(d);
+  return d;
+}
+
+std::string error_of(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const ReplayError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(Replay, TimeParsingIsExactToTheNanosecond) {
+  EXPECT_EQ(parse_time_ns("1400000000.123456789"), 1'400'000'000'123'456'789);
+  EXPECT_EQ(parse_time_ns("0.5"), 500'000'000);
+  EXPECT_EQ(parse_time_ns("-0.000000001"), -1);
+  EXPECT_EQ(parse_time_ns("12"), 12'000'000'000);
+  EXPECT_EQ(parse_time_ns("1.0000000005"), 1'000'000'001);  // rounds on the tenth decimal
+  EXPECT_EQ(parse_time_ns("1.5e3"), 1'500'000'000'000);
+  EXPECT_FALSE(parse_time_ns("").has_value());
+  EXPECT_FALSE(parse_time_ns("1.2.3").has_value());
+  EXPECT_FALSE(parse_time_ns("abc").has_value());
+  EXPECT_FALSE(parse_time_ns("99999999999999").has_value());
+  EXPECT_EQ(format_time_s(1'400'000'000'000'000'001), "1400000000.000000001");
+  EXPECT_EQ(format_time_s(-1), "-0.000000001");
+}
+
+TEST(Replay, CsvRoundTripKeepsTheData) {
+  const fs::path d = temp_dir();
+  const sim::SimulatedSortie s = sim::simulate(sim::seed_two_opposite_lines(50.0));
+  write_ins_csv(d / "ins.csv", s.ins);
+  write_returns_csv(d / "returns.csv", s.returns);
+  const InsDefaults defaults{{1, 1, 1}, {1, 1, 1}};
+  const auto ins = read_ins_csv(d / "ins.csv", defaults);
+  const auto ret = read_returns_csv(d / "returns.csv");
+  ASSERT_EQ(ins.size(), s.ins.size());
+  ASSERT_EQ(ret.size(), s.returns.size());
+  for (std::size_t i = 0; i < ins.size(); i += 101) {
+    EXPECT_EQ(ins[i].time_ns, s.ins[i].time_ns);
+    // 11 decimals of a degree are 1.1 micrometre; 1e-12 rad is 6 micrometre.
+    EXPECT_NEAR(ins[i].position.latitude_rad, s.ins[i].position.latitude_rad, 1e-12);
+    EXPECT_NEAR(ins[i].roll_rad, s.ins[i].roll_rad, 1e-9);  // 7 decimals of a degree
+    EXPECT_NEAR(ins[i].sigma_position_m[2], s.ins[i].sigma_position_m[2], 1e-5);  // from the file
+  }
+  for (std::size_t i = 0; i < ret.size(); i += 37) {
+    EXPECT_EQ(ret[i].time_ns, s.returns[i].time_ns);
+    EXPECT_NEAR(ret[i].range_m, s.returns[i].range_m, 5e-5);
+    EXPECT_EQ(ret[i].flags, s.returns[i].flags);
+  }
+  write_sbet(d / "ins.sbet", s.ins, 1'399'000'000.0);
+  const auto sb = read_sbet(d / "ins.sbet", 1'399'000'000.0, defaults);
+  ASSERT_EQ(sb.size(), s.ins.size());
+  EXPECT_NEAR(static_cast<double>(sb[10].time_ns - s.ins[10].time_ns), 0.0, 1e3);  // double of ~1e6 s
+  EXPECT_DOUBLE_EQ(sb[10].heading_rad, s.ins[10].heading_rad);
+  fs::remove_all(d);
+}
+
+TEST(Replay, ColumnsAreFoundByNameExtraColumnsAllowedSigmasOptional) {
+  const fs::path d = temp_dir();
+  std::ofstream(d / "r.csv") << "flags,extra,scan_azimuth_deg,time_s,range_m\n1,x,90,1.5,400.25\n";
+  const auto r = read_returns_csv(d / "r.csv");
+  ASSERT_EQ(r.size(), 1u);
+  EXPECT_EQ(r[0].time_ns, 1'500'000'000);
+  EXPECT_DOUBLE_EQ(r[0].range_m, 400.25);
+  EXPECT_NEAR(r[0].scan_angle_rad, std::numbers::pi / 2, 1e-15);
+  std::ofstream(d / "i.csv") << "time_s,latitude_deg,longitude_deg,height_m,roll_deg,pitch_deg,heading_deg\n"
+                                "1.0,10,20,30,1,2,3\n";
+  const auto i = read_ins_csv(d / "i.csv", {{7, 8, 9}, {4, 5, 6}});
+  ASSERT_EQ(i.size(), 1u);
+  EXPECT_EQ(i[0].sigma_attitude_rad, Eigen::Vector3d(7, 8, 9));
+  fs::remove_all(d);
+}
+
+TEST(Replay, BadInputNamesFileLineAndColumn) {
+  const fs::path d = temp_dir();
+  std::ofstream(d / "r.csv") << "time_s,range_m,scan_azimuth_deg,flags\n1,400,0,1\n2,4o0,0,1\n";
+  EXPECT_EQ(error_of([&] { read_returns_csv(d / "r.csv"); }),
+            (d / "r.csv").string() + ":3: column 'range_m': '4o0' is not a number");
+  std::ofstream(d / "f.csv") << "time_s,range_m,scan_azimuth_deg,flags\n1,400,0,-1\n";
+  EXPECT_NE(error_of([&] { read_returns_csv(d / "f.csv"); }).find(":2: column 'flags'"), std::string::npos);
+  std::ofstream(d / "m.csv") << "time_s,range_m,flags\n1,2,3\n";
+  EXPECT_NE(error_of([&] { read_returns_csv(d / "m.csv"); }).find("Missing column \"scan_azimuth_deg\""),
+            std::string::npos);
+  std::ofstream(d / "i.csv") << "time_s,latitude_deg,longitude_deg,height_m,roll_deg,pitch_deg,heading_deg\n"
+                                "1.0,95,20,30,1,2,3\n";
+  EXPECT_NE(error_of([&] { read_ins_csv(d / "i.csv", {}); }).find(":2: column 'latitude_deg'"), std::string::npos);
+  std::ofstream(d / "t.sbet", std::ios::binary) << std::string(200, '\0');
+  EXPECT_NE(error_of([&] { read_sbet(d / "t.sbet", 0, {}); }).find("truncated record after record 1"),
+            std::string::npos);
+  fs::remove_all(d);
+}
+
+}  // namespace
+}  // namespace calmon
