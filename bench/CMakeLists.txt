@@ -1,1 +1,7 @@
-# placeholder
+# Benchmarks: figures, not pass/fail. Run them all with tools/bench.sh.
+add_library(calmon_bench_common STATIC machine.cpp)
+target_include_directories(calmon_bench_common PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_compile_features(calmon_bench_common PUBLIC cxx_std_20)
+
+add_executable(bench_seed_table bench_seed_table.cpp)
+target_link_libraries(bench_seed_table PRIVATE calmon::sim calmon_bench_common calmon::warnings)

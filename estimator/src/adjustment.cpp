@@ -88,7 +88,7 @@ class Adjuster {
   bool solve(const Linearisation& lin, double lambda, VecN& dx,
              std::vector<Eigen::Vector3d>& ds) const;
   DeterminedSubspace determined(const Linearisation& lin) const;
-  MatN information(const Linearisation& lin, const DeterminedSubspace& d) const;
+  MatN information(const DeterminedSubspace& d) const;
   double bound(Param p) const;
   double robust_scale(std::size_t count);
   void analyse_observability(const Linearisation& lin, AdjustmentResult& r) const;
@@ -248,9 +248,10 @@ void Adjuster::linearise(const ParamVector& x, const std::vector<SurfaceSegment>
   }
 }
 
-// The directions that the data determine. In bound-scaled coordinates y = S^-1 delta (S the
-// observability bound of each parameter's kind), the data's information is M = S N_data S; an
-// eigen-direction with eigenvalue below 1 is one whose data-sigma exceeds the bound. Such a
+// The directions that the data determine. In scaled coordinates y = S^-1 delta (S the
+// observability bound of each parameter's kind times freeze_sigma_ratio), the data's information
+// is M = S N_data S; an eigen-direction with eigenvalue below 1 is one whose data-sigma exceeds
+// freeze_sigma_ratio times the bound. Such a
 // direction is not estimated: the iterate does not move along it (otherwise an unobservable
 // combination drifts, within its weak prior, to where nonlinear coupling contaminates the
 // observable parameters), and the covariance there is the prior's, consistent with the value.
@@ -263,7 +264,9 @@ struct DeterminedSubspace {
 DeterminedSubspace Adjuster::determined(const Linearisation& lin) const {
   DeterminedSubspace d;
   d.scale.resize(n_);
-  for (int j = 0; j < n_; ++j) d.scale[j] = bound(estimated_[static_cast<std::size_t>(j)]);
+  for (int j = 0; j < n_; ++j) {
+    d.scale[j] = opt_.observability.freeze_sigma_ratio * bound(estimated_[static_cast<std::size_t>(j)]);
+  }
   const MatN M = d.scale.asDiagonal() * lin.N_data * d.scale.asDiagonal();
   const Eigen::SelfAdjointEigenSolver<MatN> es(M);
   int free = 0;
@@ -288,7 +291,7 @@ double Adjuster::bound(Param p) const {
 // Information of the estimate: the priors plus the data's information in the determined
 // directions only. A parameter without a prior gets a vanishing one (1000 times the default
 // sigma), so that an undetermined direction shows a huge sigma instead of a pseudo-inverse's zero.
-MatN Adjuster::information(const Linearisation& lin, const DeterminedSubspace& d) const {
+MatN Adjuster::information(const DeterminedSubspace& d) const {
   const VecN lam = d.eigenvalues;
   MatN N = d.scale.cwiseInverse().asDiagonal() * (d.V * lam.asDiagonal() * d.V.transpose()) *
            d.scale.cwiseInverse().asDiagonal();
@@ -359,7 +362,7 @@ AdjustmentResult Adjuster::run() {
     }
     linearise(xt, st, scale, trial);
     if (trial.cost <= lin.cost * (1.0 + 1e-12)) {
-      const MatN cov = pseudo_inverse(information(lin, determined(lin)));
+      const MatN cov = pseudo_inverse(information(determined(lin)));
       double step_ratio = 0.0;
       for (int j = 0; j < n_; ++j) {
         step_ratio = std::max(step_ratio, std::abs(dx[j]) / std::sqrt(std::max(cov(j, j), 1e-300)));
@@ -398,7 +401,7 @@ AdjustmentResult Adjuster::run() {
   r.sigma0_squared = lin.omega / static_cast<double>(equations - unknowns);
   r.residual_rms_m = std::sqrt(lin.sum_g2 / static_cast<double>(lin.used));
   const MatN cov =
-      pseudo_inverse(information(lin, determined(lin))) * std::max(1.0, r.sigma0_squared);
+      pseudo_inverse(information(determined(lin))) * std::max(1.0, r.sigma0_squared);
   r.covariance = cov;
   r.correlation.resize(n_, n_);
   for (int i = 0; i < n_; ++i) {

@@ -36,7 +36,11 @@ Geolocator::Geolocator(const SensorModel& sensor, const ParamVector& x)
                                          at(x, Param::ins_vessel_pitch),
                                          at(x, Param::ins_vessel_yaw))),
       lever_arm_v_(at(x, Param::lever_arm_x), at(x, Param::lever_arm_y), at(x, Param::lever_arm_z)),
-      lever_b_(vessel_.R * lever_arm_v_) {}
+      lever_b_(vessel_.R * lever_arm_v_) {
+  d_lever_b_.col(0) = vessel_.dR_droll * lever_arm_v_;
+  d_lever_b_.col(1) = vessel_.dR_dpitch * lever_arm_v_;
+  d_lever_b_.col(2) = vessel_.dR_dyaw * lever_arm_v_;
+}
 
 Eigen::Vector3d Geolocator::offset(const Observation& obs, GeolocationJacobians* jac) const {
   return offset_impl(obs, all_params_mask(), jac);
@@ -92,10 +96,21 @@ Eigen::Vector3d Geolocator::offset_impl(const Observation& obs, const ParamMask&
   return d_n;
 }
 
+// The condition's partials are those of d_n projected on the height gradient G. Projecting G
+// into the body frame first (g_b = R_eff^T G) turns every column into a dot product in b; the
+// geolocation's own 3-D Jacobian (offset()) is never formed here.
 void Geolocator::condition(const Observation& obs, const SurfaceSegment& s,
                            const ParamMask& needed, Condition& out, bool with_partials) const {
-  GeolocationJacobians jac;
-  const Eigen::Vector3d d_n = offset_impl(obs, needed, with_partials ? &jac : nullptr);
+  const double dt = at(x_, Param::time_latency) - obs.latency_lin_s;
+  const Beam beam = sensor_.beam(obs.scan_angle_rad, at(x_, Param::scan_azimuth_offset),
+                                 at(x_, Param::nadir_angle_offset));
+  const double range = obs.range_m + at(x_, Param::range_bias);
+  const Eigen::Vector3d beam_b = boresight_.R * beam.u_s;
+  const Eigen::Vector3d q_b = lever_b_ + range * beam_b;
+  const Eigen::Vector3d rate_q_b = obs.omega_b_radps.cross(q_b);
+  const Eigen::Vector3d body_n = obs.R_n_b * (q_b + dt * rate_q_b);  // R_eff q_b
+  const Eigen::Vector3d d_n = obs.v_n_mps * dt + body_n;
+
   const double north = obs.north_m + d_n.x();
   const double east = obs.east_m + d_n.y();
   out.point_height_m = height_at_offset(obs.height_m, d_n, obs.radii);
@@ -106,15 +121,42 @@ void Geolocator::condition(const Observation& obs, const SurfaceSegment& s,
   Eigen::Vector3d G = height_gradient(d_n, obs.radii);
   G.x() -= s.tilt_north_rad;
   G.y() -= s.tilt_east_rad;
-  out.d_dparams.setZero();
-  for (int i = 0; i < kNumParams; ++i) {
-    if (needed[static_cast<std::size_t>(i)]) out.d_dparams[i] = G.dot(jac.d_dparams.col(i));
-  }
-  out.d_dobservables.leftCols<5>() = G.transpose() * jac.d_dobservables.leftCols<5>();
+  const Eigen::Vector3d g_plain = obs.R_n_b.transpose() * G;          // R_n_b^T G
+  const Eigen::Vector3d g_b = g_plain - dt * obs.omega_b_radps.cross(g_plain);  // R_eff^T G
+  const Eigen::Vector3d g_s = boresight_.R.transpose() * g_b;          // in the sensor frame
+  const double dg_drange = g_b.dot(beam_b);
+  const double dg_dangle = range * g_s.dot(beam.du_dangle);
+
+  auto& A = out.d_dparams;
+  A.setZero();
+  auto set = [&](Param p, double v) {
+    if (wanted(needed, p)) A[index(p)] = v;
+  };
+  const Eigen::Vector3d ru = range * beam.u_s;
+  if (wanted(needed, Param::boresight_roll)) set(Param::boresight_roll, g_b.dot(boresight_.dR_droll * ru));
+  if (wanted(needed, Param::boresight_pitch)) set(Param::boresight_pitch, g_b.dot(boresight_.dR_dpitch * ru));
+  if (wanted(needed, Param::boresight_yaw)) set(Param::boresight_yaw, g_b.dot(boresight_.dR_dyaw * ru));
+  const Eigen::Vector3d g_v = vessel_.R.transpose() * g_b;
+  set(Param::lever_arm_x, g_v.x());
+  set(Param::lever_arm_y, g_v.y());
+  set(Param::lever_arm_z, g_v.z());
+  set(Param::range_bias, dg_drange);
+  set(Param::scan_azimuth_offset, dg_dangle);
+  set(Param::nadir_angle_offset, range * g_s.dot(beam.du_dnadir));
+  set(Param::ins_vessel_roll, g_b.dot(d_lever_b_.col(0)));
+  set(Param::ins_vessel_pitch, g_b.dot(d_lever_b_.col(1)));
+  set(Param::ins_vessel_yaw, g_b.dot(d_lever_b_.col(2)));
+  set(Param::time_latency, G.dot(obs.v_n_mps) + g_plain.dot(rate_q_b));
+
+  auto& D = out.d_dobservables;
+  D[static_cast<int>(Observable::range)] = dg_drange;
+  D[static_cast<int>(Observable::scan_angle)] = dg_dangle;
+  // d(R_n_b q) = -[R_n_b q]x E_n d(angles), so G^T of it is (body_n x G)^T E_n.
+  D.segment<3>(static_cast<int>(Observable::roll)) = (body_n.cross(G)).transpose() * obs.E_n;
   // Moving the INS reference point moves the footprint over the tilted surface and the height.
-  out.d_dobservables[static_cast<int>(Observable::north)] = -s.tilt_north_rad;
-  out.d_dobservables[static_cast<int>(Observable::east)] = -s.tilt_east_rad;
-  out.d_dobservables[static_cast<int>(Observable::down)] = -1.0;
+  D[static_cast<int>(Observable::north)] = -s.tilt_north_rad;
+  D[static_cast<int>(Observable::east)] = -s.tilt_east_rad;
+  D[static_cast<int>(Observable::down)] = -1.0;
   out.d_dsurface = {-1.0, -north, -east};
 }
 

@@ -43,6 +43,9 @@ struct ObservabilityOptions {
   double max_correlation = 0.999;
   double prior_ratio = 0.5;
   double rank_tolerance = 1e-7;  // eigenvalue of the data's correlation-normalised information
+  // A direction whose data-sigma exceeds this many times the bound is not estimated at all: it
+  // keeps its start value and prior sigma (see adjustment.cpp, DeterminedSubspace).
+  double freeze_sigma_ratio = 10.0;
 };
 
 /// Weak priors that keep the normal matrix regular without deciding anything the data can:

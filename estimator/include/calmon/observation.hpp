@@ -96,6 +96,7 @@ class Geolocator {
   EulerWithDerivatives vessel_;     // R_b_v
   Eigen::Vector3d lever_arm_v_;
   Eigen::Vector3d lever_b_;         // R_b_v * lever_arm_v
+  Eigen::Matrix3d d_lever_b_;       // columns: d(R_b_v a_v) / d(ins_vessel roll, pitch, yaw)
 };
 
 /// Convenience forms of Geolocator for one return.
