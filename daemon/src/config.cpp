@@ -208,23 +208,7 @@ Config parse_table(const toml::table& root, const std::string& source) {
 
 }  // namespace
 
-ParamVector Config::default_tolerance() {
-  ParamVector t;
-  for (Param p : all_params()) {
-    switch (kind(p)) {
-      case ParamKind::angle:
-        t[index(p)] = 0.005 * kDeg;
-        break;
-      case ParamKind::length:
-        t[index(p)] = 0.05;
-        break;
-      case ParamKind::time:
-        t[index(p)] = 0.001;
-        break;
-    }
-  }
-  return t;
-}
+ParamVector Config::default_tolerance() { return by_kind(0.005 * kDeg, 0.05, 0.001); }
 
 Config parse_config(std::string_view text, const std::string& source) {
   try {

@@ -277,15 +277,8 @@ DeterminedSubspace Adjuster::determined(const Linearisation& lin) const {
 }
 
 double Adjuster::bound(Param p) const {
-  switch (kind(p)) {
-    case ParamKind::angle:
-      return opt_.observability.max_sigma_angle_rad;
-    case ParamKind::length:
-      return opt_.observability.max_sigma_length_m;
-    case ParamKind::time:
-      return opt_.observability.max_sigma_time_s;
-  }
-  return 1.0;
+  const auto& o = opt_.observability;
+  return by_kind(o.max_sigma_angle_rad, o.max_sigma_length_m, o.max_sigma_time_s)[index(p)];
 }
 
 // Information of the estimate: the priors plus the data's information in the determined
@@ -475,13 +468,11 @@ void Adjuster::analyse_observability(const Linearisation& lin, AdjustmentResult&
       }
     }
     const double sigma = r.sigma[index(p)];
-    double bound = opt_.observability.max_sigma_angle_rad;
-    if (kind(p) == ParamKind::length) bound = opt_.observability.max_sigma_length_m;
-    if (kind(p) == ParamKind::time) bound = opt_.observability.max_sigma_time_s;
-    if (sigma > bound) {
+    const double limit = bound(p);
+    if (sigma > limit) {
       std::snprintf(buf, sizeof buf, "sigma %.4g %s exceeds the bound %.4g %s",
                     to_display(p, sigma), std::string(display_unit(p)).c_str(),
-                    to_display(p, bound), std::string(display_unit(p)).c_str());
+                    to_display(p, limit), std::string(display_unit(p)).c_str());
       add(j, buf);
     }
     const double prior = opt_.prior_sigma[index(p)];
@@ -499,23 +490,7 @@ void Adjuster::analyse_observability(const Linearisation& lin, AdjustmentResult&
 
 }  // namespace
 
-ParamVector default_prior_sigma() {
-  ParamVector s;
-  for (Param p : all_params()) {
-    switch (kind(p)) {
-      case ParamKind::angle:
-        s[index(p)] = 30.0 * std::numbers::pi / 180.0;
-        break;
-      case ParamKind::length:
-        s[index(p)] = 10.0;
-        break;
-      case ParamKind::time:
-        s[index(p)] = 1.0;
-        break;
-    }
-  }
-  return s;
-}
+ParamVector default_prior_sigma() { return by_kind(30.0 * std::numbers::pi / 180.0, 10.0, 1.0); }
 
 std::string_view to_string(AdjustmentStatus s) {
   switch (s) {

@@ -46,18 +46,28 @@ Eigen::Vector3d Geolocator::offset(const Observation& obs, GeolocationJacobians*
   return offset_impl(obs, all_params_mask(), jac);
 }
 
+Geolocator::Ray Geolocator::ray(const Observation& obs) const {
+  Ray r;
+  r.dt = at(x_, Param::time_latency) - obs.latency_lin_s;
+  r.beam = sensor_.beam(obs.scan_angle_rad, at(x_, Param::scan_azimuth_offset),
+                        at(x_, Param::nadir_angle_offset));
+  r.range = obs.range_m + at(x_, Param::range_bias);
+  r.beam_b = boresight_.R * r.beam.u_s;
+  r.q_b = lever_b_ + r.range * r.beam_b;
+  // INS position and attitude moved to t + tau to first order.
+  r.rate_q_b = obs.omega_b_radps.cross(r.q_b);
+  r.body_n = obs.R_n_b * (r.q_b + r.dt * r.rate_q_b);
+  r.d_n = obs.v_n_mps * r.dt + r.body_n;
+  return r;
+}
+
 Eigen::Vector3d Geolocator::offset_impl(const Observation& obs, const ParamMask& needed,
                                         GeolocationJacobians* jac) const {
-  const double dt = at(x_, Param::time_latency) - obs.latency_lin_s;
-  const Beam beam = sensor_.beam(obs.scan_angle_rad, at(x_, Param::scan_azimuth_offset),
-                                 at(x_, Param::nadir_angle_offset));
-  const double range = obs.range_m + at(x_, Param::range_bias);
-
-  const Eigen::Vector3d beam_b = boresight_.R * beam.u_s;
-  const Eigen::Vector3d q_b = lever_b_ + range * beam_b;
-  // INS attitude moved to t + tau to first order.
-  const Eigen::Vector3d rate_q_b = obs.omega_b_radps.cross(q_b);
-  const Eigen::Vector3d d_n = obs.v_n_mps * dt + obs.R_n_b * (q_b + dt * rate_q_b);
+  const Ray g = ray(obs);
+  const double dt = g.dt, range = g.range;
+  const Beam& beam = g.beam;
+  const Eigen::Vector3d& beam_b = g.beam_b;
+  const Eigen::Vector3d& d_n = g.d_n;
   if (jac == nullptr) return d_n;
 
   const Eigen::Matrix3d R_eff =
@@ -83,7 +93,7 @@ Eigen::Vector3d Geolocator::offset_impl(const Observation& obs, const ParamMask&
   if (wanted(needed, Param::ins_vessel_pitch)) col(Param::ins_vessel_pitch, vessel_.dR_dpitch * lever_arm_v_);
   if (wanted(needed, Param::ins_vessel_yaw)) col(Param::ins_vessel_yaw, vessel_.dR_dyaw * lever_arm_v_);
   if (wanted(needed, Param::time_latency)) {
-    J.col(index(Param::time_latency)) = obs.v_n_mps + obs.R_n_b * rate_q_b;
+    J.col(index(Param::time_latency)) = obs.v_n_mps + obs.R_n_b * g.rate_q_b;
   }
 
   auto& Jl = jac->d_dobservables;
@@ -101,15 +111,12 @@ Eigen::Vector3d Geolocator::offset_impl(const Observation& obs, const ParamMask&
 // geolocation's own 3-D Jacobian (offset()) is never formed here.
 void Geolocator::condition(const Observation& obs, const SurfaceSegment& s,
                            const ParamMask& needed, Condition& out, bool with_partials) const {
-  const double dt = at(x_, Param::time_latency) - obs.latency_lin_s;
-  const Beam beam = sensor_.beam(obs.scan_angle_rad, at(x_, Param::scan_azimuth_offset),
-                                 at(x_, Param::nadir_angle_offset));
-  const double range = obs.range_m + at(x_, Param::range_bias);
-  const Eigen::Vector3d beam_b = boresight_.R * beam.u_s;
-  const Eigen::Vector3d q_b = lever_b_ + range * beam_b;
-  const Eigen::Vector3d rate_q_b = obs.omega_b_radps.cross(q_b);
-  const Eigen::Vector3d body_n = obs.R_n_b * (q_b + dt * rate_q_b);  // R_eff q_b
-  const Eigen::Vector3d d_n = obs.v_n_mps * dt + body_n;
+  const Ray g = ray(obs);
+  const double dt = g.dt, range = g.range;
+  const Beam& beam = g.beam;
+  const Eigen::Vector3d& beam_b = g.beam_b;
+  const Eigen::Vector3d& body_n = g.body_n;
+  const Eigen::Vector3d& d_n = g.d_n;
 
   const double north = obs.north_m + d_n.x();
   const double east = obs.east_m + d_n.y();
@@ -146,7 +153,7 @@ void Geolocator::condition(const Observation& obs, const SurfaceSegment& s,
   set(Param::ins_vessel_roll, g_b.dot(d_lever_b_.col(0)));
   set(Param::ins_vessel_pitch, g_b.dot(d_lever_b_.col(1)));
   set(Param::ins_vessel_yaw, g_b.dot(d_lever_b_.col(2)));
-  set(Param::time_latency, G.dot(obs.v_n_mps) + g_plain.dot(rate_q_b));
+  set(Param::time_latency, G.dot(obs.v_n_mps) + g_plain.dot(g.rate_q_b));
 
   auto& D = out.d_dobservables;
   D[static_cast<int>(Observable::range)] = dg_drange;

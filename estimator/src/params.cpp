@@ -65,6 +65,24 @@ const std::array<Param, kNumParams>& all_params() {
   return all;
 }
 
+ParamVector by_kind(double angle, double length, double time) {
+  ParamVector v;
+  for (int i = 0; i < kNumParams; ++i) {
+    switch (kind(param_at(i))) {
+      case ParamKind::angle:
+        v[i] = angle;
+        break;
+      case ParamKind::length:
+        v[i] = length;
+        break;
+      case ParamKind::time:
+        v[i] = time;
+        break;
+    }
+  }
+  return v;
+}
+
 ParamMask mask_of(std::initializer_list<Param> params) {
   ParamMask m{};
   for (Param p : params) m[static_cast<std::size_t>(index(p))] = true;

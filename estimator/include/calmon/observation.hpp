@@ -88,6 +88,18 @@ class Geolocator {
                  Condition& out, bool with_partials = true) const;
 
  private:
+  // The geometry of one return at this parameter vector.
+  struct Ray {
+    double dt;                // latency estimate minus the latency the INS was interpolated at
+    Beam beam;
+    double range;             // range + range_bias
+    Eigen::Vector3d beam_b;   // R_b_s u_s
+    Eigen::Vector3d q_b;      // R_b_v a_v + range R_b_s u_s
+    Eigen::Vector3d rate_q_b; // omega_b x q_b
+    Eigen::Vector3d body_n;   // R_eff q_b, R_eff = R_n_b (I + dt [omega_b]x)
+    Eigen::Vector3d d_n;      // v_n dt + body_n
+  };
+  Ray ray(const Observation& obs) const;
   Eigen::Vector3d offset_impl(const Observation& obs, const ParamMask& needed,
                               GeolocationJacobians* jac) const;
   const SensorModel& sensor_;

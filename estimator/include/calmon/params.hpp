@@ -56,6 +56,9 @@ double from_display(Param p, double display_value);
 /// Every parameter: all thirteen in order, for range-for loops.
 const std::array<Param, kNumParams>& all_params();
 
+/// A vector with one value per parameter kind: angle (rad), length (m), time (s).
+ParamVector by_kind(double angle, double length, double time);
+
 /// Mask with the given parameters set.
 ParamMask mask_of(std::initializer_list<Param> params);
 int count(const ParamMask& mask);
