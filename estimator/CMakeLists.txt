@@ -7,6 +7,7 @@ add_library(calmon_estimator
   src/trajectory.cpp
   src/observation.cpp
   src/adjustment.cpp
+  src/normal_equations.cpp
 )
 add_library(calmon::estimator ALIAS calmon_estimator)
 target_include_directories(calmon_estimator PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

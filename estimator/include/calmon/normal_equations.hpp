@@ -1,0 +1,102 @@
+// Building blocks shared by the batch adjustment and the sliding-window estimator: the normal
+// equations of one surface segment (or time block), the elimination of its surface height and
+// tilt, the directions the data determine, and the observability verdict.
+//
+// Sign convention: N delta = -b, with b = sum w a g the gradient at the linearisation point.
+#pragma once
+
+#include "calmon/adjustment.hpp"
+#include "calmon/observation.hpp"
+#include "calmon/params.hpp"
+
+#include <Eigen/Core>
+
+#include <span>
+#include <vector>
+
+namespace calmon {
+
+using MatN = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kNumParams, kNumParams>;
+using VecN = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kNumParams, 1>;
+using MatN3 = Eigen::Matrix<double, Eigen::Dynamic, 3, 0, kNumParams, 3>;
+
+inline constexpr double kMadToSigma = 1.482602218505602;
+
+/// 1/sigma^2, or 0 for an infinite (absent) sigma.
+double finite_inverse_square(double sigma);
+/// Pseudo-inverse of a symmetric positive semi-definite matrix.
+MatN pseudo_inverse(const MatN& N, double tolerance = 1e-14);
+
+/// The estimated parameters of a run, in row order, and the mask of their partials.
+struct Selection {
+  std::vector<Param> params;
+  ParamMask needed{};
+  int n() const { return static_cast<int>(params.size()); }
+};
+Selection select(const ParamMask& estimate, const SensorModel& sensor);
+
+/// One return, linearised: the condition, its equivalent weight and its gathered A row.
+struct LinearisedReturn {
+  Condition condition;
+  double weight = 0.0;   // 1 / (D C_l D^T + roughness^2)
+  double z = 0.0;        // |g| sqrt(w)
+  VecN a;                // A row of the estimated parameters
+};
+void linearise_return(const Geolocator& geo, const Observation& obs, const SurfaceSegment& surface,
+                      const Selection& sel, const AdjustmentOptions& opt, LinearisedReturn& out);
+
+/// Normal equations of one segment before its surface parameters are eliminated.
+struct SegmentNormals {
+  MatN Nxx;
+  MatN3 Nxs;
+  Eigen::Matrix3d Nss;
+  VecN bx;
+  Eigen::Vector3d bs;
+  std::size_t used = 0;
+  std::size_t gated = 0;
+  double cost = 0.0;  // sum w g^2 of the used returns
+  // After eliminate():
+  bool usable = false;
+  Eigen::Matrix3d Nss_inv;
+  Eigen::Vector3d bs_with_prior;
+
+  void reset(int n);
+  void add(const LinearisedReturn& r);
+  /// Adds the tilt prior (weight wt, residual = current tilts) and eliminates the surface:
+  /// N += Nxx - Nxs Nss^-1 Nsx, b += bx - Nxs Nss^-1 bs. Returns false (segment unusable) when
+  /// the surface is not determined. tilt_cost receives the tilt prior's cost.
+  bool eliminate(double tilt_weight, const SurfaceSegment& surface, MatN& N, VecN& b,
+                 double& tilt_cost);
+  /// Surface correction for a parameter step dx: ds = -Nss^-1 (bs + Nsx dx).
+  Eigen::Vector3d surface_step(const VecN& dx) const;
+};
+
+/// Directions that the data determine to within freeze_sigma_ratio times the bounds. A direction
+/// outside is not estimated: steps do not move along it and its covariance is the prior's.
+struct DeterminedSubspace {
+  VecN scale;  // per parameter: freeze_sigma_ratio * bound
+  MatN V;      // orthonormal columns in scaled coordinates
+  VecN eigenvalues;
+};
+double observability_bound(Param p, const ObservabilityOptions& o);
+DeterminedSubspace determined_subspace(const MatN& N_data, std::span<const Param> params,
+                                       const ObservabilityOptions& o);
+/// Information of the estimate: priors plus the data's information in the determined directions.
+/// A parameter without a prior gets a vanishing one (1000 times the default sigma).
+MatN estimate_information(const DeterminedSubspace& d, std::span<const Param> params,
+                          const ParamVector& prior_sigma);
+/// The damped Gauss-Newton step within the determined directions: (N + lambda diag) dx = -b.
+VecN determined_step(const DeterminedSubspace& d, const MatN& N, const VecN& b, double lambda);
+
+/// The observability verdict (see adjustment.hpp): rank of the data's information, correlation,
+/// sigma against the bound, and the prior's share.
+std::vector<UnobservableParam> analyse_observability(const MatN& N_data, const Eigen::MatrixXd& correlation,
+                                                     const ParamVector& sigma,
+                                                     std::span<const Param> params,
+                                                     const ParamVector& prior_sigma,
+                                                     const ObservabilityOptions& o);
+
+/// Correlation matrix of a covariance.
+Eigen::MatrixXd correlation_of(const MatN& covariance);
+
+}  // namespace calmon

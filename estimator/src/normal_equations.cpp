@@ -1,0 +1,233 @@
+#include "calmon/normal_equations.hpp"
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <string>
+
+namespace calmon {
+
+double finite_inverse_square(double sigma) {
+  return std::isfinite(sigma) && sigma > 0 ? 1.0 / (sigma * sigma) : 0.0;
+}
+
+MatN pseudo_inverse(const MatN& N, double tolerance) {
+  Eigen::SelfAdjointEigenSolver<MatN> es(N);
+  const auto& ev = es.eigenvalues();
+  const double cut = tolerance * std::max(ev.maxCoeff(), 0.0);
+  VecN inv(ev.size());
+  for (int i = 0; i < ev.size(); ++i) inv[i] = ev[i] > cut ? 1.0 / ev[i] : 0.0;
+  return es.eigenvectors() * inv.asDiagonal() * es.eigenvectors().transpose();
+}
+
+Selection select(const ParamMask& estimate, const SensorModel& sensor) {
+  Selection s;
+  for (int i = 0; i < kNumParams; ++i) {
+    const auto k = static_cast<std::size_t>(i);
+    if (estimate[k] && sensor.applicable()[k]) {
+      s.params.push_back(param_at(i));
+      s.needed[k] = true;
+    }
+  }
+  return s;
+}
+
+void linearise_return(const Geolocator& geo, const Observation& obs, const SurfaceSegment& surface,
+                      const Selection& sel, const AdjustmentOptions& opt, LinearisedReturn& out) {
+  geo.condition(obs, surface, sel.needed, out.condition, true);
+  out.weight = 1.0 / (condition_variance(out.condition, obs, opt.sigma_range_m, opt.sigma_scan_angle_rad) +
+                      opt.surface_roughness_m * opt.surface_roughness_m);
+  out.z = std::abs(out.condition.misclosure_m) * std::sqrt(out.weight);
+  out.a.resize(sel.n());
+  for (int j = 0; j < sel.n(); ++j) {
+    out.a[j] = out.condition.d_dparams[index(sel.params[static_cast<std::size_t>(j)])];
+  }
+}
+
+void SegmentNormals::reset(int n) {
+  Nxx.setZero(n, n);
+  Nxs.setZero(n, 3);
+  Nss.setZero();
+  bx.setZero(n);
+  bs.setZero();
+  used = gated = 0;
+  cost = 0.0;
+  usable = false;
+}
+
+void SegmentNormals::add(const LinearisedReturn& r) {
+  const double w = r.weight, g = r.condition.misclosure_m;
+  const Eigen::Vector3d& cs = r.condition.d_dsurface;
+  Nxx.selfadjointView<Eigen::Lower>().rankUpdate(r.a, w);
+  Nxs.noalias() += (w * r.a) * cs.transpose();
+  Nss.noalias() += (w * cs) * cs.transpose();
+  bx.noalias() += (w * g) * r.a;
+  bs.noalias() += (w * g) * cs;
+  cost += w * g * g;
+  ++used;
+}
+
+bool SegmentNormals::eliminate(double wt, const SurfaceSegment& s, MatN& N, VecN& b, double& tilt_cost) {
+  Nxx.triangularView<Eigen::StrictlyUpper>() = Nxx.transpose();
+  Eigen::Matrix3d Ns = Nss;
+  bs_with_prior = bs;
+  Ns(1, 1) += wt;
+  Ns(2, 2) += wt;
+  bs_with_prior[1] += wt * s.tilt_north_rad;
+  bs_with_prior[2] += wt * s.tilt_east_rad;
+  tilt_cost = wt * (s.tilt_north_rad * s.tilt_north_rad + s.tilt_east_rad * s.tilt_east_rad);
+  Eigen::LDLT<Eigen::Matrix3d> ldlt(Ns);
+  usable = ldlt.info() == Eigen::Success && ldlt.isPositive() && ldlt.rcond() >= 1e-14;
+  if (!usable) return false;
+  Nss_inv = ldlt.solve(Eigen::Matrix3d::Identity());
+  const MatN3 K = Nxs * Nss_inv;
+  N.noalias() += Nxx - K * Nxs.transpose();
+  b.noalias() += bx - K * bs_with_prior;
+  return true;
+}
+
+Eigen::Vector3d SegmentNormals::surface_step(const VecN& dx) const {
+  return -(Nss_inv * (bs_with_prior + Nxs.transpose() * dx));
+}
+
+double observability_bound(Param p, const ObservabilityOptions& o) {
+  return by_kind(o.max_sigma_angle_rad, o.max_sigma_length_m, o.max_sigma_time_s)[index(p)];
+}
+
+DeterminedSubspace determined_subspace(const MatN& N_data, std::span<const Param> params,
+                                       const ObservabilityOptions& o) {
+  const int n = static_cast<int>(params.size());
+  DeterminedSubspace d;
+  d.scale.resize(n);
+  for (int j = 0; j < n; ++j) d.scale[j] = o.freeze_sigma_ratio * observability_bound(params[static_cast<std::size_t>(j)], o);
+  const MatN M = d.scale.asDiagonal() * N_data * d.scale.asDiagonal();
+  const Eigen::SelfAdjointEigenSolver<MatN> es(M);
+  int free = 0;
+  for (int e = 0; e < n; ++e) free += es.eigenvalues()[e] >= 1.0 ? 1 : 0;
+  d.V = es.eigenvectors().rightCols(free);  // eigenvalues ascend
+  d.eigenvalues = es.eigenvalues().tail(free);
+  return d;
+}
+
+MatN estimate_information(const DeterminedSubspace& d, std::span<const Param> params,
+                          const ParamVector& prior_sigma) {
+  const VecN lam = d.eigenvalues;
+  MatN N = d.scale.cwiseInverse().asDiagonal() * (d.V * lam.asDiagonal() * d.V.transpose()) *
+           d.scale.cwiseInverse().asDiagonal();
+  const ParamVector fallback = default_prior_sigma();
+  for (std::size_t j = 0; j < params.size(); ++j) {
+    const int i = index(params[j]);
+    const double sigma = std::isfinite(prior_sigma[i]) ? prior_sigma[i] : 1e3 * fallback[i];
+    N(static_cast<int>(j), static_cast<int>(j)) += 1.0 / (sigma * sigma);
+  }
+  return N;
+}
+
+VecN determined_step(const DeterminedSubspace& d, const MatN& N, const VecN& b, double lambda) {
+  VecN dx = VecN::Zero(N.rows());
+  if (d.V.cols() == 0) return dx;
+  MatN M = d.scale.asDiagonal() * N * d.scale.asDiagonal();
+  M.diagonal() *= (1.0 + lambda);
+  const MatN Mr = d.V.transpose() * M * d.V;
+  const VecN br = d.V.transpose() * (d.scale.asDiagonal() * b);
+  const VecN z = -(pseudo_inverse(Mr) * br);
+  return d.scale.asDiagonal() * (d.V * z);
+}
+
+Eigen::MatrixXd correlation_of(const MatN& cov) {
+  const auto n = cov.rows();
+  Eigen::MatrixXd c(n, n);
+  for (Eigen::Index i = 0; i < n; ++i) {
+    for (Eigen::Index j = 0; j < n; ++j) {
+      const double d = std::sqrt(std::max(cov(i, i) * cov(j, j), 0.0));
+      c(i, j) = d > 0 ? cov(i, j) / d : (i == j ? 1.0 : 0.0);
+    }
+  }
+  return c;
+}
+
+std::vector<UnobservableParam> analyse_observability(const MatN& N_data, const Eigen::MatrixXd& correlation,
+                                                     const ParamVector& sigma_all,
+                                                     std::span<const Param> params,
+                                                     const ParamVector& prior_sigma,
+                                                     const ObservabilityOptions& o) {
+  const int n = static_cast<int>(params.size());
+  std::vector<std::string> reasons(static_cast<std::size_t>(n));
+  auto add = [&](int j, const std::string& why) {
+    auto& s = reasons[static_cast<std::size_t>(j)];
+    if (!s.empty()) s += "; ";
+    s += why;
+  };
+  auto pname = [&](int j) { return std::string(name(params[static_cast<std::size_t>(j)])); };
+  char buf[160];
+
+  // Rank: near-null directions of the data's own (prior-free) information.
+  const VecN d = N_data.diagonal();
+  std::vector<int> informed;
+  for (int j = 0; j < n; ++j) {
+    if (!(d[j] > 0.0)) {
+      add(j, "the data carry no information on it");
+    } else {
+      informed.push_back(j);
+    }
+  }
+  const int m = static_cast<int>(informed.size());
+  if (m > 0) {
+    MatN M(m, m);
+    for (int a = 0; a < m; ++a)
+      for (int b = 0; b < m; ++b)
+        M(a, b) = N_data(informed[a], informed[b]) / std::sqrt(d[informed[a]] * d[informed[b]]);
+    Eigen::SelfAdjointEigenSolver<MatN> es(M);
+    for (int e = 0; e < m; ++e) {
+      if (es.eigenvalues()[e] >= o.rank_tolerance) continue;
+      const auto v = es.eigenvectors().col(e);
+      std::vector<int> members;
+      for (int a = 0; a < m; ++a) {
+        if (std::abs(v[a]) > 0.2) members.push_back(informed[a]);
+      }
+      for (int j : members) {
+        std::string others;
+        for (int k : members) {
+          if (k == j) continue;
+          others += (others.empty() ? "" : ", ") + pname(k);
+        }
+        add(j, others.empty() ? "rank-deficient geometry"
+                              : "rank-deficient geometry: not separable from " + others);
+      }
+    }
+  }
+
+  for (int j = 0; j < n; ++j) {
+    const Param p = params[static_cast<std::size_t>(j)];
+    for (int k = 0; k < n; ++k) {
+      if (k != j && std::abs(correlation(j, k)) > o.max_correlation) {
+        std::snprintf(buf, sizeof buf, "correlation %.5f with %s", correlation(j, k), pname(k).c_str());
+        add(j, buf);
+      }
+    }
+    const double sigma = sigma_all[index(p)];
+    const double limit = observability_bound(p, o);
+    if (sigma > limit) {
+      std::snprintf(buf, sizeof buf, "sigma %.4g %s exceeds the bound %.4g %s", to_display(p, sigma),
+                    std::string(display_unit(p)).c_str(), to_display(p, limit),
+                    std::string(display_unit(p)).c_str());
+      add(j, buf);
+    }
+    const double prior = prior_sigma[index(p)];
+    if (std::isfinite(prior) && sigma > o.prior_ratio * prior) {
+      add(j, "determined by its prior, not by the data");
+    }
+  }
+  std::vector<UnobservableParam> out;
+  for (int j = 0; j < n; ++j) {
+    if (!reasons[static_cast<std::size_t>(j)].empty()) {
+      out.push_back({params[static_cast<std::size_t>(j)], reasons[static_cast<std::size_t>(j)]});
+    }
+  }
+  return out;
+}
+
+}  // namespace calmon
