@@ -69,11 +69,37 @@ TEST(Trajectory, SortsAndDropsDuplicates) {
   std::swap(s[10], s[11]);
   s.push_back(s[50]);
   const Trajectory traj(s, 20 * kMs);
-  EXPECT_EQ(traj.samples().size(), 100u);
+  EXPECT_EQ(traj.size(), 100u);
   EXPECT_EQ(traj.duplicates_dropped(), 1u);
-  for (std::size_t i = 1; i < traj.samples().size(); ++i) {
-    EXPECT_LT(traj.samples()[i - 1].time_ns, traj.samples()[i].time_ns);
+  for (std::size_t i = 1; i < traj.size(); ++i) {
+    EXPECT_LT(traj.sample(i - 1).time_ns, traj.sample(i).time_ns);
   }
+}
+
+TEST(Trajectory, StreamingInsertMatchesBatchAndStaysBounded) {
+  const auto s = straight_line(2000, 0.3, 0.05);
+  const Trajectory batch(s, 20 * kMs);
+  Trajectory stream(20 * kMs);
+  // Arrive in pairs swapped (out of order within a lag), one duplicated.
+  for (std::size_t i = 0; i + 1 < s.size(); i += 2) {
+    EXPECT_EQ(stream.insert(s[i + 1]), InsertStatus::ok);
+    EXPECT_EQ(stream.insert(s[i]), InsertStatus::ok);
+    if (i == 100) {
+      EXPECT_EQ(stream.insert(s[i]), InsertStatus::duplicate);
+    }
+  }
+  EXPECT_EQ(stream.size(), batch.size());
+  for (std::size_t i = 150; i < 1900; i += 37) {
+    const auto a = batch.pose_at(s[i].time_ns + 1'000'000), b = stream.pose_at(s[i].time_ns + 1'000'000);
+    ASSERT_TRUE(a && b);
+    EXPECT_EQ(a->position.height_m, b->position.height_m);
+    EXPECT_EQ(a->omega_b_radps, b->omega_b_radps);
+  }
+  // Forgetting the past keeps what later times need, and no more.
+  stream.discard_before(s[1000].time_ns);
+  EXPECT_TRUE(stream.pose_at(s[1000].time_ns).has_value());
+  EXPECT_LT(stream.size(), 1030u);
+  EXPECT_EQ(stream.insert(s[10]), InsertStatus::too_old);
 }
 
 }  // namespace

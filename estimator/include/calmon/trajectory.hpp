@@ -1,4 +1,5 @@
-// INS trajectory: solutions in time order, interpolated for any laser time.
+// INS trajectory: solutions in time order, interpolated for any laser time. Filled at once (a
+// replay) or as a stream (insert / discard_before), with bounded memory.
 //
 // Position is interpolated linearly in ECEF, attitude on SO(3) (geodesic between the bracketing
 // solutions, so heading wrap-around needs no special case). A time outside the solutions, or
@@ -14,8 +15,9 @@
 #include <Eigen/Core>
 
 #include <cstdint>
+#include <deque>
+#include <limits>
 #include <optional>
-#include <span>
 #include <vector>
 
 namespace calmon {
@@ -41,29 +43,43 @@ struct InterpolatedPose {
 };
 
 enum class PoseStatus : std::uint8_t { ok, outside_coverage, in_gap };
+enum class InsertStatus : std::uint8_t { ok, duplicate, too_old };
 
 class Trajectory {
  public:
-  /// Samples are sorted by time; exact duplicate times keep the first.
+  Trajectory(std::int64_t max_gap_ns, std::int64_t rate_baseline_ns = 200'000'000);
+  /// All at once: samples are sorted by time; exact duplicate times keep the first.
   Trajectory(std::vector<InsSample> samples, std::int64_t max_gap_ns,
              std::int64_t rate_baseline_ns = 200'000'000);
+
+  /// Adds one solution in time order, or out of order but not before what was discarded.
+  InsertStatus insert(const InsSample& sample);
+  /// Forgets solutions that no time at or after t_ns needs (keeps the rate baseline before t).
+  void discard_before(std::int64_t t_ns);
 
   PoseStatus pose_at(std::int64_t time_ns, InterpolatedPose& out) const;
   std::optional<InterpolatedPose> pose_at(std::int64_t time_ns) const;
 
-  std::span<const InsSample> samples() const { return samples_; }
-  bool empty() const { return samples_.empty(); }
-  std::int64_t start_ns() const { return samples_.front().time_ns; }
-  std::int64_t end_ns() const { return samples_.back().time_ns; }
+  std::size_t size() const { return nodes_.size(); }
+  bool empty() const { return nodes_.empty(); }
+  std::int64_t start_ns() const { return nodes_.front().sample.time_ns; }
+  std::int64_t end_ns() const { return nodes_.back().sample.time_ns; }
+  const InsSample& sample(std::size_t i) const { return nodes_[i].sample; }
   std::size_t duplicates_dropped() const { return duplicates_dropped_; }
+  std::int64_t max_gap_ns() const { return max_gap_ns_; }
+  std::int64_t rate_half_baseline_ns() const { return rate_baseline_ns_ / 2; }
 
  private:
-  std::vector<InsSample> samples_;
-  std::vector<Eigen::Vector3d> ecef_;
-  std::vector<Eigen::Matrix3d> R_n_b_;
-  std::vector<std::size_t> run_first_, run_last_;  // contiguous run (no gap) of each sample
+  struct Node {
+    InsSample sample;
+    Eigen::Vector3d ecef;
+    Eigen::Matrix3d R_n_b;
+  };
+  static Node make_node(const InsSample& s);
+  std::deque<Node> nodes_;
   std::int64_t max_gap_ns_;
-  std::size_t rate_half_width_ = 1;  // samples each side for the rate differences
+  std::int64_t rate_baseline_ns_;
+  std::int64_t horizon_ns_ = std::numeric_limits<std::int64_t>::min();  // older was discarded
   std::size_t duplicates_dropped_ = 0;
 };
 
