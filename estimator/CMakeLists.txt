@@ -8,6 +8,10 @@ add_library(calmon_estimator
   src/observation.cpp
   src/adjustment.cpp
   src/normal_equations.cpp
+  src/stream.cpp
+  src/window.cpp
+  src/drift.cpp
+  src/monitor.cpp
 )
 add_library(calmon::estimator ALIAS calmon_estimator)
 target_include_directories(calmon_estimator PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

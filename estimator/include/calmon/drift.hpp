@@ -1,0 +1,104 @@
+// Drift detection: is the calibration confidently outside its operational bounds?
+//
+// Per parameter, with reference r (sigma s_r), tolerance tol, and the window estimate x (sigma s):
+//   T = (|x - r| - tol) / sqrt(s^2 + s_r^2)
+// drift when T > k_drift, warning when T > k_warning, nominal otherwise, unobservable when the
+// window cannot determine it. A new state must hold for `persistence` consecutive evaluations
+// before it is entered; leaving drift needs T below k_drift - hysteresis for
+// `clear_persistence` evaluations, so one bad window neither raises nor drops an alert, and an
+// alert does not flap. A joint chi-square of (x - r) over the observable parameters is
+// reported beside, against its 1 - chi2_alpha quantile.
+#pragma once
+
+#include "calmon/params.hpp"
+#include "calmon/window.hpp"
+
+#include <array>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace calmon {
+
+enum class ParamState : std::uint8_t { unobservable, nominal, warning, drift };
+std::string_view to_string(ParamState s);
+
+struct DriftOptions {
+  double k_drift = 3.0;
+  double k_warning = 1.5;
+  int persistence = 3;
+  int clear_persistence = 5;
+  double hysteresis = 1.0;
+  double chi2_alpha = 1e-3;
+};
+
+struct Alert {
+  std::int64_t time_ns = 0;
+  Param param = Param::boresight_roll;
+  ParamState level = ParamState::nominal;
+  ParamState previous = ParamState::nominal;
+  double estimate = 0.0;        // SI/radians
+  double sigma = 0.0;
+  double reference = 0.0;
+  double reference_sigma = 0.0;
+  double tolerance = 0.0;
+  double bound = 0.0;           // tolerance + k_drift * combined sigma
+  double statistic = 0.0;       // T
+  double vertical_effect_m = 0.0;  // largest height error over the scan this deviation causes
+  std::string message;
+};
+
+struct ParamStatus {
+  ParamState state = ParamState::unobservable;
+  double statistic = 0.0;
+  bool evaluated = false;
+};
+
+struct JointTest {
+  double chi2 = 0.0;
+  int dof = 0;
+  double threshold = 0.0;
+  bool exceeded = false;
+};
+
+class DriftDetector {
+ public:
+  DriftDetector(const ParamVector& reference, const ParamVector& reference_sigma,
+                const ParamVector& tolerance, DriftOptions options);
+
+  /// Evaluates one window estimate; returns an alert for every state change.
+  /// vertical_per_unit[i]: largest height change over the scan per unit of parameter i.
+  std::vector<Alert> update(const WindowEstimate& estimate, const ParamVector& vertical_per_unit);
+  /// New reference and tolerances (SIGHUP); states are kept and re-evaluated on the next update.
+  void set_reference(const ParamVector& reference, const ParamVector& reference_sigma,
+                     const ParamVector& tolerance);
+
+  const ParamStatus& status(Param p) const { return status_[static_cast<std::size_t>(index(p))]; }
+  const JointTest& joint() const { return joint_; }
+  const ParamVector& reference() const { return reference_; }
+  const ParamVector& reference_sigma() const { return reference_sigma_; }
+  const ParamVector& tolerance() const { return tolerance_; }
+  const DriftOptions& options() const { return opt_; }
+
+ private:
+  struct Track {
+    ParamState candidate = ParamState::unobservable;
+    int count = 0;
+  };
+  ParamVector reference_, reference_sigma_, tolerance_;
+  DriftOptions opt_;
+  std::array<ParamStatus, kNumParams> status_{};
+  std::array<Track, kNumParams> track_{};
+  JointTest joint_;
+};
+
+/// Quantile of the chi-square distribution (Wilson-Hilferty; within 1 % of the exact value for
+/// p in [0.9, 0.99999] and dof >= 1).
+double chi2_quantile(double p, int dof);
+/// Quantile of the standard normal distribution (Acklam's approximation, |rel. error| < 1.2e-9).
+double normal_quantile(double p);
+
+/// Largest |d height / d parameter| over a full scan at level attitude and the given range.
+ParamVector vertical_sensitivity(const SensorModel& sensor, const ParamVector& x, double range_m);
+
+}  // namespace calmon

@@ -1,0 +1,89 @@
+// Time alignment of the INS and laser streams.
+//
+// INS solutions and returns arrive separately, each possibly late, duplicated, out of order
+// within a lag, or with gaps. A return is released (georeferenced, as an Observation) once the
+// INS covers its time plus the latency plus half the rate baseline; returns never get an
+// extrapolated pose. A return that cannot be covered, comes after later returns were released,
+// or overflows the bounded buffer is dropped and counted. Buffer sizes follow from the
+// configured rates and lag; memory does not grow with the sortie.
+#pragma once
+
+#include "calmon/adjustment.hpp"
+#include "calmon/geodesy.hpp"
+#include "calmon/observation.hpp"
+#include "calmon/trajectory.hpp"
+
+#include <cstdint>
+#include <deque>
+#include <functional>
+#include <map>
+
+namespace calmon {
+
+struct AlignerOptions {
+  std::int64_t max_lag_ns = 500'000'000;        // how late or out of order a stream may be
+  std::int64_t max_gap_ns = 50'000'000;         // longest INS gap interpolated across
+  std::int64_t rate_baseline_ns = 200'000'000;  // INS velocity and rate differences
+  std::int64_t block_ns = 1'000'000'000;        // time blocks of the window estimator
+  double return_rate_hz = 10'000.0;             // sizes the return buffer
+  bool surface_flag_required = true;
+  double min_range_m = 1.0;
+  double max_range_m = 10'000.0;
+};
+
+struct AlignerCounters {
+  std::size_t ins_accepted = 0;
+  std::size_t ins_duplicate = 0;
+  std::size_t ins_late = 0;            // older than what was already forgotten
+  std::size_t returns_released = 0;
+  std::size_t dropped_not_surface = 0;
+  std::size_t dropped_invalid = 0;
+  std::size_t dropped_outside_ins = 0;
+  std::size_t dropped_ins_gap = 0;
+  std::size_t dropped_late = 0;        // arrived after later returns were released
+  std::size_t dropped_overflow = 0;    // buffer full: the INS stream is missing or far behind
+  std::size_t dropped() const {
+    return dropped_not_surface + dropped_invalid + dropped_outside_ins + dropped_ins_gap +
+           dropped_late + dropped_overflow;
+  }
+};
+
+class StreamAligner {
+ public:
+  using Sink = std::function<void(const Observation&, std::int64_t block)>;
+
+  explicit StreamAligner(AlignerOptions options);
+
+  void push_ins(const InsSample& sample);
+  void push_return(const ReturnSample& sample);
+  /// Latency at which the INS is interpolated (the estimator's current value).
+  void set_latency(double latency_s) { latency_ns_ = static_cast<std::int64_t>(latency_s * 1e9); latency_s_ = latency_s; }
+  /// Releases every return that can be decided now, in time order.
+  void release(const Sink& sink);
+  /// End of stream: decides every pending return.
+  void flush(const Sink& sink);
+
+  const AlignerCounters& counters() const { return counters_; }
+  std::size_t pending() const { return pending_.size(); }
+  std::size_t ins_buffered() const { return trajectory_.size(); }
+  std::size_t capacity() const { return capacity_; }
+
+ private:
+  void decide(const ReturnSample& r, const Sink& sink);
+  AlignerOptions opt_;
+  Trajectory trajectory_;
+  std::deque<ReturnSample> pending_;  // sorted by time
+  std::size_t capacity_;
+  std::int64_t latency_ns_ = 0;
+  double latency_s_ = 0.0;
+  std::int64_t released_until_ns_ = std::numeric_limits<std::int64_t>::min();
+  std::int64_t newest_return_ns_ = std::numeric_limits<std::int64_t>::min();
+  std::int64_t frame_block_ = std::numeric_limits<std::int64_t>::min();
+  LocalTangentFrame frame_;  // of the current block, at its first return's INS position
+  AlignerCounters counters_;
+};
+
+/// The block a time belongs to (blocks are aligned to multiples of block_ns of sensor time).
+std::int64_t block_of(std::int64_t time_ns, std::int64_t block_ns);
+
+}  // namespace calmon

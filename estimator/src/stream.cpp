@@ -1,0 +1,131 @@
+#include "calmon/stream.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+namespace calmon {
+
+std::int64_t block_of(std::int64_t t, std::int64_t block_ns) {
+  return t >= 0 ? t / block_ns : -((-t + block_ns - 1) / block_ns);
+}
+
+StreamAligner::StreamAligner(AlignerOptions o)
+    : opt_(o),
+      trajectory_(o.max_gap_ns, o.rate_baseline_ns),
+      // Returns may wait for the lag plus half the rate baseline; twice that, at the
+      // configured rate, before the oldest are dropped.
+      capacity_(static_cast<std::size_t>(
+          std::ceil(2.0 * o.return_rate_hz * static_cast<double>(o.max_lag_ns + o.rate_baseline_ns) * 1e-9)) + 64) {}
+
+void StreamAligner::push_ins(const InsSample& s) {
+  switch (trajectory_.insert(s)) {
+    case InsertStatus::ok:
+      ++counters_.ins_accepted;
+      break;
+    case InsertStatus::duplicate:
+      ++counters_.ins_duplicate;
+      break;
+    case InsertStatus::too_old:
+      ++counters_.ins_late;
+      break;
+  }
+}
+
+void StreamAligner::push_return(const ReturnSample& r) {
+  if (!std::isfinite(r.range_m) || !std::isfinite(r.scan_angle_rad) || r.range_m < opt_.min_range_m ||
+      r.range_m > opt_.max_range_m) {
+    ++counters_.dropped_invalid;
+    return;
+  }
+  if (opt_.surface_flag_required && (r.flags & kFlagWaterSurface) == 0) {
+    ++counters_.dropped_not_surface;
+    return;
+  }
+  if (r.time_ns <= released_until_ns_) {
+    ++counters_.dropped_late;
+    return;
+  }
+  if (pending_.empty() || r.time_ns >= pending_.back().time_ns) {
+    pending_.push_back(r);
+  } else {
+    const auto it = std::upper_bound(pending_.begin(), pending_.end(), r.time_ns,
+                                     [](std::int64_t t, const ReturnSample& x) { return t < x.time_ns; });
+    pending_.insert(it, r);
+  }
+  newest_return_ns_ = std::max(newest_return_ns_, r.time_ns);
+  while (pending_.size() > capacity_) {
+    pending_.pop_front();
+    ++counters_.dropped_overflow;
+  }
+}
+
+void StreamAligner::decide(const ReturnSample& r, const Sink& sink) {
+  released_until_ns_ = std::max(released_until_ns_, r.time_ns);
+  InterpolatedPose pose;
+  const PoseStatus st = trajectory_.pose_at(r.time_ns + latency_ns_, pose);
+  if (st == PoseStatus::outside_coverage) {
+    ++counters_.dropped_outside_ins;
+    return;
+  }
+  if (st == PoseStatus::in_gap) {
+    ++counters_.dropped_ins_gap;
+    return;
+  }
+  const std::int64_t block = block_of(r.time_ns, opt_.block_ns);
+  if (block != frame_block_) {
+    frame_ = LocalTangentFrame(pose.position);
+    frame_block_ = block;
+  }
+  Observation o;
+  o.time_ns = r.time_ns;
+  o.range_m = r.range_m;
+  o.scan_angle_rad = r.scan_angle_rad;
+  set_attitude(o, pose.roll_rad, pose.pitch_rad, pose.heading_rad);
+  o.R_n_b = pose.R_n_b;
+  o.v_n_mps = pose.v_n_mps;
+  o.omega_b_radps = pose.omega_b_radps;
+  o.height_m = pose.position.height_m;
+  const Eigen::Vector3d ned = frame_.ned_of(pose.position);
+  o.north_m = ned.x();
+  o.east_m = ned.y();
+  o.radii = local_radii(pose.position.latitude_rad, pose.position.height_m);
+  o.latency_lin_s = latency_s_;
+  o.sigma_attitude_rad = pose.sigma_attitude_rad;
+  o.sigma_position_m = pose.sigma_position_m;
+  ++counters_.returns_released;
+  sink(o, block);
+}
+
+void StreamAligner::release(const Sink& sink) {
+  const std::int64_t ins_end = trajectory_.empty() ? std::numeric_limits<std::int64_t>::min() : trajectory_.end_ns();
+  while (!pending_.empty()) {
+    const ReturnSample& r = pending_.front();
+    const std::int64_t needed = r.time_ns + latency_ns_ + trajectory_.rate_half_baseline_ns();
+    const bool covered = !trajectory_.empty() && ins_end >= needed;
+    const bool waited_long_enough = newest_return_ns_ - r.time_ns > opt_.max_lag_ns;
+    if (!covered && !waited_long_enough) break;
+    const ReturnSample next = r;
+    pending_.pop_front();
+    decide(next, sink);
+  }
+  // Keep the INS that pending and late-but-acceptable returns can still need, and never more
+  // than two lags behind the newest solution, so memory is bounded even with no returns.
+  if (!trajectory_.empty()) {
+    std::int64_t horizon = trajectory_.end_ns() - 2 * opt_.max_lag_ns;
+    if (released_until_ns_ > std::numeric_limits<std::int64_t>::min()) {
+      horizon = std::max(horizon, released_until_ns_ + latency_ns_ - opt_.max_lag_ns);
+    }
+    if (!pending_.empty()) horizon = std::min(horizon, pending_.front().time_ns + latency_ns_);
+    trajectory_.discard_before(horizon);
+  }
+}
+
+void StreamAligner::flush(const Sink& sink) {
+  while (!pending_.empty()) {
+    const ReturnSample next = pending_.front();
+    pending_.pop_front();
+    decide(next, sink);
+  }
+}
+
+}  // namespace calmon
