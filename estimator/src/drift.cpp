@@ -159,7 +159,9 @@ std::vector<Alert> DriftDetector::update(const WindowEstimate& w, const ParamVec
     char buf[512];
     const char* what = cand == ParamState::drift     ? "DRIFT: confidently outside its tolerance, recalibrate"
                        : cand == ParamState::warning ? "WARNING: beyond its tolerance, not yet confidently"
-                       : cand == ParamState::nominal ? "back to nominal: within tolerance"
+                       : cand == ParamState::nominal
+                           ? (st.state == ParamState::unobservable ? "observable, nominal: within tolerance"
+                                                                    : "back to nominal: within tolerance")
                                                      : "UNOBSERVABLE in this window";
     std::snprintf(buf, sizeof buf,
                   "%s %s: estimate %.4f +/- %.4f %s, reference %.4f %s, tolerance %.4f %s, deviation %.1f sigma "

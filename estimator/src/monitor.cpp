@@ -2,12 +2,19 @@
 
 namespace calmon {
 
+namespace {
+WindowOptions with_reference(WindowOptions w, const ParamVector& reference) {
+  w.adjustment.initial = reference;
+  return w;
+}
+}  // namespace
+
 Monitor::Monitor(std::shared_ptr<const SensorModel> sensor, MonitorOptions options)
     : sensor_(std::move(sensor)),
       opt_(std::move(options)),
       aligner_(opt_.aligner),
-      window_(*sensor_, opt_.window),
-      detector_(opt_.window.adjustment.initial, opt_.window.adjustment.prior_sigma, opt_.tolerance, opt_.drift) {
+      window_(*sensor_, with_reference(opt_.window, opt_.reference)),
+      detector_(opt_.reference, opt_.reference_sigma, opt_.tolerance, opt_.drift) {
   aligner_.set_latency(window_.linearisation_point()[index(Param::time_latency)]);
 }
 
@@ -41,14 +48,20 @@ std::vector<MonitorUpdate> Monitor::finish() {
 }
 
 void Monitor::set_reference(const ParamVector& value, const ParamVector& sigma, const ParamVector& tolerance) {
-  window_.set_reference(value, sigma);
+  window_.set_reference(value, opt_.window.adjustment.prior_sigma);
   detector_.set_reference(value, sigma, tolerance);
+  opt_.reference = value;
+  opt_.reference_sigma = sigma;
   opt_.tolerance = tolerance;
 }
 
-MonitorOptions monitor_options(const AdjustmentOptions& adjustment, const ParamVector& tolerance) {
+MonitorOptions monitor_options(const AdjustmentOptions& adjustment, const ParamVector& reference_sigma,
+                               const ParamVector& tolerance) {
   MonitorOptions m;
   m.window.adjustment = adjustment;
+  m.window.adjustment.prior_sigma = default_prior_sigma();
+  m.reference = adjustment.initial;
+  m.reference_sigma = reference_sigma;
   m.tolerance = tolerance;
   return m;
 }

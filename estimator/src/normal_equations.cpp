@@ -38,8 +38,20 @@ Selection select(const ParamMask& estimate, const SensorModel& sensor) {
 void linearise_return(const Geolocator& geo, const Observation& obs, const SurfaceSegment& surface,
                       const Selection& sel, const AdjustmentOptions& opt, LinearisedReturn& out) {
   geo.condition(obs, surface, sel.needed, out.condition, true);
-  out.weight = 1.0 / (condition_variance(out.condition, obs, opt.sigma_range_m, opt.sigma_scan_angle_rad) +
-                      opt.surface_roughness_m * opt.surface_roughness_m);
+  double var = 0.0;
+  if (opt.ins_correlated_attitude_sigma_rad.isZero() && opt.ins_correlated_position_sigma_m.isZero()) {
+    var = condition_variance(out.condition, obs, opt.sigma_range_m, opt.sigma_scan_angle_rad);
+  } else {
+    // The white part of the reported INS sigmas, never below a tenth of them.
+    Observation white = obs;
+    auto part = [](const Eigen::Vector3d& total, const Eigen::Vector3d& slow) {
+      return (total.array().square() - slow.array().square()).max(0.01 * total.array().square()).sqrt().matrix().eval();
+    };
+    white.sigma_attitude_rad = part(obs.sigma_attitude_rad, opt.ins_correlated_attitude_sigma_rad);
+    white.sigma_position_m = part(obs.sigma_position_m, opt.ins_correlated_position_sigma_m);
+    var = condition_variance(out.condition, white, opt.sigma_range_m, opt.sigma_scan_angle_rad);
+  }
+  out.weight = 1.0 / (var + opt.surface_roughness_m * opt.surface_roughness_m);
   out.z = std::abs(out.condition.misclosure_m) * std::sqrt(out.weight);
   out.a.resize(sel.n());
   for (int j = 0; j < sel.n(); ++j) {

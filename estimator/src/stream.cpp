@@ -45,11 +45,15 @@ void StreamAligner::push_return(const ReturnSample& r) {
     ++counters_.dropped_late;
     return;
   }
-  if (pending_.empty() || r.time_ns >= pending_.back().time_ns) {
+  if (pending_.empty() || r.time_ns > pending_.back().time_ns) {
     pending_.push_back(r);
   } else {
-    const auto it = std::upper_bound(pending_.begin(), pending_.end(), r.time_ns,
-                                     [](std::int64_t t, const ReturnSample& x) { return t < x.time_ns; });
+    const auto it = std::lower_bound(pending_.begin(), pending_.end(), r.time_ns,
+                                     [](const ReturnSample& x, std::int64_t t) { return x.time_ns < t; });
+    if (it != pending_.end() && it->time_ns == r.time_ns) {
+      ++counters_.dropped_duplicate;
+      return;
+    }
     pending_.insert(it, r);
   }
   newest_return_ns_ = std::max(newest_return_ns_, r.time_ns);

@@ -183,7 +183,7 @@ BlockReport WindowedEstimator::finish_block() {
   rep.end_ns = cur_.end_ns;
   rep.returns = cur_.normals.used;
   rep.rejected = cur_.normals.gated;
-  rep.residual_scale = kMadToSigma * median_of(cur_.z);
+  rep.residual_scale = kMadToSigma * median_of(cur_.z);  // replaced by the fitted RMS below
   const std::size_t all = rep.returns + rep.rejected;
   StoredBlock sb;
   const int n = sel_.n();
@@ -195,10 +195,20 @@ BlockReport WindowedEstimator::finish_block() {
     rep.status = BlockStatus::too_few_returns;
   } else if (static_cast<double>(rep.rejected) > opt_.max_outlier_fraction * static_cast<double>(all)) {
     rep.status = BlockStatus::too_many_outliers;
-  } else if (rep.residual_scale > opt_.max_residual_scale) {
-    rep.status = BlockStatus::rough_surface;
   } else if (!cur_.normals.eliminate(wt, cur_.surface, sb.N, sb.b, tilt_cost)) {
     rep.status = BlockStatus::surface_undetermined;
+  } else {
+    // Roughness after the block's own best fit of the parameters (weak prior): a misalignment
+    // fits out, a broken sea or glint does not. Measured at the linearisation point instead,
+    // a large misalignment would look like a rough sea and starve the estimator.
+    const SegmentNormals& sn = cur_.normals;
+    const double omega_lin = sn.cost + tilt_cost - sn.bs_with_prior.dot(sn.Nss_inv * sn.bs_with_prior);
+    MatN Nw = sb.N;
+    const ParamVector weak = default_prior_sigma();
+    for (int j = 0; j < n; ++j) Nw(j, j) += finite_inverse_square(weak[index(sel_.params[static_cast<std::size_t>(j)])]);
+    const double omega_fit = omega_lin - sb.b.dot(pseudo_inverse(Nw) * sb.b);
+    rep.residual_scale = std::sqrt(std::max(omega_fit, 0.0) / static_cast<double>(rep.returns));
+    if (rep.residual_scale > opt_.max_residual_scale) rep.status = BlockStatus::rough_surface;
   }
   const std::int64_t newest = rep.end_ns;
   if (rep.status == BlockStatus::used) {
@@ -225,7 +235,7 @@ WindowEstimate WindowedEstimator::solve() {
   est.estimate = last_estimate_;
   const int n = sel_.n();
   // Blocks linearised too far from the current estimate are no longer first-order accurate.
-  std::erase_if(blocks_, [&](const StoredBlock& b) {
+  stale_dropped_ += std::erase_if(blocks_, [&](const StoredBlock& b) {
     for (Param p : sel_.params) {
       if (kind(p) == ParamKind::angle &&
           std::abs(b.x_lin[index(p)] - last_estimate_[index(p)]) > opt_.relinearize_max_angle_rad) {
@@ -234,6 +244,7 @@ WindowEstimate WindowedEstimator::solve() {
     }
     return false;
   });
+  est.blocks_relinearized_away = stale_dropped_;
   if (blocks_.empty() || n == 0) return est;
 
   const AdjustmentOptions& a = opt_.adjustment;
@@ -308,15 +319,18 @@ WindowEstimate WindowedEstimator::solve() {
       }
     }
     const double pooled_f2 = pooled_n >= static_cast<int>(opt_.min_blocks_for_batch_means) ? pooled / pooled_n : 1.0;
+    // A window whose blocks disagree (a calibration change inside it, a bad stretch of data)
+    // violates the constant-calibration model: the misfit leaks into every parameter through
+    // the attitude dynamics, so none is allowed a factor below the pooled one.
     for (int j = 0; j < n; ++j) {
       const double f2 = cnt[j] >= static_cast<int>(opt_.min_blocks_for_batch_means) ? sum[j] / cnt[j] : pooled_f2;
-      f[j] = std::sqrt(std::max(1.0, f2));
+      f[j] = std::sqrt(std::max({1.0, f2, pooled_f2}));
     }
   }
 
   // Consider covariance of the slow INS attitude error shared by the window's blocks.
   const double span_s = static_cast<double>(blocks_.back().report.end_ns - blocks_.front().report.start_ns) * 1e-9;
-  Eigen::Matrix3d Ca = opt_.ins_correlated_attitude_sigma_rad.cwiseAbs2().asDiagonal();
+  Eigen::Matrix3d Ca = a.ins_correlated_attitude_sigma_rad.cwiseAbs2().asDiagonal();
   Ca *= markov_mean_variance(span_s, opt_.ins_attitude_correlation_s);
   const MatN3 S = -(C_info * H);
   const MatN C = f.asDiagonal() * C_formal * f.asDiagonal() + S * Ca * S.transpose();
@@ -350,6 +364,12 @@ WindowEstimate WindowedEstimator::solve() {
     if (std::abs(xh[j] - xL[j]) > opt_.relinearize_sigma_ratio * std::sqrt(std::max(C_info(j, j), 0.0))) moved = true;
   }
   if (moved) x_lin_ = est.estimate;
+  // The block just opened has only raw returns waiting for its surface: linearise it here too.
+  if (cur_.open && !cur_.surface_set && cur_.x_lin != x_lin_) {
+    cur_.x_lin = x_lin_;
+    cur_.geo.emplace(sensor_, cur_.x_lin);
+  }
+  est.blocks_relinearized_away = stale_dropped_;
   last_estimate_ = est.estimate;
   last_sigma_ = est.sigma;
   return est;

@@ -60,6 +60,12 @@ struct AdjustmentOptions {
   double sigma_range_m = 0.02;
   double sigma_scan_angle_rad = 1.745329251994e-5;  // 0.001 degree
   double surface_roughness_m = 0.05;            // sea: about significant wave height / 4
+  // Slow (time-correlated) parts of the INS errors that the reported INS sigmas include. They
+  // are taken out of each return's weight, which must describe independent errors only: the
+  // vertical position part is absorbed by each segment's surface height, the attitude part is
+  // carried by the window estimator's consider covariance. Zero: all reported error is white.
+  Eigen::Vector3d ins_correlated_attitude_sigma_rad = Eigen::Vector3d::Zero();
+  Eigen::Vector3d ins_correlated_position_sigma_m = Eigen::Vector3d::Zero();
   double tilt_prior_sigma_rad = 1e-5;           // sea: level up to geoid slope; kNoPrior: runway
   int max_iterations = 60;
   double convergence_sigma_ratio = 1e-4;        // stop when every |delta| < ratio * sigma

@@ -13,11 +13,17 @@
 
 namespace calmon {
 
+// The reference calibration is the installed one: the window starts (and linearises) there, and
+// the detector compares against it with its own sigma. The window's estimation prior stays
+// weak (window.adjustment.prior_sigma, default 30 deg / 10 m / 1 s): a prior as tight as the
+// reference would pull the estimate towards the reference and be counted twice in the test.
 struct MonitorOptions {
   AlignerOptions aligner;
-  WindowOptions window;
+  WindowOptions window;   // window.adjustment.initial is set to `reference` by the Monitor
   DriftOptions drift;
-  ParamVector tolerance = by_kind(8.726646259971648e-5, 0.05, 0.001);  // 0.005 deg, 5 cm, 1 ms
+  ParamVector reference = ParamVector::Zero();
+  ParamVector reference_sigma = by_kind(1.7453292519943296e-5, 0.01, 0.0005);  // 0.001 deg, 1 cm, 0.5 ms
+  ParamVector tolerance = by_kind(8.726646259971648e-5, 0.05, 0.001);          // 0.005 deg, 5 cm, 1 ms
 };
 
 struct MonitorUpdate {
@@ -55,7 +61,9 @@ class Monitor {
   DriftDetector detector_;
 };
 
-/// Monitor options from batch adjustment options plus the window and detection settings.
-MonitorOptions monitor_options(const AdjustmentOptions& adjustment, const ParamVector& tolerance);
+/// Monitor options from the batch adjustment's noise and parameter settings; the reference is
+/// adjustment.initial, the estimation prior is made weak.
+MonitorOptions monitor_options(const AdjustmentOptions& adjustment, const ParamVector& reference_sigma,
+                               const ParamVector& tolerance);
 
 }  // namespace calmon

@@ -41,10 +41,11 @@ struct AlignerCounters {
   std::size_t dropped_outside_ins = 0;
   std::size_t dropped_ins_gap = 0;
   std::size_t dropped_late = 0;        // arrived after later returns were released
+  std::size_t dropped_duplicate = 0;   // same time as a pending return
   std::size_t dropped_overflow = 0;    // buffer full: the INS stream is missing or far behind
   std::size_t dropped() const {
     return dropped_not_surface + dropped_invalid + dropped_outside_ins + dropped_ins_gap +
-           dropped_late + dropped_overflow;
+           dropped_late + dropped_duplicate + dropped_overflow;
   }
 };
 

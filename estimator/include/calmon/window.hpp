@@ -42,12 +42,13 @@ struct WindowOptions {
   std::size_t provisional_returns = 1000;      // returns that set a block's surface before gating
   std::size_t min_returns_per_block = 200;
   double max_outlier_fraction = 0.3;           // beyond: land, ships, glint
-  double max_residual_scale = 3.0;             // robust scale of normalised misclosures: broken sea
+  double max_residual_scale = 3.0;             // RMS normalised misclosure after the block's own fit: broken sea
   double relinearize_sigma_ratio = 0.5;
   double relinearize_max_angle_rad = 0.0034906585039886592;  // 0.2 degree
   bool batch_means = true;
   std::size_t min_blocks_for_batch_means = 10;
-  Eigen::Vector3d ins_correlated_attitude_sigma_rad = Eigen::Vector3d::Zero();  // roll, pitch, heading
+  // The slow INS attitude error (adjustment.ins_correlated_attitude_sigma_rad) is a first-order
+  // Gauss-Markov process of this correlation time.
   double ins_attitude_correlation_s = 60.0;
 };
 
@@ -66,7 +67,7 @@ struct BlockReport {
   std::int64_t end_ns = 0;
   std::size_t returns = 0;       // used
   std::size_t rejected = 0;      // gated
-  double residual_scale = 0.0;   // robust scale of normalised misclosures
+  double residual_scale = 0.0;   // RMS normalised misclosure after the block's own parameter fit
   BlockStatus status = BlockStatus::used;
 };
 
@@ -84,6 +85,7 @@ struct WindowEstimate {
   double sigma0_squared = 0.0;
   std::size_t blocks_used = 0;
   std::size_t blocks_excluded = 0;                  // in the window's time span
+  std::size_t blocks_relinearized_away = 0;         // dropped as stale since the start (see policy)
   std::size_t returns_used = 0;
   std::size_t returns_rejected = 0;
   std::vector<UnobservableParam> unobservable;
@@ -155,6 +157,7 @@ class WindowedEstimator {
   OpenBlock cur_;
   std::deque<StoredBlock> blocks_;
   std::deque<BlockReport> excluded_;
+  std::size_t stale_dropped_ = 0;
   LinearisedReturn lr_;
 };
 

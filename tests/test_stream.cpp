@@ -1,0 +1,124 @@
+// The time aligner against the batch preparation: same poses, in time order, whatever the
+// streams' disorder; everything it cannot use is counted; its buffers stay bounded.
+#include "calmon/stream.hpp"
+#include "calmon/simulator.hpp"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <random>
+
+namespace calmon {
+namespace {
+
+struct Released {
+  std::vector<Observation> obs;
+  std::vector<std::int64_t> blocks;
+  StreamAligner::Sink sink() {
+    return [this](const Observation& o, std::int64_t b) {
+      obs.push_back(o);
+      blocks.push_back(b);
+    };
+  }
+};
+
+sim::SimulatedSortie sortie() {
+  sim::Scenario sc = sim::seed_one_dynamic_line(500.0, 20.0);
+  return sim::simulate(sc);
+}
+
+TEST(StreamAligner, InOrderStreamsGiveTheBatchObservations) {
+  const auto s = sortie();
+  AlignerOptions o;
+  o.return_rate_hz = 500.0;
+  StreamAligner al(o);
+  Released out;
+  std::size_t k = 0;
+  for (const auto& ins : s.ins) {
+    al.push_ins(ins);
+    while (k < s.returns.size() && s.returns[k].time_ns <= ins.time_ns) al.push_return(s.returns[k++]);
+    al.release(out.sink());
+  }
+  al.flush(out.sink());
+  const Trajectory traj(s.ins, o.max_gap_ns);
+  PreparationOptions prep;
+  prep.segment_ns = o.block_ns;
+  const PreparedData d = prepare_observations(traj, s.returns, prep);
+  ASSERT_EQ(out.obs.size(), d.observations.size());
+  for (std::size_t i = 0; i < out.obs.size(); i += 13) {
+    EXPECT_EQ(out.obs[i].time_ns, d.observations[i].time_ns);
+    // Same interpolation code on the same samples: equal to rounding.
+    EXPECT_NEAR(out.obs[i].height_m, d.observations[i].height_m, 1e-9);
+    EXPECT_TRUE(out.obs[i].R_n_b.isApprox(d.observations[i].R_n_b, 1e-12));
+    EXPECT_EQ(out.blocks[i], block_of(out.obs[i].time_ns, o.block_ns));
+  }
+  EXPECT_EQ(al.counters().dropped(), 0u);
+}
+
+TEST(StreamAligner, DisorderDuplicatesLatenessAndGapsAreCountedNotFatal) {
+  auto s = sortie();
+  // INS: a 200 ms gap in the middle.
+  const std::int64_t gap_start = s.ins[2000].time_ns;
+  std::vector<InsSample> ins;
+  for (const auto& x : s.ins) {
+    if (x.time_ns < gap_start || x.time_ns > gap_start + 200'000'000) ins.push_back(x);
+  }
+  // Returns: shuffled within 100 ms windows, 1 % duplicated.
+  std::vector<ReturnSample> ret = s.returns;
+  std::mt19937_64 rng(9);
+  for (std::size_t i = 0; i + 50 < ret.size(); i += 50) std::shuffle(ret.begin() + static_cast<long>(i), ret.begin() + static_cast<long>(i + 50), rng);
+  std::vector<ReturnSample> with_dups;
+  for (std::size_t i = 0; i < ret.size(); ++i) {
+    with_dups.push_back(ret[i]);
+    if (i % 100 == 7) with_dups.push_back(ret[i]);
+  }
+  AlignerOptions o;
+  o.return_rate_hz = 500.0;
+  StreamAligner al(o);
+  Released out;
+  std::size_t k = 0;
+  for (std::size_t i = 0; i < ins.size(); ++i) {
+    al.push_ins(ins[i]);
+    if (i % 50 == 0) al.push_ins(ins[i]);  // duplicated INS solutions
+    while (k < with_dups.size() && with_dups[k].time_ns <= ins[i].time_ns) al.push_return(with_dups[k++]);
+    al.release(out.sink());
+  }
+  while (k < with_dups.size()) al.push_return(with_dups[k++]);
+  al.flush(out.sink());
+  const auto& c = al.counters();
+  EXPECT_GT(c.ins_duplicate, 0u);
+  EXPECT_GT(c.dropped_ins_gap, 0u);     // returns in the 200 ms INS gap
+  EXPECT_GT(c.dropped_duplicate + c.dropped_late, 0u);  // duplicates, pending or already released
+  EXPECT_EQ(c.returns_released + c.dropped_ins_gap + c.dropped_outside_ins, s.returns.size());
+  EXPECT_EQ(c.returns_released + c.dropped(), with_dups.size());
+  EXPECT_TRUE(std::is_sorted(out.obs.begin(), out.obs.end(),
+                             [](const Observation& a, const Observation& b) { return a.time_ns < b.time_ns; }));
+  // Nothing in the gap was given an extrapolated pose.
+  for (const auto& x : out.obs) EXPECT_FALSE(x.time_ns > gap_start + 5'000'000 && x.time_ns < gap_start + 195'000'000);
+}
+
+TEST(StreamAligner, BuffersAreBoundedWhenAStreamIsMissing) {
+  const auto s = sortie();
+  AlignerOptions o;
+  o.return_rate_hz = 500.0;
+  StreamAligner no_ins(o);
+  Released out;
+  for (const auto& r : s.returns) {
+    no_ins.push_return(r);
+    no_ins.release(out.sink());
+    ASSERT_LE(no_ins.pending(), no_ins.capacity());
+  }
+  // Without INS, returns wait out the lag and are dropped as outside INS coverage (or overflow).
+  EXPECT_EQ(no_ins.counters().dropped_outside_ins + no_ins.counters().dropped_overflow + no_ins.pending(),
+            s.returns.size());
+  StreamAligner no_returns(o);
+  for (const auto& x : s.ins) {
+    no_returns.push_ins(x);
+    no_returns.release(out.sink());
+  }
+  // Two lags (1 s) plus the rate baseline at 200 Hz, and a few samples of margin.
+  EXPECT_LT(no_returns.ins_buffered(), 260u);
+}
+
+}  // namespace
+}  // namespace calmon

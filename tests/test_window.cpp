@@ -1,0 +1,246 @@
+// The sliding-window estimator: against the batch adjustment on the same returns (oracle),
+// against simulated truth and its own sigma under correlated INS errors and waves (Monte
+// Carlo), and its handling of bad surfaces, weak geometry, large start errors and memory.
+#include "calmon/monitor.hpp"
+#include "calmon/simulator.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <functional>
+#include <numbers>
+#include <random>
+
+namespace calmon {
+namespace {
+
+constexpr double kDeg = std::numbers::pi / 180.0;
+const ParamMask kBoresight = mask_of({Param::boresight_roll, Param::boresight_pitch, Param::boresight_yaw});
+
+sim::Scenario production(double rate_hz, double duration_s, std::uint64_t seed) {
+  sim::Scenario sc;
+  sc.pulse_rate_hz = rate_hz;
+  sc.lines = {sim::production_line(0.0, duration_s, 0.3)};
+  sc.truth[index(Param::boresight_roll)] = 0.02 * kDeg;
+  sc.truth[index(Param::boresight_pitch)] = -0.01 * kDeg;
+  sc.truth[index(Param::boresight_yaw)] = 0.03 * kDeg;
+  sc.seed = seed;
+  return sc;
+}
+
+WindowOptions window_options(const sim::Scenario& sc, double roughness_m) {
+  WindowOptions w;
+  w.adjustment.estimate = kBoresight;
+  w.adjustment.sigma_range_m = sc.sigma_range_m;
+  w.adjustment.sigma_scan_angle_rad = sc.sigma_scan_angle_rad;
+  w.adjustment.surface_roughness_m = roughness_m;
+  w.provisional_returns = 250;
+  w.adjustment.ins_correlated_attitude_sigma_rad = sc.ins.markov_attitude_rad;
+  w.adjustment.ins_correlated_position_sigma_m = sc.ins.markov_position_m;
+  w.ins_attitude_correlation_s = sc.ins.markov_attitude_tau_s;
+  return w;
+}
+
+// Feeds a whole simulated sortie through aligner and window; returns the last estimate.
+struct Fed {
+  WindowEstimate last;
+  std::vector<BlockReport> blocks;
+  std::size_t max_blocks = 0, max_bytes = 0;
+};
+Fed feed(const sim::Scenario& sc, WindowedEstimator& w, double chunk_s = 1.0,
+         const std::function<void(ReturnSample&)>& corrupt = {}) {
+  AlignerOptions ao;
+  ao.return_rate_hz = sc.pulse_rate_hz;
+  StreamAligner al(ao);
+  sim::SortieSimulator simu(sc);
+  Fed f;
+  std::vector<InsSample> ins;
+  std::vector<ReturnSample> ret;
+  auto sink = [&](const Observation& o, std::int64_t b) {
+    if (auto rep = w.add(o, b)) {
+      f.blocks.push_back(*rep);
+      f.last = w.solve();
+      al.set_latency(w.linearisation_point()[index(Param::time_latency)]);
+      f.max_blocks = std::max(f.max_blocks, w.blocks_in_window());
+      f.max_bytes = std::max(f.max_bytes, w.stored_bytes());
+    }
+  };
+  for (double t = chunk_s;; t += chunk_s) {
+    ins.clear();
+    ret.clear();
+    const bool more = simu.advance(t, ins, ret);
+    for (const auto& x : ins) al.push_ins(x);
+    for (auto r : ret) {
+      if (corrupt) corrupt(r);
+      al.push_return(r);
+    }
+    al.release(sink);
+    if (!more) break;
+  }
+  al.flush(sink);
+  if (auto rep = w.close_block()) {
+    f.blocks.push_back(*rep);
+    f.last = w.solve();
+  }
+  return f;
+}
+
+// Oracle: with every block in the window, the windowed estimate equals the batch adjustment of
+// the same returns with one segment per block.
+TEST(WindowedEstimator, EqualsTheBatchAdjustmentOnTheSameReturns) {
+  sim::Scenario sc = production(1000.0, 40.0, 3);
+  sc.ins = sim::InsErrors::pos_av_white();
+  sc.surface_white_noise_m = 0.05;
+  WindowOptions wo = window_options(sc, 0.05);
+  wo.window_ns = 1'000'000'000'000;
+  wo.batch_means = false;
+  wo.adjustment.ins_correlated_attitude_sigma_rad.setZero();
+  wo.adjustment.ins_correlated_position_sigma_m.setZero();
+  wo.adjustment.initial = sc.truth;
+  wo.adjustment.initial[index(Param::boresight_roll)] += 0.01 * kDeg;
+  wo.adjustment.initial[index(Param::boresight_yaw)] -= 0.02 * kDeg;
+  wo.adjustment.min_returns_per_segment = wo.min_returns_per_block;
+  const PalmerScanner palmer(sc.nadir_angle_rad);
+  WindowedEstimator win(palmer, wo);
+  const Fed f = feed(sc, win);
+  ASSERT_TRUE(f.last.valid);
+
+  const sim::SimulatedSortie s = sim::simulate(sc);
+  PreparationOptions prep;
+  prep.segment_ns = wo.block_ns;
+  const AdjustmentResult batch = calibrate_batch(palmer, Trajectory(s.ins, 50'000'000), s.returns, prep, wo.adjustment);
+  ASSERT_EQ(batch.status, AdjustmentStatus::ok);
+  EXPECT_EQ(f.last.blocks_used, batch.segments_used);
+  EXPECT_NEAR(static_cast<double>(f.last.returns_used), static_cast<double>(batch.returns_used), 20.0);
+  for (Param p : batch.estimated) {
+    // One first-order solve from blocks linearised within 0.02 degree of the solution: the
+    // second-order remainder is far below 5 % of a sigma; gating may differ by a few returns.
+    EXPECT_NEAR(f.last.estimate[index(p)], batch.estimate[index(p)], 0.05 * batch.sigma[index(p)]) << name(p);
+    EXPECT_NEAR(f.last.sigma_formal[index(p)], batch.sigma[index(p)], 0.02 * batch.sigma[index(p)]) << name(p);
+  }
+}
+
+// Honesty on realistic INS errors: POS AV-class, correlated over a minute, shared by the returns
+// of each 200 Hz solution. The spread of the final 60 s window estimates over 80 seeds against
+// the mean reported sigma must lie in [0.8, 1.25]; 80 seeds estimate a spread to about 8 %
+// (1/sqrt(2N)). (Waves make the sigma conservative instead: bench/ measures it.)
+TEST(WindowedEstimator, ReportedSigmaMatchesTheSpreadUnderCorrelatedErrors) {
+  constexpr int kSeeds = 80;
+  const PalmerScanner palmer(0.3490658503988659);
+  Eigen::Vector3d sum = Eigen::Vector3d::Zero(), sum2 = Eigen::Vector3d::Zero(), sig = Eigen::Vector3d::Zero();
+  Eigen::Vector3d formal = Eigen::Vector3d::Zero();
+  for (int k = 1; k <= kSeeds; ++k) {
+    sim::Scenario sc = production(1000.0, 60.0, static_cast<std::uint64_t>(k));
+    sc.ins = sim::InsErrors::pos_av_class();
+    sc.surface_white_noise_m = 0.05;
+    WindowOptions wo = window_options(sc, 0.05);
+    wo.adjustment.initial = sc.truth;
+    WindowedEstimator w(palmer, wo);
+    const Fed f = feed(sc, w);
+    ASSERT_TRUE(f.last.valid);
+    for (int i = 0; i < 3; ++i) {
+      const double e = f.last.estimate[i] - sc.truth[i];
+      sum[i] += e;
+      sum2[i] += e * e;
+      sig[i] += f.last.sigma[i] / kSeeds;
+      formal[i] += f.last.sigma_formal[i] / kSeeds;
+    }
+  }
+  for (int i = 0; i < 3; ++i) {
+    const double mean = sum[i] / kSeeds;
+    const double spread = std::sqrt((sum2[i] - kSeeds * mean * mean) / (kSeeds - 1));
+    EXPECT_GT(spread / sig[i], 0.8) << name(param_at(i)) << " spread " << spread / kDeg << " sigma " << sig[i] / kDeg;
+    EXPECT_LT(spread / sig[i], 1.25) << name(param_at(i)) << " spread " << spread / kDeg << " sigma " << sig[i] / kDeg;
+    // And for roll and pitch, which the slow INS attitude error moves one to one, the
+    // least-squares sigma alone would have been far too small (what this guards against).
+    if (i < 2) {
+      EXPECT_GT(spread / formal[i], 1.5) << name(param_at(i));
+    }
+  }
+}
+
+TEST(WindowedEstimator, ConvergesFromAOneDegreeStartError) {
+  sim::Scenario sc = production(1000.0, 120.0, 5);
+  sc.ins = sim::InsErrors::pos_av_class();
+  WindowOptions wo = window_options(sc, 0.05);
+  wo.adjustment.initial = sc.truth;
+  wo.adjustment.initial[index(Param::boresight_roll)] += 1.0 * kDeg;
+  wo.adjustment.initial[index(Param::boresight_pitch)] -= 1.0 * kDeg;
+  const PalmerScanner palmer(sc.nadir_angle_rad);
+  WindowedEstimator w(palmer, wo);
+  const Fed f = feed(sc, w);
+  ASSERT_TRUE(f.last.valid);
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_LT(std::abs(f.last.estimate[i] - sc.truth[i]), 3.0 * f.last.sigma[i]) << name(param_at(i));
+  }
+  // Blocks linearised a degree away were dropped, not kept with a 6 cm second-order error.
+  EXPECT_LT(std::abs(w.linearisation_point()[0] - sc.truth[0]), 0.01 * kDeg);
+}
+
+TEST(WindowedEstimator, BadSurfacesAreExcludedWithTheirReason) {
+  sim::Scenario sc = production(1000.0, 30.0, 7);
+  sc.outlier_fraction = 0.0;
+  WindowOptions wo = window_options(sc, 0.05);
+  wo.adjustment.initial = sc.truth;
+  const PalmerScanner palmer(sc.nadir_angle_rad);
+  // A ship or a coast under 40 % of some blocks' returns (above half, the median surface is the
+  // ship and the block goes out as rough_surface instead); then a broken sea.
+  WindowedEstimator w(palmer, wo);
+  std::mt19937_64 rng(1);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  const Fed f = feed(sc, w, 1.0, [&](ReturnSample& r) {
+    const double t = sim::sortie_time_s(sc, r.time_ns);
+    if (t >= 10.0 && t < 13.0 && u(rng) < 0.4) r.range_m -= 30.0 * u(rng) + 2.0;
+    if (t >= 20.0 && t < 22.0) r.range_m += 1.5 * (u(rng) - 0.5);
+  });
+  const std::vector<BlockReport>& reps = f.blocks;
+  int ship = 0, rough = 0, used = 0;
+  for (const auto& r : reps) {
+    if (std::getenv("CALMON_TEST_VERBOSE")) std::printf("%.1f %s %zu %zu %.2f\n", sim::sortie_time_s(sc, r.start_ns), std::string(to_string(r.status)).c_str(), r.returns, r.rejected, r.residual_scale);
+    const double t = sim::sortie_time_s(sc, r.start_ns);
+    if (t >= 10.0 && t < 13.0) ship += r.status == BlockStatus::too_many_outliers;
+    if (t >= 20.0 && t < 22.0) rough += r.status == BlockStatus::rough_surface;
+    used += r.status == BlockStatus::used;
+  }
+  EXPECT_EQ(ship, 3);
+  EXPECT_EQ(rough, 2);
+  EXPECT_GE(used, 24);
+  const WindowEstimate e = f.last;
+  EXPECT_EQ(e.blocks_excluded, 5u);
+  EXPECT_EQ(e.blocks_used + e.blocks_relinearized_away, static_cast<std::size_t>(used));
+}
+
+TEST(WindowedEstimator, AStraightLevelLineLeavesYawUnobservableWithAdvice) {
+  sim::Scenario sc = production(1000.0, 40.0, 11);
+  sc.lines[0].roll.clear();
+  sc.lines[0].pitch.clear();
+  sc.lines[0].yaw.clear();
+  sc.lines[0].heave.clear();
+  WindowOptions wo = window_options(sc, 0.05);
+  wo.adjustment.initial = sc.truth;
+  const PalmerScanner palmer(sc.nadir_angle_rad);
+  WindowedEstimator w(palmer, wo);
+  const Fed f = feed(sc, w);
+  ASSERT_TRUE(f.last.valid);
+  EXPECT_FALSE(f.last.observable(Param::boresight_yaw));
+  EXPECT_TRUE(f.last.observable(Param::boresight_pitch));
+  EXPECT_NE(manoeuvre_advice(Param::boresight_yaw).find("roll or pitch"), std::string_view::npos);
+}
+
+TEST(WindowedEstimator, MemoryDoesNotGrowWithSortieLength) {
+  sim::Scenario sc = production(500.0, 400.0, 13);
+  WindowOptions wo = window_options(sc, 0.05);
+  wo.adjustment.initial = sc.truth;
+  wo.window_ns = 30'000'000'000;
+  const PalmerScanner palmer(sc.nadir_angle_rad);
+  WindowedEstimator w(palmer, wo);
+  const Fed f = feed(sc, w);
+  EXPECT_GT(f.blocks.size(), 390u);
+  EXPECT_LE(f.max_blocks, 31u);  // window / block + the one that just closed
+  EXPECT_LT(f.max_bytes, 200'000u);
+}
+
+}  // namespace
+}  // namespace calmon
