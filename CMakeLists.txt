@@ -10,6 +10,7 @@ include(CTest)
 list(APPEND CMAKE_MODULE_PATH /usr/share/cmake/geographiclib)
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(Boost 1.74 REQUIRED)
 find_package(GeographicLib REQUIRED)
 find_package(tomlplusplus REQUIRED)
 find_package(nlohmann_json 3.11 REQUIRED)

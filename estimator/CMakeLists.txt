@@ -1,4 +1,4 @@
-# Pure estimation core: C++20, Eigen and GeographicLib only. No DDS, Asio, files or logging.
+# Pure estimation core: C++20, Eigen, GeographicLib and Boost.Math only. No DDS, Asio, files or logging.
 add_library(calmon_estimator
   src/params.cpp
   src/rotation.cpp
@@ -17,5 +17,5 @@ add_library(calmon::estimator ALIAS calmon_estimator)
 target_include_directories(calmon_estimator PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_include_directories(calmon_estimator SYSTEM PUBLIC ${GeographicLib_INCLUDE_DIRS})
 target_compile_features(calmon_estimator PUBLIC cxx_std_20)
-target_link_libraries(calmon_estimator PUBLIC Eigen3::Eigen ${GeographicLib_LIBRARIES}
+target_link_libraries(calmon_estimator PUBLIC Eigen3::Eigen ${GeographicLib_LIBRARIES} Boost::headers
                                        PRIVATE calmon::warnings)

@@ -92,10 +92,9 @@ class DriftDetector {
   JointTest joint_;
 };
 
-/// Quantile of the chi-square distribution (Wilson-Hilferty; within 1 % of the exact value for
-/// p in [0.9, 0.99999] and dof >= 1).
+/// Quantile of the chi-square distribution (Boost.Math).
 double chi2_quantile(double p, int dof);
-/// Quantile of the standard normal distribution (Acklam's approximation, |rel. error| < 1.2e-9).
+/// Quantile of the standard normal distribution (Boost.Math).
 double normal_quantile(double p);
 
 /// Largest |d height / d parameter| over a full scan at level attitude and the given range.
