@@ -5,3 +5,7 @@ target_compile_features(calmon_bench_common PUBLIC cxx_std_20)
 
 add_executable(bench_seed_table bench_seed_table.cpp)
 target_link_libraries(bench_seed_table PRIVATE calmon::sim calmon_bench_common calmon::warnings)
+
+find_package(Threads REQUIRED)
+add_executable(bench_monitor bench_monitor.cpp)
+target_link_libraries(bench_monitor PRIVATE calmon::sim calmon_bench_common Threads::Threads calmon::warnings)

@@ -17,5 +17,7 @@ add_library(calmon::estimator ALIAS calmon_estimator)
 target_include_directories(calmon_estimator PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_include_directories(calmon_estimator SYSTEM PUBLIC ${GeographicLib_INCLUDE_DIRS})
 target_compile_features(calmon_estimator PUBLIC cxx_std_20)
+# calmon never reads errno from maths functions; this lets sqrt inline and sin/cos fuse.
+target_compile_options(calmon_estimator PRIVATE -fno-math-errno)
 target_link_libraries(calmon_estimator PUBLIC Eigen3::Eigen ${GeographicLib_LIBRARIES} Boost::headers
                                        PRIVATE calmon::warnings)

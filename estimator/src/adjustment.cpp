@@ -134,6 +134,7 @@ void Adjuster::linearise(const ParamVector& x, const std::vector<SurfaceSegment>
     const double gated_cost = static_cast<double>(seg.gated) * gate * gate;
     double tilt_cost = 0.0;
     if (seg.used < opt_.min_returns_per_segment || !seg.eliminate(wt, s[k], lin.N, lin.b, tilt_cost)) {
+      if (seg.used > 0) seg.finalize();
       seg.usable = false;
       lin.rejected += seg.used + seg.gated;
       lin.cost += static_cast<double>(seg.used + seg.gated) * gate * gate;

@@ -43,13 +43,17 @@ void linearise_return(const Geolocator& geo, const Observation& obs, const Surfa
     var = condition_variance(out.condition, obs, opt.sigma_range_m, opt.sigma_scan_angle_rad);
   } else {
     // The white part of the reported INS sigmas, never below a tenth of them.
-    Observation white = obs;
-    auto part = [](const Eigen::Vector3d& total, const Eigen::Vector3d& slow) {
-      return (total.array().square() - slow.array().square()).max(0.01 * total.array().square()).sqrt().matrix().eval();
-    };
-    white.sigma_attitude_rad = part(obs.sigma_attitude_rad, opt.ins_correlated_attitude_sigma_rad);
-    white.sigma_position_m = part(obs.sigma_position_m, opt.ins_correlated_position_sigma_m);
-    var = condition_variance(out.condition, white, opt.sigma_range_m, opt.sigma_scan_angle_rad);
+    if (obs.sigma_attitude_rad != out.sigma_in_att || obs.sigma_position_m != out.sigma_in_pos) {
+      auto part = [](const Eigen::Vector3d& total, const Eigen::Vector3d& slow) {
+        return (total.array().square() - slow.array().square()).max(0.01 * total.array().square()).sqrt().matrix().eval();
+      };
+      out.sigma_in_att = obs.sigma_attitude_rad;
+      out.sigma_in_pos = obs.sigma_position_m;
+      out.sigma_white_att = part(obs.sigma_attitude_rad, opt.ins_correlated_attitude_sigma_rad);
+      out.sigma_white_pos = part(obs.sigma_position_m, opt.ins_correlated_position_sigma_m);
+    }
+    var = condition_variance(out.condition, out.sigma_white_att, out.sigma_white_pos, opt.sigma_range_m,
+                             opt.sigma_scan_angle_rad);
   }
   out.weight = 1.0 / (var + opt.surface_roughness_m * opt.surface_roughness_m);
   out.z = std::abs(out.condition.misclosure_m) * std::sqrt(out.weight);
@@ -59,31 +63,44 @@ void linearise_return(const Geolocator& geo, const Observation& obs, const Surfa
   }
 }
 
-void SegmentNormals::reset(int n) {
-  Nxx.setZero(n, n);
-  Nxs.setZero(n, 3);
-  Nss.setZero();
-  bx.setZero(n);
-  bs.setZero();
+void SegmentNormals::reset(int n_params, bool consider) {
+  n = n_params;
+  with_consider = consider;
+  const int m = n + 3 + (consider ? 3 : 0) + 1;
+  M.setZero(m, m);
+  v.resize(m);
   used = gated = 0;
   cost = 0.0;
   usable = false;
 }
 
 void SegmentNormals::add(const LinearisedReturn& r) {
-  const double w = r.weight, g = r.condition.misclosure_m;
-  const Eigen::Vector3d& cs = r.condition.d_dsurface;
-  Nxx.selfadjointView<Eigen::Lower>().rankUpdate(r.a, w);
-  Nxs.noalias() += (w * r.a) * cs.transpose();
-  Nss.noalias() += (w * cs) * cs.transpose();
-  bx.noalias() += (w * g) * r.a;
-  bs.noalias() += (w * g) * cs;
-  cost += w * g * g;
+  v.head(n) = r.a;
+  v.segment<3>(n) = r.condition.d_dsurface;
+  if (with_consider) {
+    v.segment<3>(n + 3) = r.condition.d_dobservables.segment<3>(static_cast<int>(Observable::roll)).transpose();
+  }
+  v[v.size() - 1] = r.condition.misclosure_m;
+  M.selfadjointView<Eigen::Lower>().rankUpdate(v, r.weight);
   ++used;
 }
 
+void SegmentNormals::finalize() {
+  const int g = static_cast<int>(M.rows()) - 1;
+  Nxx = M.topLeftCorner(n, n).selfadjointView<Eigen::Lower>();
+  Nxs = M.block(n, 0, 3, n).transpose();
+  Nss = M.block<3, 3>(n, n).selfadjointView<Eigen::Lower>();
+  bx = M.block(g, 0, 1, n).transpose();
+  bs = M.block<1, 3>(g, n).transpose();
+  cost = M(g, g);
+  if (with_consider) {
+    Hx = M.block(n + 3, 0, 3, n).transpose();
+    Hs = M.block<3, 3>(n + 3, n).transpose();
+  }
+}
+
 bool SegmentNormals::eliminate(double wt, const SurfaceSegment& s, MatN& N, VecN& b, double& tilt_cost) {
-  Nxx.triangularView<Eigen::StrictlyUpper>() = Nxx.transpose();
+  finalize();
   Eigen::Matrix3d Ns = Nss;
   bs_with_prior = bs;
   Ns(1, 1) += wt;

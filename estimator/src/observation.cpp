@@ -36,7 +36,8 @@ Geolocator::Geolocator(const SensorModel& sensor, const ParamVector& x)
                                          at(x, Param::ins_vessel_pitch),
                                          at(x, Param::ins_vessel_yaw))),
       lever_arm_v_(at(x, Param::lever_arm_x), at(x, Param::lever_arm_y), at(x, Param::lever_arm_z)),
-      lever_b_(vessel_.R * lever_arm_v_) {
+      lever_b_(vessel_.R * lever_arm_v_),
+      beam_terms_(sensor.terms(at(x, Param::scan_azimuth_offset), at(x, Param::nadir_angle_offset))) {
   d_lever_b_.col(0) = vessel_.dR_droll * lever_arm_v_;
   d_lever_b_.col(1) = vessel_.dR_dpitch * lever_arm_v_;
   d_lever_b_.col(2) = vessel_.dR_dyaw * lever_arm_v_;
@@ -49,8 +50,7 @@ Eigen::Vector3d Geolocator::offset(const Observation& obs, GeolocationJacobians*
 Geolocator::Ray Geolocator::ray(const Observation& obs) const {
   Ray r;
   r.dt = at(x_, Param::time_latency) - obs.latency_lin_s;
-  r.beam = sensor_.beam(obs.scan_angle_rad, at(x_, Param::scan_azimuth_offset),
-                        at(x_, Param::nadir_angle_offset));
+  r.beam = sensor_.beam(obs.scan_angle_rad, beam_terms_);
   r.range = obs.range_m + at(x_, Param::range_bias);
   r.beam_b = boresight_.R * r.beam.u_s;
   r.q_b = lever_b_ + r.range * r.beam_b;
@@ -143,17 +143,20 @@ void Geolocator::condition(const Observation& obs, const SurfaceSegment& s,
   if (wanted(needed, Param::boresight_roll)) set(Param::boresight_roll, g_b.dot(boresight_.dR_droll * ru));
   if (wanted(needed, Param::boresight_pitch)) set(Param::boresight_pitch, g_b.dot(boresight_.dR_dpitch * ru));
   if (wanted(needed, Param::boresight_yaw)) set(Param::boresight_yaw, g_b.dot(boresight_.dR_dyaw * ru));
-  const Eigen::Vector3d g_v = vessel_.R.transpose() * g_b;
-  set(Param::lever_arm_x, g_v.x());
-  set(Param::lever_arm_y, g_v.y());
-  set(Param::lever_arm_z, g_v.z());
+  if (wanted(needed, Param::lever_arm_x) || wanted(needed, Param::lever_arm_y) ||
+      wanted(needed, Param::lever_arm_z)) {
+    const Eigen::Vector3d g_v = vessel_.R.transpose() * g_b;
+    set(Param::lever_arm_x, g_v.x());
+    set(Param::lever_arm_y, g_v.y());
+    set(Param::lever_arm_z, g_v.z());
+  }
   set(Param::range_bias, dg_drange);
   set(Param::scan_azimuth_offset, dg_dangle);
-  set(Param::nadir_angle_offset, range * g_s.dot(beam.du_dnadir));
-  set(Param::ins_vessel_roll, g_b.dot(d_lever_b_.col(0)));
-  set(Param::ins_vessel_pitch, g_b.dot(d_lever_b_.col(1)));
-  set(Param::ins_vessel_yaw, g_b.dot(d_lever_b_.col(2)));
-  set(Param::time_latency, G.dot(obs.v_n_mps) + g_plain.dot(g.rate_q_b));
+  if (wanted(needed, Param::nadir_angle_offset)) set(Param::nadir_angle_offset, range * g_s.dot(beam.du_dnadir));
+  if (wanted(needed, Param::ins_vessel_roll)) set(Param::ins_vessel_roll, g_b.dot(d_lever_b_.col(0)));
+  if (wanted(needed, Param::ins_vessel_pitch)) set(Param::ins_vessel_pitch, g_b.dot(d_lever_b_.col(1)));
+  if (wanted(needed, Param::ins_vessel_yaw)) set(Param::ins_vessel_yaw, g_b.dot(d_lever_b_.col(2)));
+  if (wanted(needed, Param::time_latency)) set(Param::time_latency, G.dot(obs.v_n_mps) + g_plain.dot(g.rate_q_b));
 
   auto& D = out.d_dobservables;
   D[static_cast<int>(Observable::range)] = dg_drange;
@@ -180,9 +183,15 @@ void surface_condition(const SensorModel& sensor, const ParamVector& x, const Ob
 
 double condition_variance(const Condition& c, const Observation& obs, double sigma_range_m,
                           double sigma_scan_angle_rad) {
+  return condition_variance(c, obs.sigma_attitude_rad, obs.sigma_position_m, sigma_range_m,
+                            sigma_scan_angle_rad);
+}
+
+double condition_variance(const Condition& c, const Eigen::Vector3d& sigma_attitude_rad,
+                          const Eigen::Vector3d& sigma_position_m, double sigma_range_m,
+                          double sigma_scan_angle_rad) {
   Eigen::Matrix<double, 1, kNumObservables> sigma;
-  sigma << sigma_range_m, sigma_scan_angle_rad, obs.sigma_attitude_rad.transpose(),
-      obs.sigma_position_m.transpose();
+  sigma << sigma_range_m, sigma_scan_angle_rad, sigma_attitude_rad.transpose(), sigma_position_m.transpose();
   return c.d_dobservables.cwiseProduct(sigma).squaredNorm();
 }
 

@@ -4,10 +4,14 @@
 
 namespace calmon {
 
-Beam PalmerScanner::beam(double az, double az_offset, double nadir_offset) const {
-  const double a = az + az_offset;
+BeamTerms PalmerScanner::terms(double az_offset, double nadir_offset) const {
   const double nu = nadir_angle_rad_ + nadir_offset;
-  const double ca = std::cos(a), sa = std::sin(a), cn = std::cos(nu), sn = std::sin(nu);
+  return {az_offset, std::cos(nu), std::sin(nu)};
+}
+
+Beam PalmerScanner::beam(double az, const BeamTerms& t) const {
+  const double a = az + t.angle_offset_rad;
+  const double ca = std::cos(a), sa = std::sin(a), cn = t.cos_nadir, sn = t.sin_nadir;
   return {{sn * ca, sn * sa, cn}, {-sn * sa, sn * ca, 0.0}, {cn * ca, cn * sa, -sn}};
 }
 
@@ -17,8 +21,12 @@ ParamMask PalmerScanner::applicable() const {
   return m;
 }
 
-Beam MultibeamFan::beam(double beta, double beta_offset, double /*nadir_offset*/) const {
-  const double b = beta + beta_offset;
+BeamTerms MultibeamFan::terms(double beta_offset, double /*nadir_offset*/) const {
+  return {beta_offset, 1.0, 0.0};
+}
+
+Beam MultibeamFan::beam(double beta, const BeamTerms& t) const {
+  const double b = beta + t.angle_offset_rad;
   const double cb = std::cos(b), sb = std::sin(b);
   return {{0.0, sb, cb}, {0.0, cb, -sb}, Eigen::Vector3d::Zero()};
 }

@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include "calmon/rotation.hpp"
+
 namespace calmon {
 
 std::int64_t block_of(std::int64_t t, std::int64_t block_ns) {
@@ -77,7 +79,8 @@ void StreamAligner::decide(const ReturnSample& r, const Sink& sink) {
   }
   const std::int64_t block = block_of(r.time_ns, opt_.block_ns);
   if (block != frame_block_) {
-    frame_ = LocalTangentFrame(pose.position);
+    frame_origin_ = pose.position;
+    frame_radii_ = local_radii(pose.position.latitude_rad, pose.position.height_m);
     frame_block_ = block;
   }
   Observation o;
@@ -89,9 +92,9 @@ void StreamAligner::decide(const ReturnSample& r, const Sink& sink) {
   o.v_n_mps = pose.v_n_mps;
   o.omega_b_radps = pose.omega_b_radps;
   o.height_m = pose.position.height_m;
-  const Eigen::Vector3d ned = frame_.ned_of(pose.position);
-  o.north_m = ned.x();
-  o.east_m = ned.y();
+  o.north_m = (pose.position.latitude_rad - frame_origin_.latitude_rad) * frame_radii_.meridian_plus_h_m;
+  o.east_m = wrap_pi(pose.position.longitude_rad - frame_origin_.longitude_rad) *
+             frame_radii_.prime_vertical_plus_h_m * std::cos(frame_origin_.latitude_rad);
   o.radii = local_radii(pose.position.latitude_rad, pose.position.height_m);
   o.latency_lin_s = latency_s_;
   o.sigma_attitude_rad = pose.sigma_attitude_rad;

@@ -49,6 +49,7 @@ InsertStatus Trajectory::insert(const InsSample& s) {
     return InsertStatus::duplicate;
   }
   nodes_.insert(it, make_node(s));
+  ++generation_;
   return InsertStatus::ok;
 }
 
@@ -58,9 +59,10 @@ void Trajectory::discard_before(std::int64_t t) {
   if (!nodes_.empty()) horizon_ns_ = std::max(horizon_ns_, nodes_.front().sample.time_ns);
 }
 
-PoseStatus Trajectory::pose_at(std::int64_t t, InterpolatedPose& out) const {
+bool Trajectory::fill_interval(std::int64_t t, Interval& iv, PoseStatus& status) const {
   if (nodes_.size() < 2 || t < nodes_.front().sample.time_ns || t > nodes_.back().sample.time_ns) {
-    return PoseStatus::outside_coverage;
+    status = PoseStatus::outside_coverage;
+    return false;
   }
   auto it = std::upper_bound(nodes_.begin(), nodes_.end(), t, ByTime{});
   std::size_t k1 = static_cast<std::size_t>(it - nodes_.begin());
@@ -68,40 +70,69 @@ PoseStatus Trajectory::pose_at(std::int64_t t, InterpolatedPose& out) const {
   const std::size_t k0 = k1 - 1;
   const Node& a = nodes_[k0];
   const Node& b = nodes_[k1];
-  const std::int64_t span_ns = b.sample.time_ns - a.sample.time_ns;
-  if (span_ns > max_gap_ns_) return PoseStatus::in_gap;
-
-  const double f = static_cast<double>(t - a.sample.time_ns) / static_cast<double>(span_ns);
-  const Eigen::Vector3d p_e = a.ecef + f * (b.ecef - a.ecef);
-  out.position = from_ecef(p_e);
-
+  if (b.sample.time_ns - a.sample.time_ns > max_gap_ns_) {
+    status = PoseStatus::in_gap;
+    return false;
+  }
+  iv.t_a = a.sample.time_ns;
+  iv.t_b = b.sample.time_ns;
+  iv.generation = generation_;
+  iv.a = a.sample.position;
+  iv.b = b.sample.position;
+  iv.dlon = wrap_pi(b.sample.position.longitude_rad - a.sample.position.longitude_rad);
+  iv.R_a = a.R_n_b;
   // Geodesic on SO(3); the n frames of the two solutions differ by well under a microradian.
-  const Eigen::Vector3d phi_b = so3_log(a.R_n_b.transpose() * b.R_n_b);
-  const double angle = phi_b.norm();
-  out.R_n_b = angle > 0 ? Eigen::Matrix3d(a.R_n_b * Eigen::AngleAxisd(f * angle, phi_b / angle).toRotationMatrix())
-                        : a.R_n_b;
-  const Eigen::Vector3d angles = euler_zyx_angles(out.R_n_b);
-  out.roll_rad = angles.x();
-  out.pitch_rad = angles.y();
-  out.heading_rad = angles.z();
-
-  // Rates over the baseline around t, stopping at gaps.
+  iv.phi_b = so3_log(a.R_n_b.transpose() * b.R_n_b);
+  // Rates over the baseline around the interval, stopping at gaps.
+  const std::int64_t mid = (iv.t_a + iv.t_b) / 2;
   std::size_t i0 = k0, i1 = k1;
   const std::int64_t half = rate_baseline_ns_ / 2;
-  while (i0 > 0 && t - nodes_[i0 - 1].sample.time_ns <= half &&
+  while (i0 > 0 && mid - nodes_[i0 - 1].sample.time_ns <= half &&
          nodes_[i0].sample.time_ns - nodes_[i0 - 1].sample.time_ns <= max_gap_ns_) {
     --i0;
   }
-  while (i1 + 1 < nodes_.size() && nodes_[i1 + 1].sample.time_ns - t <= half &&
+  while (i1 + 1 < nodes_.size() && nodes_[i1 + 1].sample.time_ns - mid <= half &&
          nodes_[i1 + 1].sample.time_ns - nodes_[i1].sample.time_ns <= max_gap_ns_) {
     ++i1;
   }
   const double rate_dt_s = static_cast<double>(nodes_[i1].sample.time_ns - nodes_[i0].sample.time_ns) * 1e-9;
-  out.omega_b_radps = so3_log(nodes_[i0].R_n_b.transpose() * nodes_[i1].R_n_b) / rate_dt_s;
-  out.v_n_mps = R_e_n(out.position.latitude_rad, out.position.longitude_rad).transpose() *
-                (nodes_[i1].ecef - nodes_[i0].ecef) / rate_dt_s;
-  out.sigma_attitude_rad = (1.0 - f) * a.sample.sigma_attitude_rad + f * b.sample.sigma_attitude_rad;
-  out.sigma_position_m = (1.0 - f) * a.sample.sigma_position_m + f * b.sample.sigma_position_m;
+  iv.omega_b = so3_log(nodes_[i0].R_n_b.transpose() * nodes_[i1].R_n_b) / rate_dt_s;
+  iv.v_n = R_e_n(iv.a.latitude_rad, iv.a.longitude_rad).transpose() * (nodes_[i1].ecef - nodes_[i0].ecef) / rate_dt_s;
+  iv.sig_att_a = a.sample.sigma_attitude_rad;
+  iv.sig_att_b = b.sample.sigma_attitude_rad;
+  iv.sig_pos_a = a.sample.sigma_position_m;
+  iv.sig_pos_b = b.sample.sigma_position_m;
+  status = PoseStatus::ok;
+  return true;
+}
+
+PoseStatus Trajectory::pose_at(std::int64_t t, InterpolatedPose& out) const {
+  // The interval of the previous call serves while t stays in it and no insertion changed it
+  // (appending and forgetting the past never change an existing interval).
+  if (!(t >= cache_.t_a && t <= cache_.t_b && cache_.generation == generation_)) {
+    PoseStatus st;
+    if (!fill_interval(t, cache_, st)) {
+      cache_.t_b = -1;
+      cache_.t_a = 0;
+      return st;
+    }
+  }
+  const Interval& iv = cache_;
+  const double f = static_cast<double>(t - iv.t_a) / static_cast<double>(iv.t_b - iv.t_a);
+  out.position = {iv.a.latitude_rad + f * (iv.b.latitude_rad - iv.a.latitude_rad),
+                  wrap_pi(iv.a.longitude_rad + f * iv.dlon),
+                  iv.a.height_m + f * (iv.b.height_m - iv.a.height_m)};
+  const double angle = iv.phi_b.norm();
+  out.R_n_b = angle > 0 ? Eigen::Matrix3d(iv.R_a * Eigen::AngleAxisd(f * angle, iv.phi_b / angle).toRotationMatrix())
+                        : iv.R_a;
+  const Eigen::Vector3d angles = euler_zyx_angles(out.R_n_b);
+  out.roll_rad = angles.x();
+  out.pitch_rad = angles.y();
+  out.heading_rad = angles.z();
+  out.omega_b_radps = iv.omega_b;
+  out.v_n_mps = iv.v_n;
+  out.sigma_attitude_rad = (1.0 - f) * iv.sig_att_a + f * iv.sig_att_b;
+  out.sigma_position_m = (1.0 - f) * iv.sig_pos_a + f * iv.sig_pos_b;
   return PoseStatus::ok;
 }
 

@@ -107,9 +107,7 @@ std::optional<BlockReport> WindowedEstimator::add(const Observation& obs, std::i
     cur_.provisional.clear();
     cur_.provisional.reserve(opt_.provisional_returns);
     cur_.z.clear();
-    cur_.normals.reset(sel_.n());
-    cur_.Hx.setZero(sel_.n(), 3);
-    cur_.Hs.setZero();
+    cur_.normals.reset(sel_.n(), true);
     cur_.sum_range = 0.0;
     cur_.start_ns = obs.time_ns;
     cur_.x_lin = x_lin_;
@@ -162,10 +160,6 @@ void WindowedEstimator::accumulate(const Observation& o) {
     return;
   }
   cur_.normals.add(lr_);
-  const Eigen::RowVector3d d_att = lr_.condition.d_dobservables.segment<3>(static_cast<int>(Observable::roll));
-  const double w = lr_.weight;
-  cur_.Hx.noalias() += (w * lr_.a) * d_att;
-  cur_.Hs.noalias() += (w * lr_.condition.d_dsurface) * d_att;
   cur_.sum_range += o.range_m;
 }
 
@@ -214,7 +208,7 @@ BlockReport WindowedEstimator::finish_block() {
   if (rep.status == BlockStatus::used) {
     const SegmentNormals& s = cur_.normals;
     sb.report = rep;
-    sb.H = cur_.Hx - s.Nxs * (s.Nss_inv * cur_.Hs);
+    sb.H = s.Hx - s.Nxs * (s.Nss_inv * s.Hs);
     sb.x_lin = cur_.x_lin;
     sb.omega = s.cost + tilt_cost - s.bs_with_prior.dot(s.Nss_inv * s.bs_with_prior);
     sb.sum_range = cur_.sum_range;

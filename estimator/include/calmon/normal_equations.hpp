@@ -41,12 +41,25 @@ struct LinearisedReturn {
   double weight = 0.0;   // 1 / (D C_l D^T + roughness^2)
   double z = 0.0;        // |g| sqrt(w)
   VecN a;                // A row of the estimated parameters
+  // White parts of the last INS sigmas seen (they rarely change from return to return).
+  Eigen::Vector3d sigma_in_att = Eigen::Vector3d::Constant(-1.0), sigma_in_pos = Eigen::Vector3d::Constant(-1.0);
+  Eigen::Vector3d sigma_white_att, sigma_white_pos;
 };
 void linearise_return(const Geolocator& geo, const Observation& obs, const SurfaceSegment& surface,
                       const Selection& sel, const AdjustmentOptions& opt, LinearisedReturn& out);
 
-/// Normal equations of one segment before its surface parameters are eliminated.
+/// Normal equations of one segment before its surface parameters are eliminated. Returns are
+/// accumulated as one rank-1 update of the augmented matrix of [a, c_s, (d_att,) g]; finalize()
+/// (called by eliminate()) unpacks it into the blocks below.
 struct SegmentNormals {
+  using Augmented = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kNumParams + 7, kNumParams + 7>;
+  using AugmentedVec = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kNumParams + 7, 1>;
+  Augmented M;
+  AugmentedVec v;
+  int n = 0;
+  bool with_consider = false;
+  MatN3 Hx;                  // sum w a d_att^T (with_consider)
+  Eigen::Matrix3d Hs;        // sum w c_s d_att^T (with_consider)
   MatN Nxx;
   MatN3 Nxs;
   Eigen::Matrix3d Nss;
@@ -60,8 +73,9 @@ struct SegmentNormals {
   Eigen::Matrix3d Nss_inv;
   Eigen::Vector3d bs_with_prior;
 
-  void reset(int n);
+  void reset(int n, bool with_consider = false);
   void add(const LinearisedReturn& r);
+  void finalize();
   /// Adds the tilt prior (weight wt, residual = current tilts) and eliminates the surface:
   /// N += Nxx - Nxs Nss^-1 Nsx, b += bx - Nxs Nss^-1 bs. Returns false (segment unusable) when
   /// the surface is not determined. tilt_cost receives the tilt prior's cost.

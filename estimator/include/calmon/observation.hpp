@@ -109,6 +109,7 @@ class Geolocator {
   Eigen::Vector3d lever_arm_v_;
   Eigen::Vector3d lever_b_;         // R_b_v * lever_arm_v
   Eigen::Matrix3d d_lever_b_;       // columns: d(R_b_v a_v) / d(ins_vessel roll, pitch, yaw)
+  BeamTerms beam_terms_;
 };
 
 /// Convenience forms of Geolocator for one return.
@@ -120,6 +121,10 @@ void surface_condition(const SensorModel& sensor, const ParamVector& x, const Ob
 
 /// Variance of g from the observables: D C_l D^T, C_l diagonal, from obs sigmas and the sensor's.
 double condition_variance(const Condition& c, const Observation& obs, double sigma_range_m,
+                          double sigma_scan_angle_rad);
+/// The same with the INS sigmas given explicitly.
+double condition_variance(const Condition& c, const Eigen::Vector3d& sigma_attitude_rad,
+                          const Eigen::Vector3d& sigma_position_m, double sigma_range_m,
                           double sigma_scan_angle_rad);
 
 }  // namespace calmon

@@ -20,12 +20,23 @@ struct Beam {
   Eigen::Vector3d du_dnadir;   // d u_s / d nadir_angle_offset (zero where it does not apply)
 };
 
+/// What a beam computation needs from the parameters, computed once per parameter vector.
+struct BeamTerms {
+  double angle_offset_rad = 0.0;
+  double cos_nadir = 1.0;
+  double sin_nadir = 0.0;
+};
+
 class SensorModel {
  public:
   virtual ~SensorModel() = default;
+  virtual BeamTerms terms(double angle_offset_rad, double nadir_offset_rad) const = 0;
+  /// Beam for the reported scan angle, with the offsets of `terms`.
+  virtual Beam beam(double scan_angle_rad, const BeamTerms& terms) const = 0;
   /// Beam for the reported scan angle plus the angle offset and the nadir offset (radians).
-  virtual Beam beam(double scan_angle_rad, double angle_offset_rad,
-                    double nadir_offset_rad) const = 0;
+  Beam beam(double scan_angle_rad, double angle_offset_rad, double nadir_offset_rad) const {
+    return beam(scan_angle_rad, terms(angle_offset_rad, nadir_offset_rad));
+  }
   virtual std::string_view name() const = 0;
   /// Parameters that this geometry can influence at all (nadir_angle_offset means nothing to a
   /// multibeam fan). The others are never estimated for this sensor.
@@ -37,8 +48,9 @@ class SensorModel {
 class PalmerScanner final : public SensorModel {
  public:
   explicit PalmerScanner(double nadir_angle_rad) : nadir_angle_rad_(nadir_angle_rad) {}
-  Beam beam(double scan_azimuth_rad, double azimuth_offset_rad,
-            double nadir_offset_rad) const override;
+  BeamTerms terms(double azimuth_offset_rad, double nadir_offset_rad) const override;
+  Beam beam(double scan_azimuth_rad, const BeamTerms& terms) const override;
+  using SensorModel::beam;
   std::string_view name() const override { return "palmer"; }
   ParamMask applicable() const override;
   double nadir_angle_rad() const { return nadir_angle_rad_; }
@@ -51,8 +63,9 @@ class PalmerScanner final : public SensorModel {
 /// scan_azimuth_offset acts as a beam-angle offset; nadir_angle_offset does not apply.
 class MultibeamFan final : public SensorModel {
  public:
-  Beam beam(double beam_angle_rad, double angle_offset_rad,
-            double nadir_offset_rad) const override;
+  BeamTerms terms(double angle_offset_rad, double nadir_offset_rad) const override;
+  Beam beam(double beam_angle_rad, const BeamTerms& terms) const override;
+  using SensorModel::beam;
   std::string_view name() const override { return "multibeam_fan"; }
   ParamMask applicable() const override;
 };

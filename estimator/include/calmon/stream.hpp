@@ -80,7 +80,11 @@ class StreamAligner {
   std::int64_t released_until_ns_ = std::numeric_limits<std::int64_t>::min();
   std::int64_t newest_return_ns_ = std::numeric_limits<std::int64_t>::min();
   std::int64_t frame_block_ = std::numeric_limits<std::int64_t>::min();
-  LocalTangentFrame frame_;  // of the current block, at its first return's INS position
+  // Origin of the current block's north/east (its first return's INS position). The block's
+  // coordinates only multiply the surface tilt (1e-5), so a first-order expansion about the
+  // origin serves: its error, d^2 / 2R, is 8 cm at 1 km, under a micrometre of height.
+  GeodeticPoint frame_origin_;
+  LocalRadii frame_radii_;
   AlignerCounters counters_;
 };
 

@@ -76,6 +76,22 @@ class Trajectory {
     Eigen::Matrix3d R_n_b;
   };
   static Node make_node(const InsSample& s);
+  // What every time inside one INS interval shares: computed once per interval, not per return.
+  // Position is interpolated in geodetic coordinates there (for 5 ms intervals this differs from
+  // ECEF-linear interpolation by under a micrometre). Not thread-safe: one Trajectory per thread.
+  struct Interval {
+    std::int64_t t_a = 0, t_b = -1;
+    std::uint64_t generation = 0;
+    GeodeticPoint a, b;
+    double dlon = 0.0;
+    Eigen::Matrix3d R_a;
+    Eigen::Vector3d phi_b;
+    Eigen::Vector3d v_n, omega_b;
+    Eigen::Vector3d sig_att_a, sig_att_b, sig_pos_a, sig_pos_b;
+  };
+  bool fill_interval(std::int64_t t, Interval& iv, PoseStatus& status) const;
+  mutable Interval cache_;
+  std::uint64_t generation_ = 1;  // bumped when an insertion changes existing intervals
   std::deque<Node> nodes_;
   std::int64_t max_gap_ns_;
   std::int64_t rate_baseline_ns_;

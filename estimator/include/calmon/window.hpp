@@ -135,9 +135,7 @@ class WindowedEstimator {
     std::vector<Observation> provisional;
     SurfaceSegment surface;
     double scale = 1.0;
-    SegmentNormals normals;
-    MatN3 Hx;
-    Eigen::Matrix3d Hs;
+    SegmentNormals normals;  // with the consider columns of the INS attitude
     double sum_range = 0.0;
     std::int64_t start_ns = 0, end_ns = 0;
     std::vector<float> z;  // normalised misclosures: a sample for the block's residual scale
