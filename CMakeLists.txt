@@ -24,6 +24,7 @@ add_library(calmon::warnings ALIAS calmon_warnings)
 
 add_subdirectory(estimator)
 add_subdirectory(sim)
+add_subdirectory(transport)
 add_subdirectory(daemon)
 add_subdirectory(tools)
 

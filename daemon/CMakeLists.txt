@@ -6,6 +6,7 @@ add_library(calmon_app
   src/config.cpp
   src/replay.cpp
   src/report.cpp
+  src/sortie_log.cpp
   ${CMAKE_CURRENT_BINARY_DIR}/default_config.cpp
 )
 add_library(calmon::app ALIAS calmon_app)
@@ -16,3 +17,12 @@ target_link_libraries(calmon_app PUBLIC calmon::estimator nlohmann_json::nlohman
                                  PRIVATE tomlplusplus::tomlplusplus calmon::warnings)
 # The fccp header's own strncpy into its fixed error buffer warns when inlined here.
 set_source_files_properties(src/replay.cpp PROPERTIES COMPILE_OPTIONS -Wno-stringop-truncation)
+
+find_package(spdlog REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
+
+add_executable(calmond src/calmond.cpp src/service.cpp)
+target_link_libraries(calmond PRIVATE calmon::app calmon::transport spdlog::spdlog PkgConfig::SYSTEMD CLI11::CLI11
+                                      calmon::warnings)
+install(TARGETS calmond RUNTIME DESTINATION sbin)

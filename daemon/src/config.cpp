@@ -165,6 +165,14 @@ Config parse_table(const toml::table& root, const std::string& source) {
     r.positive("sigma_down_m", c.ins_sigma_position_m[2]);
     r.positive("max_gap_s", c.ins_max_gap_s);
     r.number("sbet_time_offset_s", c.sbet_time_offset_s);
+    r.number("correlated_sigma_roll_deg", c.ins_correlated_attitude_rad[0], kDeg, 0.0);
+    r.number("correlated_sigma_pitch_deg", c.ins_correlated_attitude_rad[1], kDeg, 0.0);
+    r.number("correlated_sigma_heading_deg", c.ins_correlated_attitude_rad[2], kDeg, 0.0);
+    r.number("correlated_sigma_north_m", c.ins_correlated_position_m[0], 1.0, 0.0);
+    r.number("correlated_sigma_east_m", c.ins_correlated_position_m[1], 1.0, 0.0);
+    r.number("correlated_sigma_down_m", c.ins_correlated_position_m[2], 1.0, 0.0);
+    r.positive("correlation_s", c.ins_correlation_s);
+    r.positive("max_lag_s", c.ins_max_lag_s);
     r.reject_unknown();
   }
   if (const toml::table* t = top.subtable("surface")) {
@@ -199,6 +207,59 @@ Config parse_table(const toml::table& root, const std::string& source) {
     r.positive("max_sigma_length_m", c.observability.max_sigma_length_m);
     r.positive("max_sigma_time_s", c.observability.max_sigma_time_s);
     r.number("max_correlation", c.observability.max_correlation, 1.0, 0.5, 1.0);
+    r.reject_unknown();
+  }
+  if (const toml::table* t = top.subtable("window")) {
+    TableReader r(*t, "window", source);
+    r.positive("window_s", c.window_s);
+    r.positive("block_s", c.block_s);
+    std::int64_t mr = static_cast<std::int64_t>(c.min_returns_per_block), pr = static_cast<std::int64_t>(c.provisional_returns);
+    r.integer("min_returns_per_block", mr, 4, 100'000'000);
+    r.integer("provisional_returns", pr, 4, 1'000'000);
+    c.min_returns_per_block = static_cast<std::size_t>(mr);
+    c.provisional_returns = static_cast<std::size_t>(pr);
+    r.number("max_outlier_fraction", c.max_outlier_fraction, 1.0, 0.0, 1.0);
+    r.positive("max_residual_scale", c.max_residual_scale);
+    r.boolean("batch_means", c.batch_means);
+    r.reject_unknown();
+    if (c.block_s > c.window_s) r.fail(t->get("block_s"), "block_s", "must not exceed window_s");
+  }
+  if (const toml::table* t = top.subtable("detection")) {
+    TableReader r(*t, "detection", source);
+    r.positive("k_drift", c.detection.k_drift);
+    r.positive("k_warning", c.detection.k_warning);
+    std::int64_t pe = c.detection.persistence, cp = c.detection.clear_persistence;
+    r.integer("persistence", pe, 1, 1000);
+    r.integer("clear_persistence", cp, 1, 1000);
+    c.detection.persistence = static_cast<int>(pe);
+    c.detection.clear_persistence = static_cast<int>(cp);
+    r.number("hysteresis", c.detection.hysteresis, 1.0, 0.0, 100.0);
+    r.number("chi2_alpha", c.detection.chi2_alpha, 1.0, 1e-12, 0.5);
+    r.reject_unknown();
+  }
+  if (const toml::table* t = top.subtable("dds")) {
+    TableReader r(*t, "dds", source);
+    std::int64_t d = c.dds_domain_id;
+    r.integer("domain_id", d, 0, 232);
+    c.dds_domain_id = static_cast<std::uint32_t>(d);
+    r.string("topic_prefix", c.dds_topic_prefix);
+    if (const toml::node* n = t->get("ins_id"); n && n->value_exact<std::string>() && n->value_exact<std::string>()->empty()) {
+      r.find("ins_id");
+    } else {
+      r.string("ins_id", c.dds_ins_id);
+    }
+    r.reject_unknown();
+  }
+  if (const toml::table* t = top.subtable("daemon")) {
+    TableReader r(*t, "daemon", source);
+    r.string("log_dir", c.log_dir);
+    r.positive("publish_rate_hz", c.publish_rate_hz);
+    r.positive("health_rate_hz", c.health_rate_hz);
+    r.positive("sortie_idle_s", c.sortie_idle_s);
+    r.positive("return_rate_hz", c.return_rate_hz);
+    std::int64_t q = static_cast<std::int64_t>(c.queue_capacity);
+    r.integer("queue_capacity", q, 16, 10'000'000);
+    c.queue_capacity = static_cast<std::size_t>(q);
     r.reject_unknown();
   }
   if (const toml::table* t = top.subtable("parameters")) read_parameters(*t, source, c);
@@ -255,7 +316,15 @@ std::string to_toml(const Config& c) {
                                  {"sigma_east_m", c.ins_sigma_position_m[1]},
                                  {"sigma_down_m", c.ins_sigma_position_m[2]},
                                  {"max_gap_s", c.ins_max_gap_s},
-                                 {"sbet_time_offset_s", c.sbet_time_offset_s}});
+                                 {"sbet_time_offset_s", c.sbet_time_offset_s},
+                                 {"correlated_sigma_roll_deg", deg(c.ins_correlated_attitude_rad[0])},
+                                 {"correlated_sigma_pitch_deg", deg(c.ins_correlated_attitude_rad[1])},
+                                 {"correlated_sigma_heading_deg", deg(c.ins_correlated_attitude_rad[2])},
+                                 {"correlated_sigma_north_m", tidy(c.ins_correlated_position_m[0])},
+                                 {"correlated_sigma_east_m", tidy(c.ins_correlated_position_m[1])},
+                                 {"correlated_sigma_down_m", tidy(c.ins_correlated_position_m[2])},
+                                 {"correlation_s", c.ins_correlation_s},
+                                 {"max_lag_s", c.ins_max_lag_s}});
   toml::table surface{{"segment_s", c.segment_s},
                       {"roughness_m", c.roughness_m},
                       {"require_surface_flag", c.require_surface_flag}};
@@ -274,6 +343,28 @@ std::string to_toml(const Config& c) {
                           {"max_sigma_length_m", c.observability.max_sigma_length_m},
                           {"max_sigma_time_s", c.observability.max_sigma_time_s},
                           {"max_correlation", c.observability.max_correlation}});
+  root.insert("window", toml::table{{"window_s", c.window_s},
+                                    {"block_s", c.block_s},
+                                    {"min_returns_per_block", static_cast<std::int64_t>(c.min_returns_per_block)},
+                                    {"provisional_returns", static_cast<std::int64_t>(c.provisional_returns)},
+                                    {"max_outlier_fraction", c.max_outlier_fraction},
+                                    {"max_residual_scale", c.max_residual_scale},
+                                    {"batch_means", c.batch_means}});
+  root.insert("detection", toml::table{{"k_drift", c.detection.k_drift},
+                                       {"k_warning", c.detection.k_warning},
+                                       {"persistence", c.detection.persistence},
+                                       {"clear_persistence", c.detection.clear_persistence},
+                                       {"hysteresis", c.detection.hysteresis},
+                                       {"chi2_alpha", c.detection.chi2_alpha}});
+  root.insert("dds", toml::table{{"domain_id", static_cast<std::int64_t>(c.dds_domain_id)},
+                                 {"topic_prefix", c.dds_topic_prefix},
+                                 {"ins_id", c.dds_ins_id}});
+  root.insert("daemon", toml::table{{"log_dir", c.log_dir},
+                                    {"publish_rate_hz", c.publish_rate_hz},
+                                    {"health_rate_hz", c.health_rate_hz},
+                                    {"sortie_idle_s", c.sortie_idle_s},
+                                    {"return_rate_hz", c.return_rate_hz},
+                                    {"queue_capacity", static_cast<std::int64_t>(c.queue_capacity)}});
   toml::table params;
   for (Param p : all_params()) {
     const std::string u(display_unit(p));
@@ -308,6 +399,28 @@ AdjustmentOptions adjustment_options(const Config& c) {
   o.min_returns_per_segment = c.min_returns_per_segment;
   o.observability = c.observability;
   return o;
+}
+
+MonitorOptions monitor_options(const Config& c) {
+  AdjustmentOptions a = adjustment_options(c);
+  a.ins_correlated_attitude_sigma_rad = c.ins_correlated_attitude_rad;
+  a.ins_correlated_position_sigma_m = c.ins_correlated_position_m;
+  MonitorOptions m = calmon::monitor_options(a, c.reference_sigma, c.tolerance);
+  m.aligner.max_lag_ns = static_cast<std::int64_t>(std::llround(c.ins_max_lag_s * 1e9));
+  m.aligner.max_gap_ns = static_cast<std::int64_t>(std::llround(c.ins_max_gap_s * 1e9));
+  m.aligner.block_ns = static_cast<std::int64_t>(std::llround(c.block_s * 1e9));
+  m.aligner.return_rate_hz = c.return_rate_hz;
+  m.aligner.surface_flag_required = c.require_surface_flag;
+  m.window.block_ns = m.aligner.block_ns;
+  m.window.window_ns = static_cast<std::int64_t>(std::llround(c.window_s * 1e9));
+  m.window.min_returns_per_block = c.min_returns_per_block;
+  m.window.provisional_returns = c.provisional_returns;
+  m.window.max_outlier_fraction = c.max_outlier_fraction;
+  m.window.max_residual_scale = c.max_residual_scale;
+  m.window.batch_means = c.batch_means;
+  m.window.ins_attitude_correlation_s = c.ins_correlation_s;
+  m.drift = c.detection;
+  return m;
 }
 
 PreparationOptions preparation_options(const Config& c) {

@@ -101,6 +101,8 @@ std::vector<Alert> DriftDetector::update(const WindowEstimate& w, const ParamVec
       cand = ParamState::unobservable;
     } else if (st.state == ParamState::drift && T > opt_.k_drift - opt_.hysteresis) {
       cand = ParamState::drift;  // hysteresis: stay until clearly back
+    } else if (st.state == ParamState::warning && T > opt_.k_warning - opt_.hysteresis && T <= opt_.k_drift) {
+      cand = ParamState::warning;
     } else if (T > opt_.k_drift) {
       cand = ParamState::drift;
     } else if (T > opt_.k_warning) {
@@ -119,8 +121,10 @@ std::vector<Alert> DriftDetector::update(const WindowEstimate& w, const ParamVec
       tr.count = 0;
     }
     ++tr.count;
-    const bool leaving_drift = st.state == ParamState::drift;
-    const int needed = leaving_drift ? opt_.clear_persistence : opt_.persistence;
+    // Escalating needs `persistence` evaluations, calming down `clear_persistence`.
+    const bool calming = (st.state == ParamState::drift || st.state == ParamState::warning) &&
+                         (cand == ParamState::nominal || (st.state == ParamState::drift && cand == ParamState::warning));
+    const int needed = calming ? opt_.clear_persistence : opt_.persistence;
     if (tr.count < needed) continue;
 
     Alert al;

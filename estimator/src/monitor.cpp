@@ -24,7 +24,15 @@ void Monitor::on_block(const BlockReport& rep, std::vector<MonitorUpdate>& out) 
   u.estimate = window_.solve();
   const ParamVector vertical = vertical_sensitivity(*sensor_, u.estimate.estimate,
                                                     u.estimate.mean_range_m > 0 ? u.estimate.mean_range_m : 400.0);
-  u.alerts = detector_.update(u.estimate, vertical);
+  // Until the window holds enough blocks to calibrate its own covariance (batch means), its
+  // sigma is not yet trustworthy: nothing is judged, every parameter stays unobservable.
+  if (u.estimate.blocks_used < opt_.window.min_blocks_for_batch_means) {
+    WindowEstimate young = u.estimate;
+    young.valid = false;
+    u.alerts = detector_.update(young, vertical);
+  } else {
+    u.alerts = detector_.update(u.estimate, vertical);
+  }
   // Later returns are interpolated at the latency the estimator now linearises at.
   aligner_.set_latency(window_.linearisation_point()[index(Param::time_latency)]);
   out.push_back(std::move(u));

@@ -7,6 +7,8 @@
 #pragma once
 
 #include "calmon/adjustment.hpp"
+#include "calmon/drift.hpp"
+#include "calmon/monitor.hpp"
 #include "calmon/params.hpp"
 #include "calmon/sensor_model.hpp"
 
@@ -41,6 +43,11 @@ struct Config {
   Eigen::Vector3d ins_sigma_position_m{0.05, 0.05, 0.10};
   double ins_max_gap_s = 0.05;
   double sbet_time_offset_s = 0.0;  // added to SBET time (seconds of GPS week) for sensor time
+  // Slow parts of the INS errors (first-order Gauss-Markov), for the monitor's honest covariance.
+  Eigen::Vector3d ins_correlated_attitude_rad{0.0024 * kRadPerDeg, 0.0024 * kRadPerDeg, 0.0048 * kRadPerDeg};
+  Eigen::Vector3d ins_correlated_position_m{0.049, 0.049, 0.098};
+  double ins_correlation_s = 60.0;
+  double ins_max_lag_s = 0.5;       // how late or out of order the streams may be
 
   // [surface]
   double segment_s = 10.0;
@@ -55,6 +62,31 @@ struct Config {
 
   // [observability]
   ObservabilityOptions observability;
+
+  // [window]: the sliding-window monitor
+  double window_s = 60.0;
+  double block_s = 1.0;
+  std::size_t min_returns_per_block = 200;
+  std::size_t provisional_returns = 1000;
+  double max_outlier_fraction = 0.3;
+  double max_residual_scale = 3.0;
+  bool batch_means = true;
+
+  // [detection]
+  DriftOptions detection;
+
+  // [dds]
+  std::uint32_t dds_domain_id = 0;
+  std::string dds_topic_prefix = "calmon";
+  std::string dds_ins_id;            // accept INS from this id only ("" = any)
+
+  // [daemon]
+  std::string log_dir = "/var/log/calmon";
+  double publish_rate_hz = 1.0;
+  double health_rate_hz = 1.0;
+  double sortie_idle_s = 120.0;
+  double return_rate_hz = 10'000.0;  // sizes the buffers
+  std::size_t queue_capacity = 4096; // batches and INS solutions waiting for the estimator
 
   // [parameters.<name>]: reference value (start and prior mean), its sigma, the operational
   // tolerance (for drift detection), and whether it is estimated.
@@ -78,5 +110,6 @@ std::string to_toml(const Config& config);
 std::unique_ptr<SensorModel> make_sensor(const Config& config);
 AdjustmentOptions adjustment_options(const Config& config);
 PreparationOptions preparation_options(const Config& config);
+MonitorOptions monitor_options(const Config& config);
 
 }  // namespace calmon

@@ -4,9 +4,9 @@
 //   T = (|x - r| - tol) / sqrt(s^2 + s_r^2)
 // drift when T > k_drift, warning when T > k_warning, nominal otherwise, unobservable when the
 // window cannot determine it. A new state must hold for `persistence` consecutive evaluations
-// before it is entered; leaving drift needs T below k_drift - hysteresis for
-// `clear_persistence` evaluations, so one bad window neither raises nor drops an alert, and an
-// alert does not flap. A joint chi-square of (x - r) over the observable parameters is
+// before it is entered; leaving drift (warning) needs T below k_drift (k_warning) minus
+// hysteresis for `clear_persistence` evaluations, so one bad window neither raises nor drops an
+// alert, and an alert does not flap. A joint chi-square of (x - r) over the observable parameters is
 // reported beside, against its 1 - chi2_alpha quantile.
 #pragma once
 

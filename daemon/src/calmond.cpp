@@ -1,0 +1,55 @@
+// calmond: the calibration monitor daemon. `calmond --help` lists every option.
+#include "calmon/config.hpp"
+#include "calmon/service.hpp"
+
+#include <CLI/CLI.hpp>
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include <iostream>
+
+int main(int argc, char** argv) {
+  CLI::App app{"calmond: background calibration monitor for airborne bathymetric lidar (DDS in, drift alerts out)"};
+  app.option_defaults()->always_capture_default();
+  std::string config_file;
+  calmon::ServiceOptions opts;
+  bool check = false, print_default = false, foreground = true;
+  std::string log_dir;
+  app.add_option("--config,-c", config_file, "Configuration file (TOML); empty: the embedded default")
+      ->check(CLI::ExistingFile);
+  app.add_flag("--check-config", check, "Validate the configuration, print the effective one, exit");
+  app.add_flag("--print-default-config", print_default, "Print the embedded default configuration, exit");
+  app.add_option("--sortie-id", opts.sortie_id, "Sortie id (default: continue the newest unfinished one, or the UTC time)");
+  app.add_option("--log-dir", log_dir, "Override daemon.log_dir");
+  app.add_option("--run-for-s", opts.run_for_s, "Stop after this many seconds (0: until signalled)");
+  app.add_flag("--foreground,!--no-foreground", foreground, "Stay in the foreground (always; for systemd Type=notify)");
+  CLI11_PARSE(app, argc, argv);
+
+  auto console = spdlog::stdout_color_mt("calmond");  // colour on a terminal, plain in the journal
+  spdlog::set_default_logger(console);
+  spdlog::set_pattern("%Y-%m-%d %H:%M:%S.%e %^%-8l%$ %v");
+  spdlog::flush_on(spdlog::level::info);
+
+  if (print_default) {
+    std::cout << calmon::default_config_text();
+    return 0;
+  }
+  try {
+    calmon::Config cfg = config_file.empty() ? calmon::parse_config(calmon::default_config_text(), "<embedded default>")
+                                             : calmon::load_config(config_file);
+    if (!log_dir.empty()) cfg.log_dir = log_dir;
+    if (check) {
+      std::cout << calmon::to_toml(cfg);
+      return 0;
+    }
+    opts.config_file = config_file;
+    calmon::Service service(std::move(cfg), opts);
+    return service.run();
+  } catch (const calmon::ConfigError& e) {
+    spdlog::error("configuration error: {}", e.what());
+    return 2;
+  } catch (const std::exception& e) {
+    spdlog::error("{}", e.what());
+    return 1;
+  }
+}

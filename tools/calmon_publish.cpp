@@ -1,0 +1,189 @@
+// calmon-publish: INS solutions and return batches over DDS, from the simulator or from replay
+// files, in real time or faster.
+//   calmon-publish sim --scenario production --duration-s 300 --step boresight_roll=0.05@150 --speed 5
+//   calmon-publish replay --ins ins.csv --returns returns.csv --speed 1
+#include "calmon/config.hpp"
+#include "calmon/replay.hpp"
+#include "calmon/simulator.hpp"
+#include "calmon/transport/bus.hpp"
+
+#include <CLI/CLI.hpp>
+
+#include <chrono>
+#include <cmath>
+#include <iostream>
+#include <numbers>
+#include <thread>
+
+using namespace calmon;
+
+namespace {
+
+struct Args {
+  std::uint32_t domain = 0;
+  std::string prefix = "calmon";
+  std::string sensor = "lidar0";
+  std::string ins_id = "ins0";
+  double speed = 1.0;  // 0: as fast as the transport takes it
+  double batch_s = 0.01;
+  double wait_s = 10.0;
+};
+
+// Publishes time-ordered streams, pacing sensor time against the wall clock.
+class Pacer {
+ public:
+  Pacer(const Args& a, transport::Participant& p, const transport::TransportOptions& o)
+      : a_(a), pub_(p, o, a.sensor), ins_pub_(p, o, a.ins_id) {}
+  bool wait() { return pub_.wait_for_subscriber(a_.wait_s) && ins_pub_.wait_for_subscriber(a_.wait_s); }
+  void feed(const std::vector<InsSample>& ins, const std::vector<ReturnSample>& ret) {
+    std::size_t i = 0, r = 0;
+    std::vector<ReturnSample> batch;
+    while (i < ins.size() || r < ret.size()) {
+      const std::int64_t t_ins = i < ins.size() ? ins[i].time_ns : INT64_MAX;
+      const std::int64_t t_ret = r < ret.size() ? ret[r].time_ns : INT64_MAX;
+      const std::int64_t t = std::min(t_ins, t_ret);
+      pace(t);
+      if (t_ins <= t_ret) {
+        ins_pub_.publish(ins[i++]);
+      } else {
+        batch.clear();
+        const std::int64_t end = t + static_cast<std::int64_t>(a_.batch_s * 1e9);
+        while (r < ret.size() && ret[r].time_ns < end && batch.size() < 50'000) batch.push_back(ret[r++]);
+        // INS up to the batch's end goes first, as a real INS stream runs ahead of the laser.
+        while (i < ins.size() && ins[i].time_ns < end) ins_pub_.publish(ins[i++]);
+        pub_.publish(batch.front().time_ns, batch);
+        sent_ += batch.size();
+      }
+    }
+  }
+  std::size_t sent() const { return sent_; }
+
+ private:
+  void pace(std::int64_t t) {
+    if (a_.speed <= 0) return;
+    if (!started_) {
+      started_ = true;
+      t0_ = t;
+      wall0_ = std::chrono::steady_clock::now();
+      return;
+    }
+    const auto due = wall0_ + std::chrono::nanoseconds(static_cast<std::int64_t>(static_cast<double>(t - t0_) / a_.speed));
+    std::this_thread::sleep_until(due);
+  }
+  const Args& a_;
+  transport::SensorPublisher pub_, ins_pub_;
+  bool started_ = false;
+  std::int64_t t0_ = 0;
+  std::chrono::steady_clock::time_point wall0_;
+  std::size_t sent_ = 0;
+};
+
+transport::TransportOptions topts(const Args& a) {
+  transport::TransportOptions o;
+  o.domain_id = a.domain;
+  o.topics = {a.prefix + "/ins", a.prefix + "/returns", a.prefix + "/estimate", a.prefix + "/alert", a.prefix + "/health"};
+  return o;
+}
+
+std::pair<Param, double> param_value(const std::string& s) {
+  const auto eq = s.find('=');
+  const auto p = param_from_name(s.substr(0, eq));
+  if (eq == std::string::npos || !p) throw CLI::ValidationError("--step", "expected PARAMETER=AMOUNT@TIME_S, got '" + s + "'");
+  return {*p, from_display(*p, std::stod(s.substr(eq + 1)))};
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"calmon-publish: INS and laser returns over DDS, simulated or replayed"};
+  app.option_defaults()->always_capture_default();
+  Args a;
+  app.add_option("--domain", a.domain, "DDS domain id");
+  app.add_option("--topic-prefix", a.prefix, "Topic prefix");
+  app.add_option("--sensor-id", a.sensor, "Lidar sensor id (key of the returns)");
+  app.add_option("--ins-id", a.ins_id, "INS id");
+  app.add_option("--speed", a.speed, "Sensor seconds per wall second (0: as fast as possible)");
+  app.add_option("--batch-s", a.batch_s, "Returns per batch, in seconds of data");
+  app.add_option("--wait-s", a.wait_s, "How long to wait for a subscriber before giving up");
+  app.require_subcommand(1);
+
+  CLI::App* sim = app.add_subcommand("sim", "A simulated sortie");
+  std::string scenario = "production";
+  double duration = 300.0, rate = 10'000.0, waves = 1.0;
+  std::uint64_t seed = 1;
+  std::vector<std::string> steps;
+  sim->add_option("--scenario", scenario, "production (reciprocal lines) or seed-four-lines")
+      ->check(CLI::IsMember({"production", "seed-four-lines"}));
+  sim->add_option("--duration-s", duration, "Sortie length");
+  sim->add_option("--pulse-rate-hz", rate, "Laser pulse rate");
+  sim->add_option("--wave-height-m", waves, "Significant wave height");
+  sim->add_option("--seed", seed, "Random seed");
+  sim->add_option("--step", steps, "Calibration step in flight, PARAMETER=AMOUNT@TIME_S (degrees, metres, seconds)");
+
+  CLI::App* rep = app.add_subcommand("replay", "Replay files (CONVENTIONS.md)");
+  std::string ins_file, sbet_file, ret_file, config_file;
+  rep->add_option("--ins", ins_file, "ins.csv")->check(CLI::ExistingFile);
+  rep->add_option("--sbet", sbet_file, "SBET trajectory instead of ins.csv")->check(CLI::ExistingFile);
+  rep->add_option("--returns", ret_file, "returns.csv")->required()->check(CLI::ExistingFile);
+  rep->add_option("--config", config_file, "calmon.toml for INS sigma defaults and the SBET time offset")
+      ->check(CLI::ExistingFile);
+  CLI11_PARSE(app, argc, argv);
+
+  try {
+    transport::Participant participant(a.domain);
+    const auto o = topts(a);
+    Pacer pacer(a, participant, o);
+    std::vector<InsSample> ins;
+    std::vector<ReturnSample> ret;
+    if (*sim) {
+      sim::Scenario sc;
+      if (scenario == "seed-four-lines") {
+        sc = sim::seed_four_lines(rate);
+      } else {
+        sc.pulse_rate_hz = rate;
+        sc.ins = sim::InsErrors::pos_av_class();
+        sc.wave_height_m = waves;
+        sc.lines = {sim::production_line(0.0, duration, 0.3)};
+      }
+      sc.seed = seed;
+      for (const auto& s : steps) {
+        const auto at = s.find('@');
+        if (at == std::string::npos) throw CLI::ValidationError("--step", "expected PARAMETER=AMOUNT@TIME_S");
+        const auto [p, v] = param_value(s.substr(0, at));
+        sc.changes.push_back({p, std::stod(s.substr(at + 1)), v, 0.0});
+      }
+      if (!pacer.wait()) {
+        std::cerr << "calmon-publish: no subscriber within " << a.wait_s << " s\n";
+        return 3;
+      }
+      sim::SortieSimulator simulator(sc);
+      std::cout << "calmon-publish: simulated sortie of " << simulator.duration_s() << " s at " << rate << " Hz, speed "
+                << a.speed << "x" << std::endl;
+      for (double t = 1.0;; t += 1.0) {  // one second of data at a time: memory stays flat
+        ins.clear();
+        ret.clear();
+        const bool more = simulator.advance(t, ins, ret);
+        pacer.feed(ins, ret);
+        if (!more) break;
+      }
+    } else {
+      const Config cfg = config_file.empty() ? parse_config(default_config_text(), "<embedded default>") : load_config(config_file);
+      const InsDefaults d{cfg.ins_sigma_attitude_rad, cfg.ins_sigma_position_m};
+      ins = sbet_file.empty() ? read_ins_csv(ins_file, d) : read_sbet(sbet_file, cfg.sbet_time_offset_s, d);
+      ret = read_returns_csv(ret_file);
+      std::sort(ins.begin(), ins.end(), [](const InsSample& x, const InsSample& y) { return x.time_ns < y.time_ns; });
+      std::sort(ret.begin(), ret.end(), [](const ReturnSample& x, const ReturnSample& y) { return x.time_ns < y.time_ns; });
+      if (!pacer.wait()) {
+        std::cerr << "calmon-publish: no subscriber within " << a.wait_s << " s\n";
+        return 3;
+      }
+      pacer.feed(ins, ret);
+    }
+    std::cout << "calmon-publish: sent " << pacer.sent() << " returns" << std::endl;
+    std::this_thread::sleep_for(std::chrono::milliseconds(500));  // let reliable writers drain
+    return 0;
+  } catch (const std::exception& e) {
+    std::cerr << "calmon-publish: " << e.what() << '\n';
+    return 1;
+  }
+}

@@ -1,0 +1,137 @@
+// calmon's DDS endpoints, behind a plain C++ interface (Cyclone DDS C API inside, RAII).
+//
+// QoS profiles: INS and returns reliable with bounded keep-last history; estimates and health
+// keep-last 1; alerts reliable and transient-local (a console that joins late sees the current
+// alerts). Every Cyclone return code is checked; failures throw TransportError with
+// dds_strretcode's text. Samples failing validation (NaN, out-of-range angles, impossible
+// ranges, oversized or inconsistent batches, time going backwards) are counted and dropped.
+// Listener callbacks run on a Cyclone thread: they validate, convert and hand on, nothing more.
+#pragma once
+
+#include "calmon/adjustment.hpp"
+#include "calmon/trajectory.hpp"
+#include "calmon/transport/messages.hpp"
+
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace calmon::transport {
+
+class TransportError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+struct TopicNames {
+  std::string ins = "calmon/ins";
+  std::string returns = "calmon/returns";
+  std::string estimate = "calmon/estimate";
+  std::string alert = "calmon/alert";
+  std::string health = "calmon/health";
+};
+
+struct TransportOptions {
+  std::uint32_t domain_id = 0;
+  TopicNames topics;
+  int ins_history_depth = 2000;      // keep-last depth of the sensor streams (reliable)
+  int returns_history_depth = 200;
+  std::uint32_t max_batch_returns = 100000;
+  double max_range_m = 20000.0;
+  std::int64_t max_time_backwards_ns = 1'000'000'000;  // older than newest - this: dropped
+  std::string ins_filter;            // accept INS solutions of this id only ("" = all)
+  std::string returns_filter;        // accept return batches of this id only ("" = all)
+};
+
+/// Counters of the subscriber side, updated on Cyclone threads.
+struct SubscriberCounters {
+  std::atomic<std::uint64_t> ins_received{0}, returns_received{0}, batches_received{0};
+  std::atomic<std::uint64_t> invalid_ins{0}, invalid_returns{0}, invalid_batches{0};
+  std::atomic<std::uint64_t> time_backwards{0}, other_sensor{0};
+  std::atomic<std::uint64_t> samples_lost{0}, samples_rejected{0};
+  std::atomic<std::uint32_t> ins_publishers{0}, returns_publishers{0};
+  std::atomic<std::uint64_t> batch_sequence_gaps{0};
+};
+
+/// Participant shared by a process's endpoints. The Cyclone configuration comes from
+/// CYCLONEDDS_URI as usual.
+class Participant {
+ public:
+  explicit Participant(std::uint32_t domain_id);
+  ~Participant();
+  Participant(const Participant&) = delete;
+  Participant& operator=(const Participant&) = delete;
+  std::int32_t handle() const { return handle_; }
+
+ private:
+  std::int32_t handle_;
+};
+
+/// INS solutions and return batches in (the daemon).
+class SensorSubscriber {
+ public:
+  struct Callbacks {
+    std::function<void(const std::string& sensor, const InsSample&)> ins;
+    std::function<void(const std::string& sensor, std::vector<ReturnSample>&&)> returns;
+  };
+  SensorSubscriber(Participant& p, const TransportOptions& o, Callbacks cb);
+  ~SensorSubscriber();
+  const SubscriberCounters& counters() const;
+  /// Reads matched/lost/rejected statuses into the counters (call periodically).
+  void poll_status();
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+/// INS solutions and return batches out (simulator and replay publishers).
+class SensorPublisher {
+ public:
+  SensorPublisher(Participant& p, const TransportOptions& o, std::string sensor_id);
+  ~SensorPublisher();
+  void publish(const InsSample& s);
+  void publish(std::int64_t time_base_ns, const std::vector<ReturnSample>& batch);
+  /// Waits up to timeout for a reader of both streams; returns whether one matched.
+  bool wait_for_subscriber(double timeout_s);
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+/// Estimates, alerts and health out (the daemon).
+class CalibrationPublisher {
+ public:
+  CalibrationPublisher(Participant& p, const TransportOptions& o);
+  ~CalibrationPublisher();
+  void publish(const EstimateMessage& m);
+  void publish(const AlertMessage& m);
+  void publish(const HealthMessage& m);
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+/// Estimates, alerts and health in (the console and tests).
+class CalibrationSubscriber {
+ public:
+  struct Callbacks {
+    std::function<void(EstimateMessage&&)> estimate;
+    std::function<void(AlertMessage&&)> alert;
+    std::function<void(HealthMessage&&)> health;
+  };
+  CalibrationSubscriber(Participant& p, const TransportOptions& o, Callbacks cb);
+  ~CalibrationSubscriber();
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace calmon::transport
