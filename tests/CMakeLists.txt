@@ -22,3 +22,6 @@ set_tests_properties(cli_roundtrip PROPERTIES LABELS integration)
 calmon_add_test(test_stream calmon::estimator calmon::sim)
 calmon_add_test(test_window calmon::estimator calmon::sim)
 calmon_add_test(test_drift calmon::estimator calmon::sim)
+
+add_test(NAME e2e_daemon COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/e2e_daemon.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
+set_tests_properties(e2e_daemon PROPERTIES LABELS integration TIMEOUT 300)

@@ -13,6 +13,7 @@
 #include <cmath>
 #include <iostream>
 #include <numbers>
+#include <random>
 #include <thread>
 
 using namespace calmon;
@@ -20,6 +21,7 @@ using namespace calmon;
 namespace {
 
 struct Args {
+  double hostile_fraction = 0.0;  // samples replaced by invalid ones (NaN, out of range, time backwards)
   std::uint32_t domain = 0;
   std::string prefix = "calmon";
   std::string sensor = "lidar0";
@@ -44,13 +46,18 @@ class Pacer {
       const std::int64_t t = std::min(t_ins, t_ret);
       pace(t);
       if (t_ins <= t_ret) {
-        ins_pub_.publish(ins[i++]);
+        publish_ins(ins[i++]);
       } else {
         batch.clear();
         const std::int64_t end = t + static_cast<std::int64_t>(a_.batch_s * 1e9);
         while (r < ret.size() && ret[r].time_ns < end && batch.size() < 50'000) batch.push_back(ret[r++]);
         // INS up to the batch's end goes first, as a real INS stream runs ahead of the laser.
-        while (i < ins.size() && ins[i].time_ns < end) ins_pub_.publish(ins[i++]);
+        while (i < ins.size() && ins[i].time_ns < end) publish_ins(ins[i++]);
+        if (a_.hostile_fraction > 0) {
+          for (auto& x : batch) {
+            if (u_(rng_) < a_.hostile_fraction) x.range_m = u_(rng_) < 0.5 ? std::nan("") : -5.0;
+          }
+        }
         pub_.publish(batch.front().time_ns, batch);
         sent_ += batch.size();
       }
@@ -59,6 +66,17 @@ class Pacer {
   std::size_t sent() const { return sent_; }
 
  private:
+  void publish_ins(InsSample s) {
+    if (a_.hostile_fraction > 0 && u_(rng_) < a_.hostile_fraction) {
+      if (u_(rng_) < 0.5) {
+        s.position.latitude_rad = std::nan("");
+      } else {
+        s.time_ns -= 10'000'000'000;  // ten seconds back in time
+      }
+      ++hostile_;
+    }
+    ins_pub_.publish(s);
+  }
   void pace(std::int64_t t) {
     if (a_.speed <= 0) return;
     if (!started_) {
@@ -76,6 +94,9 @@ class Pacer {
   std::int64_t t0_ = 0;
   std::chrono::steady_clock::time_point wall0_;
   std::size_t sent_ = 0;
+  std::size_t hostile_ = 0;
+  std::mt19937_64 rng_{42};
+  std::uniform_real_distribution<double> u_{0.0, 1.0};
 };
 
 transport::TransportOptions topts(const Args& a) {
@@ -105,6 +126,8 @@ int main(int argc, char** argv) {
   app.add_option("--speed", a.speed, "Sensor seconds per wall second (0: as fast as possible)");
   app.add_option("--batch-s", a.batch_s, "Returns per batch, in seconds of data");
   app.add_option("--wait-s", a.wait_s, "How long to wait for a subscriber before giving up");
+  app.add_option("--hostile-fraction", a.hostile_fraction, "Fraction of samples replaced by invalid ones (tests)")
+      ->check(CLI::Range(0.0, 1.0));
   app.require_subcommand(1);
 
   CLI::App* sim = app.add_subcommand("sim", "A simulated sortie");
@@ -119,6 +142,9 @@ int main(int argc, char** argv) {
   sim->add_option("--wave-height-m", waves, "Significant wave height");
   sim->add_option("--seed", seed, "Random seed");
   sim->add_option("--step", steps, "Calibration step in flight, PARAMETER=AMOUNT@TIME_S (degrees, metres, seconds)");
+  double from_s = 0.0, to_s = 1e12;
+  sim->add_option("--from-s", from_s, "Publish the sortie from this time on (a restarted publisher)");
+  sim->add_option("--to-s", to_s, "Stop publishing at this sortie time");
 
   CLI::App* rep = app.add_subcommand("replay", "Replay files (CONVENTIONS.md)");
   std::string ins_file, sbet_file, ret_file, config_file;
@@ -159,12 +185,15 @@ int main(int argc, char** argv) {
       sim::SortieSimulator simulator(sc);
       std::cout << "calmon-publish: simulated sortie of " << simulator.duration_s() << " s at " << rate << " Hz, speed "
                 << a.speed << "x" << std::endl;
-      for (double t = 1.0;; t += 1.0) {  // one second of data at a time: memory stays flat
+      const std::int64_t from_ns = sc.start_time_ns + static_cast<std::int64_t>(from_s * 1e9);
+      for (double t = 1.0; t <= to_s + 1.0; t += 1.0) {  // one second of data at a time: memory stays flat
         ins.clear();
         ret.clear();
-        const bool more = simulator.advance(t, ins, ret);
+        const bool more = simulator.advance(std::min(t, to_s), ins, ret);
+        std::erase_if(ins, [&](const InsSample& x) { return x.time_ns < from_ns; });
+        std::erase_if(ret, [&](const ReturnSample& x) { return x.time_ns < from_ns; });
         pacer.feed(ins, ret);
-        if (!more) break;
+        if (!more || t >= to_s) break;
       }
     } else {
       const Config cfg = config_file.empty() ? parse_config(default_config_text(), "<embedded default>") : load_config(config_file);

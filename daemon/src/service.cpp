@@ -44,7 +44,7 @@ struct Service::Impl {
   ServiceOptions opts;
   asio::io_context io;
   asio::signal_set signals{io, SIGINT, SIGTERM, SIGHUP};
-  asio::steady_timer publish_timer{io}, health_timer{io}, idle_timer{io}, watchdog_timer{io}, stop_timer{io};
+  asio::steady_timer health_timer{io}, idle_timer{io}, watchdog_timer{io}, stop_timer{io};
   std::shared_ptr<const SensorModel> sensor;
   transport::TransportOptions topts;
   std::unique_ptr<transport::Participant> participant;
@@ -68,7 +68,7 @@ struct Service::Impl {
   std::unique_ptr<SortieLog> sortie;
   std::optional<WindowEstimate> latest;
   Clock::time_point started = Clock::now(), last_data = Clock::now();
-  std::int64_t first_data_ns = 0, last_data_ns = 0;
+  std::int64_t first_data_ns = 0, last_data_ns = 0, last_published_ns = 0;
   std::size_t blocks_used = 0, blocks_excluded = 0;
   std::map<std::string, std::size_t> excluded_by_reason;
   std::vector<Alert> alerts;
@@ -204,6 +204,7 @@ struct Service::Impl {
         sortie->alert(alert_json(a));
         publisher->publish(transport::AlertMessage{cfg.sensor_id, a});
       }
+      maybe_publish_estimate();
     }
   }
 
@@ -243,15 +244,15 @@ struct Service::Impl {
     return m;
   }
 
-  void publish_estimate() {
-    if (latest && monitor) {
-      publisher->publish(estimate_message(*latest));
-      sortie->health(health_json(*latest, monitor->detector(), monitor->counters(), decimated));
-    }
-    publish_timer.expires_after(period(cfg.publish_rate_hz));
-    publish_timer.async_wait([this](boost::system::error_code ec) {
-      if (!ec) publish_estimate();
-    });
+  // Estimates go out at publish_rate_hz of sensor time: the same as wall time in flight, and
+  // a line per sensor second in health.jsonl when a recording is replayed faster.
+  void maybe_publish_estimate() {
+    if (!latest || !monitor) return;
+    const auto every = static_cast<std::int64_t>(1e9 / cfg.publish_rate_hz);
+    if (last_published_ns != 0 && latest->time_ns - last_published_ns < every) return;
+    last_published_ns = latest->time_ns;
+    publisher->publish(estimate_message(*latest));
+    sortie->health(health_json(*latest, monitor->detector(), monitor->counters(), decimated));
   }
 
   void publish_health() {
@@ -315,6 +316,11 @@ struct Service::Impl {
                      {"returns_released", c.returns_released},
                      {"returns_dropped", c.dropped()},
                      {"returns_decimated", decimated.load()}};
+    const auto& sc = subscriber->counters();
+    s["transport"] = {{"ins_received", sc.ins_received.load()},         {"returns_received", sc.returns_received.load()},
+                      {"invalid_ins", sc.invalid_ins.load()},           {"invalid_returns", sc.invalid_returns.load()},
+                      {"invalid_batches", sc.invalid_batches.load()},   {"time_backwards", sc.time_backwards.load()},
+                      {"batch_sequence_gaps", sc.batch_sequence_gaps.load()}, {"samples_lost", sc.samples_lost.load()}};
     nlohmann::json fin = nlohmann::json::object(), worst = nlohmann::json::object();
     if (latest) {
       for (Param p : latest->estimated) {
@@ -353,6 +359,7 @@ struct Service::Impl {
     sortie.reset();
     monitor.reset();
     latest.reset();
+    last_published_ns = 0;
   }
 
   void check_idle() {
@@ -390,7 +397,7 @@ struct Service::Impl {
     subscriber.reset();
     publisher.reset();
     participant.reset();
-    for (auto* t : {&publish_timer, &health_timer, &idle_timer, &watchdog_timer, &stop_timer}) t->cancel();
+    for (auto* t : {&health_timer, &idle_timer, &watchdog_timer, &stop_timer}) t->cancel();
     signals.cancel();
     io.stop();
   }
@@ -427,10 +434,6 @@ struct Service::Impl {
     }
     start_dds();
     wait_signal();
-    publish_timer.expires_after(period(cfg.publish_rate_hz));
-    publish_timer.async_wait([this](boost::system::error_code ec) {
-      if (!ec) publish_estimate();
-    });
     health_timer.expires_after(period(cfg.health_rate_hz));
     health_timer.async_wait([this](boost::system::error_code ec) {
       if (!ec) publish_health();

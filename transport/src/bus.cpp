@@ -30,6 +30,16 @@ struct QosDeleter {
 };
 using Qos = std::unique_ptr<dds_qos_t, QosDeleter>;
 
+// Sensor streams: reliable, KEEP_ALL within bounded resources, so that a publisher that runs
+// ahead is flow-controlled (blocks up to 10 s) rather than silently losing samples.
+Qos stream_qos(int depth) {
+  Qos q(dds_create_qos());
+  dds_qset_reliability(q.get(), DDS_RELIABILITY_RELIABLE, DDS_SECS(10));
+  dds_qset_history(q.get(), DDS_HISTORY_KEEP_ALL, 0);
+  dds_qset_resource_limits(q.get(), depth, DDS_LENGTH_UNLIMITED, DDS_LENGTH_UNLIMITED);
+  return q;
+}
+
 Qos make_qos(bool reliable, int depth, bool transient_local) {
   Qos q(dds_create_qos());
   if (reliable) {
@@ -257,9 +267,9 @@ SensorSubscriber::SensorSubscriber(Participant& p, const TransportOptions& o, Ca
   const dds_entity_t pp = p.handle();
   impl_->ins_topic = make_topic(pp, &calmon_InsSolution_desc, o.topics.ins);
   impl_->ret_topic = make_topic(pp, &calmon_ReturnBatch_desc, o.topics.returns);
-  impl_->ins_reader = make_reader(pp, impl_->ins_topic.get(), make_qos(true, o.ins_history_depth, false), &Impl::on_ins,
+  impl_->ins_reader = make_reader(pp, impl_->ins_topic.get(), stream_qos(o.ins_history_depth), &Impl::on_ins,
                                   impl_.get(), "create INS reader");
-  impl_->ret_reader = make_reader(pp, impl_->ret_topic.get(), make_qos(true, o.returns_history_depth, false),
+  impl_->ret_reader = make_reader(pp, impl_->ret_topic.get(), stream_qos(o.returns_history_depth),
                                   &Impl::on_returns, impl_.get(), "create returns reader");
 }
 
@@ -303,9 +313,9 @@ SensorPublisher::SensorPublisher(Participant& p, const TransportOptions& o, std:
   const dds_entity_t pp = p.handle();
   impl_->ins_topic = make_topic(pp, &calmon_InsSolution_desc, o.topics.ins);
   impl_->ret_topic = make_topic(pp, &calmon_ReturnBatch_desc, o.topics.returns);
-  impl_->ins_writer = make_writer(pp, impl_->ins_topic.get(), make_qos(true, o.ins_history_depth, false), "create INS writer");
+  impl_->ins_writer = make_writer(pp, impl_->ins_topic.get(), stream_qos(o.ins_history_depth), "create INS writer");
   impl_->ret_writer =
-      make_writer(pp, impl_->ret_topic.get(), make_qos(true, o.returns_history_depth, false), "create returns writer");
+      make_writer(pp, impl_->ret_topic.get(), stream_qos(o.returns_history_depth), "create returns writer");
 }
 
 SensorPublisher::~SensorPublisher() = default;

@@ -1,6 +1,7 @@
 // calmon's DDS endpoints, behind a plain C++ interface (Cyclone DDS C API inside, RAII).
 //
-// QoS profiles: INS and returns reliable with bounded keep-last history; estimates and health
+// QoS profiles: INS and returns reliable, keep-all within bounded resource limits (a publisher
+// that runs ahead is flow-controlled, nothing is lost silently); estimates and health
 // keep-last 1; alerts reliable and transient-local (a console that joins late sees the current
 // alerts). Every Cyclone return code is checked; failures throw TransportError with
 // dds_strretcode's text. Samples failing validation (NaN, out-of-range angles, impossible
@@ -38,7 +39,7 @@ struct TopicNames {
 struct TransportOptions {
   std::uint32_t domain_id = 0;
   TopicNames topics;
-  int ins_history_depth = 2000;      // keep-last depth of the sensor streams (reliable)
+  int ins_history_depth = 2000;      // resource limit (samples) of the sensor streams
   int returns_history_depth = 200;
   std::uint32_t max_batch_returns = 100000;
   double max_range_m = 20000.0;

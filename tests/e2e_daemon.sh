@@ -1,0 +1,92 @@
+#!/usr/bin/env bash
+# End to end over a real Cyclone DDS on loopback: calmond with a publisher that restarts
+# mid-sortie and sends hostile samples, a console that joins late, SIGTERM mid-sortie; then the
+# sortie's files against tests/golden/e2e_step_roll.json.
+set -euo pipefail
+build=$1
+src=$2
+export CYCLONEDDS_URI=file://$src/deploy/cyclonedds/loopback.xml
+dir=$(mktemp -d)
+daemon_pid=
+cleanup() {
+  [ -n "$daemon_pid" ] && kill -9 "$daemon_pid" 2>/dev/null || true
+  rm -rf "$dir"
+}
+trap cleanup EXIT
+domain=$(( (RANDOM % 150) + 50 ))  # its own DDS domain: parallel test runs never meet
+cat >"$dir/calmon.toml" <<TOML
+[sensor]
+id = "lidar-e2e"
+[ins]
+max_lag_s = 2.0
+[surface]
+roughness_m = 0.25
+[window]
+provisional_returns = 500
+[dds]
+domain_id = $domain
+[daemon]
+log_dir = "$dir/logs"
+return_rate_hz = 2000.0
+sortie_idle_s = 60.0
+[parameters.boresight_roll]
+sigma_deg = 0.001
+[parameters.boresight_pitch]
+sigma_deg = 0.001
+[parameters.boresight_yaw]
+sigma_deg = 0.001
+TOML
+"$build/daemon/calmond" -c "$dir/calmon.toml" --check-config >/dev/null
+"$build/daemon/calmond" -c "$dir/calmon.toml" --sortie-id e2e >"$dir/daemon.log" 2>&1 &
+daemon_pid=$!
+for _ in $(seq 50); do grep -q "calmond ready" "$dir/daemon.log" && break; sleep 0.1; done
+grep -q "calmond ready" "$dir/daemon.log"
+
+pub=("$build/tools/calmon-publish" --domain "$domain" --sensor-id lidar-e2e --speed 20)
+sim=(sim --duration-s 240 --pulse-rate-hz 2000 --seed 1 --step boresight_roll=0.05@120)
+# The publisher stops at 100 s and a new one takes over: the daemon keeps its sortie.
+"${pub[@]}" --hostile-fraction 0.002 "${sim[@]}" --to-s 100 >"$dir/pub1.log"
+"${pub[@]}" "${sim[@]}" --from-s 100 >"$dir/pub2.log"
+sleep 2
+kill -0 "$daemon_pid"  # still running after the hostile samples
+
+# A console joining now sees the current alerts (transient-local).
+"$build/tools/calmon-console" --domain "$domain" --alerts-only --plain --duration-s 3 >"$dir/console.log"
+grep -q "boresight_roll DRIFT" "$dir/console.log"
+
+kill -TERM "$daemon_pid"
+wait "$daemon_pid"
+daemon_pid=
+grep -q "sortie e2e closed (SIGTERM)" "$dir/daemon.log"
+
+python3 - "$dir/logs/lidar-e2e/e2e" "$src/tests/golden/e2e_step_roll.json" <<'PY'
+import json, sys, pathlib
+d = pathlib.Path(sys.argv[1])
+golden = json.load(open(sys.argv[2]))
+summary = json.load(open(d / "summary.json"))            # complete and parseable
+health = [json.loads(l) for l in open(d / "health.jsonl")]  # every line whole
+alerts = [json.loads(l) for l in open(d / "alerts.jsonl")]
+assert not (d / "summary.json.tmp").exists()
+assert len(health) >= 230, len(health)  # one per sensor second of the 240 s sortie
+start = summary["start_time_s"]
+step = start + golden["step_s"]
+events = [(a["parameter"], a["level"], a["time_s"]) for a in alerts]
+for p, lvl in golden["required"]:
+    assert any(e[0] == p and e[1] == lvl for e in events), (p, lvl, events)
+for p, lvl in golden["forbidden"]:
+    assert not any(e[0] == p and e[1] == lvl for e in events), (p, lvl, events)
+if golden["nothing_elevated_before_step"]:
+    early = [e for e in events if e[2] < step and e[1] in ("warning", "drift")]
+    assert not early, early
+drift_t = min(e[2] for e in events if e[0] == "boresight_roll" and e[1] == "drift")
+assert step < drift_t < step + golden["drift_within_s"], (drift_t - step)
+for p, st in golden["final_states"].items():
+    assert summary["final_estimate"][p]["state"] == st, (p, summary["final_estimate"][p])
+cov = summary["coverage"]
+assert cov["blocks_used"] >= golden["min_blocks_used"], cov
+t = summary["transport"]
+assert t["invalid_ins"] + t["time_backwards"] > 0 and t["invalid_returns"] > 0, t  # hostile samples counted
+assert summary["alerts"]["drift"] >= 1
+print(f"e2e ok: roll drift {drift_t - step:.0f} s after the step, {cov['blocks_used']} blocks, "
+      f"{t['invalid_ins'] + t['time_backwards']} bad INS and {t['invalid_returns']} bad returns dropped")
+PY
