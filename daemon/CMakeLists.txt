@@ -1,4 +1,5 @@
 # Application layer: configuration, replay files, reports. Later also the daemon calmond.
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS src/default_config.toml)
 file(READ src/default_config.toml CALMON_DEFAULT_CONFIG)
 configure_file(src/default_config.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/default_config.cpp @ONLY)
 

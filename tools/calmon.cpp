@@ -108,6 +108,7 @@ std::string matching_config(const sim::Scenario& sc) {
   c.ins_sigma_attitude_rad = sc.ins.total_attitude_rad();
   c.ins_sigma_position_m = sc.ins.total_position_m();
   c.roughness_m = std::max({sc.surface_white_noise_m, sc.wave_height_m / 4.0, 0.01});
+  c.reference_sigma = default_prior_sigma();  // a calibration from scratch: wide priors
   return to_toml(c);
 }
 

@@ -92,7 +92,9 @@ struct Config {
   // tolerance (for drift detection), and whether it is estimated.
   ParamMask estimate = mask_of({Param::boresight_roll, Param::boresight_pitch, Param::boresight_yaw});
   ParamVector reference = ParamVector::Zero();
-  ParamVector reference_sigma = default_prior_sigma();
+  // The installed calibration's own uncertainty: the prior of `calmon calibrate` and the
+  // reference sigma of drift detection. Calibrating from scratch needs it wide (30 deg).
+  ParamVector reference_sigma = by_kind(0.001 * kRadPerDeg, 0.01, 0.0005);
   ParamVector tolerance = default_tolerance();
 
   static ParamVector default_tolerance();
