@@ -9,3 +9,7 @@ target_link_libraries(bench_seed_table PRIVATE calmon::sim calmon_bench_common c
 find_package(Threads REQUIRED)
 add_executable(bench_monitor bench_monitor.cpp)
 target_link_libraries(bench_monitor PRIVATE calmon::sim calmon_bench_common Threads::Threads calmon::warnings)
+
+add_executable(bench_dds bench_dds.cpp)
+target_link_libraries(bench_dds PRIVATE calmon::sim calmon::transport calmon_bench_common Threads::Threads calmon::warnings)
+target_compile_definitions(bench_dds PRIVATE CALMON_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

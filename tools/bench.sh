@@ -1,7 +1,11 @@
 #!/usr/bin/env bash
-# Builds and runs every benchmark; figures go to stdout (and bench-out/ for the record).
+# Builds and runs every benchmark; figures go to stdout and to bench-out/. `--quick` for a short run.
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 bash "$here/tools/setup.sh"
 mkdir -p "$here/bench-out"
-"$here/build/bench/bench_seed_table" "$@" | tee "$here/bench-out/seed_table.txt"
+quick=()
+[ "${1:-}" = "--quick" ] && quick=(--quick)
+"$here/build/bench/bench_seed_table" "${quick[@]}" | tee "$here/bench-out/seed_table.txt"
+"$here/build/bench/bench_monitor" "${quick[@]}" | tee "$here/bench-out/monitor.txt"
+"$here/build/bench/bench_dds" "$here/build" | grep -v '^20[0-9][0-9]-' | tee "$here/bench-out/dds.txt"

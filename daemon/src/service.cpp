@@ -164,8 +164,9 @@ struct Service::Impl {
         returns_in += it.returns.size();
         for (const auto& r : it.returns) monitor->push_return(r);
       }
+      // Release after every item: the aligner's buffer is sized for the lag, not for a backlog.
+      handle(monitor->poll());
     }
-    handle(monitor->poll());
   }
 
   void log_alert(const Alert& a) {
@@ -270,6 +271,7 @@ struct Service::Impl {
     last_rate = Clock::now();
     h.ins_received = sc.ins_received;
     h.returns_received = sc.returns_received;
+    h.returns_processed = returns_in;
     h.dropped_invalid = sc.invalid_ins + sc.invalid_returns + sc.invalid_batches + sc.time_backwards;
     if (monitor) {
       const auto& c = monitor->counters();

@@ -457,6 +457,7 @@ void CalibrationPublisher::publish(const HealthMessage& h) {
   m.returns_rate_hz = h.returns_rate_hz;
   m.ins_received = h.ins_received;
   m.returns_received = h.returns_received;
+  m.returns_processed = h.returns_processed;
   m.dropped_invalid = h.dropped_invalid;
   m.dropped_not_surface = h.dropped_not_surface;
   m.dropped_outside_ins = h.dropped_outside_ins;
@@ -541,6 +542,7 @@ struct CalibrationSubscriber::Impl {
       h.returns_rate_hz = m.returns_rate_hz;
       h.ins_received = m.ins_received;
       h.returns_received = m.returns_received;
+      h.returns_processed = m.returns_processed;
       h.dropped_invalid = m.dropped_invalid;
       h.dropped_not_surface = m.dropped_not_surface;
       h.dropped_outside_ins = m.dropped_outside_ins;

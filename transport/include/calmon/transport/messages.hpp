@@ -40,7 +40,7 @@ struct HealthMessage {
   std::string sensor_id;
   std::int64_t time_ns = 0;
   double uptime_s = 0, ins_rate_hz = 0, returns_rate_hz = 0;
-  std::uint64_t ins_received = 0, returns_received = 0;
+  std::uint64_t ins_received = 0, returns_received = 0, returns_processed = 0;
   std::uint64_t dropped_invalid = 0, dropped_not_surface = 0, dropped_outside_ins = 0, dropped_ins_gap = 0;
   std::uint64_t dropped_late = 0, dropped_duplicate = 0, dropped_overflow = 0, dropped_decimated = 0;
   std::uint64_t samples_lost = 0, samples_rejected = 0;

@@ -1,0 +1,229 @@
+// The daemon over DDS on this machine: end-to-end throughput without loss, against the raw
+// Cyclone throughput of the same sample type in the same run; the latency from the block that
+// decides to the alert on DDS; the daemon's RSS.   bench_dds <build dir> [seconds of data]
+#include "calmon/simulator.hpp"
+#include "calmon/transport/bus.hpp"
+#include "machine.hpp"
+
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <mutex>
+#include <numbers>
+#include <string>
+#include <thread>
+
+using namespace calmon;
+using Clock = std::chrono::steady_clock;
+namespace fs = std::filesystem;
+
+namespace {
+
+struct Data {
+  std::vector<InsSample> ins;
+  std::vector<ReturnSample> returns;
+};
+
+Data make_data(double seconds, double rate_hz, double step_at_s, double step_deg, std::uint64_t seed) {
+  sim::Scenario sc;
+  sc.pulse_rate_hz = rate_hz;
+  sc.ins = sim::InsErrors::pos_av_class();
+  sc.wave_height_m = 0.2;
+  sc.seed = seed;
+  sc.lines = {sim::production_line(0.0, seconds, 0.3)};
+  if (step_deg != 0) sc.changes = {{Param::boresight_roll, step_at_s, step_deg * std::numbers::pi / 180.0, 0.0}};
+  const sim::SimulatedSortie s = sim::simulate(sc);
+  return {s.ins, s.returns};
+}
+
+transport::TransportOptions options(std::uint32_t domain) {
+  transport::TransportOptions o;
+  o.domain_id = domain;
+  return o;
+}
+
+// Publishes INS and 1000-return batches in time order; pace 0 = as fast as flow control allows.
+// on_batch(t_end_ns) is told the sensor time each batch completes.
+template <class F>
+std::size_t publish(transport::SensorPublisher& lidar, transport::SensorPublisher& ins, const Data& d, double speed, F&& on_batch) {
+  std::size_t i = 0, r = 0, sent = 0;
+  std::vector<ReturnSample> batch;
+  const auto wall0 = Clock::now();
+  const std::int64_t t0 = d.returns.front().time_ns;
+  while (r < d.returns.size()) {
+    batch.assign(d.returns.begin() + static_cast<long>(r), d.returns.begin() + static_cast<long>(std::min(r + 1000, d.returns.size())));
+    r += batch.size();
+    const std::int64_t end = batch.back().time_ns;
+    while (i < d.ins.size() && d.ins[i].time_ns <= end + 50'000'000) ins.publish(d.ins[i++]);
+    if (speed > 0) std::this_thread::sleep_until(wall0 + std::chrono::nanoseconds(static_cast<std::int64_t>(static_cast<double>(end - t0) / speed)));
+    lidar.publish(batch.front().time_ns, batch);
+    sent += batch.size();
+    on_batch(end);
+  }
+  while (i < d.ins.size()) ins.publish(d.ins[i++]);
+  return sent;
+}
+
+double vm_hwm_mib(pid_t pid) {
+  std::ifstream s("/proc/" + std::to_string(pid) + "/status");
+  for (std::string line; std::getline(s, line);) {
+    if (line.rfind("VmHWM:", 0) == 0) return std::atof(line.c_str() + 6) / 1024.0;
+  }
+  return 0.0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2) {
+    std::fprintf(stderr, "usage: bench_dds <build dir> [seconds of data]\n");
+    return 2;
+  }
+  const fs::path build = argv[1];
+  const double seconds = argc > 2 ? std::atof(argv[2]) : 300.0;
+  const fs::path src = fs::path(CALMON_SOURCE_DIR);
+  if (!std::getenv("CYCLONEDDS_URI")) setenv("CYCLONEDDS_URI", ("file://" + (src / "deploy/cyclonedds/loopback.xml").string()).c_str(), 1);
+  const std::uint32_t domain = 90 + static_cast<std::uint32_t>(getpid() % 50);
+  std::printf("calmon DDS benchmark\nmachine: %s\n", bench::machine_description().c_str());
+  const Data data = make_data(seconds, 10'000.0, 0.0, 0.0, 1);
+  std::printf("data: %.0f s of a 10 kHz production line: %zu returns in 1000-return batches, %zu INS solutions\n\n", seconds,
+              data.returns.size(), data.ins.size());
+
+  // 1. Raw Cyclone: a subscriber process that only takes, validates and counts.
+  int pipefd[2];
+  if (pipe(pipefd) != 0) return 1;
+  const pid_t raw = fork();
+  if (raw == 0) {
+    close(pipefd[0]);
+    transport::Participant p(domain);
+    std::atomic<std::uint64_t> n{0};
+    Clock::time_point first{}, last{};
+    std::mutex mu;
+    transport::SensorSubscriber sub(p, options(domain), {nullptr, [&](const std::string&, std::vector<ReturnSample>&& b) {
+                                                          std::lock_guard lk(mu);
+                                                          if (n == 0) first = Clock::now();
+                                                          n += b.size();
+                                                          last = Clock::now();
+                                                        }});
+    const auto end = Clock::now() + std::chrono::seconds(120);
+    while (n < data.returns.size() && Clock::now() < end) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    const double secs = std::chrono::duration<double>(last - first).count();
+    const double rate = secs > 0 ? static_cast<double>(n) / secs : 0.0;
+    const std::uint64_t got = n;
+    if (write(pipefd[1], &rate, sizeof rate) < 0 || write(pipefd[1], &got, sizeof got) < 0) _exit(1);
+    _exit(0);
+  }
+  close(pipefd[1]);
+  double raw_rate = 0;
+  std::uint64_t raw_got = 0;
+  {
+    transport::Participant p(domain);
+    transport::SensorPublisher lidar(p, options(domain), "lidar0"), ins(p, options(domain), "ins0");
+    lidar.wait_for_subscriber(10.0);
+    publish(lidar, ins, data, 0.0, [](std::int64_t) {});
+    if (read(pipefd[0], &raw_rate, sizeof raw_rate) < 0 || read(pipefd[0], &raw_got, sizeof raw_got) < 0) return 1;
+    waitpid(raw, nullptr, 0);
+  }
+  std::printf("raw Cyclone, same sample type, two processes: %.2f M returns/s (%llu of %zu received)\n", raw_rate / 1e6,
+              static_cast<unsigned long long>(raw_got), data.returns.size());
+
+  // 2. Through the daemon.
+  const fs::path dir = fs::temp_directory_path() / ("calmon_bench_dds_" + std::to_string(getpid()));
+  fs::create_directories(dir);
+  {
+    std::ofstream c(dir / "calmon.toml");
+    c << "[sensor]\nid = \"lidar0\"\n[dds]\ndomain_id = " << domain << "\n[daemon]\nlog_dir = \"" << (dir / "logs").string()
+      << "\"\nqueue_capacity = 100000\nhealth_rate_hz = 20.0\n[surface]\nroughness_m = 0.05\n";
+    for (const char* p : {"boresight_roll", "boresight_pitch", "boresight_yaw"}) c << "[parameters." << p << "]\nsigma_deg = 0.001\n";
+  }
+  const pid_t daemon = fork();
+  if (daemon == 0) {
+    const std::string exe = (build / "daemon/calmond").string(), cfg = (dir / "calmon.toml").string();
+    execl(exe.c_str(), exe.c_str(), "-c", cfg.c_str(), "--sortie-id", "bench", static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  transport::Participant p(domain);
+  std::mutex mu;
+  transport::HealthMessage health;
+  std::map<std::int64_t, Clock::time_point> published_at;  // block end (sensor time) -> wall time
+  std::vector<double> latencies;
+  transport::CalibrationSubscriber mon(
+      p, options(domain),
+      {nullptr,
+       [&](transport::AlertMessage&& a) {
+         if (a.alert.level != ParamState::drift) return;
+         std::lock_guard lk(mu);
+         // The block that decided ends at the alert's time: its last return went out at...
+         auto it = published_at.lower_bound(a.alert.time_ns);
+         if (it != published_at.end()) latencies.push_back(std::chrono::duration<double>(Clock::now() - it->second).count());
+       },
+       [&](transport::HealthMessage&& h) {
+         std::lock_guard lk(mu);
+         health = std::move(h);
+       }});
+  transport::SensorPublisher lidar(p, options(domain), "lidar0"), ins(p, options(domain), "ins0");
+  lidar.wait_for_subscriber(10.0);
+  const auto t0 = Clock::now();
+  const std::size_t sent = publish(lidar, ins, data, 0.0, [](std::int64_t) {});
+  const double publish_s = std::chrono::duration<double>(Clock::now() - t0).count();
+  // Wait until the daemon has taken everything and emptied its queue.
+  double done_s = 0;
+  for (int k = 0; k < 6000; ++k) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    std::lock_guard lk(mu);
+    if (health.returns_processed >= sent) {
+      done_s = std::chrono::duration<double>(Clock::now() - t0).count();
+      break;
+    }
+  }
+  transport::HealthMessage h;
+  {
+    std::lock_guard lk(mu);
+    h = health;
+  }
+  // Health comes 20 times a second: the end is known to 50 ms; the publish time is exact.
+  std::printf("through calmond: %zu returns published in %.2f s (%.2f M returns/s), all taken and processed within %.1f s "
+              "(%.2f M returns/s at least); decimated %llu, DDS samples lost %llu, invalid %llu, aligner overflow %llu, "
+              "outside INS %llu\n",
+              sent, publish_s, static_cast<double>(sent) / publish_s / 1e6, done_s,
+              done_s > 0 ? static_cast<double>(sent) / done_s / 1e6 : 0.0,
+              static_cast<unsigned long long>(h.dropped_decimated), static_cast<unsigned long long>(h.samples_lost),
+              static_cast<unsigned long long>(h.dropped_invalid), static_cast<unsigned long long>(h.dropped_overflow),
+              static_cast<unsigned long long>(h.dropped_outside_ins));
+  std::printf("ratio to raw Cyclone of the same type: %.2f end to end (processed), %.2f at the DDS intake (published)\n",
+              done_s > 0 ? static_cast<double>(sent) / done_s / raw_rate : 0.0, static_cast<double>(sent) / publish_s / raw_rate);
+
+  // 3. Alert latency, in real time: a 0.1 degree roll step.
+  const Data step = make_data(45.0, 10'000.0, 10.0, 0.1, 2);
+  Data shifted = step;
+  const std::int64_t shift = data.returns.back().time_ns + 10'000'000'000 - step.returns.front().time_ns;
+  for (auto& x : shifted.ins) x.time_ns += shift;
+  for (auto& x : shifted.returns) x.time_ns += shift;
+  publish(lidar, ins, shifted, 1.0, [&](std::int64_t t) {
+    std::lock_guard lk(mu);
+    published_at[t] = Clock::now();
+  });
+  std::this_thread::sleep_for(std::chrono::seconds(2));
+  {
+    std::lock_guard lk(mu);
+    if (latencies.empty()) {
+      std::printf("latency: no drift alert in the real-time phase\n");
+    } else {
+      std::printf("latency from the deciding block's last return to the drift alert on DDS (real time): %.0f ms\n",
+                  latencies.front() * 1e3);
+    }
+  }
+  std::printf("calmond peak RSS: %.0f MiB\n", vm_hwm_mib(daemon));
+  kill(daemon, SIGTERM);
+  waitpid(daemon, nullptr, 0);
+  fs::remove_all(dir);
+  return 0;
+}
