@@ -54,6 +54,17 @@ kill -0 "$daemon_pid"  # still running after the hostile samples
 "$build/tools/calmon-console" --domain "$domain" --alerts-only --plain --duration-s 3 >"$dir/console.log"
 grep -q "boresight_roll DRIFT" "$dir/console.log"
 
+# SIGHUP: a new reference is applied without losing the window; a broken file is refused.
+sed -i 's/^\[parameters.boresight_roll\]$/[parameters.boresight_roll]\nreference_deg = 0.05/' "$dir/calmon.toml"
+kill -HUP "$daemon_pid"
+for _ in $(seq 50); do grep -q "reference calibration and tolerances reloaded" "$dir/daemon.log" && break; sleep 0.1; done
+grep -q "reference calibration and tolerances reloaded" "$dir/daemon.log"
+echo "[parameters.boresight_roll]" >>"$dir/calmon.toml"  # a duplicate table: invalid TOML
+kill -HUP "$daemon_pid"
+for _ in $(seq 50); do grep -q "SIGHUP: .*keeping the previous reference" "$dir/daemon.log" && break; sleep 0.1; done
+grep -q "SIGHUP: .*keeping the previous reference" "$dir/daemon.log"
+kill -0 "$daemon_pid"
+
 kill -TERM "$daemon_pid"
 wait "$daemon_pid"
 daemon_pid=
