@@ -308,6 +308,27 @@ void propagate_tpu(const SensorModel& sensor, const ParamVector& x,
   }
 }
 
+Observation make_observation(const ReturnSample& r, const InterpolatedPose& pose, double latency_lin_s,
+                             double north_m, double east_m, std::int32_t segment) {
+  Observation o;
+  o.time_ns = r.time_ns;
+  o.range_m = r.range_m;
+  o.scan_angle_rad = r.scan_angle_rad;
+  set_attitude(o, pose.roll_rad, pose.pitch_rad, pose.heading_rad);
+  o.R_n_b = pose.R_n_b;
+  o.v_n_mps = pose.v_n_mps;
+  o.omega_b_radps = pose.omega_b_radps;
+  o.height_m = pose.position.height_m;
+  o.north_m = north_m;
+  o.east_m = east_m;
+  o.radii = local_radii(pose.position.latitude_rad, pose.position.height_m);
+  o.latency_lin_s = latency_lin_s;
+  o.sigma_attitude_rad = pose.sigma_attitude_rad;
+  o.sigma_position_m = pose.sigma_position_m;
+  o.segment = segment;
+  return o;
+}
+
 PreparedData prepare_observations(const Trajectory& trajectory,
                                   std::span<const ReturnSample> returns,
                                   const PreparationOptions& opt) {
@@ -346,23 +367,8 @@ PreparedData prepare_observations(const Trajectory& trajectory,
         segment_of_bin.try_emplace(bin, static_cast<std::int32_t>(frames.size()));
     if (inserted) frames.emplace_back(pose.position);
     const std::int32_t segment = it->second;
-    Observation o;
-    o.time_ns = rs.time_ns;
-    o.range_m = rs.range_m;
-    o.scan_angle_rad = rs.scan_angle_rad;
-    set_attitude(o, pose.roll_rad, pose.pitch_rad, pose.heading_rad);
-    o.R_n_b = pose.R_n_b;
-    o.v_n_mps = pose.v_n_mps;
-    o.omega_b_radps = pose.omega_b_radps;
-    o.height_m = pose.position.height_m;
     const Eigen::Vector3d ned = frames[static_cast<std::size_t>(segment)].ned_of(pose.position);
-    o.north_m = ned.x();
-    o.east_m = ned.y();
-    o.radii = local_radii(pose.position.latitude_rad, pose.position.height_m);
-    o.latency_lin_s = opt.latency_s;
-    o.sigma_attitude_rad = pose.sigma_attitude_rad;
-    o.sigma_position_m = pose.sigma_position_m;
-    o.segment = segment;
+    const Observation o = make_observation(rs, pose, opt.latency_s, ned.x(), ned.y(), segment);
     out.observations.push_back(o);
   }
   out.num_segments = static_cast<int>(frames.size());

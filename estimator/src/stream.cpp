@@ -83,22 +83,10 @@ void StreamAligner::decide(const ReturnSample& r, const Sink& sink) {
     frame_radii_ = local_radii(pose.position.latitude_rad, pose.position.height_m);
     frame_block_ = block;
   }
-  Observation o;
-  o.time_ns = r.time_ns;
-  o.range_m = r.range_m;
-  o.scan_angle_rad = r.scan_angle_rad;
-  set_attitude(o, pose.roll_rad, pose.pitch_rad, pose.heading_rad);
-  o.R_n_b = pose.R_n_b;
-  o.v_n_mps = pose.v_n_mps;
-  o.omega_b_radps = pose.omega_b_radps;
-  o.height_m = pose.position.height_m;
-  o.north_m = (pose.position.latitude_rad - frame_origin_.latitude_rad) * frame_radii_.meridian_plus_h_m;
-  o.east_m = wrap_pi(pose.position.longitude_rad - frame_origin_.longitude_rad) *
-             frame_radii_.prime_vertical_plus_h_m * std::cos(frame_origin_.latitude_rad);
-  o.radii = local_radii(pose.position.latitude_rad, pose.position.height_m);
-  o.latency_lin_s = latency_s_;
-  o.sigma_attitude_rad = pose.sigma_attitude_rad;
-  o.sigma_position_m = pose.sigma_position_m;
+  const double north = (pose.position.latitude_rad - frame_origin_.latitude_rad) * frame_radii_.meridian_plus_h_m;
+  const double east = wrap_pi(pose.position.longitude_rad - frame_origin_.longitude_rad) *
+                      frame_radii_.prime_vertical_plus_h_m * std::cos(frame_origin_.latitude_rad);
+  const Observation o = make_observation(r, pose, latency_s_, north, east, 0);
   ++counters_.returns_released;
   sink(o, block);
 }

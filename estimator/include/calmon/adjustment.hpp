@@ -150,6 +150,11 @@ struct PreparedData {
   }
 };
 
+/// One return with the INS pose it was interpolated at (t + latency_lin_s), its segment and
+/// its INS point's coordinates in the segment's frame.
+Observation make_observation(const ReturnSample& r, const InterpolatedPose& pose, double latency_lin_s,
+                             double north_m, double east_m, std::int32_t segment);
+
 /// Georeferences returns with the trajectory and assigns surface segments (by time).
 PreparedData prepare_observations(const Trajectory& trajectory, std::span<const ReturnSample> returns,
                                   const PreparationOptions& options);
