@@ -77,6 +77,8 @@ struct Service::Impl {
   std::uint64_t ins_in = 0, returns_in = 0, last_ins_in = 0, last_returns_in = 0;
   Clock::time_point last_rate = Clock::now();
   bool stopping = false;
+  std::uint32_t last_ins_pubs = 0, last_ret_pubs = 0;
+  std::uint64_t last_lost = 0, last_rejected = 0;
 
   Impl(Config c, ServiceOptions o) : cfg(std::move(c)), opts(std::move(o)), sensor(make_sensor(cfg)), topts(transport_options(cfg)) {
     worst_stat.fill(-1e300);
@@ -293,6 +295,17 @@ struct Service::Impl {
     h.queue_capacity = static_cast<std::uint32_t>(cfg.queue_capacity);
     h.ins_publishers = sc.ins_publishers;
     h.returns_publishers = sc.returns_publishers;
+    if (h.ins_publishers != last_ins_pubs || h.returns_publishers != last_ret_pubs) {
+      spdlog::info("publishers matched: {} INS, {} lidar (were {} and {})", h.ins_publishers, h.returns_publishers,
+                   last_ins_pubs, last_ret_pubs);
+      last_ins_pubs = h.ins_publishers;
+      last_ret_pubs = h.returns_publishers;
+    }
+    if (h.samples_lost > last_lost || h.samples_rejected > last_rejected) {
+      spdlog::warn("DDS samples lost {} and rejected {} so far", h.samples_lost, h.samples_rejected);
+      last_lost = h.samples_lost;
+      last_rejected = h.samples_rejected;
+    }
     h.sortie_id = sortie ? sortie->id() : "";
     publisher->publish(h);
     health_timer.expires_after(period(cfg.health_rate_hz));
