@@ -111,7 +111,6 @@ std::vector<Alert> DriftDetector::update(const WindowEstimate& w, const ParamVec
       cand = ParamState::nominal;
     }
     st.statistic = T;
-    st.evaluated = true;
     if (cand == st.state) {
       tr.count = 0;
       continue;

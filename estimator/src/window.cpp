@@ -14,8 +14,6 @@ double median_of(std::vector<float> v) {
   return static_cast<double>(v[v.size() / 2]);
 }
 
-constexpr std::size_t kScaleSample = 4096;
-
 // Variance of the mean over T of a first-order Gauss-Markov process of unit variance and
 // correlation time tau.
 double markov_mean_variance(double T, double tau) {
@@ -80,8 +78,7 @@ WindowedEstimator::WindowedEstimator(const SensorModel& sensor, WindowOptions op
       opt_(std::move(options)),
       sel_(select(opt_.adjustment.estimate, sensor)),
       x_lin_(opt_.adjustment.initial),
-      last_estimate_(opt_.adjustment.initial),
-      last_sigma_(ParamVector::Zero()) {}
+      last_estimate_(opt_.adjustment.initial) {}
 
 void WindowedEstimator::set_reference(const ParamVector& value, const ParamVector& sigma) {
   opt_.adjustment.initial = value;
@@ -93,7 +90,7 @@ void WindowedEstimator::set_reference(const ParamVector& value, const ParamVecto
 
 std::size_t WindowedEstimator::stored_bytes() const {
   return blocks_.size() * sizeof(StoredBlock) + excluded_.size() * sizeof(BlockReport) +
-         cur_.provisional.capacity() * sizeof(Observation) + cur_.z.capacity() * sizeof(float) +
+         cur_.provisional.capacity() * sizeof(Observation) +
          sizeof(*this);
 }
 
@@ -106,7 +103,6 @@ std::optional<BlockReport> WindowedEstimator::add(const Observation& obs, std::i
     cur_.surface_set = false;
     cur_.provisional.clear();
     cur_.provisional.reserve(opt_.provisional_returns);
-    cur_.z.clear();
     cur_.normals.reset(sel_.n(), true);
     cur_.sum_range = 0.0;
     cur_.start_ns = obs.time_ns;
@@ -154,7 +150,6 @@ void WindowedEstimator::set_provisional_surface() {
 
 void WindowedEstimator::accumulate(const Observation& o) {
   linearise_return(*cur_.geo, o, cur_.surface, sel_, opt_.adjustment, lr_);
-  if (cur_.z.size() < kScaleSample) cur_.z.push_back(static_cast<float>(lr_.z));
   if (lr_.z > opt_.adjustment.gate_sigma * cur_.scale) {
     ++cur_.normals.gated;
     return;
@@ -177,7 +172,6 @@ BlockReport WindowedEstimator::finish_block() {
   rep.end_ns = cur_.end_ns;
   rep.returns = cur_.normals.used;
   rep.rejected = cur_.normals.gated;
-  rep.residual_scale = kMadToSigma * median_of(cur_.z);  // replaced by the fitted RMS below
   const std::size_t all = rep.returns + rep.rejected;
   StoredBlock sb;
   const int n = sel_.n();
@@ -365,7 +359,6 @@ WindowEstimate WindowedEstimator::solve() {
   }
   est.blocks_relinearized_away = stale_dropped_;
   last_estimate_ = est.estimate;
-  last_sigma_ = est.sigma;
   return est;
 }
 

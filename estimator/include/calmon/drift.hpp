@@ -51,7 +51,6 @@ struct Alert {
 struct ParamStatus {
   ParamState state = ParamState::unobservable;
   double statistic = 0.0;
-  bool evaluated = false;
 };
 
 struct JointTest {

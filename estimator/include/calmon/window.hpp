@@ -68,6 +68,7 @@ struct BlockReport {
   std::size_t returns = 0;       // used
   std::size_t rejected = 0;      // gated
   double residual_scale = 0.0;   // RMS normalised misclosure after the block's own parameter fit
+                                 // (0 when the block failed an earlier check)
   BlockStatus status = BlockStatus::used;
 };
 
@@ -138,7 +139,6 @@ class WindowedEstimator {
     SegmentNormals normals;  // with the consider columns of the INS attitude
     double sum_range = 0.0;
     std::int64_t start_ns = 0, end_ns = 0;
-    std::vector<float> z;  // normalised misclosures: a sample for the block's residual scale
     ParamVector x_lin;     // the block's linearisation point
     std::optional<Geolocator> geo;
   };
@@ -151,7 +151,6 @@ class WindowedEstimator {
   Selection sel_;
   ParamVector x_lin_;
   ParamVector last_estimate_;
-  ParamVector last_sigma_;
   OpenBlock cur_;
   std::deque<StoredBlock> blocks_;
   std::deque<BlockReport> excluded_;
