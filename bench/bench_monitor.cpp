@@ -198,6 +198,58 @@ void detection(const char* label, Param p, double amount_deg, double ramp_s, boo
               fmt(drift).c_str(), others.empty() ? "-" : others.c_str());
 }
 
+// Spread of final 60 s window estimates over seeds against the mean reported sigma.
+void honesty(double rate_hz, int seeds) {
+  double s1[3] = {0, 0, 0}, s2[3] = {0, 0, 0}, sig[3] = {0, 0, 0}, formal[3] = {0, 0, 0};
+  for (int k = 1; k <= seeds; ++k) {
+    sim::Scenario sc = nominal(rate_hz, 500 + static_cast<std::uint64_t>(k));
+    sc.wave_height_m = 0.0;
+    sc.surface_white_noise_m = 0.05;
+    sc.lines = {sim::production_line(0.0, 60.0, 0.3)};
+    MonitorOptions mo = options_for(sc, kBoresight);
+    mo.window.adjustment.surface_roughness_m = 0.05;
+    const PalmerScanner palmer(sc.nadir_angle_rad);
+    StreamAligner al(mo.aligner);
+    WindowedEstimator w(palmer, mo.window);
+    WindowEstimate e;
+    auto sink = [&](const Observation& o, std::int64_t b) {
+      if (w.add(o, b)) e = w.solve();
+    };
+    sim::SortieSimulator simu(sc);
+    std::vector<InsSample> ins;
+    std::vector<ReturnSample> ret;
+    for (double t = 1.0;; t += 1.0) {
+      ins.clear();
+      ret.clear();
+      const bool more = simu.advance(t, ins, ret);
+      for (const auto& x : ins) al.push_ins(x);
+      for (const auto& r : ret) al.push_return(r);
+      al.release(sink);
+      if (!more) break;
+    }
+    al.flush(sink);
+    if (w.close_block()) e = w.solve();
+    for (int i = 0; i < 3; ++i) {
+      const double d = e.estimate[i] - sc.truth[i];
+      s1[i] += d;
+      s2[i] += d * d;
+      sig[i] += e.sigma[i] / seeds;
+      formal[i] += e.sigma_formal[i] / seeds;
+    }
+  }
+  std::printf("  %6.0f Hz, %d seeds: spread / reported sigma", rate_hz, seeds);
+  for (int i = 0; i < 3; ++i) {
+    const double m = s1[i] / seeds, sd = std::sqrt((s2[i] - seeds * m * m) / (seeds - 1));
+    std::printf(" %s %.2f", i == 0 ? "roll" : i == 1 ? "pitch" : "yaw", sd / sig[i]);
+  }
+  std::printf("; spread / least-squares sigma alone");
+  for (int i = 0; i < 3; ++i) {
+    const double m = s1[i] / seeds, sd = std::sqrt((s2[i] - seeds * m * m) / (seeds - 1));
+    std::printf(" %.1f", sd / formal[i]);
+  }
+  std::printf("\n");
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -219,6 +271,11 @@ int main(int argc, char** argv) {
   ParamMask all{};
   all.fill(true);
   throughput("all thirteen parameters", all);
+
+  std::printf("\nSigma honesty of the 60 s window (POS AV-class INS, white 0.05 m surface; 1.00 is honest)\n");
+  honesty(1000.0, quick ? 20 : 80);
+  honesty(10'000.0, quick ? 8 : 30);
+  honesty(9973.0, quick ? 8 : 30);
 
   std::printf("\nMemory\n");
   memory(10'000.0, quick ? 60.0 : 600.0);
