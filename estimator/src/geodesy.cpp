@@ -41,16 +41,16 @@ LocalRadii local_radii(double lat, double h) {
   const double e2 = f * (2.0 - f);
   const double s = std::sin(lat);
   const double w = std::sqrt(1.0 - e2 * s * s);
-  return {a * (1.0 - e2) / (w * w * w) + h, a / w + h};
+  const double m = a * (1.0 - e2) / (w * w * w) + h, n = a / w + h;
+  return {m, n, 1.0 / m, 1.0 / n};
 }
 
 double height_at_offset(double h_ref_m, const Eigen::Vector3d& d, const LocalRadii& r) {
-  return h_ref_m - d.z() + 0.5 * d.x() * d.x() / r.meridian_plus_h_m +
-         0.5 * d.y() * d.y() / r.prime_vertical_plus_h_m;
+  return h_ref_m - d.z() + 0.5 * (d.x() * d.x() * r.inv_meridian_plus_h + d.y() * d.y() * r.inv_prime_vertical_plus_h);
 }
 
 Eigen::Vector3d height_gradient(const Eigen::Vector3d& d, const LocalRadii& r) {
-  return {d.x() / r.meridian_plus_h_m, d.y() / r.prime_vertical_plus_h_m, -1.0};
+  return {d.x() * r.inv_meridian_plus_h, d.y() * r.inv_prime_vertical_plus_h, -1.0};
 }
 
 LocalTangentFrame::LocalTangentFrame(const GeodeticPoint& origin)

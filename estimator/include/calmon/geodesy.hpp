@@ -32,6 +32,8 @@ Eigen::Matrix3d R_e_n(double latitude_rad, double longitude_rad);
 struct LocalRadii {
   double meridian_plus_h_m = 0.0;       // M + h
   double prime_vertical_plus_h_m = 0.0;  // N + h
+  double inv_meridian_plus_h = 0.0;     // 1 / (M + h), so the per-return expansion divides nowhere
+  double inv_prime_vertical_plus_h = 0.0;
 };
 LocalRadii local_radii(double latitude_rad, double height_m);
 
