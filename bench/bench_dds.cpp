@@ -126,7 +126,8 @@ int main(int argc, char** argv) {
   std::uint64_t raw_got = 0;
   {
     transport::Participant p(domain);
-    transport::SensorPublisher lidar(p, options(domain), "lidar0"), ins(p, options(domain), "ins0");
+    transport::SensorPublisher lidar(p, options(domain), "lidar0", transport::Stream::returns),
+        ins(p, options(domain), "ins0", transport::Stream::ins);
     lidar.wait_for_subscriber(10.0);
     publish(lidar, ins, data, 0.0, [](std::int64_t) {});
     if (read(pipefd[0], &raw_rate, sizeof raw_rate) < 0 || read(pipefd[0], &raw_got, sizeof raw_got) < 0) return 1;
@@ -169,7 +170,8 @@ int main(int argc, char** argv) {
          std::lock_guard lk(mu);
          health = std::move(h);
        }});
-  transport::SensorPublisher lidar(p, options(domain), "lidar0"), ins(p, options(domain), "ins0");
+  transport::SensorPublisher lidar(p, options(domain), "lidar0", transport::Stream::returns),
+        ins(p, options(domain), "ins0", transport::Stream::ins);
   lidar.wait_for_subscriber(10.0);
   const auto t0 = Clock::now();
   const std::size_t sent = publish(lidar, ins, data, 0.0, [](std::int64_t) {});

@@ -35,7 +35,7 @@ struct Args {
 class Pacer {
  public:
   Pacer(const Args& a, transport::Participant& p, const transport::TransportOptions& o)
-      : a_(a), pub_(p, o, a.sensor), ins_pub_(p, o, a.ins_id) {}
+      : a_(a), pub_(p, o, a.sensor, transport::Stream::returns), ins_pub_(p, o, a.ins_id, transport::Stream::ins) {}
   bool wait() { return pub_.wait_for_subscriber(a_.wait_s) && ins_pub_.wait_for_subscriber(a_.wait_s); }
   void feed(const std::vector<InsSample>& ins, const std::vector<ReturnSample>& ret) {
     std::size_t i = 0, r = 0;

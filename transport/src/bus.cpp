@@ -307,20 +307,24 @@ struct SensorPublisher::Impl {
   std::vector<std::uint32_t> flags;
 };
 
-SensorPublisher::SensorPublisher(Participant& p, const TransportOptions& o, std::string sensor_id)
+SensorPublisher::SensorPublisher(Participant& p, const TransportOptions& o, std::string sensor_id, Stream stream)
     : impl_(std::make_unique<Impl>()) {
   impl_->sensor = std::move(sensor_id);
   const dds_entity_t pp = p.handle();
-  impl_->ins_topic = make_topic(pp, &calmon_InsSolution_desc, o.topics.ins);
-  impl_->ret_topic = make_topic(pp, &calmon_ReturnBatch_desc, o.topics.returns);
-  impl_->ins_writer = make_writer(pp, impl_->ins_topic.get(), stream_qos(o.ins_history_depth), "create INS writer");
-  impl_->ret_writer =
-      make_writer(pp, impl_->ret_topic.get(), stream_qos(o.returns_history_depth), "create returns writer");
+  if (stream == Stream::ins) {
+    impl_->ins_topic = make_topic(pp, &calmon_InsSolution_desc, o.topics.ins);
+    impl_->ins_writer = make_writer(pp, impl_->ins_topic.get(), stream_qos(o.ins_history_depth), "create INS writer");
+  } else {
+    impl_->ret_topic = make_topic(pp, &calmon_ReturnBatch_desc, o.topics.returns);
+    impl_->ret_writer =
+        make_writer(pp, impl_->ret_topic.get(), stream_qos(o.returns_history_depth), "create returns writer");
+  }
 }
 
 SensorPublisher::~SensorPublisher() = default;
 
 void SensorPublisher::publish(const InsSample& s) {
+  if (impl_->ins_writer.get() <= 0) throw TransportError("publish INS: this publisher has no INS stream");
   calmon_InsSolution m{};
   copy_to(m.sensor_id, impl_->sensor);
   m.time_ns = s.time_ns;
@@ -341,6 +345,7 @@ void SensorPublisher::publish(const InsSample& s) {
 
 void SensorPublisher::publish(std::int64_t base, const std::vector<ReturnSample>& batch) {
   Impl& d = *impl_;
+  if (d.ret_writer.get() <= 0) throw TransportError("publish returns: this publisher has no returns stream");
   const auto n = batch.size();
   d.offsets.resize(n);
   d.ranges.resize(n);
@@ -367,11 +372,11 @@ void SensorPublisher::publish(std::int64_t base, const std::vector<ReturnSample>
 
 bool SensorPublisher::wait_for_subscriber(double timeout_s) {
   const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+  const dds_entity_t w = impl_->ins_writer.get() > 0 ? impl_->ins_writer.get() : impl_->ret_writer.get();
   while (std::chrono::steady_clock::now() < end) {
-    dds_publication_matched_status_t a{}, b{};
-    check(dds_get_publication_matched_status(impl_->ins_writer.get(), &a), "publication matched status");
-    check(dds_get_publication_matched_status(impl_->ret_writer.get(), &b), "publication matched status");
-    if (a.current_count > 0 && b.current_count > 0) return true;
+    dds_publication_matched_status_t a{};
+    check(dds_get_publication_matched_status(w, &a), "publication matched status");
+    if (a.current_count > 0) return true;
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
   }
   return false;

@@ -90,14 +90,16 @@ class SensorSubscriber {
   std::unique_ptr<Impl> impl_;
 };
 
-/// INS solutions and return batches out (simulator and replay publishers).
+/// INS solutions or return batches out (simulator and replay publishers): one publisher per
+/// device, with the writer of its own stream only, so matched-publisher counts mean devices.
+enum class Stream : std::uint8_t { ins, returns };
 class SensorPublisher {
  public:
-  SensorPublisher(Participant& p, const TransportOptions& o, std::string sensor_id);
+  SensorPublisher(Participant& p, const TransportOptions& o, std::string sensor_id, Stream stream);
   ~SensorPublisher();
   void publish(const InsSample& s);
   void publish(std::int64_t time_base_ns, const std::vector<ReturnSample>& batch);
-  /// Waits up to timeout for a reader of both streams; returns whether one matched.
+  /// Waits up to timeout for a reader of the stream; returns whether one matched.
   bool wait_for_subscriber(double timeout_s);
 
  private:
