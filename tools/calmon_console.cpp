@@ -57,7 +57,7 @@ int main(int argc, char** argv) {
   std::deque<transport::AlertMessage> recent;
   transport::TransportOptions o;
   o.domain_id = domain;
-  o.topics = {prefix + "/ins", prefix + "/returns", prefix + "/estimate", prefix + "/alert", prefix + "/health"};
+  o.topics = transport::TopicNames::with_prefix(prefix);
   try {
     transport::Participant participant(domain);
     transport::CalibrationSubscriber sub(

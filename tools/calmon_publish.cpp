@@ -102,7 +102,7 @@ class Pacer {
 transport::TransportOptions topts(const Args& a) {
   transport::TransportOptions o;
   o.domain_id = a.domain;
-  o.topics = {a.prefix + "/ins", a.prefix + "/returns", a.prefix + "/estimate", a.prefix + "/alert", a.prefix + "/health"};
+  o.topics = transport::TopicNames::with_prefix(a.prefix);
   return o;
 }
 

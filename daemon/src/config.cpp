@@ -75,7 +75,8 @@ class TableReader {
     out = *v;
   }
 
-  void string(std::string_view key, std::string& out, std::initializer_list<std::string_view> allowed = {}) {
+  void string(std::string_view key, std::string& out, std::initializer_list<std::string_view> allowed = {},
+              bool allow_empty = false) {
     const toml::node* n = find(key);
     if (n == nullptr) return;
     const auto v = n->value_exact<std::string>();
@@ -86,7 +87,7 @@ class TableReader {
       for (auto a : allowed) list += (list.empty() ? "" : ", ") + std::string(a);
       fail(n, key, "'" + *v + "' is not one of: " + list);
     }
-    if (v->empty()) fail(n, key, "must not be empty");
+    if (v->empty() && !allow_empty) fail(n, key, "must not be empty");
     out = *v;
   }
 
@@ -243,11 +244,7 @@ Config parse_table(const toml::table& root, const std::string& source) {
     r.integer("domain_id", d, 0, 232);
     c.dds_domain_id = static_cast<std::uint32_t>(d);
     r.string("topic_prefix", c.dds_topic_prefix);
-    if (const toml::node* n = t->get("ins_id"); n && n->value_exact<std::string>() && n->value_exact<std::string>()->empty()) {
-      r.find("ins_id");
-    } else {
-      r.string("ins_id", c.dds_ins_id);
-    }
+    r.string("ins_id", c.dds_ins_id, {}, true);  // "" = any INS
     r.reject_unknown();
   }
   if (const toml::table* t = top.subtable("daemon")) {

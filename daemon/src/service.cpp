@@ -25,8 +25,7 @@ namespace asio = boost::asio;
 transport::TransportOptions transport_options(const Config& c) {
   transport::TransportOptions t;
   t.domain_id = c.dds_domain_id;
-  const std::string& p = c.dds_topic_prefix;
-  t.topics = {p + "/ins", p + "/returns", p + "/estimate", p + "/alert", p + "/health"};
+  t.topics = transport::TopicNames::with_prefix(c.dds_topic_prefix);
   t.ins_filter = c.dds_ins_id;
   t.returns_filter = c.sensor_id;
   t.max_time_backwards_ns = static_cast<std::int64_t>(c.ins_max_lag_s * 2e9);

@@ -34,6 +34,10 @@ struct TopicNames {
   std::string estimate = "calmon/estimate";
   std::string alert = "calmon/alert";
   std::string health = "calmon/health";
+  /// <prefix>/ins, <prefix>/returns, <prefix>/estimate, <prefix>/alert, <prefix>/health.
+  static TopicNames with_prefix(const std::string& prefix) {
+    return {prefix + "/ins", prefix + "/returns", prefix + "/estimate", prefix + "/alert", prefix + "/health"};
+  }
 };
 
 struct TransportOptions {
