@@ -39,7 +39,7 @@ endif()
 
 # Installation and the Debian package (cpack -G DEB in the build directory).
 include(GNUInstallDirs)
-install(FILES deploy/calmon.toml DESTINATION /etc/calmon)
+install(FILES daemon/src/default_config.toml DESTINATION /etc/calmon RENAME calmon.toml)
 install(FILES deploy/cyclonedds/aircraft-lan.xml DESTINATION /etc/calmon RENAME cyclonedds.xml)
 install(FILES deploy/cyclonedds/loopback.xml deploy/cyclonedds/aircraft-lan.xml DESTINATION ${CMAKE_INSTALL_DATADIR}/calmon/cyclonedds)
 install(FILES deploy/calmond.service DESTINATION lib/systemd/system)

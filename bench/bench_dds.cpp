@@ -36,7 +36,7 @@ Data make_data(double seconds, double rate_hz, double step_at_s, double step_deg
   sim::Scenario sc;
   sc.pulse_rate_hz = rate_hz;
   sc.ins = sim::InsErrors::pos_av_class();
-  sc.wave_height_m = 0.2;
+  sc.sea = sim::SeaState::wind_sea(0.2);
   sc.seed = seed;
   sc.lines = {sim::production_line(0.0, seconds, 0.3)};
   if (step_deg != 0) sc.changes = {{Param::boresight_roll, step_at_s, step_deg * std::numbers::pi / 180.0, 0.0}};

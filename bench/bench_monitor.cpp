@@ -29,7 +29,7 @@ sim::Scenario nominal(double rate_hz, std::uint64_t seed) {
   sim::Scenario sc;
   sc.pulse_rate_hz = rate_hz;
   sc.ins = sim::InsErrors::pos_av_class();
-  sc.wave_height_m = 1.0;
+  sc.sea = sim::SeaState::long_crested(1.0, 40.0);
   sc.seed = seed;
   sc.truth[index(Param::boresight_roll)] = 0.02 * kDeg;
   sc.truth[index(Param::boresight_pitch)] = -0.01 * kDeg;
@@ -43,7 +43,7 @@ MonitorOptions options_for(const sim::Scenario& sc, const ParamMask& estimate) {
   a.initial = sc.truth;  // the installed calibration is right until the sortie changes it
   a.sigma_range_m = sc.sigma_range_m;
   a.sigma_scan_angle_rad = sc.sigma_scan_angle_rad;
-  a.surface_roughness_m = std::max(0.02, sc.wave_height_m / 4.0);
+  a.surface_roughness_m = std::max(0.02, sc.sea.significant_height_m / 4.0);
   a.ins_correlated_attitude_sigma_rad = sc.ins.markov_attitude_rad;
   a.ins_correlated_position_sigma_m = sc.ins.markov_position_m;
   MonitorOptions m = monitor_options(a, by_kind(0.001 * kDeg, 0.01, 0.0005), by_kind(0.005 * kDeg, 0.05, 0.001));
@@ -203,7 +203,7 @@ void honesty(double rate_hz, int seeds) {
   double s1[3] = {0, 0, 0}, s2[3] = {0, 0, 0}, sig[3] = {0, 0, 0}, formal[3] = {0, 0, 0};
   for (int k = 1; k <= seeds; ++k) {
     sim::Scenario sc = nominal(rate_hz, 500 + static_cast<std::uint64_t>(k));
-    sc.wave_height_m = 0.0;
+    sc.sea = sim::SeaState::calm();
     sc.surface_white_noise_m = 0.05;
     sc.lines = {sim::production_line(0.0, 60.0, 0.3)};
     MonitorOptions mo = options_for(sc, kBoresight);

@@ -40,7 +40,7 @@ AdjustmentOptions options(const sim::Scenario& sc, const ParamMask& m) {
   o.estimate = m;
   o.sigma_range_m = sc.sigma_range_m;
   o.sigma_scan_angle_rad = sc.sigma_scan_angle_rad;
-  o.surface_roughness_m = std::max(sc.surface_white_noise_m, sc.wave_height_m / 4.0);
+  o.surface_roughness_m = std::max(sc.surface_white_noise_m, sc.sea.significant_height_m / 4.0);
   // Parameters not estimated are held at their true values (a surveyed installation).
   o.initial = sc.truth;
   for (int i = 0; i < kNumParams; ++i) {

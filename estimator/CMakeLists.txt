@@ -8,6 +8,7 @@ add_library(calmon_estimator
   src/observation.cpp
   src/adjustment.cpp
   src/normal_equations.cpp
+  src/block_statistics.cpp
   src/stream.cpp
   src/window.cpp
   src/drift.cpp

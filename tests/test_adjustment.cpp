@@ -19,7 +19,7 @@ AdjustmentOptions options_for(const sim::Scenario& sc, ParamMask estimate) {
   o.estimate = estimate;
   o.sigma_range_m = sc.sigma_range_m;
   o.sigma_scan_angle_rad = sc.sigma_scan_angle_rad;
-  o.surface_roughness_m = std::max(sc.surface_white_noise_m, sc.wave_height_m / 4.0);
+  o.surface_roughness_m = std::max(sc.surface_white_noise_m, sc.sea.significant_height_m / 4.0);
   return o;
 }
 

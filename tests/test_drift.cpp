@@ -27,6 +27,7 @@ TEST(Quantiles, MatchTables) {
 WindowEstimate roll_estimate(double value_deg, double sigma_deg, bool observable = true, std::int64_t t = 0) {
   WindowEstimate w;
   w.valid = true;
+  w.calibrated = true;
   w.time_ns = t;
   w.estimated = {Param::boresight_roll};
   w.estimate[index(Param::boresight_roll)] = value_deg * kDeg;
@@ -36,10 +37,18 @@ WindowEstimate roll_estimate(double value_deg, double sigma_deg, bool observable
   return w;
 }
 
+// The state machine's thresholds as these tests state them (the defaults are 4 and 2.5).
+DriftOptions test_options() {
+  DriftOptions o;
+  o.k_drift = 3.0;
+  o.k_warning = 1.5;
+  return o;
+}
+
 class Detector : public ::testing::Test {
  protected:
   // Reference 0 +/- 0 (so T = (|x| - 0.005) / sigma), tolerance 0.005 degree, sigma 0.001.
-  DriftDetector det{ParamVector::Zero(), ParamVector::Zero(), ParamVector::Constant(0.005 * kDeg), DriftOptions{}};
+  DriftDetector det{ParamVector::Zero(), ParamVector::Zero(), ParamVector::Constant(0.005 * kDeg), test_options()};
   const ParamVector vertical = ParamVector::Constant(140.0);  // m per rad
   std::vector<Alert> at(double value_deg) { return det.update(roll_estimate(value_deg, 0.001), vertical); }
   ParamState state() const { return det.status(Param::boresight_roll).state; }

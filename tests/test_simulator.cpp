@@ -21,7 +21,7 @@ Scenario noiseless(const Scenario& base) {
   sc.sigma_range_m = 0.0;
   sc.sigma_scan_angle_rad = 0.0;
   sc.surface_white_noise_m = 0.0;
-  sc.wave_height_m = 0.0;
+  sc.sea = sim::SeaState::calm();
   sc.outlier_fraction = 0.0;
   return sc;
 }

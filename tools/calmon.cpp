@@ -5,6 +5,7 @@
 #include "calmon/replay.hpp"
 #include "calmon/report.hpp"
 #include "calmon/simulator.hpp"
+#include "sea_options.hpp"
 
 #include <CLI/CLI.hpp>
 
@@ -52,7 +53,7 @@ struct SimulateArgs {
   double duration_s = 0.0;
   std::uint64_t seed = 1;
   double outlier_fraction = 0.0;
-  double wave_height_m = -1.0;
+  tools::SeaArgs sea;
   bool correlated_ins = false;
   bool sbet = false;
   std::vector<std::string> truth, steps;
@@ -78,12 +79,11 @@ sim::Scenario make_scenario(const SimulateArgs& a) {
     sc = sim::seed_four_lines(rate);
   } else {  // production
     sc.pulse_rate_hz = rate;
-    sc.wave_height_m = 1.0;
     sc.lines = {sim::production_line(0.0, a.duration_s > 0 ? a.duration_s : 120.0, 0.3)};
   }
   sc.seed = a.seed;
   sc.outlier_fraction = a.outlier_fraction;
-  if (a.wave_height_m >= 0) sc.wave_height_m = a.wave_height_m;
+  if (a.scenario == "production") sc.sea = tools::sea_state(a.sea);
   if (a.correlated_ins) sc.ins = sim::InsErrors::pos_av_class();
   for (const auto& t : a.truth) {
     const auto [p, v] = param_value(t, "--truth");
@@ -107,7 +107,7 @@ std::string matching_config(const sim::Scenario& sc) {
   c.sigma_scan_angle_rad = sc.sigma_scan_angle_rad;
   c.ins_sigma_attitude_rad = sc.ins.total_attitude_rad();
   c.ins_sigma_position_m = sc.ins.total_position_m();
-  c.roughness_m = std::max({sc.surface_white_noise_m, sc.wave_height_m / 4.0, 0.01});
+  c.roughness_m = std::max({sc.surface_white_noise_m, sc.sea.significant_height_m / 4.0, 0.01});
   c.reference_sigma = default_prior_sigma();  // a calibration from scratch: wide priors
   return to_toml(c);
 }
@@ -159,7 +159,7 @@ int main(int argc, char** argv) {
   simc->add_option("--duration-s", sa.duration_s, "Line duration (0: the scenario's)")->check(CLI::NonNegativeNumber);
   simc->add_option("--seed", sa.seed, "Random seed");
   simc->add_option("--outliers", sa.outlier_fraction, "Fraction of non-surface returns")->check(CLI::Range(0.0, 0.9));
-  simc->add_option("--wave-height-m", sa.wave_height_m, "Significant wave height (-1: the scenario's)");
+  tools::add_sea_options(*simc, sa.sea);
   simc->add_flag("--correlated-ins", sa.correlated_ins, "POS AV-class time-correlated INS errors instead of white");
   simc->add_flag("--sbet", sa.sbet, "Also write the trajectory as ins.sbet");
   simc->add_option("--truth", sa.truth, "True calibration, PARAMETER=VALUE in degrees, metres or seconds");

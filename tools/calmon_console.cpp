@@ -5,6 +5,7 @@
 #include <CLI/CLI.hpp>
 
 #include <chrono>
+#include <cmath>
 #include <csignal>
 #include <cstdio>
 #include <deque>
@@ -23,6 +24,7 @@ const char* colour(ParamState s, bool ansi) {
   if (!ansi) return "";
   switch (s) {
     case ParamState::drift:
+    case ParamState::blind:
       return "\033[1;31m";
     case ParamState::warning:
       return "\033[1;33m";
@@ -89,10 +91,23 @@ int main(int argc, char** argv) {
       std::printf("calmon console  (%zu sensor%s)\n", est.size(), est.size() == 1 ? "" : "s");
       for (const auto& [id, e] : est) {
         const auto h = health.find(id);
-        std::printf("\n%s  window %.0f s, %u blocks (%u excluded), %llu returns, TPU %.3f m h / %.3f m v, chi2 %.1f/%.1f",
+        std::printf("\n%s  window %.0f s, %u blocks (%u excluded), %llu returns, sea roughness %.2f m, TPU %.3f m h / "
+                    "%.3f m v, chi2 %.1f/%.1f%s",
                     id.c_str(), e.window_s, e.blocks_used, e.blocks_excluded,
-                    static_cast<unsigned long long>(e.returns_used), e.tpu_horizontal_m, e.tpu_vertical_m, e.joint_chi2,
-                    e.joint_threshold);
+                    static_cast<unsigned long long>(e.returns_used), e.roughness_m, e.tpu_horizontal_m, e.tpu_vertical_m,
+                    e.joint_chi2, e.joint_threshold, e.calibrated ? "" : " (calibrating)");
+        static constexpr const char* kReasons[] = {"too few returns", "outliers", "rough", "surface undetermined", "no returns"};
+        std::string excl;
+        for (std::size_t k = 0; k < 5; ++k) {
+          if (e.blocks_excluded_by_reason[k] == 0) continue;
+          excl += (excl.empty() ? "" : ", ") + std::to_string(e.blocks_excluded_by_reason[k]) + " " + kReasons[k];
+        }
+        std::printf("\n  sortie blocks excluded: %s; calibration changes detected: %u", excl.empty() ? "none" : excl.c_str(),
+                    e.changes_detected);
+        if (!e.data_problem.empty()) {
+          std::printf("\n  %sDATA: %s; %s%s", colour(ParamState::blind, !plain), e.data_problem.c_str(), e.data_advice.c_str(),
+                      plain ? "" : "\033[0m");
+        }
         if (h != health.end()) {
           std::printf("\n  in: %.0f INS/s, %.0f returns/s; dropped: %llu invalid, %llu outside INS, %llu decimated; queue %u/%u",
                       h->second.ins_rate_hz, h->second.returns_rate_hz,
@@ -106,8 +121,14 @@ int main(int argc, char** argv) {
           const auto& p = e.parameters[static_cast<std::size_t>(i)];
           if (!p.estimated) continue;
           const Param q = param_at(i);
-          std::printf("  %-20s %12.5f %10.5f %12.5f %10.5f  %s%s%s %s\n", std::string(name(q)).c_str(), to_display(q, p.value),
-                      to_display(q, p.sigma), to_display(q, p.reference), to_display(q, p.tolerance),
+          char sigma[32];
+          if (std::isfinite(p.sigma)) {
+            std::snprintf(sigma, sizeof sigma, "%10.5f", to_display(q, p.sigma));
+          } else {
+            std::snprintf(sigma, sizeof sigma, "%10s", "--");
+          }
+          std::printf("  %-20s %12.5f %s %12.5f %10.5f  %s%s%s %s\n", std::string(name(q)).c_str(), to_display(q, p.value),
+                      sigma, to_display(q, p.reference), to_display(q, p.tolerance),
                       colour(p.state, !plain), std::string(to_string(p.state)).c_str(), plain ? "" : "\033[0m",
                       std::string(display_unit(q)).c_str());
         }

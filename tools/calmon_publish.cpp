@@ -6,6 +6,7 @@
 #include "calmon/replay.hpp"
 #include "calmon/simulator.hpp"
 #include "calmon/transport/bus.hpp"
+#include "sea_options.hpp"
 
 #include <CLI/CLI.hpp>
 
@@ -132,14 +133,15 @@ int main(int argc, char** argv) {
 
   CLI::App* sim = app.add_subcommand("sim", "A simulated sortie");
   std::string scenario = "production";
-  double duration = 300.0, rate = 10'000.0, waves = 1.0;
+  double duration = 300.0, rate = 10'000.0;
+  tools::SeaArgs sea;
   std::uint64_t seed = 1;
   std::vector<std::string> steps;
   sim->add_option("--scenario", scenario, "production (reciprocal lines) or seed-four-lines")
       ->check(CLI::IsMember({"production", "seed-four-lines"}));
   sim->add_option("--duration-s", duration, "Sortie length");
   sim->add_option("--pulse-rate-hz", rate, "Laser pulse rate");
-  sim->add_option("--wave-height-m", waves, "Significant wave height");
+  tools::add_sea_options(*sim, sea);
   sim->add_option("--seed", seed, "Random seed");
   sim->add_option("--step", steps, "Calibration step in flight, PARAMETER=AMOUNT@TIME_S (degrees, metres, seconds)");
   double from_s = 0.0, to_s = 1e12;
@@ -168,7 +170,7 @@ int main(int argc, char** argv) {
       } else {
         sc.pulse_rate_hz = rate;
         sc.ins = sim::InsErrors::pos_av_class();
-        sc.wave_height_m = waves;
+        sc.sea = tools::sea_state(sea);
         sc.lines = {sim::production_line(0.0, duration, 0.3)};
       }
       sc.seed = seed;

@@ -220,8 +220,12 @@ Config parse_table(const toml::table& root, const std::string& source) {
     c.min_returns_per_block = static_cast<std::size_t>(mr);
     c.provisional_returns = static_cast<std::size_t>(pr);
     r.number("max_outlier_fraction", c.max_outlier_fraction, 1.0, 0.0, 1.0);
-    r.positive("max_residual_scale", c.max_residual_scale);
-    r.boolean("batch_means", c.batch_means);
+    r.number("max_residual_scale", c.max_residual_scale, 1.0, 1.0, 1000.0);
+    r.number("max_roughness_m", c.max_roughness_m, 1.0, 0.001, 100.0);
+    r.boolean("estimate_roughness", c.estimate_roughness);
+    r.boolean("honest_covariance", c.honest_covariance);
+    r.boolean("detect_changes", c.detect_changes);
+    r.number("change_alpha", c.change_alpha, 1.0, 1e-15, 0.1);
     r.reject_unknown();
     if (c.block_s > c.window_s) r.fail(t->get("block_s"), "block_s", "must not exceed window_s");
   }
@@ -236,6 +240,8 @@ Config parse_table(const toml::table& root, const std::string& source) {
     c.detection.clear_persistence = static_cast<int>(cp);
     r.number("hysteresis", c.detection.hysteresis, 1.0, 0.0, 100.0);
     r.number("chi2_alpha", c.detection.chi2_alpha, 1.0, 1e-12, 0.5);
+    r.number("blind_after_s", c.detection.blind_after_s, 1.0, 1.0, 86400.0);
+    r.number("observability_hysteresis", c.detection.observability_hysteresis, 1.0, 1.0, 10.0);
     r.reject_unknown();
   }
   if (const toml::table* t = top.subtable("dds")) {
@@ -346,13 +352,19 @@ std::string to_toml(const Config& c) {
                                     {"provisional_returns", static_cast<std::int64_t>(c.provisional_returns)},
                                     {"max_outlier_fraction", c.max_outlier_fraction},
                                     {"max_residual_scale", c.max_residual_scale},
-                                    {"batch_means", c.batch_means}});
+                                    {"max_roughness_m", c.max_roughness_m},
+                                    {"estimate_roughness", c.estimate_roughness},
+                                    {"honest_covariance", c.honest_covariance},
+                                    {"detect_changes", c.detect_changes},
+                                    {"change_alpha", c.change_alpha}});
   root.insert("detection", toml::table{{"k_drift", c.detection.k_drift},
                                        {"k_warning", c.detection.k_warning},
                                        {"persistence", c.detection.persistence},
                                        {"clear_persistence", c.detection.clear_persistence},
                                        {"hysteresis", c.detection.hysteresis},
-                                       {"chi2_alpha", c.detection.chi2_alpha}});
+                                       {"chi2_alpha", c.detection.chi2_alpha},
+                                       {"blind_after_s", c.detection.blind_after_s},
+                                       {"observability_hysteresis", c.detection.observability_hysteresis}});
   root.insert("dds", toml::table{{"domain_id", static_cast<std::int64_t>(c.dds_domain_id)},
                                  {"topic_prefix", c.dds_topic_prefix},
                                  {"ins_id", c.dds_ins_id}});
@@ -414,7 +426,11 @@ MonitorOptions monitor_options(const Config& c) {
   m.window.provisional_returns = c.provisional_returns;
   m.window.max_outlier_fraction = c.max_outlier_fraction;
   m.window.max_residual_scale = c.max_residual_scale;
-  m.window.batch_means = c.batch_means;
+  m.window.max_roughness_m = c.max_roughness_m;
+  m.window.estimate_roughness = c.estimate_roughness;
+  m.window.honest_covariance = c.honest_covariance;
+  m.window.detect_changes = c.detect_changes;
+  m.window.change_alpha = c.change_alpha;
   m.window.ins_attitude_correlation_s = c.ins_correlation_s;
   m.drift = c.detection;
   return m;

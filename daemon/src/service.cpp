@@ -68,8 +68,8 @@ struct Service::Impl {
   std::optional<WindowEstimate> latest;
   Clock::time_point started = Clock::now(), last_data = Clock::now();
   std::int64_t first_data_ns = 0, last_data_ns = 0, last_published_ns = 0;
-  std::size_t blocks_used = 0, blocks_excluded = 0;
-  std::map<std::string, std::size_t> excluded_by_reason;
+  std::array<std::size_t, kNumBlockStatus> blocks_by_status{};
+  DataProblem data_problem;
   std::vector<Alert> alerts;
   std::array<double, kNumParams> worst_stat{};
   std::array<std::int64_t, kNumParams> worst_time{};
@@ -137,8 +137,8 @@ struct Service::Impl {
     sortie = std::make_unique<SortieLog>(cfg.log_dir, cfg.sensor_id, opts.sortie_id, cfg.sortie_idle_s);
     monitor = std::make_unique<Monitor>(sensor, monitor_options(cfg));
     spdlog::info("sortie {} {} in {}", sortie->id(), sortie->continued() ? "continued" : "started", sortie->dir().string());
-    blocks_used = blocks_excluded = 0;
-    excluded_by_reason.clear();
+    blocks_by_status.fill(0);
+    data_problem = {};
     alerts.clear();
     worst_stat.fill(-1e300);
     first_data_ns = 0;
@@ -170,32 +170,39 @@ struct Service::Impl {
     }
   }
 
+  // Alerts proper (drift, warning, blind) are marked ALERT; other state changes are plain.
   void log_alert(const Alert& a) {
-    const std::string line = "ALERT " + a.message;
     switch (a.level) {
       case ParamState::drift:
-        spdlog::critical("{}", line);
+        spdlog::critical("ALERT {}", a.message);
         break;
       case ParamState::warning:
-        spdlog::warn("{}", line);
+      case ParamState::blind:
+        spdlog::warn("ALERT {}", a.message);
         break;
       default:
-        spdlog::info("{}", line);
+        spdlog::info("state: {}", a.message);
     }
   }
 
+  HealthContext health_context() const { return {blocks_by_status, decimated.load(), data_problem}; }
+
   void handle(const std::vector<MonitorUpdate>& ups) {
     for (const auto& u : ups) {
-      if (u.block.status == BlockStatus::used) {
-        ++blocks_used;
-      } else {
-        ++blocks_excluded;
-        ++excluded_by_reason[std::string(to_string(u.block.status))];
+      ++blocks_by_status[static_cast<std::size_t>(u.block.status)];
+      if (u.data.reason != data_problem.reason) {
+        if (!u.data.reason.empty()) spdlog::warn("data: {}; {}", u.data.reason, u.data.advice);
+        else if (!data_problem.reason.empty()) spdlog::info("data: usable again");
+      }
+      data_problem = u.data;
+      if (u.estimate.change_at_ns) {
+        spdlog::warn("calibration change detected: the window restarts at {:.1f} s of sensor time",
+                     static_cast<double>(*u.estimate.change_at_ns) * 1e-9);
       }
       latest = u.estimate;
       for (Param p : u.estimate.estimated) {
         const auto& st = monitor->detector().status(p);
-        if (u.estimate.valid && u.estimate.observable(p) && st.statistic > worst_stat[static_cast<std::size_t>(index(p))]) {
+        if (judged(st.state) && st.statistic > worst_stat[static_cast<std::size_t>(index(p))]) {
           worst_stat[static_cast<std::size_t>(index(p))] = st.statistic;
           worst_time[static_cast<std::size_t>(index(p))] = u.estimate.time_ns;
         }
@@ -230,7 +237,7 @@ struct Service::Impl {
       const Param p = param_at(i);
       auto& q = m.parameters[static_cast<std::size_t>(i)];
       q.estimated = std::find(e.estimated.begin(), e.estimated.end(), p) != e.estimated.end();
-      q.observable = q.estimated && e.valid && e.observable(p);
+      q.observable = q.estimated && judged(d.status(p).state);
       q.value = e.estimate[i];
       q.sigma = e.sigma[i];
       q.reference = d.reference()[i];
@@ -243,6 +250,15 @@ struct Service::Impl {
       if (!m.advice.empty()) m.advice += "; ";
       m.advice += std::string(name(u.param)) + ": " + std::string(manoeuvre_advice(u.param));
     }
+    m.valid = e.valid;
+    m.calibrated = e.calibrated;
+    m.roughness_m = e.roughness_m;
+    for (std::size_t k = 1; k < blocks_by_status.size(); ++k) {
+      m.blocks_excluded_by_reason[k - 1] = static_cast<std::uint32_t>(blocks_by_status[k]);
+    }
+    m.changes_detected = static_cast<std::uint32_t>(e.changes_detected);
+    m.data_problem = data_problem.reason;
+    m.data_advice = data_problem.advice;
     return m;
   }
 
@@ -254,7 +270,7 @@ struct Service::Impl {
     if (last_published_ns != 0 && latest->time_ns - last_published_ns < every) return;
     last_published_ns = latest->time_ns;
     publisher->publish(estimate_message(*latest));
-    sortie->health(health_json(*latest, monitor->detector(), monitor->counters(), decimated));
+    sortie->health(health_json(*latest, monitor->detector(), monitor->counters(), health_context()));
   }
 
   void publish_health() {
@@ -320,12 +336,12 @@ struct Service::Impl {
     s["start_time_s"] = static_cast<double>(first_data_ns) * 1e-9;
     s["end_time_s"] = static_cast<double>(last_data_ns) * 1e-9;
     s["duration_s"] = static_cast<double>(last_data_ns - first_data_ns) * 1e-9;
-    nlohmann::json excl = nlohmann::json::object();
-    for (const auto& [k, v] : excluded_by_reason) excl[k] = v;
+    std::size_t excluded = 0;
+    for (std::size_t k = 1; k < blocks_by_status.size(); ++k) excluded += blocks_by_status[k];
     const AlignerCounters& c = monitor->counters();
-    s["coverage"] = {{"blocks_used", blocks_used},
-                     {"blocks_excluded", blocks_excluded},
-                     {"excluded_by_reason", excl},
+    s["coverage"] = {{"blocks_used", blocks_by_status[0]},
+                     {"blocks_excluded", excluded},
+                     {"excluded_by_reason", excluded_json(blocks_by_status)},
                      {"returns_received", returns_in},
                      {"returns_released", c.returns_released},
                      {"returns_dropped", c.dropped()},
@@ -339,11 +355,13 @@ struct Service::Impl {
     if (latest) {
       for (Param p : latest->estimated) {
         const auto i = static_cast<std::size_t>(index(p));
+        const double sg = to_display(p, latest->sigma[index(p)]);
+        const ParamState st = monitor->detector().status(p).state;
         fin[std::string(name(p))] = {{"value", to_display(p, latest->estimate[index(p)])},
-                                     {"sigma", to_display(p, latest->sigma[index(p)])},
+                                     {"sigma", std::isfinite(sg) ? nlohmann::json(sg) : nlohmann::json()},
                                      {"unit", std::string(display_unit(p))},
-                                     {"state", std::string(to_string(monitor->detector().status(p).state))},
-                                     {"observable", latest->observable(p)}};
+                                     {"state", std::string(to_string(st))},
+                                     {"observable", judged(st)}};
         if (worst_stat[i] > -1e299) {
           worst[std::string(name(p))] = {{"statistic", worst_stat[i]}, {"time_s", static_cast<double>(worst_time[i]) * 1e-9}};
         }
@@ -352,13 +370,15 @@ struct Service::Impl {
     s["final_estimate"] = fin;
     s["worst_deviation"] = worst;
     nlohmann::json list = nlohmann::json::array();
-    int drift = 0, warning = 0;
+    int drift = 0, warning = 0, blind = 0;
     for (const auto& a : alerts) {
       list.push_back(alert_json(a));
       drift += a.level == ParamState::drift;
       warning += a.level == ParamState::warning;
+      blind += a.level == ParamState::blind;
     }
-    s["alerts"] = {{"count", alerts.size()}, {"drift", drift}, {"warning", warning}, {"list", list}};
+    s["alerts"] = {{"count", alerts.size()}, {"drift", drift}, {"warning", warning}, {"blind", blind}, {"list", list}};
+    s["changes_detected"] = latest ? latest->changes_detected : 0;
     return s;
   }
 
@@ -366,10 +386,12 @@ struct Service::Impl {
     if (!sortie) return;
     drain();
     handle(monitor->finish());
-    if (latest) sortie->health(health_json(*latest, monitor->detector(), monitor->counters(), decimated));
+    if (latest) sortie->health(health_json(*latest, monitor->detector(), monitor->counters(), health_context()));
     sortie->close(summary());
+    std::size_t excluded = 0;
+    for (std::size_t k = 1; k < blocks_by_status.size(); ++k) excluded += blocks_by_status[k];
     spdlog::info("sortie {} closed ({}): {} blocks used, {} excluded, {} alerts; summary in {}", sortie->id(), why,
-                 blocks_used, blocks_excluded, alerts.size(), (sortie->dir() / "summary.json").string());
+                 blocks_by_status[0], excluded, alerts.size(), (sortie->dir() / "summary.json").string());
     sortie.reset();
     monitor.reset();
     latest.reset();

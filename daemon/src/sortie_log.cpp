@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <cmath>
 #include <chrono>
 #include <cstring>
 #include <ctime>
@@ -114,21 +115,36 @@ void SortieLog::close(const nlohmann::json& summary) {
   }
 }
 
+bool judged(ParamState s) { return s == ParamState::nominal || s == ParamState::warning || s == ParamState::drift; }
+
+namespace {
+nlohmann::json finite_or_null(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); }
+}  // namespace
+
+nlohmann::json excluded_json(const std::array<std::size_t, kNumBlockStatus>& by_status) {
+  nlohmann::json j = nlohmann::json::object();
+  for (std::size_t k = 1; k < by_status.size(); ++k) j[std::string(to_string(static_cast<BlockStatus>(k)))] = by_status[k];
+  return j;
+}
+
 nlohmann::json health_json(const WindowEstimate& e, const DriftDetector& d, const AlignerCounters& c,
-                           std::uint64_t decimated) {
+                           const HealthContext& ctx) {
   nlohmann::json j;
   j["time_s"] = static_cast<double>(e.time_ns) * 1e-9;
   j["valid"] = e.valid;
+  j["calibrated"] = e.calibrated;
   nlohmann::json params = nlohmann::json::object();
   for (Param p : e.estimated) {
+    const ParamState st = d.status(p).state;
     params[std::string(name(p))] = {
         {"value", to_display(p, e.estimate[index(p)])},
-        {"sigma", to_display(p, e.sigma[index(p)])},
+        {"sigma", finite_or_null(to_display(p, e.sigma[index(p)]))},
         {"reference", to_display(p, d.reference()[index(p)])},
         {"tolerance", to_display(p, d.tolerance()[index(p)])},
         {"statistic", d.status(p).statistic},
-        {"state", std::string(to_string(d.status(p).state))},
-        {"observable", e.observable(p)},
+        {"state", std::string(to_string(st))},
+        {"observable", judged(st)},
+        {"determined", e.determined[static_cast<std::size_t>(index(p))]},
         {"unit", std::string(display_unit(p))},
     };
   }
@@ -138,9 +154,19 @@ nlohmann::json health_json(const WindowEstimate& e, const DriftDetector& d, cons
   j["returns_dropped"] = {{"not_surface", c.dropped_not_surface}, {"invalid", c.dropped_invalid},
                           {"outside_ins", c.dropped_outside_ins}, {"ins_gap", c.dropped_ins_gap},
                           {"late", c.dropped_late},               {"duplicate", c.dropped_duplicate},
-                          {"overflow", c.dropped_overflow},       {"decimated", decimated}};
+                          {"overflow", c.dropped_overflow},       {"decimated", ctx.decimated}};
   j["blocks_used"] = e.blocks_used;
   j["blocks_excluded"] = e.blocks_excluded;
+  j["window_excluded_by_reason"] = excluded_json(e.excluded_by_reason);
+  std::size_t excluded = 0;
+  for (std::size_t k = 1; k < ctx.blocks_by_status.size(); ++k) excluded += ctx.blocks_by_status[k];
+  j["sortie_blocks"] = {{"used", ctx.blocks_by_status[0]},
+                        {"excluded", excluded},
+                        {"excluded_by_reason", excluded_json(ctx.blocks_by_status)}};
+  j["roughness_m"] = e.roughness_m;
+  j["changes_detected"] = e.changes_detected;
+  if (e.change_at_ns) j["window_restarted_at_s"] = static_cast<double>(*e.change_at_ns) * 1e-9;
+  if (!ctx.data.reason.empty()) j["data_problem"] = {{"reason", ctx.data.reason}, {"advice", ctx.data.advice}};
   nlohmann::json un = nlohmann::json::array();
   for (const auto& u : e.unobservable) {
     un.push_back({{"parameter", std::string(name(u.param))}, {"reason", u.reason},
@@ -163,14 +189,16 @@ nlohmann::json alert_json(const Alert& a) {
           {"level", std::string(to_string(a.level))},
           {"previous", std::string(to_string(a.previous))},
           {"estimate", to_display(p, a.estimate)},
-          {"sigma", to_display(p, a.sigma)},
+          {"sigma", finite_or_null(to_display(p, a.sigma))},
           {"reference", to_display(p, a.reference)},
           {"tolerance", to_display(p, a.tolerance)},
-          {"bound", to_display(p, a.bound)},
+          {"bound", finite_or_null(to_display(p, a.bound))},
           {"statistic", a.statistic},
           {"vertical_effect_m", a.vertical_effect_m},
           {"unit", std::string(display_unit(p))},
-          {"message", a.message}};
+          {"message", a.message},
+          {"reason", a.reason},
+          {"advice", a.advice}};
 }
 
 }  // namespace calmon

@@ -4,6 +4,7 @@
 #include <boost/math/distributions/chi_squared.hpp>
 #include <boost/math/distributions/normal.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <numbers>
@@ -20,6 +21,8 @@ std::string_view to_string(ParamState s) {
       return "warning";
     case ParamState::drift:
       return "drift";
+    case ParamState::blind:
+      return "blind";
   }
   return "unknown";
 }
@@ -52,6 +55,46 @@ ParamVector vertical_sensitivity(const SensorModel& sensor, const ParamVector& x
   return out;
 }
 
+std::string alert_message(const Alert& a, double unjudged_s) {
+  const Param p = a.param;
+  const std::string u(display_unit(p));
+  const double est = to_display(p, a.estimate), sig = to_display(p, a.sigma);
+  const double ref = to_display(p, a.reference), tol = to_display(p, a.tolerance);
+  char buf[640] = "";
+  const std::string pn(name(p));
+  switch (a.level) {
+    case ParamState::drift:
+      std::snprintf(buf, sizeof buf,
+                    "%s DRIFT: %+.4f +/- %.4f %s against the installed %+.4f (tolerance +/-%.4f); beyond tolerance by "
+                    "%.1f sigma, heights off by up to %.2f m. Recalibrate.",
+                    pn.c_str(), est, sig, u.c_str(), ref, tol, a.statistic, a.vertical_effect_m);
+      break;
+    case ParamState::warning:
+      std::snprintf(buf, sizeof buf,
+                    "%s WARNING: %+.4f +/- %.4f %s against the installed %+.4f (tolerance +/-%.4f); probably beyond "
+                    "tolerance (%.1f sigma), heights off by up to %.2f m.",
+                    pn.c_str(), est, sig, u.c_str(), ref, tol, a.statistic, a.vertical_effect_m);
+      break;
+    case ParamState::nominal:
+      std::snprintf(buf, sizeof buf, "%s %s: %+.4f +/- %.4f %s, within tolerance +/-%.4f of the installed %+.4f.",
+                    pn.c_str(),
+                    a.previous == ParamState::warning || a.previous == ParamState::drift ? "back to nominal"
+                    : a.previous == ParamState::blind                                  ? "judged again, nominal"
+                                                                                       : "nominal",
+                    est, sig, u.c_str(), tol, ref);
+      break;
+    case ParamState::unobservable:
+      std::snprintf(buf, sizeof buf, "%s not judged in this window: %s.%s%s", pn.c_str(), a.reason.c_str(),
+                    a.advice.empty() ? "" : " Would help: ", a.advice.c_str());
+      break;
+    case ParamState::blind:
+      std::snprintf(buf, sizeof buf, "%s BLIND: not judged for %.0f s: %s.%s%s", pn.c_str(), unjudged_s, a.reason.c_str(),
+                    a.advice.empty() ? "" : " Would help: ", a.advice.c_str());
+      break;
+  }
+  return buf;
+}
+
 DriftDetector::DriftDetector(const ParamVector& reference, const ParamVector& reference_sigma,
                              const ParamVector& tolerance, DriftOptions options)
     : reference_(reference), reference_sigma_(reference_sigma), tolerance_(tolerance), opt_(options) {}
@@ -63,12 +106,14 @@ void DriftDetector::set_reference(const ParamVector& reference, const ParamVecto
   tolerance_ = tolerance;
 }
 
-std::vector<Alert> DriftDetector::update(const WindowEstimate& w, const ParamVector& vertical_per_unit) {
+std::vector<Alert> DriftDetector::update(const WindowEstimate& w, const ParamVector& vertical_per_unit,
+                                         const DataProblem& data) {
   std::vector<Alert> alerts;
   // Joint test over the observable parameters.
   std::vector<int> obs_rows;
   for (std::size_t j = 0; j < w.estimated.size(); ++j) {
-    if (w.valid && w.observable(w.estimated[j])) obs_rows.push_back(static_cast<int>(j));
+    const Param q = w.estimated[j];
+    if (w.valid && w.calibrated && w.observable(q) && std::isfinite(w.sigma[index(q)])) obs_rows.push_back(static_cast<int>(j));
   }
   joint_ = {};
   if (!obs_rows.empty()) {
@@ -94,11 +139,21 @@ std::vector<Alert> DriftDetector::update(const WindowEstimate& w, const ParamVec
     Track& tr = track_[i];
     const double delta = w.estimate[index(p)] - reference_[index(p)];
     const double rs = std::isfinite(reference_sigma_[index(p)]) ? reference_sigma_[index(p)] : 0.0;
-    const double sc = std::sqrt(w.sigma[index(p)] * w.sigma[index(p)] + rs * rs);
-    const double T = sc > 0 ? (std::abs(delta) - tolerance_[index(p)]) / sc : 0.0;
+    const double s = w.sigma[index(p)];
+    const double sc = std::sqrt(s * s + rs * rs);
+    const auto unobs = std::find_if(w.unobservable.begin(), w.unobservable.end(),
+                                    [p](const UnobservableParam& x) { return x.param == p; });
+    const bool was_judged = st.state == ParamState::nominal || st.state == ParamState::warning || st.state == ParamState::drift;
+    const bool observable = unobs == w.unobservable.end() ||
+                            (was_judged && unobs->bound_ratio > 0 && unobs->bound_ratio <= opt_.observability_hysteresis);
+    const bool judged = w.valid && w.calibrated && observable && std::isfinite(s);
+    const double T = judged && sc > 0 ? (std::abs(delta) - tolerance_[index(p)]) / sc : 0.0;
+    if (!tr.seen || judged) tr.unjudged_since_ns = w.time_ns;
+    tr.seen = true;
+    const double unjudged_s = static_cast<double>(w.time_ns - tr.unjudged_since_ns) * 1e-9;
     ParamState cand;
-    if (!w.valid || !w.observable(p)) {
-      cand = ParamState::unobservable;
+    if (!judged) {
+      cand = unjudged_s > opt_.blind_after_s ? ParamState::blind : ParamState::unobservable;
     } else if (st.state == ParamState::drift && T > opt_.k_drift - opt_.hysteresis) {
       cand = ParamState::drift;  // hysteresis: stay until clearly back
     } else if (st.state == ParamState::warning && T > opt_.k_warning - opt_.hysteresis && T <= opt_.k_drift) {
@@ -120,11 +175,13 @@ std::vector<Alert> DriftDetector::update(const WindowEstimate& w, const ParamVec
       tr.count = 0;
     }
     ++tr.count;
-    // Escalating needs `persistence` evaluations, calming down `clear_persistence`.
+    // Escalating needs `persistence` evaluations, calming down `clear_persistence`; becoming
+    // blind is itself the end of a long wait, and unobservable after blind changes nothing.
     const bool calming = (st.state == ParamState::drift || st.state == ParamState::warning) &&
                          (cand == ParamState::nominal || (st.state == ParamState::drift && cand == ParamState::warning));
-    const int needed = calming ? opt_.clear_persistence : opt_.persistence;
+    const int needed = cand == ParamState::blind ? 1 : calming ? opt_.clear_persistence : opt_.persistence;
     if (tr.count < needed) continue;
+    if (st.state == ParamState::blind && cand == ParamState::unobservable) continue;
 
     Alert al;
     al.time_ns = w.time_ns;
@@ -132,29 +189,32 @@ std::vector<Alert> DriftDetector::update(const WindowEstimate& w, const ParamVec
     al.previous = st.state;
     al.level = cand;
     al.estimate = w.estimate[index(p)];
-    al.sigma = w.sigma[index(p)];
+    al.sigma = s;
     al.reference = reference_[index(p)];
     al.reference_sigma = rs;
     al.tolerance = tolerance_[index(p)];
     al.bound = tolerance_[index(p)] + opt_.k_drift * sc;
     al.statistic = T;
     al.vertical_effect_m = std::abs(delta) * vertical_per_unit[index(p)];
-    const std::string u(display_unit(p));
-    char buf[512];
-    const char* what = cand == ParamState::drift     ? "DRIFT: confidently outside its tolerance, recalibrate"
-                       : cand == ParamState::warning ? "WARNING: beyond its tolerance, not yet confidently"
-                       : cand == ParamState::nominal
-                           ? (st.state == ParamState::unobservable ? "observable, nominal: within tolerance"
-                                                                    : "back to nominal: within tolerance")
-                                                     : "UNOBSERVABLE in this window";
-    std::snprintf(buf, sizeof buf,
-                  "%s %s: estimate %.4f +/- %.4f %s, reference %.4f %s, tolerance %.4f %s, deviation %.1f sigma "
-                  "beyond tolerance; heights off by up to %.3f m",
-                  std::string(name(p)).c_str(), what, to_display(p, al.estimate), to_display(p, al.sigma), u.c_str(),
-                  to_display(p, al.reference), u.c_str(), to_display(p, al.tolerance), u.c_str(), T,
-                  al.vertical_effect_m);
-    al.message = buf;
-    if (cand == ParamState::unobservable) al.message += std::string(" (") + std::string(manoeuvre_advice(p)) + ")";
+    if (!judged) {
+      const auto u = std::find_if(w.unobservable.begin(), w.unobservable.end(),
+                                  [p](const UnobservableParam& x) { return x.param == p; });
+      if (!data.reason.empty()) {
+        al.reason = data.reason;
+        al.advice = data.advice;
+      } else if (!w.valid) {
+        al.reason = "no usable block in the window";
+      } else if (!w.calibrated) {
+        al.reason = "the window is still calibrating its uncertainty";
+        al.advice = "keep flying: judgement starts when the window holds enough blocks";
+      } else if (u != w.unobservable.end()) {
+        al.reason = "geometry: " + u->reason;
+        al.advice = std::string(manoeuvre_advice(p));
+      } else {
+        al.reason = "no finite uncertainty";
+      }
+    }
+    al.message = alert_message(al, unjudged_s);
     st.state = cand;
     tr.count = 0;
     alerts.push_back(std::move(al));

@@ -1,5 +1,8 @@
 #include "calmon/monitor.hpp"
 
+#include <algorithm>
+#include <cstdio>
+
 namespace calmon {
 
 namespace {
@@ -18,21 +21,83 @@ Monitor::Monitor(std::shared_ptr<const SensorModel> sensor, MonitorOptions optio
   aligner_.set_latency(window_.linearisation_point()[index(Param::time_latency)]);
 }
 
+void Monitor::push_return(const ReturnSample& r) {
+  newest_return_ns_ = std::max(newest_return_ns_, r.time_ns);
+  aligner_.push_return(r);
+}
+
+DataProblem Monitor::data_problem(const WindowEstimate& e, const BlockReport& rep) {
+  DataProblem d;
+  const AlignerCounters& c = aligner_.counters(), &p = at_last_block_;
+  char buf[256] = "";
+  if (rep.status == BlockStatus::no_returns) {
+    const std::size_t ins = (c.dropped_outside_ins - p.dropped_outside_ins) + (c.dropped_ins_gap - p.dropped_ins_gap);
+    const std::size_t flag = c.dropped_not_surface - p.dropped_not_surface;
+    const std::size_t bad = (c.dropped_invalid - p.dropped_invalid) + (c.dropped_late - p.dropped_late) +
+                            (c.dropped_duplicate - p.dropped_duplicate) + (c.dropped_overflow - p.dropped_overflow);
+    if (ins >= flag && ins >= bad && ins > 0) {
+      std::snprintf(buf, sizeof buf, "INS gap: %zu returns had no INS solution to georeference them", ins);
+      d.reason = buf;
+      d.advice = "check the INS stream (topic, dds.ins_id, its clock against the lidar's)";
+    } else if (flag >= bad && flag > 0) {
+      std::snprintf(buf, sizeof buf, "too few surface returns: %zu returns were not flagged as water surface", flag);
+      d.reason = buf;
+      d.advice = "check the lidar's surface classification (surface.require_surface_flag)";
+    } else if (bad > 0) {
+      std::snprintf(buf, sizeof buf, "%zu returns were invalid, late, duplicated or overflowed the buffer", bad);
+      d.reason = buf;
+      d.advice = "check the lidar stream and its time stamps";
+    } else {
+      d.reason = "no returns reached the estimator";
+      d.advice = "check the lidar stream";
+    }
+    return d;
+  }
+  // The window's own exclusions, when they leave too little to judge.
+  const auto& x = e.excluded_by_reason;
+  const std::size_t excluded = e.blocks_excluded, total = excluded + e.blocks_used;
+  if (total == 0 || excluded * 2 < total) return d;
+  const auto worst = static_cast<BlockStatus>(std::max_element(x.begin(), x.end()) - x.begin());
+  switch (worst) {
+    case BlockStatus::rough_surface:
+      std::snprintf(buf, sizeof buf, "rough sea: %zu of the last %zu blocks excluded as rough (block roughness %.2f m, sea %.2f m)",
+                    x[static_cast<std::size_t>(worst)], total, rep.roughness_m, e.roughness_m);
+      d.advice = "fly where the sea is calmer; window.max_roughness_m sets the limit";
+      break;
+    case BlockStatus::too_few_returns:
+      std::snprintf(buf, sizeof buf, "too few surface returns: %zu of the last %zu blocks had under %zu",
+                    x[static_cast<std::size_t>(worst)], total, opt_.window.min_returns_per_block);
+      d.advice = "check the lidar's surface returns and window.min_returns_per_block";
+      break;
+    case BlockStatus::too_many_outliers:
+      std::snprintf(buf, sizeof buf, "surface not the sea: %zu of the last %zu blocks mostly land, ships or glint",
+                    x[static_cast<std::size_t>(worst)], total);
+      d.advice = "fly over open water";
+      break;
+    case BlockStatus::surface_undetermined:
+      std::snprintf(buf, sizeof buf, "surface undetermined in %zu of the last %zu blocks", x[static_cast<std::size_t>(worst)], total);
+      d.advice = "check the scan geometry (returns spread over the scan)";
+      break;
+    case BlockStatus::no_returns:
+      std::snprintf(buf, sizeof buf, "no usable returns in %zu of the last %zu blocks", x[static_cast<std::size_t>(worst)], total);
+      d.advice = "check the INS and lidar streams";
+      break;
+    case BlockStatus::used:
+      return d;
+  }
+  d.reason = buf;
+  return d;
+}
+
 void Monitor::on_block(const BlockReport& rep, std::vector<MonitorUpdate>& out) {
   MonitorUpdate u;
   u.block = rep;
   u.estimate = window_.solve();
+  u.data = data_problem(u.estimate, rep);
+  at_last_block_ = aligner_.counters();
   const ParamVector vertical = vertical_sensitivity(*sensor_, u.estimate.estimate,
                                                     u.estimate.mean_range_m > 0 ? u.estimate.mean_range_m : 400.0);
-  // Until the window holds enough blocks to calibrate its own covariance (batch means), its
-  // sigma is not yet trustworthy: nothing is judged, every parameter stays unobservable.
-  if (u.estimate.blocks_used < opt_.window.min_blocks_for_batch_means) {
-    WindowEstimate young = u.estimate;
-    young.valid = false;
-    u.alerts = detector_.update(young, vertical);
-  } else {
-    u.alerts = detector_.update(u.estimate, vertical);
-  }
+  u.alerts = detector_.update(u.estimate, vertical, u.data);
   // Later returns are interpolated at the latency the estimator now linearises at.
   aligner_.set_latency(window_.linearisation_point()[index(Param::time_latency)]);
   out.push_back(std::move(u));
@@ -43,6 +108,12 @@ std::vector<MonitorUpdate> Monitor::poll() {
   aligner_.release([&](const Observation& o, std::int64_t block) {
     if (auto rep = window_.add(o, block)) on_block(*rep, out);
   });
+  // Returns older than the lag have all been decided: blocks before it are complete.
+  if (newest_return_ns_ != std::numeric_limits<std::int64_t>::min()) {
+    const std::int64_t done = block_of(newest_return_ns_ - opt_.aligner.max_lag_ns - opt_.aligner.rate_baseline_ns,
+                                       opt_.window.block_ns);
+    if (auto rep = window_.advance_to(done)) on_block(*rep, out);
+  }
   return out;
 }
 

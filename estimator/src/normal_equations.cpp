@@ -185,6 +185,7 @@ std::vector<UnobservableParam> analyse_observability(const MatN& N_data, const E
                                                      const ObservabilityOptions& o) {
   const int n = static_cast<int>(params.size());
   std::vector<std::string> reasons(static_cast<std::size_t>(n));
+  std::vector<double> bound_ratio(static_cast<std::size_t>(n), 0.0);
   auto add = [&](int j, const std::string& why) {
     auto& s = reasons[static_cast<std::size_t>(j)];
     if (!s.empty()) s += "; ";
@@ -243,17 +244,20 @@ std::vector<UnobservableParam> analyse_observability(const MatN& N_data, const E
       std::snprintf(buf, sizeof buf, "sigma %.4g %s exceeds the bound %.4g %s", to_display(p, sigma),
                     std::string(display_unit(p)).c_str(), to_display(p, limit),
                     std::string(display_unit(p)).c_str());
+      const bool alone = reasons[static_cast<std::size_t>(j)].empty();
       add(j, buf);
+      if (alone) bound_ratio[static_cast<std::size_t>(j)] = sigma / limit;
     }
     const double prior = prior_sigma[index(p)];
     if (std::isfinite(prior) && sigma > o.prior_ratio * prior) {
+      bound_ratio[static_cast<std::size_t>(j)] = 0.0;
       add(j, "determined by its prior, not by the data");
     }
   }
   std::vector<UnobservableParam> out;
   for (int j = 0; j < n; ++j) {
     if (!reasons[static_cast<std::size_t>(j)].empty()) {
-      out.push_back({params[static_cast<std::size_t>(j)], reasons[static_cast<std::size_t>(j)]});
+      out.push_back({params[static_cast<std::size_t>(j)], reasons[static_cast<std::size_t>(j)], bound_ratio[static_cast<std::size_t>(j)]});
     }
   }
   return out;

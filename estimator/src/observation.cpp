@@ -4,6 +4,8 @@
 
 #include <Eigen/Geometry>
 
+#include <cmath>
+
 namespace calmon {
 namespace {
 
@@ -38,6 +40,8 @@ Geolocator::Geolocator(const SensorModel& sensor, const ParamVector& x)
       lever_arm_v_(at(x, Param::lever_arm_x), at(x, Param::lever_arm_y), at(x, Param::lever_arm_z)),
       lever_b_(vessel_.R * lever_arm_v_),
       beam_terms_(sensor.terms(at(x, Param::scan_azimuth_offset), at(x, Param::nadir_angle_offset))) {
+  R_off_ = sensor.offset_rotation(at(x, Param::scan_azimuth_offset));
+  R_s_ = boresight_.R * R_off_;
   d_lever_b_.col(0) = vessel_.dR_droll * lever_arm_v_;
   d_lever_b_.col(1) = vessel_.dR_dpitch * lever_arm_v_;
   d_lever_b_.col(2) = vessel_.dR_dyaw * lever_arm_v_;
@@ -110,7 +114,8 @@ Eigen::Vector3d Geolocator::offset_impl(const Observation& obs, const ParamMask&
 // into the body frame first (g_b = R_eff^T G) turns every column into a dot product in b; the
 // geolocation's own 3-D Jacobian (offset()) is never formed here.
 void Geolocator::condition(const Observation& obs, const SurfaceSegment& s,
-                           const ParamMask& needed, Condition& out, bool with_partials) const {
+                           const ParamMask& needed, Condition& out, bool with_partials,
+                           bool with_rotation) const {
   const Ray g = ray(obs);
   const double dt = g.dt, range = g.range;
   const Beam& beam = g.beam;
@@ -121,6 +126,7 @@ void Geolocator::condition(const Observation& obs, const SurfaceSegment& s,
   const double north = obs.north_m + d_n.x();
   const double east = obs.east_m + d_n.y();
   out.point_height_m = height_at_offset(obs.height_m, d_n, obs.radii);
+  out.horizontal_offset_m = std::sqrt(d_n.x() * d_n.x() + d_n.y() * d_n.y());
   out.misclosure_m =
       out.point_height_m - (s.height_m + s.tilt_north_rad * north + s.tilt_east_rad * east);
   if (!with_partials) return;
@@ -132,6 +138,11 @@ void Geolocator::condition(const Observation& obs, const SurfaceSegment& s,
   const Eigen::Vector3d g_b = g_plain - dt * obs.omega_b_radps.cross(g_plain);  // R_eff^T G
   const Eigen::Vector3d g_s = boresight_.R.transpose() * g_b;          // in the sensor frame
   const double dg_drange = g_b.dot(beam_b);
+  if (with_rotation) {
+    // g = ... + range g_b^T R_s u, u the beam at the reported angle: d g / d R_s(a, b) = range g_b(a) u(b).
+    const Eigen::Vector3d u_reported = R_off_.transpose() * beam.u_s;
+    for (int b = 0; b < 3; ++b) out.d_drotation.segment<3>(3 * b) = (range * u_reported[b]) * g_b;
+  }
   const double dg_dangle = range * g_s.dot(beam.du_dangle);
 
   auto& A = out.d_dparams;

@@ -1,17 +1,23 @@
 #include "calmon/window.hpp"
 
+#include "calmon/statistics.hpp"
+
+#include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 namespace calmon {
 namespace {
 
-double median_of(std::vector<float> v) {
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+double median_of(std::vector<double> v) {
   if (v.empty()) return 0.0;
   std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
-  return static_cast<double>(v[v.size() / 2]);
+  return v[v.size() / 2];
 }
 
 // Variance of the mean over T of a first-order Gauss-Markov process of unit variance and
@@ -20,6 +26,14 @@ double markov_mean_variance(double T, double tau) {
   if (!(T > 0) || !(tau > 0)) return 1.0;
   const double r = T / tau;
   return r < 1e-6 ? 1.0 : 2.0 * (r - 1.0 + std::exp(-r)) / (r * r);
+}
+
+std::size_t status_index(BlockStatus s) { return static_cast<std::size_t>(s); }
+
+// The data-only covariance in the determined directions: D V diag(1/lambda) V^T D.
+MatN determined_inverse(const DeterminedSubspace& d) {
+  const VecN inv = d.eigenvalues.cwiseInverse();
+  return d.scale.asDiagonal() * (d.V * inv.asDiagonal() * d.V.transpose()) * d.scale.asDiagonal();
 }
 
 }  // namespace
@@ -36,6 +50,8 @@ std::string_view to_string(BlockStatus s) {
       return "rough_surface";
     case BlockStatus::surface_undetermined:
       return "surface_undetermined";
+    case BlockStatus::no_returns:
+      return "no_returns";
   }
   return "unknown";
 }
@@ -76,39 +92,80 @@ std::string_view manoeuvre_advice(Param p) {
 WindowedEstimator::WindowedEstimator(const SensorModel& sensor, WindowOptions options)
     : sensor_(sensor),
       opt_(std::move(options)),
-      sel_(select(opt_.adjustment.estimate, sensor)),
+      layout_(make_layout(opt_.adjustment.estimate, sensor)),
       x_lin_(opt_.adjustment.initial),
-      last_estimate_(opt_.adjustment.initial) {}
+      last_estimate_(opt_.adjustment.initial),
+      roughness_m_(opt_.adjustment.surface_roughness_m) {
+  inflation_ = VecN::Ones(layout_.n());
+}
 
 void WindowedEstimator::set_reference(const ParamVector& value, const ParamVector& sigma) {
   opt_.adjustment.initial = value;
   opt_.adjustment.prior_sigma = sigma;
   for (int i = 0; i < kNumParams; ++i) {
-    if (!sel_.needed[static_cast<std::size_t>(i)]) x_lin_[i] = value[i];
+    if (std::find(layout_.params.begin(), layout_.params.end(), param_at(i)) == layout_.params.end()) x_lin_[i] = value[i];
   }
 }
 
 std::size_t WindowedEstimator::stored_bytes() const {
   return blocks_.size() * sizeof(StoredBlock) + excluded_.size() * sizeof(BlockReport) +
-         cur_.provisional.capacity() * sizeof(Observation) +
-         sizeof(*this);
+         cur_.provisional.capacity() * sizeof(Observation) + sizeof(*this);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Returns into blocks
+
+double WindowedEstimator::weight_variance(const Condition& c, const Observation& obs) {
+  const AdjustmentOptions& a = opt_.adjustment;
+  if (a.ins_correlated_attitude_sigma_rad.isZero() && a.ins_correlated_position_sigma_m.isZero()) {
+    return condition_variance(c, obs, a.sigma_range_m, a.sigma_scan_angle_rad);
+  }
+  // The white part of the reported INS sigmas, never below a tenth of them.
+  if (obs.sigma_attitude_rad != sigma_in_att_ || obs.sigma_position_m != sigma_in_pos_) {
+    auto part = [](const Eigen::Vector3d& total, const Eigen::Vector3d& slow) {
+      return (total.array().square() - slow.array().square()).max(0.01 * total.array().square()).sqrt().matrix().eval();
+    };
+    sigma_in_att_ = obs.sigma_attitude_rad;
+    sigma_in_pos_ = obs.sigma_position_m;
+    sigma_white_att_ = part(obs.sigma_attitude_rad, a.ins_correlated_attitude_sigma_rad);
+    sigma_white_pos_ = part(obs.sigma_position_m, a.ins_correlated_position_sigma_m);
+  }
+  return condition_variance(c, sigma_white_att_, sigma_white_pos_, a.sigma_range_m, a.sigma_scan_angle_rad);
+}
+
+void WindowedEstimator::open_block(const Observation& first, std::int64_t block) {
+  cur_.open = true;
+  cur_.block = block;
+  cur_.surface_set = false;
+  cur_.provisional.clear();
+  cur_.acc.reset(layout_);
+  cur_.gated = 0;
+  cur_.sum_range = cur_.sum_variance = cur_.footprint_m = 0.0;
+  cur_.speed_mps = std::hypot(first.v_n_mps.x(), first.v_n_mps.y());
+  cur_.start_ns = first.time_ns;
+  cur_.x_lin = x_lin_;
+  cur_.roughness_m = roughness_m_;
+  cur_.geo.emplace(sensor_, cur_.x_lin);
+  cur_.histogram.fill(0);
+  // A contiguous block at the same linearisation point starts from its predecessor's surface
+  // and misclosure scale: no return is held back or visited twice.
+  if (carry_.valid && carry_.block + 1 == block && carry_.x_lin == cur_.x_lin) {
+    cur_.surface = {carry_.height_m, 0.0, 0.0};
+    cur_.gate_m = opt_.adjustment.gate_sigma * carry_.scale_m;
+    cur_.surface_set = true;
+  } else {
+    cur_.provisional.reserve(opt_.provisional_returns);
+  }
 }
 
 std::optional<BlockReport> WindowedEstimator::add(const Observation& obs, std::int64_t block) {
+  if (block <= last_closed_block_) {
+    ++late_returns_;
+    return std::nullopt;
+  }
   std::optional<BlockReport> closed;
   if (cur_.open && block != cur_.block) closed = finish_block();
-  if (!cur_.open) {
-    cur_.open = true;
-    cur_.block = block;
-    cur_.surface_set = false;
-    cur_.provisional.clear();
-    cur_.provisional.reserve(opt_.provisional_returns);
-    cur_.normals.reset(sel_.n(), true);
-    cur_.sum_range = 0.0;
-    cur_.start_ns = obs.time_ns;
-    cur_.x_lin = x_lin_;
-    cur_.geo.emplace(sensor_, cur_.x_lin);
-  }
+  if (!cur_.open) open_block(obs, block);
   cur_.end_ns = obs.time_ns;
   if (!cur_.surface_set) {
     cur_.provisional.push_back(obs);
@@ -119,43 +176,62 @@ std::optional<BlockReport> WindowedEstimator::add(const Observation& obs, std::i
   return closed;
 }
 
+std::optional<BlockReport> WindowedEstimator::advance_to(std::int64_t block) {
+  if (cur_.open) {
+    if (cur_.block < block) return finish_block();
+    return std::nullopt;
+  }
+  // The empty stretch: blocks [from, block - 1], at most a window's worth.
+  const std::int64_t first_possible = block - opt_.window_ns / std::max<std::int64_t>(opt_.block_ns, 1);
+  const std::int64_t from = last_closed_block_ == std::numeric_limits<std::int64_t>::min()
+                                ? block - 1
+                                : std::max(last_closed_block_ + 1, first_possible);
+  if (from > block - 1) return std::nullopt;
+  BlockReport rep;
+  rep.block = block - 1;
+  rep.start_ns = from * opt_.block_ns;
+  rep.end_ns = block * opt_.block_ns;
+  rep.status = BlockStatus::no_returns;
+  last_closed_block_ = block - 1;
+  last_closed_end_ns_ = rep.end_ns;
+  carry_.valid = false;
+  excluded_.push_back(rep);
+  slide(rep.end_ns);
+  return rep;
+}
+
 void WindowedEstimator::set_provisional_surface() {
   const Geolocator& geo = *cur_.geo;
-  std::vector<float> heights;
-  heights.reserve(cur_.provisional.size());
+  std::vector<double> v;
+  v.reserve(cur_.provisional.size());
   Condition c;
   for (const auto& o : cur_.provisional) {
-    geo.condition(o, SurfaceSegment{}, sel_.needed, c, false);
-    heights.push_back(static_cast<float>(c.point_height_m));
+    geo.condition(o, SurfaceSegment{}, layout_.needed, c, false);
+    v.push_back(c.point_height_m);
   }
-  // Median in double around a float sample: re-centre to keep the precision of the heights.
-  const double h0 = median_of(heights);
-  std::vector<float> z;
-  z.reserve(cur_.provisional.size());
-  for (const auto& o : cur_.provisional) {
-    linearise_return(geo, o, {h0, 0.0, 0.0}, sel_, opt_.adjustment, lr_);
-    z.push_back(static_cast<float>(lr_.condition.misclosure_m));
-  }
-  cur_.surface = {h0 + median_of(z), 0.0, 0.0};
-  std::vector<float> az;
-  for (const auto& o : cur_.provisional) {
-    linearise_return(geo, o, cur_.surface, sel_, opt_.adjustment, lr_);
-    az.push_back(static_cast<float>(lr_.z));
-  }
-  cur_.scale = std::max(kMadToSigma * median_of(az), 1e-3);
+  cur_.surface = {median_of(v), 0.0, 0.0};
+  for (std::size_t i = 0; i < v.size(); ++i) v[i] = std::abs(v[i] - cur_.surface.height_m);
+  const double scale_m = std::max(kMadToSigma * median_of(v), 1e-3);
+  cur_.gate_m = opt_.adjustment.gate_sigma * scale_m;
   cur_.surface_set = true;
   for (const auto& o : cur_.provisional) accumulate(o);
   cur_.provisional.clear();
 }
 
 void WindowedEstimator::accumulate(const Observation& o) {
-  linearise_return(*cur_.geo, o, cur_.surface, sel_, opt_.adjustment, lr_);
-  if (lr_.z > opt_.adjustment.gate_sigma * cur_.scale) {
-    ++cur_.normals.gated;
+  cur_.geo->condition(o, cur_.surface, layout_.needed, c_, true, layout_.rotation);
+  const double g = std::abs(c_.misclosure_m);
+  const double bin = g * (static_cast<double>(cur_.histogram.size()) / cur_.gate_m);
+  if (!(g <= cur_.gate_m)) {
+    ++cur_.gated;
     return;
   }
-  cur_.normals.add(lr_);
+  ++cur_.histogram[std::min(cur_.histogram.size() - 1, static_cast<std::size_t>(bin))];
+  const double var = weight_variance(c_, o);
+  cur_.acc.add(c_, 1.0 / (var + cur_.roughness_m * cur_.roughness_m));
+  cur_.sum_variance += var;
   cur_.sum_range += o.range_m;
+  cur_.footprint_m = std::max(cur_.footprint_m, c_.horizontal_offset_m);
 }
 
 std::optional<BlockReport> WindowedEstimator::close_block() {
@@ -166,200 +242,357 @@ std::optional<BlockReport> WindowedEstimator::close_block() {
 BlockReport WindowedEstimator::finish_block() {
   if (!cur_.surface_set && !cur_.provisional.empty()) set_provisional_surface();
   cur_.open = false;
+  last_closed_block_ = cur_.block;
+  last_closed_end_ns_ = cur_.end_ns;
+  carry_.valid = false;
   BlockReport rep;
   rep.block = cur_.block;
   rep.start_ns = cur_.start_ns;
   rep.end_ns = cur_.end_ns;
-  rep.returns = cur_.normals.used;
-  rep.rejected = cur_.normals.gated;
+  rep.returns = cur_.acc.count();
+  rep.rejected = cur_.gated;
   const std::size_t all = rep.returns + rep.rejected;
-  StoredBlock sb;
-  const int n = sel_.n();
-  sb.N.setZero(n, n);
-  sb.b.setZero(n);
-  double tilt_cost = 0.0;
   const double wt = finite_inverse_square(opt_.adjustment.tilt_prior_sigma_rad);
-  if (rep.returns < opt_.min_returns_per_block) {
+  StoredBlock sb;
+  const Eigen::Matrix3d R_lin = sensor_rotation(sensor_, cur_.x_lin).R;
+  if (2 * rep.rejected > all) {
+    // Most returns far from where the last block had the surface: the sea broke up, or what
+    // lies below is not the sea.
+    rep.status = BlockStatus::rough_surface;
+  } else if (rep.returns < opt_.min_returns_per_block) {
     rep.status = BlockStatus::too_few_returns;
   } else if (static_cast<double>(rep.rejected) > opt_.max_outlier_fraction * static_cast<double>(all)) {
     rep.status = BlockStatus::too_many_outliers;
-  } else if (!cur_.normals.eliminate(wt, cur_.surface, sb.N, sb.b, tilt_cost)) {
+  } else if (!eliminate_surface(cur_.acc, wt, cur_.surface, cur_.x_lin, R_lin, sb.q)) {
     rep.status = BlockStatus::surface_undetermined;
   } else {
-    // Roughness after the block's own best fit of the parameters (weak prior): a misalignment
-    // fits out, a broken sea or glint does not. Measured at the linearisation point instead,
-    // a large misalignment would look like a rough sea and starve the estimator.
-    const SegmentNormals& sn = cur_.normals;
-    const double omega_lin = sn.cost + tilt_cost - sn.bs_with_prior.dot(sn.Nss_inv * sn.bs_with_prior);
-    MatN Nw = sb.N;
-    const ParamVector weak = default_prior_sigma();
-    for (int j = 0; j < n; ++j) Nw(j, j) += finite_inverse_square(weak[index(sel_.params[static_cast<std::size_t>(j)])]);
-    const double omega_fit = omega_lin - sb.b.dot(pseudo_inverse(Nw) * sb.b);
-    rep.residual_scale = std::sqrt(std::max(omega_fit, 0.0) / static_cast<double>(rep.returns));
-    if (rep.residual_scale > opt_.max_residual_scale) rep.status = BlockStatus::rough_surface;
+    // The block's own fit (weak prior): a misalignment fits out, a rough sea or glint does not.
+    // Its residual measures the sea the block saw.
+    QuadraticProblem own(sensor_, layout_, cur_.x_lin);
+    own.add_in_frame(sb.q.Q);
+    const QuadraticSolution fit =
+        calmon::solve(own, cur_.x_lin, cur_.x_lin, default_prior_sigma(), opt_.adjustment.observability, 8);
+    const double equations = static_cast<double>(rep.returns) + (wt > 0 ? 2.0 : 0.0);
+    const double dof = std::max(1.0, equations - 3.0 - static_cast<double>(fit.determined.V.cols()));
+    const double s2 = std::max(fit.at_solution.cost, 0.0) / dof;
+    rep.residual_scale = std::sqrt(s2);
+    const double v_bar = cur_.sum_variance / static_cast<double>(rep.returns);
+    rep.roughness_m = std::sqrt(std::max(0.0, s2 * (v_bar + cur_.roughness_m * cur_.roughness_m) - v_bar));
+    const bool established = !opt_.estimate_roughness || roughness_recent_.size() >= 3;
+    if (rep.roughness_m > opt_.max_roughness_m || (established && rep.residual_scale > opt_.max_residual_scale)) {
+      rep.status = BlockStatus::rough_surface;
+    }
+    if (opt_.estimate_roughness) {
+      roughness_recent_.push_back(rep.roughness_m);
+      while (roughness_recent_.size() > opt_.roughness_history) roughness_recent_.pop_front();
+      roughness_m_ = std::max(1e-3, median_of({roughness_recent_.begin(), roughness_recent_.end()}));
+    }
+    // Hand the block's surface and misclosure scale to a contiguous successor.
+    VecF z;
+    Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxFeatures, kNumParams> J;
+    own.features_at(fit.x, z, J);
+    Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxQuadratic, 1> zz = Eigen::VectorXd::Zero(layout_.features() + 4);
+    zz.head(layout_.features()) = z;
+    zz[zz.size() - 1] = 1.0;
+    const Eigen::Vector3d ds = sb.q.surface_gain * zz;
+    std::size_t seen = 0, half = (rep.returns + rep.rejected + 1) / 2;
+    double median_g = cur_.gate_m;
+    for (std::size_t i = 0; i < cur_.histogram.size(); ++i) {
+      if (seen + cur_.histogram[i] >= half) {
+        const double frac = cur_.histogram[i] > 0 ? static_cast<double>(half - seen) / cur_.histogram[i] : 0.0;
+        median_g = cur_.gate_m * (static_cast<double>(i) + frac) / static_cast<double>(cur_.histogram.size());
+        break;
+      }
+      seen += cur_.histogram[i];
+    }
+    carry_ = {true, cur_.block, cur_.surface.height_m + ds[0], std::max(kMadToSigma * median_g, 1e-3), cur_.x_lin};
   }
-  const std::int64_t newest = rep.end_ns;
   if (rep.status == BlockStatus::used) {
-    const SegmentNormals& s = cur_.normals;
     sb.report = rep;
-    sb.H = s.Hx - s.Nxs * (s.Nss_inv * s.Hs);
-    sb.x_lin = cur_.x_lin;
-    sb.omega = s.cost + tilt_cost - s.bs_with_prior.dot(s.Nss_inv * s.bs_with_prior);
-    sb.sum_range = cur_.sum_range;
     sb.tilt_equations = wt > 0 ? 2 : 0;
+    sb.sum_range = cur_.sum_range;
+    sb.footprint_m = cur_.footprint_m;
+    sb.speed_mps = cur_.speed_mps;
     blocks_.push_back(std::move(sb));
   } else {
     excluded_.push_back(rep);
   }
-  // Slide: keep the blocks that end within the window of the newest one.
-  while (!blocks_.empty() && blocks_.front().report.end_ns < newest - opt_.window_ns) blocks_.pop_front();
-  while (!excluded_.empty() && excluded_.front().end_ns < newest - opt_.window_ns) excluded_.pop_front();
+  slide(rep.end_ns);
   return rep;
 }
 
-WindowEstimate WindowedEstimator::solve() {
+void WindowedEstimator::slide(std::int64_t newest) {
+  while (!blocks_.empty() && blocks_.front().report.end_ns < newest - opt_.window_ns) blocks_.pop_front();
+  while (!excluded_.empty() && excluded_.front().end_ns < newest - opt_.window_ns) excluded_.pop_front();
+}
+
+// ---------------------------------------------------------------------------------------------
+// The window's estimate
+
+WindowEstimate WindowedEstimator::solve() { return estimate_window(opt_.detect_changes); }
+
+WindowEstimate WindowedEstimator::estimate_window(bool detect) {
   WindowEstimate est;
-  est.estimated = sel_.params;
-  est.estimate = last_estimate_;
-  const int n = sel_.n();
-  // Blocks linearised too far from the current estimate are no longer first-order accurate.
-  stale_dropped_ += std::erase_if(blocks_, [&](const StoredBlock& b) {
-    for (Param p : sel_.params) {
-      if (kind(p) == ParamKind::angle &&
-          std::abs(b.x_lin[index(p)] - last_estimate_[index(p)]) > opt_.relinearize_max_angle_rad) {
-        return true;
-      }
-    }
-    return false;
-  });
-  est.blocks_relinearized_away = stale_dropped_;
-  if (blocks_.empty() || n == 0) return est;
+  est.estimated = layout_.params;
+  est.estimate = last_valid_ ? last_estimate_ : x_lin_;
+  est.time_ns = last_closed_end_ns_;
+  est.roughness_m = roughness_m_;
+  est.changes_detected = changes_;
+  est.blocks_excluded = excluded_.size();
+  for (const auto& e : excluded_) ++est.excluded_by_reason[status_index(e.status)];
+  for (Param p : layout_.params) est.sigma[index(p)] = est.sigma_formal[index(p)] = kInf;
+  const int n = layout_.n();
+  const std::size_t K = blocks_.size();
+  if (K == 0 || n == 0) return est;
 
   const AdjustmentOptions& a = opt_.adjustment;
-  auto sub = [&](const ParamVector& v) {
-    VecN s(n);
-    for (int j = 0; j < n; ++j) s[j] = v[index(sel_.params[static_cast<std::size_t>(j)])];
-    return s;
-  };
-  const VecN xL = sub(x_lin_), x0 = sub(a.initial);
-  MatN N_data = MatN::Zero(n, n);
-  VecN b = VecN::Zero(n);
-  MatN3 H = MatN3::Zero(n, 3);
+  QuadraticProblem prob(sensor_, layout_, x_lin_);
+  std::vector<BlockQuadratic> framed;
+  framed.reserve(K);
   std::size_t used = 0, rejected = 0, equations = 0;
-  double sum_range = 0.0;
+  double sum_range = 0.0, footprint = 0.0, speed = 0.0;
   for (const auto& blk : blocks_) {
-    N_data += blk.N;
-    b += blk.b + blk.N * (xL - sub(blk.x_lin));
-    H += blk.H;
+    framed.push_back(blk.q.shifted_to(x_lin_, prob.frame_rotation(), layout_));
+    prob.add_in_frame(framed.back().Q);
     used += blk.report.returns;
     rejected += blk.report.rejected;
     equations += blk.report.returns + blk.tilt_equations;
     sum_range += blk.sum_range;
+    footprint += blk.footprint_m / static_cast<double>(K);
+    speed += blk.speed_mps / static_cast<double>(K);
   }
-  MatN N = N_data;
+  const QuadraticSolution sol = calmon::solve(prob, last_valid_ ? last_estimate_ : x_lin_, a.initial, a.prior_sigma,
+                                              a.observability);
+  const ParamVector& xh = sol.x;
+  const DeterminedSubspace& det = sol.determined;
+
+  // Weighted SSR at the solution and the variance factor.
+  double omega = sol.at_solution.cost;
   VecN prior_w(n);
   for (int j = 0; j < n; ++j) {
-    prior_w[j] = finite_inverse_square(a.prior_sigma[index(sel_.params[static_cast<std::size_t>(j)])]);
-    N(j, j) += prior_w[j];
-    b[j] += prior_w[j] * (xL[j] - x0[j]);
+    const Param p = layout_.params[static_cast<std::size_t>(j)];
+    prior_w[j] = finite_inverse_square(a.prior_sigma[index(p)]);
+    omega += prior_w[j] * (xh[index(p)] - a.initial[index(p)]) * (xh[index(p)] - a.initial[index(p)]);
     if (prior_w[j] > 0) ++equations;
   }
-  const DeterminedSubspace det = determined_subspace(N_data, sel_.params, a.observability);
-  const VecN dx = determined_step(det, N, b, 0.0);
-  const VecN xh = xL + dx;
-
-  // Weighted SSR at the solution, from each block's quadratic model.
-  double omega = 0.0;
-  for (const auto& blk : blocks_) {
-    const VecN d = xh - sub(blk.x_lin);
-    omega += blk.omega + 2.0 * blk.b.dot(d) + d.dot(blk.N * d);
-  }
-  for (int j = 0; j < n; ++j) omega += prior_w[j] * (xh[j] - x0[j]) * (xh[j] - x0[j]);
-  const std::size_t unknowns = static_cast<std::size_t>(n) + 3 * blocks_.size();
+  const std::size_t unknowns = static_cast<std::size_t>(n) + 3 * K;
   est.sigma0_squared = equations > unknowns ? omega / static_cast<double>(equations - unknowns) : 0.0;
-
-  const MatN C_info = pseudo_inverse(estimate_information(det, sel_.params, a.prior_sigma));
+  const MatN C_info = pseudo_inverse(estimate_information(det, layout_.params, a.prior_sigma));
   const MatN C_formal = C_info * std::max(1.0, est.sigma0_squared);
+  ParamMask determined{};
+  for (int j = 0; j < n; ++j) {
+    const Param p = layout_.params[static_cast<std::size_t>(j)];
+    determined[static_cast<std::size_t>(index(p))] =
+        std::sqrt(std::max(C_info(j, j), 0.0)) <= a.observability.freeze_sigma_ratio * observability_bound(p, a.observability);
+  }
 
-  // Batch means: block solutions (weak prior) against the window solution.
+  // Sandwich of the blocks' scores with Bartlett weights. Blocks are correlated while their
+  // footprints overlap (scan diameter over the distance flown per block) and, through the
+  // aircraft's attitude oscillations (periods of 10-20 s) and the slow INS errors, beyond: the
+  // lag covers the larger of the overlap and a fifth of the window, at most a quarter of it.
   VecN f = VecN::Ones(n);
-  if (opt_.batch_means && blocks_.size() >= opt_.min_blocks_for_batch_means) {
-    const ParamVector weak = default_prior_sigma();
-    VecN pw(n);
-    for (int j = 0; j < n; ++j) pw[j] = finite_inverse_square(weak[index(sel_.params[static_cast<std::size_t>(j)])]);
-    VecN sum = VecN::Zero(n);
-    Eigen::VectorXi cnt = Eigen::VectorXi::Zero(n);
-    double pooled = 0.0;
-    int pooled_n = 0;
-    for (const auto& blk : blocks_) {
-      MatN Nk = blk.N;
-      Nk.diagonal() += pw;
-      const MatN Ck = pseudo_inverse(Nk);
-      const VecN xk = Ck * (blk.N * sub(blk.x_lin) - blk.b + pw.cwiseProduct(x0));
-      for (int j = 0; j < n; ++j) {
-        if (!(Ck(j, j) < 0.25 / pw[j])) continue;  // the block alone does not determine it
-        const double var = std::max(Ck(j, j) - C_info(j, j), 1e-3 * Ck(j, j));
-        const double r2 = (xk[j] - xh[j]) * (xk[j] - xh[j]) / var;
-        sum[j] += r2;
-        ++cnt[j];
-        pooled += r2;
-        ++pooled_n;
+  const double overlap = std::ceil(2.0 * footprint / std::max(speed * static_cast<double>(opt_.block_ns) * 1e-9, 1e-3));
+  const int lag = static_cast<int>(std::clamp(std::max(overlap, std::round(static_cast<double>(K) / 5.0)), 1.0,
+                                              std::max(1.0, static_cast<double>(K) / 4.0)));
+  est.correlation_lag_blocks = lag;
+  if (opt_.honest_covariance && det.V.cols() > 0) {
+    VecF z;
+    Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxFeatures, kNumParams> J;
+    prob.features_at(xh, z, J);
+    const int pf = layout_.features(), g = pf + 3;
+    std::vector<VecN> score(K);
+    for (std::size_t k = 0; k < K; ++k) {
+      score[k] = J.transpose() * (framed[k].Q.topLeftCorner(pf, pf) * z + framed[k].Q.block(0, g, pf, 1));
+    }
+    MatN B = MatN::Zero(n, n);
+    for (std::size_t k = 0; k < K; ++k) {
+      for (std::size_t l = k; l < K; ++l) {
+        const std::int64_t d = blocks_[l].report.block - blocks_[k].report.block;
+        if (d > lag) break;
+        const double kw = (1.0 - static_cast<double>(d) / (lag + 1.0)) * (l == k ? 1.0 : 2.0);
+        B += 0.5 * kw * (score[k] * score[l].transpose() + score[l] * score[k].transpose());
       }
     }
-    const double pooled_f2 = pooled_n >= static_cast<int>(opt_.min_blocks_for_batch_means) ? pooled / pooled_n : 1.0;
-    // A window whose blocks disagree (a calibration change inside it, a bad stretch of data)
-    // violates the constant-calibration model: the misfit leaks into every parameter through
-    // the attitude dynamics, so none is allowed a factor below the pooled one.
+    // Demeaned scores (they sum to the prior's gradient, about zero) make a kernel estimate low
+    // by about (lag + 1) / K.
+    B *= static_cast<double>(K) / std::max(1.0, static_cast<double>(K) - lag - 1.0);
+    const MatN G = determined_inverse(det);
+    const MatN C_hac = G * B * G;
     for (int j = 0; j < n; ++j) {
-      const double f2 = cnt[j] >= static_cast<int>(opt_.min_blocks_for_batch_means) ? sum[j] / cnt[j] : pooled_f2;
-      f[j] = std::sqrt(std::max({1.0, f2, pooled_f2}));
+      const Param p = layout_.params[static_cast<std::size_t>(j)];
+      if (!determined[static_cast<std::size_t>(index(p))] || !(C_formal(j, j) > 0)) continue;
+      f[j] = std::sqrt(std::max(1.0, C_hac(j, j) / C_formal(j, j)));
     }
+    // The sandwich needs several lags' worth of blocks to be estimated at all.
+    if (K >= std::max<std::size_t>(opt_.min_blocks_to_calibrate, 4 * static_cast<std::size_t>(lag + 1))) {
+      inflation_ = f;
+      calibrated_ = true;
+      inflation_history_.emplace_back(est.time_ns, f);
+      while (inflation_history_.size() > 2 * static_cast<std::size_t>(opt_.window_ns / std::max<std::int64_t>(opt_.block_ns, 1))) {
+        inflation_history_.pop_front();
+      }
+    } else if (calibrated_) {
+      f = inflation_;
+    }
+    est.calibrated = calibrated_;
+  } else {
+    est.calibrated = K >= opt_.min_blocks_to_calibrate;
   }
 
   // Consider covariance of the slow INS attitude error shared by the window's blocks.
   const double span_s = static_cast<double>(blocks_.back().report.end_ns - blocks_.front().report.start_ns) * 1e-9;
-  Eigen::Matrix3d Ca = a.ins_correlated_attitude_sigma_rad.cwiseAbs2().asDiagonal();
-  Ca *= markov_mean_variance(span_s, opt_.ins_attitude_correlation_s);
-  const MatN3 S = -(C_info * H);
+  const Eigen::Matrix3d Ca_full = a.ins_correlated_attitude_sigma_rad.cwiseAbs2().asDiagonal();
+  const Eigen::Matrix3d Ca = Ca_full * markov_mean_variance(span_s, opt_.ins_attitude_correlation_s);
+  const MatN3 S = -(C_info * sol.at_solution.H);
   const MatN C = f.asDiagonal() * C_formal * f.asDiagonal() + S * Ca * S.transpose();
 
   est.valid = true;
-  est.time_ns = blocks_.back().report.end_ns;
   est.span_s = span_s;
-  est.estimate = x_lin_;
+  est.estimate = xh;
+  est.determined = determined;
   for (int j = 0; j < n; ++j) {
-    const Param p = sel_.params[static_cast<std::size_t>(j)];
-    est.estimate[index(p)] = xh[j];
-    est.sigma[index(p)] = std::sqrt(std::max(C(j, j), 0.0));
-    est.sigma_formal[index(p)] = std::sqrt(std::max(C_formal(j, j), 0.0));
+    const Param p = layout_.params[static_cast<std::size_t>(j)];
+    const bool d = determined[static_cast<std::size_t>(index(p))];
+    est.sigma[index(p)] = d ? std::sqrt(std::max(C(j, j), 0.0)) : kInf;
+    est.sigma_formal[index(p)] = d ? std::sqrt(std::max(C_formal(j, j), 0.0)) : kInf;
     est.inflation[index(p)] = f[j];
   }
   est.covariance = C;
   est.correlation = correlation_of(C);
-  est.blocks_used = blocks_.size();
-  est.blocks_excluded = excluded_.size();
+  est.blocks_used = K;
   est.returns_used = used;
   est.returns_rejected = rejected;
   est.mean_range_m = used > 0 ? sum_range / static_cast<double>(used) : 0.0;
-  est.unobservable = analyse_observability(N_data, est.correlation, est.sigma, sel_.params, a.prior_sigma,
-                                           a.observability);
-  propagate_tpu(sensor_, est.estimate, sel_.params, est.covariance, est.mean_range_m, est.tpu_horizontal_m,
-                est.tpu_vertical_m);
-
-  // Relinearisation policy (see window.hpp).
-  bool moved = false;
-  for (int j = 0; j < n; ++j) {
-    if (std::abs(xh[j] - xL[j]) > opt_.relinearize_sigma_ratio * std::sqrt(std::max(C_info(j, j), 0.0))) moved = true;
+  {
+    ParamVector sigma_for_verdict = est.sigma;
+    for (int j = 0; j < n; ++j) {
+      const Param p = layout_.params[static_cast<std::size_t>(j)];
+      if (!determined[static_cast<std::size_t>(index(p))]) sigma_for_verdict[index(p)] = std::sqrt(std::max(C(j, j), 0.0));
+    }
+    est.unobservable = analyse_observability(sol.at_solution.N, est.correlation, sigma_for_verdict, layout_.params,
+                                             a.prior_sigma, a.observability);
+    for (auto& u : est.unobservable) {
+      if (!determined[static_cast<std::size_t>(index(u.param))]) u.reason = "undetermined by the data in this window; " + u.reason;
+    }
   }
-  if (moved) x_lin_ = est.estimate;
+  {
+    std::vector<Param> det_params;
+    std::vector<int> rows;
+    for (int j = 0; j < n; ++j) {
+      if (determined[static_cast<std::size_t>(index(layout_.params[static_cast<std::size_t>(j)]))]) {
+        det_params.push_back(layout_.params[static_cast<std::size_t>(j)]);
+        rows.push_back(j);
+      }
+    }
+    Eigen::MatrixXd Cd(rows.size(), rows.size());
+    for (std::size_t r = 0; r < rows.size(); ++r)
+      for (std::size_t c = 0; c < rows.size(); ++c) Cd(r, c) = C(rows[r], rows[c]);
+    propagate_tpu(sensor_, xh, det_params, Cd, est.mean_range_m, est.tpu_horizontal_m, est.tpu_vertical_m);
+  }
+
+  // A change inside the window: restart it at the change and estimate from what follows.
+  if (detect && est.calibrated && K >= 2 * opt_.change_min_blocks) {
+    const MatN3 Sf = S;
+    const MatN consider_full = Sf * Ca_full * Sf.transpose();
+    if (const auto m = detect_change(framed, xh, det, f, std::max(1.0, est.sigma0_squared), consider_full)) {
+      const std::int64_t t_change = blocks_[*m].report.start_ns;
+      blocks_.erase(blocks_.begin(), blocks_.begin() + static_cast<std::ptrdiff_t>(*m));
+      ++changes_;
+      // The factors of windows that held the change describe a mixed window, not the sea:
+      // restore those calibrated before it.
+      for (auto it = inflation_history_.rbegin(); it != inflation_history_.rend(); ++it) {
+        if (it->first <= t_change) {
+          inflation_ = it->second;
+          break;
+        }
+      }
+      last_estimate_ = xh;
+      last_valid_ = true;
+      WindowEstimate after = estimate_window(false);
+      after.change_at_ns = blocks_.front().report.start_ns;
+      return after;
+    }
+  }
+
+  // Linearisation policy (see window.hpp).
+  if (est.calibrated) {
+    for (int j = 0; j < n; ++j) {
+      const Param p = layout_.params[static_cast<std::size_t>(j)];
+      const double s = est.sigma[index(p)];
+      if (determined[static_cast<std::size_t>(index(p))] && est.observable(p) &&
+          std::abs(xh[index(p)] - x_lin_[index(p)]) > opt_.relinearize_sigma_ratio * s) {
+        x_lin_[index(p)] = xh[index(p)];
+      }
+    }
+  }
   // The block just opened has only raw returns waiting for its surface: linearise it here too.
   if (cur_.open && !cur_.surface_set && cur_.x_lin != x_lin_) {
     cur_.x_lin = x_lin_;
     cur_.geo.emplace(sensor_, cur_.x_lin);
   }
-  est.blocks_relinearized_away = stale_dropped_;
-  last_estimate_ = est.estimate;
+  last_estimate_ = xh;
+  last_valid_ = true;
   return est;
+}
+
+std::optional<std::size_t> WindowedEstimator::detect_change(const std::vector<BlockQuadratic>& framed,
+                                                            const ParamVector& xh, const DeterminedSubspace& det,
+                                                            const VecN& f, double variance_factor,
+                                                            const MatN& consider_full) {
+  const std::size_t K = framed.size(), m_min = opt_.change_min_blocks;
+  const int n = layout_.n(), nd = static_cast<int>(det.V.cols());
+  if (nd == 0) return std::nullopt;
+  // Per block, its half-gradient and normal matrix at the window solution: each part's estimate
+  // is one Newton step from there (the parts differ by a change of the order of a tolerance).
+  QuadraticProblem frame(sensor_, layout_, x_lin_);
+  VecF z;
+  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxFeatures, kNumParams> J;
+  frame.features_at(xh, z, J);
+  const int p = layout_.features(), g = p + 3;
+  // In the window's determined directions, scaled: y = V^T D^-1 x.
+  const Eigen::MatrixXd DV = det.scale.asDiagonal() * det.V;  // n x nd
+  std::vector<Eigen::VectorXd> pre_b(K + 1, Eigen::VectorXd::Zero(nd));
+  std::vector<Eigen::MatrixXd> pre_N(K + 1, Eigen::MatrixXd::Zero(nd, nd));
+  for (std::size_t k = 0; k < K; ++k) {
+    const VecN b = J.transpose() * (framed[k].Q.topLeftCorner(p, p) * z + framed[k].Q.block(0, g, p, 1));
+    const MatN N = J.transpose() * framed[k].Q.topLeftCorner(p, p) * J;
+    pre_b[k + 1] = pre_b[k] + DV.transpose() * b;
+    pre_N[k + 1] = pre_N[k] + DV.transpose() * N * DV;
+  }
+  const Eigen::MatrixXd Fv = det.V.transpose() * f.asDiagonal() * det.V;  // f in the determined basis
+  const Eigen::MatrixXd Sv = DV.transpose() * det.scale.cwiseInverse().cwiseAbs2().asDiagonal() * consider_full *
+                             det.scale.cwiseInverse().cwiseAbs2().asDiagonal() * DV;
+  const Eigen::MatrixXd eps = 1e-6 * Eigen::MatrixXd::Identity(nd, nd);
+  double best = 0.0;
+  std::size_t best_m = 0;
+  for (std::size_t m = m_min; m + m_min <= K; ++m) {
+    const Eigen::MatrixXd Npre = pre_N[m] + eps, Npost = pre_N[K] - pre_N[m] + eps;
+    const Eigen::LDLT<Eigen::MatrixXd> lpre(Npre), lpost(Npost);
+    const Eigen::VectorXd ypre = -lpre.solve(pre_b[m]);
+    const Eigen::VectorXd ypost = -lpost.solve(pre_b[K] - pre_b[m]);
+    const Eigen::VectorXd d = ypost - ypre;
+    const Eigen::MatrixXd Cd = variance_factor * Fv *
+                                   (lpre.solve(Eigen::MatrixXd::Identity(nd, nd)) + lpost.solve(Eigen::MatrixXd::Identity(nd, nd))) *
+                                   Fv.transpose() +
+                               2.0 * Sv;
+    const double W = d.dot(Cd.ldlt().solve(d));
+    if (W > best) {
+      best = W;
+      best_m = m;
+    }
+  }
+  (void)n;
+  const double threshold = chi2_quantile(1.0 - opt_.change_alpha, nd);
+  if (!(best > threshold)) {
+    change_count_ = 0;
+    return std::nullopt;
+  }
+  const std::int64_t t = blocks_[best_m].report.start_ns;
+  change_count_ = (change_count_ > 0 && std::llabs(t - change_candidate_ns_) <= 3 * opt_.block_ns) ? change_count_ + 1 : 1;
+  change_candidate_ns_ = t;
+  if (change_count_ < opt_.change_persistence) return std::nullopt;
+  change_count_ = 0;
+  return best_m;
 }
 
 }  // namespace calmon

@@ -14,7 +14,7 @@ Scenario seed_base(double pulse_rate_hz) {
   sc.truth[index(Param::boresight_pitch)] = 15.0 * kDeg;
   sc.truth[index(Param::boresight_yaw)] = 20.0 * kDeg;
   sc.ins = InsErrors::pos_av_white();
-  sc.wave_height_m = 0.0;
+  sc.sea = SeaState::calm();
   sc.surface_white_noise_m = 0.05;
   return sc;
 }

@@ -108,41 +108,21 @@ struct SortieSimulator::Impl {
   std::int64_t ins_index = 0;    // next INS epoch of the current line
   std::int64_t pulse_index = 0;  // next pulse of the current line
   bool line_started = false;
-  // Sea surface: a few long-crested components of one dominant wavelength.
-  struct Wave {
-    double k_n, k_e, omega, amplitude, phase;
-  };
-  std::vector<Wave> waves;
+  SeaSurface sea;
 
   explicit Impl(Scenario s)
       : sc(std::move(s)),
         frame(sc.origin),
         scanner(sc.nadir_angle_rad),
         ins_rng(sc.seed),
-        laser_rng(sc.seed ^ 0x9e3779b97f4a7c15ULL) {
+        laser_rng(sc.seed ^ 0x9e3779b97f4a7c15ULL),
+        sea(sc.sea, sc.seed) {
     const double dt = 1.0 / sc.ins_rate_hz;
     att_markov.init(sc.ins.markov_attitude_rad, sc.ins.markov_attitude_tau_s, dt, ins_rng);
     pos_markov.init(sc.ins.markov_position_m, sc.ins.markov_position_tau_s, dt, ins_rng);
-    if (sc.wave_height_m > 0) {
-      constexpr int kComponents = 6;
-      std::mt19937_64 rng(sc.seed ^ 0x5851f42d4c957f2dULL);
-      std::uniform_real_distribution<double> u(0.0, 1.0);
-      const double rms = sc.wave_height_m / 4.0;
-      for (int i = 0; i < kComponents; ++i) {
-        const double lambda = sc.wave_length_m * (0.7 + 0.6 * u(rng));
-        const double dir = 0.5 + 0.6 * (u(rng) - 0.5);  // a dominant direction, spread
-        const double k = kTwoPi / lambda;
-        waves.push_back({k * std::cos(dir), k * std::sin(dir), std::sqrt(kGravity * k),
-                         rms * std::sqrt(2.0 / kComponents), kTwoPi * u(rng)});
-      }
-    }
   }
 
-  double wave(double n, double e, double t) const {
-    double h = 0.0;
-    for (const auto& w : waves) h += w.amplitude * std::cos(w.k_n * n + w.k_e * e - w.omega * t + w.phase);
-    return h;
-  }
+  double wave(double n, double e, double t) const { return sea.elevation_m(n, e, t); }
 
   ParamVector truth_at(double t) const {
     ParamVector x = sc.truth;

@@ -135,6 +135,8 @@ calmon_ParameterState to_idl(ParamState s) {
       return calmon_STATE_WARNING;
     case ParamState::drift:
       return calmon_STATE_DRIFT;
+    case ParamState::blind:
+      return calmon_STATE_BLIND;
   }
   return calmon_STATE_UNOBSERVABLE;
 }
@@ -147,6 +149,8 @@ ParamState from_idl(calmon_ParameterState s) {
       return ParamState::warning;
     case calmon_STATE_DRIFT:
       return ParamState::drift;
+    case calmon_STATE_BLIND:
+      return ParamState::blind;
     default:
       return ParamState::unobservable;
   }
@@ -431,6 +435,13 @@ void CalibrationPublisher::publish(const EstimateMessage& e) {
     q.state = to_idl(p.state);
   }
   copy_to(m.advice, e.advice);
+  m.valid = e.valid;
+  m.calibrated = e.calibrated;
+  m.roughness_m = e.roughness_m;
+  for (std::size_t k = 0; k < e.blocks_excluded_by_reason.size(); ++k) m.blocks_excluded_by_reason[k] = e.blocks_excluded_by_reason[k];
+  m.changes_detected = e.changes_detected;
+  copy_to(m.data_problem, e.data_problem);
+  copy_to(m.data_advice, e.data_advice);
   check(dds_write(impl_->est_writer.get(), &m), "write estimate");
 }
 
@@ -510,6 +521,13 @@ struct CalibrationSubscriber::Impl {
                                                      q.reference_sigma, q.tolerance, q.statistic, from_idl(q.state)};
       }
       e.advice = bounded(m.advice, sizeof m.advice);
+      e.valid = m.valid;
+      e.calibrated = m.calibrated;
+      e.roughness_m = m.roughness_m;
+      for (std::size_t k = 0; k < e.blocks_excluded_by_reason.size(); ++k) e.blocks_excluded_by_reason[k] = m.blocks_excluded_by_reason[k];
+      e.changes_detected = m.changes_detected;
+      e.data_problem = bounded(m.data_problem, sizeof m.data_problem);
+      e.data_advice = bounded(m.data_advice, sizeof m.data_advice);
       if (self->cb.estimate) self->cb.estimate(std::move(e));
     });
   }

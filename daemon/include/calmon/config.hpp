@@ -70,7 +70,11 @@ struct Config {
   std::size_t provisional_returns = 1000;
   double max_outlier_fraction = 0.3;
   double max_residual_scale = 3.0;
-  bool batch_means = true;
+  double max_roughness_m = 1.0;
+  bool estimate_roughness = true;
+  bool honest_covariance = true;
+  bool detect_changes = true;
+  double change_alpha = 1e-6;
 
   // [detection]
   DriftOptions detection;

@@ -48,9 +48,21 @@ class SortieLog {
   int alerts_fd_ = -1;
 };
 
-/// JSON of an estimate for health.jsonl (angles in degrees, with units).
+/// What the daemon adds to an estimate in health.jsonl: the sortie's running counts.
+struct HealthContext {
+  std::array<std::size_t, kNumBlockStatus> blocks_by_status{};  // since the sortie started
+  std::uint64_t decimated = 0;
+  DataProblem data;
+};
+
+/// JSON of an estimate for health.jsonl (angles in degrees, with units; an undetermined sigma
+/// is null).
 nlohmann::json health_json(const WindowEstimate& e, const DriftDetector& d, const AlignerCounters& c,
-                           std::uint64_t decimated);
+                           const HealthContext& context);
+/// Blocks by status as a JSON object of the excluded reasons.
+nlohmann::json excluded_json(const std::array<std::size_t, kNumBlockStatus>& by_status);
+/// Judged: nominal, warning or drift.
+bool judged(ParamState s);
 nlohmann::json alert_json(const Alert& a);
 
 }  // namespace calmon

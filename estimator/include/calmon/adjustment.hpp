@@ -85,6 +85,9 @@ std::string_view to_string(AdjustmentStatus s);
 struct UnobservableParam {
   Param param;
   std::string reason;
+  // The only reason is a sigma beyond the bound, by this factor (0 when there are others): a
+  // monitor may keep judging a parameter just across its bound (hysteresis).
+  double bound_ratio = 0.0;
 };
 
 struct AdjustmentResult {

@@ -3,7 +3,10 @@
 // Per parameter, with reference r (sigma s_r), tolerance tol, and the window estimate x (sigma s):
 //   T = (|x - r| - tol) / sqrt(s^2 + s_r^2)
 // drift when T > k_drift, warning when T > k_warning, nominal otherwise, unobservable when the
-// window cannot determine it. A new state must hold for `persistence` consecutive evaluations
+// window cannot judge it (not observable, no usable block, or its covariance not yet
+// calibrated), and blind when it has been unjudged for longer than blind_after_s of sensor time:
+// a monitor that cannot see says so, with the reason and what would help, and the blind state
+// clears as soon as the parameter is judged again. A new state must hold for `persistence` consecutive evaluations
 // before it is entered; leaving drift (warning) needs T below k_drift (k_warning) minus
 // hysteresis for `clear_persistence` evaluations, so one bad window neither raises nor drops an
 // alert, and an alert does not flap. A joint chi-square of (x - r) over the observable parameters is
@@ -11,6 +14,7 @@
 #pragma once
 
 #include "calmon/params.hpp"
+#include "calmon/statistics.hpp"
 #include "calmon/window.hpp"
 
 #include <array>
@@ -20,16 +24,27 @@
 
 namespace calmon {
 
-enum class ParamState : std::uint8_t { unobservable, nominal, warning, drift };
+enum class ParamState : std::uint8_t { unobservable, nominal, warning, drift, blind };
 std::string_view to_string(ParamState s);
 
 struct DriftOptions {
-  double k_drift = 3.0;
-  double k_warning = 1.5;
+  double k_drift = 4.0;
+  double k_warning = 2.5;
   int persistence = 3;
   int clear_persistence = 5;
   double hysteresis = 1.0;
   double chi2_alpha = 1e-3;
+  double blind_after_s = 120.0;   // unjudged this long (sensor time) while data flow: blind
+  // A judged parameter stays judged while the only objection is a sigma within this factor of
+  // its observability bound, so that one near its bound does not flap.
+  double observability_hysteresis = 1.25;
+};
+
+/// Why the monitor's data cannot decide anything at the moment (empty when they can): from the
+/// monitor, which sees the excluded blocks and the dropped returns.
+struct DataProblem {
+  std::string reason;
+  std::string advice;
 };
 
 struct Alert {
@@ -46,6 +61,8 @@ struct Alert {
   double statistic = 0.0;       // T
   double vertical_effect_m = 0.0;  // largest height error over the scan this deviation causes
   std::string message;
+  std::string reason;           // blind / unobservable: why the parameter is not judged
+  std::string advice;           // what would help
 };
 
 struct ParamStatus {
@@ -67,7 +84,8 @@ class DriftDetector {
 
   /// Evaluates one window estimate; returns an alert for every state change.
   /// vertical_per_unit[i]: largest height change over the scan per unit of parameter i.
-  std::vector<Alert> update(const WindowEstimate& estimate, const ParamVector& vertical_per_unit);
+  std::vector<Alert> update(const WindowEstimate& estimate, const ParamVector& vertical_per_unit,
+                            const DataProblem& data = {});
   /// New reference and tolerances (SIGHUP); states are kept and re-evaluated on the next update.
   void set_reference(const ParamVector& reference, const ParamVector& reference_sigma,
                      const ParamVector& tolerance);
@@ -83,6 +101,8 @@ class DriftDetector {
   struct Track {
     ParamState candidate = ParamState::unobservable;
     int count = 0;
+    bool seen = false;                 // an update has been made
+    std::int64_t unjudged_since_ns = 0;
   };
   ParamVector reference_, reference_sigma_, tolerance_;
   DriftOptions opt_;
@@ -91,10 +111,9 @@ class DriftDetector {
   JointTest joint_;
 };
 
-/// Quantile of the chi-square distribution (Boost.Math).
-double chi2_quantile(double p, int dof);
-/// Quantile of the standard normal distribution (Boost.Math).
-double normal_quantile(double p);
+
+/// The operator's one-line text of an alert (unjudged_s: how long the parameter has not been judged).
+std::string alert_message(const Alert& alert, double unjudged_s = 0.0);
 
 /// Largest |d height / d parameter| over a full scan at level attitude and the given range.
 ParamVector vertical_sensitivity(const SensorModel& sensor, const ParamVector& x, double range_m);

@@ -2,6 +2,11 @@
 // and drift alerts out. Composes StreamAligner -> WindowedEstimator -> DriftDetector; the
 // daemon feeds it from DDS, tests and benchmarks from the simulator. Each closed block yields
 // one update (solve + detection), so an estimate follows every block_ns of data.
+//
+// Blocks close when a return of a later block arrives, and also when sensor time (the newest
+// return received, valid or not) has moved a lag past them: returns that all fall outside the
+// INS, or none flagged as surface, still produce updates, so that a parameter that cannot be
+// judged goes blind with the reason instead of silently waiting.
 #pragma once
 
 #include "calmon/drift.hpp"
@@ -30,6 +35,7 @@ struct MonitorUpdate {
   BlockReport block;             // the block that closed
   WindowEstimate estimate;
   std::vector<Alert> alerts;     // state changes at this update
+  DataProblem data;              // why the data cannot decide now (empty when they can)
 };
 
 class Monitor {
@@ -37,7 +43,7 @@ class Monitor {
   Monitor(std::shared_ptr<const SensorModel> sensor, MonitorOptions options);
 
   void push_ins(const InsSample& s) { aligner_.push_ins(s); }
-  void push_return(const ReturnSample& r) { aligner_.push_return(r); }
+  void push_return(const ReturnSample& r);
   /// Processes what can be decided now; returns one update per block closed.
   std::vector<MonitorUpdate> poll();
   /// End of data: decides every pending return and closes the last block.
@@ -54,11 +60,14 @@ class Monitor {
 
  private:
   void on_block(const BlockReport& rep, std::vector<MonitorUpdate>& out);
+  DataProblem data_problem(const WindowEstimate& e, const BlockReport& rep);
   std::shared_ptr<const SensorModel> sensor_;
   MonitorOptions opt_;
   StreamAligner aligner_;
   WindowedEstimator window_;
   DriftDetector detector_;
+  std::int64_t newest_return_ns_ = std::numeric_limits<std::int64_t>::min();
+  AlignerCounters at_last_block_;  // the aligner's counters when the previous block closed
 };
 
 /// Monitor options from the batch adjustment's noise and parameter settings; the reference is

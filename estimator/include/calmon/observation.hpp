@@ -70,7 +70,11 @@ struct Condition {
   Eigen::Matrix<double, 1, kNumParams> d_dparams;         // A row
   Eigen::Matrix<double, 1, kNumObservables> d_dobservables;  // D row
   Eigen::Vector3d d_dsurface;                             // d g / d(height, tilt_n, tilt_e)
+  // d g / d vec(R_s), R_s = R_b_s * offset_rotation(scan_azimuth_offset), column-major: g is
+  // affine in R_s, so these nine partials describe the return exactly at any boresight.
+  Eigen::Matrix<double, 9, 1> d_drotation;
   double point_height_m = 0.0;                            // h(p)
+  double horizontal_offset_m = 0.0;                       // |d_n| in the horizontal, from the INS point
 };
 
 /// Geolocation at one parameter vector. The mounting rotations and their derivatives are
@@ -84,8 +88,11 @@ class Geolocator {
 
   /// The condition and, when wanted, all its partials. Parameters outside `needed` get no
   /// column computed (left at zero), keeping the per-return cost at O(n).
+  /// With `with_rotation`, also d_drotation.
   void condition(const Observation& obs, const SurfaceSegment& surface, const ParamMask& needed,
-                 Condition& out, bool with_partials = true) const;
+                 Condition& out, bool with_partials = true, bool with_rotation = false) const;
+  /// R_s = R_b_s * offset_rotation(scan_azimuth_offset) at this parameter vector.
+  const Eigen::Matrix3d& sensor_rotation() const { return R_s_; }
 
  private:
   // The geometry of one return at this parameter vector.
@@ -109,6 +116,8 @@ class Geolocator {
   Eigen::Vector3d lever_arm_v_;
   Eigen::Vector3d lever_b_;         // R_b_v * lever_arm_v
   Eigen::Matrix3d d_lever_b_;       // columns: d(R_b_v a_v) / d(ins_vessel roll, pitch, yaw)
+  Eigen::Matrix3d R_off_;           // offset_rotation(scan_azimuth_offset)
+  Eigen::Matrix3d R_s_;             // R_b_s R_off
   BeamTerms beam_terms_;
 };
 

@@ -37,6 +37,13 @@ class SensorModel {
   Beam beam(double scan_angle_rad, double angle_offset_rad, double nadir_offset_rad) const {
     return beam(scan_angle_rad, terms(angle_offset_rad, nadir_offset_rad));
   }
+  /// The rotation by which the angle offset turns the beam: u_s(angle + offset) =
+  /// offset_rotation(offset) u_s(angle), exactly (a rotation about the cone's axis for the
+  /// Palmer scanner, about x for the fan). With it the sensor's orientation is one rotation,
+  /// R_b_s(boresight) offset_rotation(scan_azimuth_offset), in which a return is linear.
+  virtual Eigen::Matrix3d offset_rotation(double angle_offset_rad) const = 0;
+  /// d offset_rotation / d offset.
+  virtual Eigen::Matrix3d offset_rotation_derivative(double angle_offset_rad) const = 0;
   virtual std::string_view name() const = 0;
   /// Parameters that this geometry can influence at all (nadir_angle_offset means nothing to a
   /// multibeam fan). The others are never estimated for this sensor.
@@ -51,6 +58,8 @@ class PalmerScanner final : public SensorModel {
   BeamTerms terms(double azimuth_offset_rad, double nadir_offset_rad) const override;
   Beam beam(double scan_azimuth_rad, const BeamTerms& terms) const override;
   using SensorModel::beam;
+  Eigen::Matrix3d offset_rotation(double azimuth_offset_rad) const override;             // Rz(offset)
+  Eigen::Matrix3d offset_rotation_derivative(double azimuth_offset_rad) const override;
   std::string_view name() const override { return "palmer"; }
   ParamMask applicable() const override;
   double nadir_angle_rad() const { return nadir_angle_rad_; }
@@ -66,6 +75,8 @@ class MultibeamFan final : public SensorModel {
   BeamTerms terms(double angle_offset_rad, double nadir_offset_rad) const override;
   Beam beam(double beam_angle_rad, const BeamTerms& terms) const override;
   using SensorModel::beam;
+  Eigen::Matrix3d offset_rotation(double angle_offset_rad) const override;             // Rx(-offset)
+  Eigen::Matrix3d offset_rotation_derivative(double angle_offset_rad) const override;
   std::string_view name() const override { return "multibeam_fan"; }
   ParamMask applicable() const override;
 };

@@ -1,32 +1,48 @@
-// Sliding-window recursive least squares over time blocks of sea-surface returns.
+// Sliding-window least squares over time blocks of sea-surface returns.
 //
-// Per return, O(n^2): its weighted A row goes into the normal equations of the current block
-// (gated against a provisional surface from the block's first returns). When a block closes,
-// its surface height and tilt are eliminated (Schur complement), so it keeps only an n x n
-// information matrix, its vector, its linearisation point and statistics. The window is the
-// last W blocks; its solution sums the stored blocks (never subtracts expired ones, so no
-// precision is lost over a long sortie), each shifted to first order from its own
-// linearisation point.
+// Per return, O(p^2): its weighted row of features goes into its block's accumulation
+// (block_statistics.hpp), gated against the block's surface. When a block closes its surface is
+// eliminated, leaving a quadratic form exact in the sensor rotation. The window is the blocks
+// of the last window_ns; its estimate minimises their summed forms (Gauss-Newton, from any start).
 //
-// Relinearisation policy: new blocks are linearised at the current linearisation point, which
-// moves to the latest estimate once that differs from it by more than relinearize_sigma_ratio
-// sigma in any parameter. A stored block whose linearisation point lies more than
-// relinearize_max_angle_rad (any angle) from the estimate is dropped from the window, because
-// its second-order error (range * angle^2 / 2: 0.4 mm at 0.1 degree, 6 cm at 1 degree for
-// 425 m) would then matter; this happens only while converging from a large misalignment.
+// The window cannot collapse. A block leaves it only by age, or when a calibration change is
+// detected before it (below); never because of where an estimate moved. The linearisation
+// point of new blocks is the installed calibration, and moves only to a calibrated estimate
+// that differs from it by more than relinearize_sigma_ratio sigma; old blocks keep their own
+// point and are shifted exactly.
 //
-// Honest covariance: the least-squares covariance assumes independent returns. Returns share
-// INS solutions and waves, so it is scaled per parameter by a batch-means factor (the scatter
-// of the block-wise solutions about the window solution against their own covariances, never
-// below 1), and the slow INS attitude error that all blocks of a window share is added as a
-// consider covariance: S C_a S^T with S the sensitivity of the estimate to a constant attitude
-// error and C_a its variance averaged over the window (a first-order Gauss-Markov process).
+// Surface: each block has a height and a tilt (prior: a level sea). The roughness that weights
+// the returns starts at the configured value and then follows the median of the recent blocks'
+// own roughness (from their residuals after their own fit), so a sea rougher than configured
+// is measured, not excluded. A block rougher than max_residual_scale times the recent sea, or
+// than max_roughness_m, is excluded as rough_surface.
+//
+// Honest covariance: returns share INS solutions and waves, and nearby blocks see overlapping
+// sea, so the least-squares covariance is too small. The window's is a sandwich of the blocks'
+// scores (their gradients at the solution) with Bartlett weights over the lag at which block
+// footprints stop overlapping (scan diameter over the distance flown per block), inside the
+// directions the data determine; per parameter it scales the least-squares covariance by
+// f = max(1, sigma_sandwich / sigma_ls), and the slow INS attitude error shared by all blocks is
+// added as a consider covariance (S C_a S^T, a first-order Gauss-Markov variance averaged over
+// the window). The factors f are a property of sea and INS: they are calibrated whenever the
+// window holds min_blocks_to_calibrate blocks and carried over otherwise (after a change); until
+// they have been calibrated once the estimate is not `calibrated` and must not be judged. A
+// parameter outside the determined directions is reported as undetermined (sigma infinite).
+//
+// Change detection: after each solve the window is split at every block boundary with at
+// least change_min_blocks on either side; the two parts' estimates are compared with a Wald
+// statistic on their honest covariances (plus twice the slow INS floor), against the
+// 1 - change_alpha chi-square quantile. A change seen at the same boundary (+-3 blocks) in
+// change_persistence consecutive solves restarts the window at it: the new calibration is then
+// estimated from post-change blocks only, without the cross-talk of a mixed window.
 #pragma once
 
 #include "calmon/adjustment.hpp"
+#include "calmon/block_statistics.hpp"
 #include "calmon/normal_equations.hpp"
 #include "calmon/observation.hpp"
 
+#include <array>
 #include <cstdint>
 #include <deque>
 #include <optional>
@@ -39,17 +55,21 @@ struct WindowOptions {
   AdjustmentOptions adjustment;                // parameters, reference (initial), priors, noise, gate
   std::int64_t block_ns = 1'000'000'000;
   std::int64_t window_ns = 60'000'000'000;
-  std::size_t provisional_returns = 1000;      // returns that set a block's surface before gating
+  std::size_t provisional_returns = 1000;      // returns that set a block's surface where no previous block does
   std::size_t min_returns_per_block = 200;
   double max_outlier_fraction = 0.3;           // beyond: land, ships, glint
-  double max_residual_scale = 3.0;             // RMS normalised misclosure after the block's own fit: broken sea
-  double relinearize_sigma_ratio = 0.5;
-  double relinearize_max_angle_rad = 0.0034906585039886592;  // 0.2 degree
-  bool batch_means = true;
-  std::size_t min_blocks_for_batch_means = 10;
-  // The slow INS attitude error (adjustment.ins_correlated_attitude_sigma_rad) is a first-order
-  // Gauss-Markov process of this correlation time.
-  double ins_attitude_correlation_s = 60.0;
+  double max_residual_scale = 3.0;             // a block this many times rougher than the recent sea: excluded
+  double max_roughness_m = 1.0;                // surface RMS beyond which a block is excluded (Hs 4 m)
+  bool estimate_roughness = true;              // false: the configured roughness throughout
+  std::size_t roughness_history = 15;          // blocks in the running median of the roughness
+  bool honest_covariance = true;               // false: least squares alone (tests, oracle)
+  std::size_t min_blocks_to_calibrate = 10;
+  double ins_attitude_correlation_s = 60.0;    // Gauss-Markov time of adjustment.ins_correlated_attitude_sigma_rad
+  double relinearize_sigma_ratio = 3.0;
+  bool detect_changes = true;
+  double change_alpha = 1e-6;
+  std::size_t change_min_blocks = 3;
+  int change_persistence = 2;
 };
 
 enum class BlockStatus : std::uint8_t {
@@ -58,7 +78,9 @@ enum class BlockStatus : std::uint8_t {
   too_many_outliers,
   rough_surface,
   surface_undetermined,
+  no_returns,            // a stretch of sensor time in which no return reached the estimator
 };
+inline constexpr std::size_t kNumBlockStatus = 6;
 std::string_view to_string(BlockStatus s);
 
 struct BlockReport {
@@ -67,30 +89,37 @@ struct BlockReport {
   std::int64_t end_ns = 0;
   std::size_t returns = 0;       // used
   std::size_t rejected = 0;      // gated
-  double residual_scale = 0.0;   // RMS normalised misclosure after the block's own parameter fit
-                                 // (0 when the block failed an earlier check)
+  double residual_scale = 0.0;   // RMS normalised misclosure after the block's own fit (0 when an
+                                 // earlier check failed)
+  double roughness_m = 0.0;      // the block's surface roughness from that fit
   BlockStatus status = BlockStatus::used;
 };
 
 struct WindowEstimate {
-  bool valid = false;            // false: no usable block in the window
-  std::int64_t time_ns = 0;      // end of the newest block
-  double span_s = 0.0;           // first to last return of the window
+  bool valid = false;            // an estimate from at least one usable block
+  bool calibrated = false;       // its covariance is calibrated: it may be judged
+  std::int64_t time_ns = 0;      // end of the newest block closed (used or not)
+  double span_s = 0.0;           // first to last return of the used blocks
   std::vector<Param> estimated;
   ParamVector estimate = ParamVector::Zero();
-  ParamVector sigma = ParamVector::Zero();          // honest: inflated plus consider floor
+  ParamVector sigma = ParamVector::Zero();          // honest; +infinity where undetermined
   ParamVector sigma_formal = ParamVector::Zero();   // least squares alone
-  ParamVector inflation = ParamVector::Ones();      // batch-means factor per parameter
-  Eigen::MatrixXd covariance;                       // honest, of `estimated`
+  ParamVector inflation = ParamVector::Ones();      // sandwich factor per parameter
+  ParamMask determined{};
+  Eigen::MatrixXd covariance;                       // honest, of `estimated` (undetermined rows: prior)
   Eigen::MatrixXd correlation;
   double sigma0_squared = 0.0;
   std::size_t blocks_used = 0;
   std::size_t blocks_excluded = 0;                  // in the window's time span
-  std::size_t blocks_relinearized_away = 0;         // dropped as stale since the start (see policy)
+  std::array<std::size_t, kNumBlockStatus> excluded_by_reason{};  // in the window's span
   std::size_t returns_used = 0;
   std::size_t returns_rejected = 0;
+  double roughness_m = 0.0;                         // the sea's roughness the returns are weighted with
+  int correlation_lag_blocks = 0;                   // of the sandwich
+  std::size_t changes_detected = 0;                 // since the start
+  std::optional<std::int64_t> change_at_ns;         // set when this solve restarted the window there
   std::vector<UnobservableParam> unobservable;
-  double tpu_horizontal_m = 0.0;
+  double tpu_horizontal_m = 0.0;                    // determined parameters only
   double tpu_vertical_m = 0.0;
   double mean_range_m = 0.0;
   bool observable(Param p) const;
@@ -104,11 +133,14 @@ class WindowedEstimator {
   WindowedEstimator(const SensorModel& sensor, WindowOptions options);
 
   /// Adds a return of the given block; a return of a later block closes the current one.
-  /// Returns the report of a block that this closed.
+  /// Returns of a block already closed are not used (counted in late_returns()).
   std::optional<BlockReport> add(const Observation& obs, std::int64_t block);
   /// Closes the current block (end of data, or a pause).
   std::optional<BlockReport> close_block();
-  /// Solves the window and moves the linearisation point per the policy.
+  /// Sensor time has reached `block` without returns for the blocks in between: closes the open
+  /// block, or reports the empty stretch (status no_returns) once per call.
+  std::optional<BlockReport> advance_to(std::int64_t block);
+  /// Solves the window, detects changes and moves the linearisation point per the policy.
   WindowEstimate solve();
 
   const ParamVector& linearisation_point() const { return x_lin_; }
@@ -117,17 +149,17 @@ class WindowedEstimator {
   void set_reference(const ParamVector& value, const ParamVector& sigma);
   std::size_t blocks_in_window() const { return blocks_.size(); }
   std::size_t stored_bytes() const;
+  std::size_t late_returns() const { return late_returns_; }
+  double roughness_m() const { return roughness_m_; }
 
  private:
   struct StoredBlock {
     BlockReport report;
-    MatN N;           // reduced information
-    VecN b;           // reduced gradient at x_lin
-    MatN3 H;          // reduced sensitivity to a constant INS attitude error
-    ParamVector x_lin;
-    double omega = 0.0;  // reduced weighted SSR at x_lin
-    double sum_range = 0.0;
+    BlockQuadratic q;
     std::size_t tilt_equations = 0;
+    double sum_range = 0.0;
+    double footprint_m = 0.0;    // largest horizontal distance of a return from its INS point
+    double speed_mps = 0.0;      // ground speed
   };
   struct OpenBlock {
     std::int64_t block = 0;
@@ -135,27 +167,63 @@ class WindowedEstimator {
     bool surface_set = false;
     std::vector<Observation> provisional;
     SurfaceSegment surface;
-    double scale = 1.0;
-    SegmentNormals normals;  // with the consider columns of the INS attitude
-    double sum_range = 0.0;
+    double gate_m = 0.0;         // returns with |misclosure| beyond are gated
+    BlockAccumulator acc;
+    std::size_t gated = 0;
+    double sum_range = 0.0, sum_variance = 0.0, footprint_m = 0.0, speed_mps = 0.0;
     std::int64_t start_ns = 0, end_ns = 0;
-    ParamVector x_lin;     // the block's linearisation point
+    ParamVector x_lin;
+    double roughness_m = 0.0;    // weighting this block
     std::optional<Geolocator> geo;
+    std::array<std::uint32_t, 64> histogram{};  // |misclosure| in gate_m / 16 bins
   };
+  // What a closed block hands to the next contiguous one: its surface and misclosure scale.
+  struct CarryOver {
+    bool valid = false;
+    std::int64_t block = 0;
+    double height_m = 0.0;
+    double scale_m = 0.0;
+    ParamVector x_lin;
+  };
+  void open_block(const Observation& first, std::int64_t block);
   void set_provisional_surface();
   void accumulate(const Observation& o);
+  double weight_variance(const Condition& c, const Observation& o);
   BlockReport finish_block();
+  void slide(std::int64_t newest_ns);
+  WindowEstimate estimate_window(bool detect);
+  std::optional<std::size_t> detect_change(const std::vector<BlockQuadratic>& in_frame, const ParamVector& xh,
+                                           const DeterminedSubspace& det, const VecN& f, double variance_factor,
+                                           const MatN& consider_full);
 
   const SensorModel& sensor_;
   WindowOptions opt_;
-  Selection sel_;
+  ParameterLayout layout_;
   ParamVector x_lin_;
   ParamVector last_estimate_;
+  bool last_valid_ = false;
   OpenBlock cur_;
+  CarryOver carry_;
   std::deque<StoredBlock> blocks_;
   std::deque<BlockReport> excluded_;
-  std::size_t stale_dropped_ = 0;
-  LinearisedReturn lr_;
+  std::int64_t last_closed_block_ = std::numeric_limits<std::int64_t>::min();
+  std::int64_t last_closed_end_ns_ = 0;
+  std::size_t late_returns_ = 0;
+  // Roughness
+  double roughness_m_ = 0.0;
+  std::deque<double> roughness_recent_;
+  // Sandwich factors per estimated parameter, calibrated once the window was full enough.
+  bool calibrated_ = false;
+  VecN inflation_;
+  std::deque<std::pair<std::int64_t, VecN>> inflation_history_;  // (time, factors) of recent calibrations
+  // Change detection
+  std::size_t changes_ = 0;
+  int change_count_ = 0;
+  std::int64_t change_candidate_ns_ = 0;
+  // White parts of the last INS sigmas seen (they rarely change from return to return).
+  Eigen::Vector3d sigma_in_att_ = Eigen::Vector3d::Constant(-1.0), sigma_in_pos_ = Eigen::Vector3d::Constant(-1.0);
+  Eigen::Vector3d sigma_white_att_, sigma_white_pos_;
+  Condition c_;
 };
 
 }  // namespace calmon

@@ -9,6 +9,7 @@
 
 #include "calmon/adjustment.hpp"
 #include "calmon/params.hpp"
+#include "calmon/sea.hpp"
 #include "calmon/trajectory.hpp"
 
 #include <cstdint>
@@ -65,8 +66,7 @@ struct CalibrationChange {
 struct Scenario {
   GeodeticPoint origin{0.5 * 0.5235987755982988, -1.4, 0.0};  // lat 15 deg, lon -80.2 deg
   double sea_height_m = -25.0;             // ellipsoidal height of mean sea level
-  double wave_height_m = 0.0;              // significant wave height (4 x surface RMS)
-  double wave_length_m = 40.0;             // dominant wavelength
+  SeaState sea;                            // waves (sea.hpp); calm by default
   double surface_white_noise_m = 0.0;      // independent per-return surface noise
   std::vector<FlightLine> lines;
   double ins_rate_hz = 200.0;

@@ -29,6 +29,11 @@ struct EstimateMessage {
   std::uint32_t joint_dof = 0;
   std::array<ParameterMessage, kNumParams> parameters{};
   std::string advice;
+  bool valid = false, calibrated = false;
+  double roughness_m = 0;
+  std::array<std::uint32_t, 6> blocks_excluded_by_reason{};  // BlockStatus order without `used`
+  std::uint32_t changes_detected = 0;
+  std::string data_problem, data_advice;
 };
 
 struct AlertMessage {

@@ -1,0 +1,145 @@
+// Sufficient statistics of a block of returns, exact in the sensor rotation.
+//
+// A return's misclosure is affine in the nine entries of the sensor rotation
+// R_s = R_b_s(boresight) * offset_rotation(scan_azimuth_offset) (observation.hpp), and, to
+// first order about the block's linearisation point, in the other parameters (lever arm, range
+// bias, nadir offset, INS-to-vessel angles, latency; their second-order terms stay under a
+// millimetre for the misalignments a monitor meets):
+//   g(x, ds, e) = g_lin + f^T z(x) + c_s^T ds + d_att^T e
+//   z(x) = [vec R_s(x) - vec R_s(x_lin); y(x) - y(x_lin)]     (y: the linear parameters)
+// with ds the change of the block's surface (height, north tilt, east tilt) and e a constant INS
+// attitude error (for the consider covariance). A block sums w [f; c_s; d_att; g][..]^T; with its
+// surface eliminated (Schur complement, tilt prior included) it becomes a quadratic form Q over
+// [z; e; 1] whose value at any x is the block's weighted sum of squared misclosures at its best
+// surface: no linearisation point can go stale. Blocks of different linearisation points are
+// summed after an exact affine shift into one frame (BlockQuadratic::shifted_to).
+//
+// Conventions: N delta = -b, b the half-gradient; Q's index layout is [z (p) | e (3) | 1].
+#pragma once
+
+#include "calmon/adjustment.hpp"
+#include "calmon/normal_equations.hpp"
+#include "calmon/observation.hpp"
+#include "calmon/params.hpp"
+
+#include <Eigen/Core>
+
+#include <array>
+#include <vector>
+
+namespace calmon {
+
+/// boresight_roll, boresight_pitch, boresight_yaw and scan_azimuth_offset: they act through R_s.
+bool is_rotation_param(Param p);
+
+struct ParameterLayout {
+  std::vector<Param> params;   // estimated and applicable to the sensor, CONVENTIONS.md order
+  ParamMask needed{};          // their partials, computed per return
+  bool rotation = false;       // some rotation parameter is estimated: z starts with vec R_s
+  std::vector<Param> linear;   // the other estimated parameters, in params order
+  int n() const { return static_cast<int>(params.size()); }
+  int features() const { return (rotation ? 9 : 0) + static_cast<int>(linear.size()); }
+};
+ParameterLayout make_layout(const ParamMask& estimate, const SensorModel& sensor);
+
+inline constexpr int kMaxFeatures = 9 + kNumParams - 4;
+inline constexpr int kMaxQuadratic = kMaxFeatures + 4;       // [z | e | 1]
+inline constexpr int kMaxAccumulation = kMaxFeatures + 7;    // [f | c_s | d_att | g]
+using MatQ = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxQuadratic, kMaxQuadratic>;
+using VecF = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxFeatures, 1>;
+
+/// R_s and its partials with respect to roll, pitch, yaw and the scan offset.
+struct SensorRotation {
+  Eigen::Matrix3d R;
+  std::array<Eigen::Matrix3d, 4> dR;
+};
+SensorRotation sensor_rotation(const SensorModel& sensor, const ParamVector& x);
+
+/// A block's accumulated returns before its surface is eliminated.
+class BlockAccumulator {
+ public:
+  using Augmented = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxAccumulation, kMaxAccumulation>;
+  void reset(const ParameterLayout& layout);
+  /// One return's linearised condition (with d_drotation when the layout has the rotation).
+  void add(const Condition& c, double weight);
+  const Augmented& matrix() const { return M_; }
+  int features() const { return p_; }
+  std::size_t count() const { return count_; }
+
+ private:
+  const ParameterLayout* layout_ = nullptr;
+  int p_ = 0;
+  Augmented M_;
+  Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxAccumulation, 1> v_;
+  std::size_t count_ = 0;
+};
+
+/// A block's quadratic form over [z; e; 1] at its own linearisation point.
+struct BlockQuadratic {
+  Eigen::MatrixXd Q;   // exact size (p + 4): a window stores sixty of these
+  ParamVector x_lin = ParamVector::Zero();
+  Eigen::Matrix3d R_lin = Eigen::Matrix3d::Identity();  // R_s at x_lin
+  // Recovery of the block's surface change at any z: ds = surface_gain * [z; e; 1].
+  Eigen::Matrix<double, 3, Eigen::Dynamic> surface_gain;
+  int p = 0;
+  /// The same form in the frame of another linearisation point (an exact affine shift).
+  BlockQuadratic shifted_to(const ParamVector& x_frame, const Eigen::Matrix3d& R_frame,
+                            const ParameterLayout& layout) const;
+};
+
+/// Adds the tilt prior (weight, prior mean zero, current tilts of `surface`) and eliminates the
+/// surface. False when the surface is not determined.
+bool eliminate_surface(const BlockAccumulator& acc, double tilt_weight, const SurfaceSegment& surface,
+                       const ParamVector& x_lin, const Eigen::Matrix3d& R_lin, BlockQuadratic& out);
+
+/// The value, half-gradient and Gauss-Newton normal matrix of a sum of block forms at x.
+struct QuadraticEval {
+  double cost = 0.0;
+  VecN b;     // half-gradient: N delta = -b
+  MatN N;     // J^T Q_zz J
+  MatN3 H;    // J^T Q_ze: sensitivity of the gradient to a constant attitude error
+};
+
+/// Sum of block forms in one frame (a linearisation point), with Gauss-Newton on it.
+class QuadraticProblem {
+ public:
+  QuadraticProblem(const SensorModel& sensor, const ParameterLayout& layout, const ParamVector& frame);
+  void add(const BlockQuadratic& block);           // shifted into the frame
+  void add_in_frame(const Eigen::MatrixXd& Q) { Q_ += Q; }  // already in the frame
+  void clear() { Q_.setZero(); }
+  QuadraticEval evaluate(const ParamVector& x) const;
+  /// z(x) and dz/dx_estimated (p x n) in this frame.
+  void features_at(const ParamVector& x, VecF& z, Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxFeatures, kNumParams>& J) const;
+  const MatQ& Q() const { return Q_; }
+  const ParamVector& frame() const { return frame_; }
+  const Eigen::Matrix3d& frame_rotation() const { return R_frame_; }
+  const ParameterLayout& layout() const { return layout_; }
+  const SensorModel& sensor() const { return sensor_; }
+
+ private:
+  const SensorModel& sensor_;
+  const ParameterLayout& layout_;
+  ParamVector frame_;
+  Eigen::Matrix3d R_frame_;
+  MatQ Q_;
+};
+
+struct QuadraticSolution {
+  ParamVector x = ParamVector::Zero();
+  QuadraticEval at_solution;     // data only, no priors
+  DeterminedSubspace determined;
+  int iterations = 0;
+  bool converged = false;
+};
+
+/// Minimises the problem plus Gaussian priors (mean prior_mean, sigma prior_sigma; kNoPrior: none)
+/// by Gauss-Newton with Levenberg-Marquardt damping, stepping only along the directions the data
+/// determine (normal_equations.hpp), from `start`.
+QuadraticSolution solve(const QuadraticProblem& problem, const ParamVector& start, const ParamVector& prior_mean,
+                        const ParamVector& prior_sigma, const ObservabilityOptions& observability,
+                        int max_iterations = 30);
+
+/// The estimated parameters of a full vector, in layout order.
+VecN gather(const ParameterLayout& layout, const ParamVector& x);
+
+}  // namespace calmon

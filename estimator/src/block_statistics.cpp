@@ -1,0 +1,256 @@
+#include "calmon/block_statistics.hpp"
+
+#include "calmon/rotation.hpp"
+
+#include <Eigen/Cholesky>
+
+#include <cassert>
+#include <cmath>
+
+namespace calmon {
+namespace {
+
+constexpr std::array<Param, 4> kRotationParams = {Param::boresight_roll, Param::boresight_pitch, Param::boresight_yaw,
+                                                  Param::scan_azimuth_offset};
+
+int rotation_slot(Param p) {
+  for (int i = 0; i < 4; ++i) {
+    if (kRotationParams[static_cast<std::size_t>(i)] == p) return i;
+  }
+  return -1;
+}
+
+Eigen::Map<const Eigen::Matrix<double, 9, 1>> vec(const Eigen::Matrix3d& R) {
+  return Eigen::Map<const Eigen::Matrix<double, 9, 1>>(R.data());
+}
+
+}  // namespace
+
+bool is_rotation_param(Param p) { return rotation_slot(p) >= 0; }
+
+ParameterLayout make_layout(const ParamMask& estimate, const SensorModel& sensor) {
+  ParameterLayout l;
+  l.params = select(estimate, sensor).params;
+  for (Param p : l.params) {
+    if (is_rotation_param(p)) {
+      l.rotation = true;
+    } else {
+      l.linear.push_back(p);
+      l.needed[static_cast<std::size_t>(index(p))] = true;
+    }
+  }
+  return l;
+}
+
+SensorRotation sensor_rotation(const SensorModel& sensor, const ParamVector& x) {
+  const EulerWithDerivatives b = euler_zyx_with_derivatives(x[index(Param::boresight_roll)], x[index(Param::boresight_pitch)],
+                                                            x[index(Param::boresight_yaw)]);
+  const double off = x[index(Param::scan_azimuth_offset)];
+  const Eigen::Matrix3d R_off = sensor.offset_rotation(off);
+  SensorRotation r;
+  r.R = b.R * R_off;
+  r.dR[0] = b.dR_droll * R_off;
+  r.dR[1] = b.dR_dpitch * R_off;
+  r.dR[2] = b.dR_dyaw * R_off;
+  r.dR[3] = b.R * sensor.offset_rotation_derivative(off);
+  return r;
+}
+
+void BlockAccumulator::reset(const ParameterLayout& layout) {
+  layout_ = &layout;
+  p_ = layout.features();
+  const int m = p_ + 7;
+  M_.setZero(m, m);
+  v_.resize(m);
+  count_ = 0;
+}
+
+void BlockAccumulator::add(const Condition& c, double w) {
+  int k = 0;
+  if (layout_->rotation) {
+    v_.head<9>() = c.d_drotation;
+    k = 9;
+  }
+  for (Param q : layout_->linear) v_[k++] = c.d_dparams[index(q)];
+  v_.segment<3>(k) = c.d_dsurface;
+  v_.segment<3>(k + 3) = c.d_dobservables.segment<3>(static_cast<int>(Observable::roll)).transpose();
+  v_[k + 6] = c.misclosure_m;
+  M_.selfadjointView<Eigen::Lower>().rankUpdate(v_, w);
+  ++count_;
+}
+
+bool eliminate_surface(const BlockAccumulator& acc, double wt, const SurfaceSegment& s, const ParamVector& x_lin,
+                       const Eigen::Matrix3d& R_lin, BlockQuadratic& out) {
+  const int p = acc.features();
+  const int S = p, C = p + 3, G = p + 6;
+  const BlockAccumulator::Augmented M = acc.matrix().selfadjointView<Eigen::Lower>();
+  Eigen::Matrix3d Mss = M.block<3, 3>(S, S);
+  // The tilt prior: pseudo-observations tilt_now + d_tilt = 0 with weight wt.
+  const double t0[2] = {s.tilt_north_rad, s.tilt_east_rad};
+  // Rows/columns kept: [f | d_att | g]; R_of maps them into M's indices.
+  const int r = p + 4;
+  auto R_of = [&](int i) { return i < p ? i : (i < p + 3 ? C + (i - p) : G); };
+  Eigen::Matrix<double, 3, Eigen::Dynamic, 0, 3, kMaxQuadratic> Msr(3, r);
+  for (int i = 0; i < r; ++i) Msr.col(i) = M.block<3, 1>(S, R_of(i));
+  MatQ Mrr(r, r);
+  for (int i = 0; i < r; ++i)
+    for (int j = 0; j < r; ++j) Mrr(i, j) = M(R_of(i), R_of(j));
+  for (int a = 0; a < 2; ++a) {
+    Mss(1 + a, 1 + a) += wt;
+    Msr(1 + a, r - 1) += wt * t0[a];
+    Mrr(r - 1, r - 1) += wt * t0[a] * t0[a];
+  }
+  const Eigen::LDLT<Eigen::Matrix3d> ldlt(Mss);
+  if (ldlt.info() != Eigen::Success || !ldlt.isPositive() || ldlt.rcond() < 1e-14) return false;
+  out.p = p;
+  out.surface_gain = -ldlt.solve(Msr);
+  out.Q = Mrr + Msr.transpose() * out.surface_gain;
+  out.Q = 0.5 * (out.Q + out.Q.transpose()).eval();
+  out.x_lin = x_lin;
+  out.R_lin = R_lin;
+  return true;
+}
+
+BlockQuadratic BlockQuadratic::shifted_to(const ParamVector& x_frame, const Eigen::Matrix3d& R_frame,
+                                          const ParameterLayout& layout) const {
+  // z_block = z_frame + o, so the form's constant column absorbs o (exactly).
+  VecF o(p);
+  int k = 0;
+  if (layout.rotation) {
+    o.head<9>() = vec(R_frame) - vec(R_lin);
+    k = 9;
+  }
+  for (Param q : layout.linear) {
+    o[k] = x_frame[index(q)] - x_lin[index(q)];
+    ++k;
+  }
+  BlockQuadratic out = *this;
+  const int g = p + 3;
+  const VecF Qzo = Q.topLeftCorner(p, p) * o;
+  out.Q(g, g) += 2.0 * o.dot(Q.block(0, g, p, 1).col(0)) + o.dot(Qzo);
+  out.Q.block(0, g, p, 1) += Qzo;
+  out.Q.block(p, g, 3, 1) += Q.block(p, 0, 3, p) * o;
+  out.Q.block(g, 0, 1, p + 3) = out.Q.block(0, g, p + 3, 1).transpose();
+  out.surface_gain.col(g) += surface_gain.leftCols(p) * o;
+  out.x_lin = x_frame;
+  out.R_lin = R_frame;
+  return out;
+}
+
+QuadraticProblem::QuadraticProblem(const SensorModel& sensor, const ParameterLayout& layout, const ParamVector& frame)
+    : sensor_(sensor), layout_(layout), frame_(frame), R_frame_(sensor_rotation(sensor, frame).R) {
+  Q_.setZero(layout.features() + 4, layout.features() + 4);
+}
+
+void QuadraticProblem::add(const BlockQuadratic& b) {
+  assert(b.p == layout_.features());
+  Q_ += b.shifted_to(frame_, R_frame_, layout_).Q;
+}
+
+void QuadraticProblem::features_at(const ParamVector& x, VecF& z,
+                                   Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxFeatures, kNumParams>& J) const {
+  const int p = layout_.features(), n = layout_.n();
+  z.resize(p);
+  J.setZero(p, n);
+  int k = 0;
+  if (layout_.rotation) {
+    const SensorRotation rot = sensor_rotation(sensor_, x);
+    z.head<9>() = vec(rot.R) - vec(R_frame_);
+    for (int j = 0; j < n; ++j) {
+      const int slot = rotation_slot(layout_.params[static_cast<std::size_t>(j)]);
+      if (slot >= 0) J.col(j).head<9>() = vec(rot.dR[static_cast<std::size_t>(slot)]);
+    }
+    k = 9;
+  }
+  for (Param q : layout_.linear) {
+    z[k] = x[index(q)] - frame_[index(q)];
+    for (int j = 0; j < n; ++j) {
+      if (layout_.params[static_cast<std::size_t>(j)] == q) J(k, j) = 1.0;
+    }
+    ++k;
+  }
+}
+
+QuadraticEval QuadraticProblem::evaluate(const ParamVector& x) const {
+  const int p = layout_.features(), g = p + 3;
+  VecF z;
+  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxFeatures, kNumParams> J;
+  features_at(x, z, J);
+  const VecF r = Q_.topLeftCorner(p, p) * z + Q_.block(0, g, p, 1);
+  QuadraticEval e;
+  e.cost = z.dot(r) + z.dot(Q_.block(0, g, p, 1).col(0)) + Q_(g, g);
+  e.b = J.transpose() * r;
+  e.N = J.transpose() * Q_.topLeftCorner(p, p) * J;
+  e.H = J.transpose() * Q_.block(0, p, p, 3);
+  return e;
+}
+
+VecN gather(const ParameterLayout& layout, const ParamVector& x) {
+  VecN v(layout.n());
+  for (int j = 0; j < layout.n(); ++j) v[j] = x[index(layout.params[static_cast<std::size_t>(j)])];
+  return v;
+}
+
+QuadraticSolution solve(const QuadraticProblem& problem, const ParamVector& start, const ParamVector& prior_mean,
+                        const ParamVector& prior_sigma, const ObservabilityOptions& obs, int max_iterations) {
+  const ParameterLayout& L = problem.layout();
+  const int n = L.n();
+  QuadraticSolution sol;
+  sol.x = start;
+  if (n == 0) {
+    sol.converged = true;
+    return sol;
+  }
+  VecN pw(n);
+  for (int j = 0; j < n; ++j) pw[j] = finite_inverse_square(prior_sigma[index(L.params[static_cast<std::size_t>(j)])]);
+  auto total_cost = [&](const ParamVector& x, const QuadraticEval& e) {
+    double c = e.cost;
+    for (int j = 0; j < n; ++j) {
+      const double d = x[index(L.params[static_cast<std::size_t>(j)])] - prior_mean[index(L.params[static_cast<std::size_t>(j)])];
+      c += pw[j] * d * d;
+    }
+    return c;
+  };
+  QuadraticEval ev = problem.evaluate(sol.x);
+  double cost = total_cost(sol.x, ev);
+  double lambda = 0.0;
+  for (int it = 0; it < max_iterations; ++it) {
+    sol.iterations = it + 1;
+    const DeterminedSubspace det = determined_subspace(ev.N, L.params, obs);
+    MatN N = ev.N;
+    VecN b = ev.b;
+    for (int j = 0; j < n; ++j) {
+      const Param q = L.params[static_cast<std::size_t>(j)];
+      N(j, j) += pw[j];
+      b[j] += pw[j] * (sol.x[index(q)] - prior_mean[index(q)]);
+    }
+    const VecN dx = determined_step(det, N, b, lambda);
+    if (!dx.allFinite()) break;
+    ParamVector xt = sol.x;
+    for (int j = 0; j < n; ++j) xt[index(L.params[static_cast<std::size_t>(j)])] += dx[j];
+    const QuadraticEval et = problem.evaluate(xt);
+    const double ct = total_cost(xt, et);
+    if (ct <= cost + 1e-12 * std::abs(cost)) {
+      // Converged when no step exceeds a thousandth of its sigma.
+      const MatN cov = pseudo_inverse(estimate_information(det, L.params, prior_sigma));
+      bool small = true;
+      for (int j = 0; j < n; ++j) small = small && std::abs(dx[j]) <= 1e-3 * std::sqrt(std::max(cov(j, j), 1e-300));
+      sol.x = xt;
+      ev = et;
+      cost = ct;
+      lambda = lambda < 1e-9 ? 0.0 : 0.1 * lambda;
+      if (small) {
+        sol.converged = true;
+        break;
+      }
+    } else {
+      lambda = std::max(1e-6, 10.0 * lambda);
+      if (lambda > 1e10) break;
+    }
+  }
+  sol.at_solution = ev;
+  sol.determined = determined_subspace(ev.N, L.params, obs);
+  return sol;
+}
+
+}  // namespace calmon
