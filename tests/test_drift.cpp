@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include <numbers>
+#include <string>
 
 namespace calmon {
 namespace {
@@ -29,6 +30,7 @@ WindowEstimate roll_estimate(double value_deg, double sigma_deg, bool observable
   w.valid = true;
   w.calibrated = true;
   w.time_ns = t;
+  w.newest_used_ns = t;
   w.estimated = {Param::boresight_roll};
   w.estimate[index(Param::boresight_roll)] = value_deg * kDeg;
   w.sigma[index(Param::boresight_roll)] = sigma_deg * kDeg;
@@ -111,6 +113,216 @@ TEST_F(Detector, JointChiSquareAgainstItsQuantile) {
   EXPECT_TRUE(det.joint().exceeded);
   EXPECT_EQ(det.joint().dof, 1);
   EXPECT_NEAR(det.joint().chi2, 100.0, 1e-9);
+}
+
+TEST_F(Detector, AParameterUnjudgedTooLongGoesBlindWithTheReasonAndClears) {
+  DriftOptions o = test_options();
+  o.blind_after_s = 30.5;
+  DriftDetector d(ParamVector::Zero(), ParamVector::Zero(), ParamVector::Constant(0.005 * kDeg), o);
+  const std::int64_t s = 1'000'000'000;
+  for (int i = 0; i < 5; ++i) d.update(roll_estimate(0.0, 0.001, true, i * s), vertical);
+  ASSERT_EQ(d.status(Param::boresight_roll).state, ParamState::nominal);
+  const DataProblem rough{"rough_sea", "rough sea: 30 of the last 30 blocks excluded", "fly where the sea is calmer"};
+  std::vector<Alert> got;
+  for (int i = 5; i < 60; ++i) {
+    WindowEstimate w = roll_estimate(0.0, 0.001, true, i * s);
+    w.valid = false;  // every block excluded
+    for (auto& a : d.update(w, vertical, rough)) got.push_back(a);
+  }
+  // unobservable after `persistence` updates, blind once 30 s have passed without judgement.
+  ASSERT_EQ(got.size(), 2u);
+  EXPECT_EQ(got[0].level, ParamState::unobservable);
+  EXPECT_EQ(got[1].level, ParamState::blind);
+  EXPECT_EQ(got[1].time_ns, 35 * s);  // last judged at 4 s: more than 30 s later
+  EXPECT_EQ(got[1].reason, rough.reason);
+  EXPECT_NE(got[1].message.find("BLIND"), std::string::npos);
+  EXPECT_NE(got[1].message.find("calmer"), std::string::npos);
+  // Judged again: one alert back to nominal, marked as the end of the blindness.
+  got.clear();
+  for (int i = 60; i < 70; ++i) {
+    for (auto& a : d.update(roll_estimate(0.0, 0.001, true, i * s), vertical)) got.push_back(a);
+  }
+  ASSERT_EQ(got.size(), 1u);
+  EXPECT_EQ(got[0].level, ParamState::nominal);
+  EXPECT_EQ(got[0].previous, ParamState::blind);
+  EXPECT_NE(got[0].message.find("judged again"), std::string::npos);
+}
+
+TEST_F(Detector, NoBlindAlertWhileTheParameterIsJudged) {
+  DriftOptions o = test_options();
+  o.blind_after_s = 5.0;
+  DriftDetector d(ParamVector::Zero(), ParamVector::Zero(), ParamVector::Constant(0.005 * kDeg), o);
+  for (int i = 0; i < 100; ++i) {
+    for (const auto& a : d.update(roll_estimate(0.0, 0.001, true, i * 1'000'000'000LL), vertical)) {
+      EXPECT_NE(a.level, ParamState::blind);
+    }
+  }
+}
+
+TEST_F(Detector, AJudgedParameterJustBeyondItsBoundDoesNotFlap) {
+  for (int i = 0; i < 3; ++i) at(0.0);
+  ASSERT_EQ(state(), ParamState::nominal);
+  // The window calls it unobservable only for a sigma 10 % beyond its bound: still judged.
+  WindowEstimate w = roll_estimate(0.0, 0.001);
+  w.unobservable.push_back({Param::boresight_roll, "sigma beyond the bound", 1.1});
+  for (int i = 0; i < 5; ++i) EXPECT_TRUE(det.update(w, vertical).empty());
+  EXPECT_EQ(state(), ParamState::nominal);
+  // 40 % beyond: no longer.
+  w.unobservable.back().bound_ratio = 1.4;
+  std::vector<Alert> got;
+  for (int i = 0; i < 5; ++i) {
+    for (auto& a : det.update(w, vertical)) got.push_back(a);
+  }
+  ASSERT_EQ(got.size(), 1u);
+  EXPECT_EQ(got[0].level, ParamState::unobservable);
+}
+
+// Runs a simulated sortie through a Monitor and collects its alerts and updates.
+struct SortieRun {
+  std::vector<Alert> alerts;
+  std::vector<MonitorUpdate> updates;
+};
+template <class Filter>
+SortieRun run_monitor(const sim::Scenario& sc, const MonitorOptions& mo, Filter&& drop_ins) {
+  Monitor m(std::make_shared<PalmerScanner>(sc.nadir_angle_rad), mo);
+  sim::SortieSimulator simu(sc);
+  std::vector<InsSample> ins;
+  std::vector<ReturnSample> ret;
+  SortieRun r;
+  auto take = [&](std::vector<MonitorUpdate> ups) {
+    for (auto& u : ups) {
+      r.alerts.insert(r.alerts.end(), u.alerts.begin(), u.alerts.end());
+      u.estimate.covariance.resize(0, 0);
+      r.updates.push_back(std::move(u));
+    }
+  };
+  for (double t = 0.5;; t += 0.5) {
+    ins.clear();
+    ret.clear();
+    const bool more = simu.advance(t, ins, ret);
+    for (const auto& x : ins) {
+      if (!drop_ins(sim::sortie_time_s(sc, x.time_ns))) m.push_ins(x);
+    }
+    for (const auto& x : ret) m.push_return(x);
+    take(m.poll());
+    if (!more) break;
+  }
+  take(m.finish());
+  return r;
+}
+
+MonitorOptions options_for(const sim::Scenario& sc, double roughness_m) {
+  AdjustmentOptions a;
+  a.estimate = mask_of({Param::boresight_roll, Param::boresight_pitch, Param::boresight_yaw});
+  a.surface_roughness_m = roughness_m;
+  a.ins_correlated_attitude_sigma_rad = sc.ins.markov_attitude_rad;
+  a.ins_correlated_position_sigma_m = sc.ins.markov_position_m;
+  MonitorOptions mo = monitor_options(a, by_kind(0.001 * kDeg, 0.01, 0.0005), by_kind(0.005 * kDeg, 0.05, 0.001));
+  mo.aligner.return_rate_hz = sc.pulse_rate_hz;
+  return mo;
+}
+
+// The INS stops for 150 s in mid-sortie: the returns keep coming, none can be georeferenced.
+// The monitor must go blind with the INS named as the reason, and clear when the INS is back.
+TEST(MonitorScenario, AnInsOutageMakesTheMonitorBlindAndItRecovers) {
+  sim::Scenario sc;
+  sc.pulse_rate_hz = 500.0;
+  sc.ins = sim::InsErrors::pos_av_class();
+  sc.surface_white_noise_m = 0.05;
+  sc.lines = {sim::production_line(0.0, 420.0, 0.3)};
+  MonitorOptions mo = options_for(sc, 0.05);
+  mo.window.min_returns_per_block = 100;
+  mo.window.provisional_returns = 100;
+  const SortieRun r = run_monitor(sc, mo, [](double t) { return t > 100.0 && t < 250.0; });
+  std::vector<const Alert*> blind, back;
+  for (const auto& a : r.alerts) {
+    if (a.level == ParamState::blind) blind.push_back(&a);
+    if (a.previous == ParamState::blind && a.level == ParamState::nominal) back.push_back(&a);
+  }
+  ASSERT_EQ(blind.size(), 3u);  // roll, pitch, yaw
+  for (const Alert* a : blind) {
+    const double t = sim::sortie_time_s(sc, a->time_ns);
+    EXPECT_GT(t, 100.0 + 120.0 - 2.0) << a->message;
+    EXPECT_LT(t, 250.0) << a->message;
+    EXPECT_NE(a->reason.find("INS"), std::string::npos) << a->message;
+  }
+  EXPECT_EQ(back.size(), 3u);  // judged again after the outage
+  for (const Alert* a : back) EXPECT_GT(sim::sortie_time_s(sc, a->time_ns), 250.0);
+  // Updates kept coming through the outage (one per block of sensor time, not per data).
+  std::size_t during = 0;
+  for (const auto& u : r.updates) {
+    const double t = sim::sortie_time_s(sc, u.estimate.time_ns);
+    during += t > 110.0 && t < 240.0;
+  }
+  EXPECT_GT(during, 100u);
+}
+
+// A short-crested travelling sea of Hs 1.5 m that the estimator was not tuned on (frozen for a
+// deterministic test: the same surface whatever the timing), a 0.05 degree roll step: drift
+// within a minute, nothing elevated before it, and the other angles never in drift.
+TEST(MonitorScenario, DetectsAStepUnderAShortCrestedSea) {
+  sim::Scenario sc;
+  sc.pulse_rate_hz = 2000.0;
+  sc.ins = sim::InsErrors::pos_av_class();
+  sc.sea = sim::SeaState::wind_sea(1.5);
+  sc.sea.spreading_s = 1.0;
+  sc.sea.frozen = true;
+  sc.seed = 21;
+  sim::FlightLine l = sim::production_line(0.0, 300.0, 1.1);
+  l.altitude_m = 430.0;
+  l.speed_mps = 63.0;
+  sc.lines = {l};
+  sc.changes = {{Param::boresight_roll, 150.0, 0.05 * kDeg, 0.0}};
+  // The daemon's default start: a roughness of 0.05 m, seven times too small for this sea.
+  const SortieRun r = run_monitor(sc, options_for(sc, 0.05), [](double) { return false; });
+  double drift_s = -1.0;
+  for (const auto& a : r.alerts) {
+    const double t = sim::sortie_time_s(sc, a.time_ns);
+    if (a.level == ParamState::warning || a.level == ParamState::drift || a.level == ParamState::blind) {
+      EXPECT_FALSE(t < 150.0) << a.message;
+      EXPECT_EQ(a.param, Param::boresight_roll) << a.message;
+    }
+    if (a.param == Param::boresight_roll && a.level == ParamState::drift && drift_s < 0) drift_s = t - 150.0;
+  }
+  ASSERT_GT(drift_s, 0.0);
+  EXPECT_LT(drift_s, 60.0);
+  // The sea was measured, not excluded: roughness within 15 % of Hs/4 once the window is full.
+  const WindowEstimate& last = r.updates.back().estimate;
+  EXPECT_NEAR(last.roughness_m, 1.5 / 4.0, 0.15 * 1.5 / 4.0);
+  std::size_t rough = 0, judged_roll = 0;
+  for (const auto& u : r.updates) {
+    rough += u.block.status == BlockStatus::rough_surface;
+    judged_roll += u.estimate.calibrated && u.estimate.observable(Param::boresight_roll);
+  }
+  EXPECT_LE(rough, 3u);
+  EXPECT_GT(static_cast<double>(judged_roll) / static_cast<double>(r.updates.size()), 0.85);
+}
+
+// A large step (0.1 degree in roll): the change is detected and the window restarts, so pitch
+// and yaw are not dragged into drift by a window that mixes two calibrations.
+TEST(MonitorScenario, ALargeStepRestartsTheWindowWithoutCrossTalk) {
+  sim::Scenario sc;
+  sc.pulse_rate_hz = 1000.0;
+  sc.ins = sim::InsErrors::pos_av_class();
+  sc.surface_white_noise_m = 0.05;
+  sc.lines = {sim::production_line(0.0, 300.0, 0.3)};
+  sc.changes = {{Param::boresight_roll, 150.0, 0.1 * kDeg, 0.0}};
+  MonitorOptions mo = options_for(sc, 0.05);
+  mo.window.provisional_returns = 250;
+  const SortieRun r = run_monitor(sc, mo, [](double) { return false; });
+  std::size_t restarts = 0;
+  for (const auto& u : r.updates) {
+    if (!u.estimate.change_at_ns) continue;
+    ++restarts;
+    const double t = sim::sortie_time_s(sc, *u.estimate.change_at_ns);
+    EXPECT_NEAR(t, 150.0, 2.0);  // the restart is at the change, within the +-2 block tolerance
+  }
+  EXPECT_EQ(restarts, 1u);
+  for (const auto& a : r.alerts) {
+    if (a.param != Param::boresight_roll) {
+      EXPECT_TRUE(a.level != ParamState::drift && a.level != ParamState::warning) << a.message;
+    }
+  }
 }
 
 // A 0.05 degree roll step in a production line with POS AV-class INS: nothing before it, drift

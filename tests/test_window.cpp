@@ -11,6 +11,7 @@
 #include <cstdlib>
 #include <functional>
 #include <numbers>
+#include <deque>
 #include <random>
 
 namespace calmon {
@@ -182,6 +183,64 @@ TEST(WindowedEstimator, ConvergesFromAOneDegreeStartError) {
   }
   // Blocks linearised a degree away were dropped, not kept with a 6 cm second-order error.
   EXPECT_LT(std::abs(w.linearisation_point()[0] - sc.truth[0]), 0.01 * kDeg);
+}
+
+// The window cannot collapse: whatever its estimates do (here they start a degree off, over a
+// short-crested Hs 1.5 m sea whose first one-block solutions jump by degrees), it holds every
+// usable block whose end lies within the window span of the newest block. With change
+// detection on, a block leaves early only at a reported change.
+TEST(WindowedEstimator, HoldsEveryUsableBlockOfItsSpanWhateverTheEstimatesDo) {
+  for (bool detect : {false, true}) {
+    sim::Scenario sc = production(1000.0, 150.0, 17);
+    sc.ins = sim::InsErrors::pos_av_class();
+    sc.sea = sim::SeaState::wind_sea(1.5);
+    sc.sea.spreading_s = 1.0;
+    WindowOptions wo = window_options(sc, 0.05);  // roughness configured seven times too small
+    wo.detect_changes = detect;
+    wo.adjustment.initial = sc.truth;
+    wo.adjustment.initial[index(Param::boresight_roll)] += 1.0 * kDeg;
+    wo.adjustment.initial[index(Param::boresight_yaw)] -= 1.0 * kDeg;
+    const PalmerScanner palmer(sc.nadir_angle_rad);
+    WindowedEstimator w(palmer, wo);
+    AlignerOptions ao;
+    ao.return_rate_hz = sc.pulse_rate_hz;
+    StreamAligner al(ao);
+    sim::SortieSimulator simu(sc);
+    std::deque<BlockReport> used;  // the used blocks, as the window reported them
+    std::size_t checks = 0, restarts = 0;
+    double max_jump = 0.0;
+    ParamVector previous = wo.adjustment.initial;
+    auto sink = [&](const Observation& o, std::int64_t b) {
+      const auto rep = w.add(o, b);
+      if (!rep) return;
+      if (rep->status == BlockStatus::used) used.push_back(*rep);
+      const WindowEstimate e = w.solve();
+      if (e.change_at_ns) {
+        ++restarts;
+        while (!used.empty() && used.front().start_ns < *e.change_at_ns) used.pop_front();
+      }
+      while (!used.empty() && used.front().end_ns < rep->end_ns - wo.window_ns) used.pop_front();
+      EXPECT_EQ(w.blocks_in_window(), used.size()) << "block " << rep->block;
+      ++checks;
+      max_jump = std::max(max_jump, std::abs(e.estimate[0] - previous[0]));
+      previous = e.estimate;
+    };
+    std::vector<InsSample> ins;
+    std::vector<ReturnSample> ret;
+    for (double t = 1.0;; t += 1.0) {
+      ins.clear();
+      ret.clear();
+      const bool more = simu.advance(t, ins, ret);
+      for (const auto& x : ins) al.push_ins(x);
+      for (const auto& r : ret) al.push_return(r);
+      al.release(sink);
+      if (!more) break;
+    }
+    EXPECT_GT(checks, 140u);
+    EXPECT_GT(used.size(), 55u);          // a full window at the end
+    EXPECT_GT(max_jump, 0.2 * kDeg);      // the estimates did move a lot (from a degree off)
+    EXPECT_EQ(restarts, 0u) << "no calibration change in this sortie";
+  }
 }
 
 TEST(WindowedEstimator, BadSurfacesAreExcludedWithTheirReason) {

@@ -145,6 +145,9 @@ int main(int argc, char** argv) {
   sim->add_option("--seed", seed, "Random seed");
   sim->add_option("--step", steps, "Calibration step in flight, PARAMETER=AMOUNT@TIME_S (degrees, metres, seconds)");
   double from_s = 0.0, to_s = 1e12;
+  std::vector<double> outage;
+  sim->add_option("--ins-outage-s", outage, "The INS falls silent between these two sortie times (tests)")
+      ->expected(2);
   sim->add_option("--from-s", from_s, "Publish the sortie from this time on (a restarted publisher)");
   sim->add_option("--to-s", to_s, "Stop publishing at this sortie time");
 
@@ -192,7 +195,10 @@ int main(int argc, char** argv) {
         ins.clear();
         ret.clear();
         const bool more = simulator.advance(std::min(t, to_s), ins, ret);
-        std::erase_if(ins, [&](const InsSample& x) { return x.time_ns < from_ns; });
+        std::erase_if(ins, [&](const InsSample& x) {
+          const double ts = sim::sortie_time_s(sc, x.time_ns);
+          return x.time_ns < from_ns || (outage.size() == 2 && ts >= outage[0] && ts < outage[1]);
+        });
         std::erase_if(ret, [&](const ReturnSample& x) { return x.time_ns < from_ns; });
         pacer.feed(ins, ret);
         if (!more || t >= to_s) break;

@@ -190,7 +190,7 @@ struct Service::Impl {
   void handle(const std::vector<MonitorUpdate>& ups) {
     for (const auto& u : ups) {
       ++blocks_by_status[static_cast<std::size_t>(u.block.status)];
-      if (u.data.reason != data_problem.reason) {
+      if (u.data.kind != data_problem.kind) {
         if (!u.data.reason.empty()) spdlog::warn("data: {}; {}", u.data.reason, u.data.advice);
         else if (!data_problem.reason.empty()) spdlog::info("data: usable again");
       }

@@ -146,9 +146,13 @@ std::vector<Alert> DriftDetector::update(const WindowEstimate& w, const ParamVec
     const bool was_judged = st.state == ParamState::nominal || st.state == ParamState::warning || st.state == ParamState::drift;
     const bool observable = unobs == w.unobservable.end() ||
                             (was_judged && unobs->bound_ratio > 0 && unobs->bound_ratio <= opt_.observability_hysteresis);
-    const bool judged = w.valid && w.calibrated && observable && std::isfinite(s);
+    // Judgement is as fresh as the newest block it uses: a window holding only old blocks stops
+    // judging after blind_after_s.
+    const bool fresh = static_cast<double>(w.time_ns - w.newest_used_ns) * 1e-9 <= opt_.blind_after_s;
+    const bool judged = w.valid && w.calibrated && observable && fresh && std::isfinite(s);
     const double T = judged && sc > 0 ? (std::abs(delta) - tolerance_[index(p)]) / sc : 0.0;
-    if (!tr.seen || judged) tr.unjudged_since_ns = w.time_ns;
+    if (!tr.seen) tr.unjudged_since_ns = w.time_ns;
+    if (judged) tr.unjudged_since_ns = std::max(tr.unjudged_since_ns, w.newest_used_ns);
     tr.seen = true;
     const double unjudged_s = static_cast<double>(w.time_ns - tr.unjudged_since_ns) * 1e-9;
     ParamState cand;
@@ -166,6 +170,9 @@ std::vector<Alert> DriftDetector::update(const WindowEstimate& w, const ParamVec
       cand = ParamState::nominal;
     }
     st.statistic = T;
+    // A window that mixes two calibrations escalates nothing until the change is located.
+    const auto rank = [](ParamState s) { return s == ParamState::drift ? 2 : s == ParamState::warning ? 1 : 0; };
+    if (w.change_suspected && rank(cand) > rank(st.state)) cand = st.state;
     if (cand == st.state) {
       tr.count = 0;
       continue;

@@ -23,6 +23,7 @@ Monitor::Monitor(std::shared_ptr<const SensorModel> sensor, MonitorOptions optio
 
 void Monitor::push_return(const ReturnSample& r) {
   newest_return_ns_ = std::max(newest_return_ns_, r.time_ns);
+  if (first_return_ns_ == std::numeric_limits<std::int64_t>::min()) first_return_ns_ = r.time_ns;
   aligner_.push_return(r);
 }
 
@@ -37,20 +38,17 @@ DataProblem Monitor::data_problem(const WindowEstimate& e, const BlockReport& re
                             (c.dropped_duplicate - p.dropped_duplicate) + (c.dropped_overflow - p.dropped_overflow);
     if (ins >= flag && ins >= bad && ins > 0) {
       std::snprintf(buf, sizeof buf, "INS gap: %zu returns had no INS solution to georeference them", ins);
-      d.reason = buf;
-      d.advice = "check the INS stream (topic, dds.ins_id, its clock against the lidar's)";
+      d = {"ins_gap", buf, "check the INS stream (topic, dds.ins_id, its clock against the lidar's)"};
     } else if (flag >= bad && flag > 0) {
       std::snprintf(buf, sizeof buf, "too few surface returns: %zu returns were not flagged as water surface", flag);
-      d.reason = buf;
-      d.advice = "check the lidar's surface classification (surface.require_surface_flag)";
+      d = {"not_surface", buf, "check the lidar's surface classification (surface.require_surface_flag)"};
     } else if (bad > 0) {
       std::snprintf(buf, sizeof buf, "%zu returns were invalid, late, duplicated or overflowed the buffer", bad);
-      d.reason = buf;
-      d.advice = "check the lidar stream and its time stamps";
+      d = {"bad_returns", buf, "check the lidar stream and its time stamps"};
     } else {
-      d.reason = "no returns reached the estimator";
-      d.advice = "check the lidar stream";
+      d = {"no_returns", "no returns reached the estimator", "check the lidar stream"};
     }
+    last_gap_ = d;
     return d;
   }
   // The window's own exclusions, when they leave too little to judge.
@@ -62,30 +60,32 @@ DataProblem Monitor::data_problem(const WindowEstimate& e, const BlockReport& re
     case BlockStatus::rough_surface:
       std::snprintf(buf, sizeof buf, "rough sea: %zu of the last %zu blocks excluded as rough (block roughness %.2f m, sea %.2f m)",
                     x[static_cast<std::size_t>(worst)], total, rep.roughness_m, e.roughness_m);
-      d.advice = "fly where the sea is calmer; window.max_roughness_m sets the limit";
+      d = {"rough_sea", buf, "fly where the sea is calmer; window.max_roughness_m sets the limit"};
       break;
     case BlockStatus::too_few_returns:
       std::snprintf(buf, sizeof buf, "too few surface returns: %zu of the last %zu blocks had under %zu",
                     x[static_cast<std::size_t>(worst)], total, opt_.window.min_returns_per_block);
-      d.advice = "check the lidar's surface returns and window.min_returns_per_block";
+      d = {"few_returns", buf, "check the lidar's surface returns and window.min_returns_per_block"};
       break;
     case BlockStatus::too_many_outliers:
       std::snprintf(buf, sizeof buf, "surface not the sea: %zu of the last %zu blocks mostly land, ships or glint",
                     x[static_cast<std::size_t>(worst)], total);
-      d.advice = "fly over open water";
+      d = {"not_sea", buf, "fly over open water"};
       break;
     case BlockStatus::surface_undetermined:
       std::snprintf(buf, sizeof buf, "surface undetermined in %zu of the last %zu blocks", x[static_cast<std::size_t>(worst)], total);
-      d.advice = "check the scan geometry (returns spread over the scan)";
+      d = {"surface_undetermined", buf, "check the scan geometry (returns spread over the scan)"};
       break;
     case BlockStatus::no_returns:
-      std::snprintf(buf, sizeof buf, "no usable returns in %zu of the last %zu blocks", x[static_cast<std::size_t>(worst)], total);
-      d.advice = "check the INS and lidar streams";
+      // The stretches without returns were explained when they happened (INS gap, ...).
+      std::snprintf(buf, sizeof buf, "%s (%zu of the last %zu blocks without returns)",
+                    last_gap_.reason.empty() ? "no returns reached the estimator" : last_gap_.reason.c_str(),
+                    x[static_cast<std::size_t>(worst)], total);
+      d = {last_gap_.kind.empty() ? "no_returns" : last_gap_.kind, buf, last_gap_.advice};
       break;
     case BlockStatus::used:
-      return d;
+      break;
   }
-  d.reason = buf;
   return d;
 }
 
@@ -110,9 +110,12 @@ std::vector<MonitorUpdate> Monitor::poll() {
   });
   // Returns older than the lag have all been decided: blocks before it are complete.
   if (newest_return_ns_ != std::numeric_limits<std::int64_t>::min()) {
-    const std::int64_t done = block_of(newest_return_ns_ - opt_.aligner.max_lag_ns - opt_.aligner.rate_baseline_ns,
-                                       opt_.window.block_ns);
-    if (auto rep = window_.advance_to(done)) on_block(*rep, out);
+    const std::int64_t lag = opt_.aligner.max_lag_ns + opt_.aligner.rate_baseline_ns;
+    const std::int64_t done = block_of(newest_return_ns_ - lag, opt_.window.block_ns);
+    // Only blocks that returns can have reached: not those before the first return.
+    if (done > block_of(first_return_ns_, opt_.window.block_ns) + 1) {
+      if (auto rep = window_.advance_to(done)) on_block(*rep, out);
+    }
   }
   return out;
 }

@@ -425,15 +425,16 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
     }
     // The sandwich needs several lags' worth of blocks to be estimated at all.
     if (K >= std::max<std::size_t>(opt_.min_blocks_to_calibrate, 4 * static_cast<std::size_t>(lag + 1))) {
-      inflation_ = f;
-      calibrated_ = true;
-      inflation_history_.emplace_back(est.time_ns, f);
-      while (inflation_history_.size() > 2 * static_cast<std::size_t>(opt_.window_ns / std::max<std::int64_t>(opt_.block_ns, 1))) {
+      inflation_history_.emplace_back(est.time_ns, f.cwiseAbs2());
+      while (!inflation_history_.empty() && inflation_history_.front().first < est.time_ns - 2 * opt_.window_ns) {
         inflation_history_.pop_front();
       }
-    } else if (calibrated_) {
-      f = inflation_;
+      VecN mean_f2 = VecN::Zero(n);
+      for (const auto& [t, f2] : inflation_history_) mean_f2 += f2 / static_cast<double>(inflation_history_.size());
+      inflation_ = mean_f2.cwiseSqrt();
+      calibrated_ = true;
     }
+    if (calibrated_) f = inflation_;
     est.calibrated = calibrated_;
   } else {
     est.calibrated = K >= opt_.min_blocks_to_calibrate;
@@ -447,6 +448,7 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
   const MatN C = f.asDiagonal() * C_formal * f.asDiagonal() + S * Ca * S.transpose();
 
   est.valid = true;
+  est.newest_used_ns = blocks_.back().report.end_ns;
   est.span_s = span_s;
   est.estimate = xh;
   est.determined = determined;
@@ -494,17 +496,24 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
   if (detect && est.calibrated && K >= 2 * opt_.change_min_blocks) {
     const MatN3 Sf = S;
     const MatN consider_full = Sf * Ca_full * Sf.transpose();
-    if (const auto m = detect_change(framed, xh, det, f, std::max(1.0, est.sigma0_squared), consider_full)) {
+    const auto m = detect_change(framed, xh, det, f, std::max(1.0, est.sigma0_squared), consider_full);
+    if (suspected_ && !m) {
+      if (suspected_since_ns_ < 0) suspected_since_ns_ = est.time_ns;
+      est.change_suspected = static_cast<double>(est.time_ns - suspected_since_ns_) * 1e-9 <= opt_.max_suspicion_s;
+    } else {
+      suspected_since_ns_ = -1;
+    }
+    if (m) {
       const std::int64_t t_change = blocks_[*m].report.start_ns;
       blocks_.erase(blocks_.begin(), blocks_.begin() + static_cast<std::ptrdiff_t>(*m));
       ++changes_;
       // The factors of windows that held the change describe a mixed window, not the sea:
-      // restore those calibrated before it.
-      for (auto it = inflation_history_.rbegin(); it != inflation_history_.rend(); ++it) {
-        if (it->first <= t_change) {
-          inflation_ = it->second;
-          break;
-        }
+      // keep those calibrated before it.
+      while (!inflation_history_.empty() && inflation_history_.back().first >= t_change) inflation_history_.pop_back();
+      if (!inflation_history_.empty()) {
+        VecN mean_f2 = VecN::Zero(n);
+        for (const auto& [t, f2] : inflation_history_) mean_f2 += f2 / static_cast<double>(inflation_history_.size());
+        inflation_ = mean_f2.cwiseSqrt();
       }
       last_estimate_ = xh;
       last_valid_ = true;
@@ -563,7 +572,10 @@ std::optional<std::size_t> WindowedEstimator::detect_change(const std::vector<Bl
   const Eigen::MatrixXd Sv = DV.transpose() * det.scale.cwiseInverse().cwiseAbs2().asDiagonal() * consider_full *
                              det.scale.cwiseInverse().cwiseAbs2().asDiagonal() * DV;
   const Eigen::MatrixXd eps = 1e-6 * Eigen::MatrixXd::Identity(nd, nd);
-  double best = 0.0;
+  // The change is located by the likelihood ratio (the split that most reduces the misfit,
+  // formal covariances), and tested with the honest ones including the slow INS floor, which
+  // does not depend on where the split is and would bias the location.
+  double best_lr = 0.0, best = 0.0;
   std::size_t best_m = 0;
   for (std::size_t m = m_min; m + m_min <= K; ++m) {
     const Eigen::MatrixXd Npre = pre_N[m] + eps, Npost = pre_N[K] - pre_N[m] + eps;
@@ -571,24 +583,27 @@ std::optional<std::size_t> WindowedEstimator::detect_change(const std::vector<Bl
     const Eigen::VectorXd ypre = -lpre.solve(pre_b[m]);
     const Eigen::VectorXd ypost = -lpost.solve(pre_b[K] - pre_b[m]);
     const Eigen::VectorXd d = ypost - ypre;
-    const Eigen::MatrixXd Cd = variance_factor * Fv *
-                                   (lpre.solve(Eigen::MatrixXd::Identity(nd, nd)) + lpost.solve(Eigen::MatrixXd::Identity(nd, nd))) *
-                                   Fv.transpose() +
-                               2.0 * Sv;
-    const double W = d.dot(Cd.ldlt().solve(d));
-    if (W > best) {
-      best = W;
+    const Eigen::MatrixXd Cf =
+        lpre.solve(Eigen::MatrixXd::Identity(nd, nd)) + lpost.solve(Eigen::MatrixXd::Identity(nd, nd));
+    const double lr = d.dot(Cf.ldlt().solve(d));
+    if (lr > best_lr) {
+      best_lr = lr;
       best_m = m;
+      const Eigen::MatrixXd Cd = variance_factor * Fv * Cf * Fv.transpose() + 2.0 * Sv;
+      best = d.dot(Cd.ldlt().solve(d));
     }
   }
   (void)n;
   const double threshold = chi2_quantile(1.0 - opt_.change_alpha, nd);
-  if (!(best > threshold)) {
-    change_count_ = 0;
+  // A change is located once the statistic peaks inside the candidates: at the newest one it is
+  // still growing, because the true boundary is not yet a candidate.
+  suspected_ = best > threshold;
+  if (!suspected_ || best_m + m_min + 2 > K) {
+    if (!suspected_) change_count_ = 0;
     return std::nullopt;
   }
   const std::int64_t t = blocks_[best_m].report.start_ns;
-  change_count_ = (change_count_ > 0 && std::llabs(t - change_candidate_ns_) <= 3 * opt_.block_ns) ? change_count_ + 1 : 1;
+  change_count_ = (change_count_ > 0 && std::llabs(t - change_candidate_ns_) <= 2 * opt_.block_ns) ? change_count_ + 1 : 1;
   change_candidate_ns_ = t;
   if (change_count_ < opt_.change_persistence) return std::nullopt;
   change_count_ = 0;

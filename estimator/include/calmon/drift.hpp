@@ -29,7 +29,7 @@ std::string_view to_string(ParamState s);
 
 struct DriftOptions {
   double k_drift = 4.0;
-  double k_warning = 2.5;
+  double k_warning = 3.0;
   int persistence = 3;
   int clear_persistence = 5;
   double hysteresis = 1.0;
@@ -43,7 +43,8 @@ struct DriftOptions {
 /// Why the monitor's data cannot decide anything at the moment (empty when they can): from the
 /// monitor, which sees the excluded blocks and the dropped returns.
 struct DataProblem {
-  std::string reason;
+  std::string kind;     // short, stable key ("ins_gap", "rough_sea", ...): changes of it are news
+  std::string reason;   // for a person, with the figures of the moment
   std::string advice;
 };
 

@@ -67,6 +67,8 @@ class Monitor {
   WindowedEstimator window_;
   DriftDetector detector_;
   std::int64_t newest_return_ns_ = std::numeric_limits<std::int64_t>::min();
+  std::int64_t first_return_ns_ = std::numeric_limits<std::int64_t>::min();
+  DataProblem last_gap_;           // the cause of the last stretch without returns
   AlignerCounters at_last_block_;  // the aligner's counters when the previous block closed
 };
 

@@ -24,15 +24,21 @@
 // directions the data determine; per parameter it scales the least-squares covariance by
 // f = max(1, sigma_sandwich / sigma_ls), and the slow INS attitude error shared by all blocks is
 // added as a consider covariance (S C_a S^T, a first-order Gauss-Markov variance averaged over
-// the window). The factors f are a property of sea and INS: they are calibrated whenever the
-// window holds min_blocks_to_calibrate blocks and carried over otherwise (after a change); until
-// they have been calibrated once the estimate is not `calibrated` and must not be judged. A
+// the window). The factors f are a property of sea and INS, and one window's sandwich has only
+// a few effective degrees of freedom: the factors used are the root mean of f^2 over the
+// calibrations of the last two windows. They are calibrated whenever the window holds enough
+// blocks (min_blocks_to_calibrate, and four lags' worth) and carried over otherwise (after a
+// change); until they have been calibrated once the estimate is not `calibrated` and must not
+// be judged. A
 // parameter outside the determined directions is reported as undetermined (sigma infinite).
 //
 // Change detection: after each solve the window is split at every block boundary with at
 // least change_min_blocks on either side; the two parts' estimates are compared with a Wald
 // statistic on their honest covariances (plus twice the slow INS floor), against the
-// 1 - change_alpha chi-square quantile. A change seen at the same boundary (+-3 blocks) in
+// 1 - change_alpha chi-square quantile, and located where it peaks (not at the newest candidate,
+// where it would still be growing). The factors are those averaged over two windows, which a
+// change inside the window raises only slowly. While the test sees a change it cannot yet place,
+// the estimate is marked change_suspected. A change seen at the same boundary (+-2 blocks) in
 // change_persistence consecutive solves restarts the window at it: the new calibration is then
 // estimated from post-change blocks only, without the cross-talk of a mixed window.
 #pragma once
@@ -68,8 +74,9 @@ struct WindowOptions {
   double relinearize_sigma_ratio = 3.0;
   bool detect_changes = true;
   double change_alpha = 1e-6;
-  std::size_t change_min_blocks = 3;
+  std::size_t change_min_blocks = 10;
   int change_persistence = 2;
+  double max_suspicion_s = 30.0;
 };
 
 enum class BlockStatus : std::uint8_t {
@@ -99,6 +106,7 @@ struct WindowEstimate {
   bool valid = false;            // an estimate from at least one usable block
   bool calibrated = false;       // its covariance is calibrated: it may be judged
   std::int64_t time_ns = 0;      // end of the newest block closed (used or not)
+  std::int64_t newest_used_ns = 0;  // end of the newest block the estimate uses
   double span_s = 0.0;           // first to last return of the used blocks
   std::vector<Param> estimated;
   ParamVector estimate = ParamVector::Zero();
@@ -118,6 +126,10 @@ struct WindowEstimate {
   int correlation_lag_blocks = 0;                   // of the sandwich
   std::size_t changes_detected = 0;                 // since the start
   std::optional<std::int64_t> change_at_ns;         // set when this solve restarted the window there
+  // The change test sees two calibrations in the window but cannot place the boundary yet: the
+  // estimate mixes them, and no parameter should be escalated on it (held at most
+  // max_suspicion_s, so that a slow ramp is still judged).
+  bool change_suspected = false;
   std::vector<UnobservableParam> unobservable;
   double tpu_horizontal_m = 0.0;                    // determined parameters only
   double tpu_vertical_m = 0.0;
@@ -215,11 +227,13 @@ class WindowedEstimator {
   // Sandwich factors per estimated parameter, calibrated once the window was full enough.
   bool calibrated_ = false;
   VecN inflation_;
-  std::deque<std::pair<std::int64_t, VecN>> inflation_history_;  // (time, factors) of recent calibrations
+  std::deque<std::pair<std::int64_t, VecN>> inflation_history_;  // (time, f^2) of recent calibrations
   // Change detection
   std::size_t changes_ = 0;
   int change_count_ = 0;
   std::int64_t change_candidate_ns_ = 0;
+  bool suspected_ = false;                // set by detect_change
+  std::int64_t suspected_since_ns_ = -1;
   // White parts of the last INS sigmas seen (they rarely change from return to return).
   Eigen::Vector3d sigma_in_att_ = Eigen::Vector3d::Constant(-1.0), sigma_in_pos_ = Eigen::Vector3d::Constant(-1.0);
   Eigen::Vector3d sigma_white_att_, sigma_white_pos_;

@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# Defaults fit together: a default `calmon-publish sim` sortie (short-crested travelling sea,
+# Hs 1 m, POS AV-class INS) through a `calmond` on its defaults (only its DDS domain and log
+# directory set) is judged nearly all the time, its sea measured, and nothing alerted.
+set -euo pipefail
+build=$1
+src=$2
+export CYCLONEDDS_URI=file://$src/deploy/cyclonedds/loopback.xml
+dir=$(mktemp -d)
+daemon_pid=
+cleanup() {
+  [ -n "$daemon_pid" ] && kill -9 "$daemon_pid" 2>/dev/null || true
+  rm -rf "$dir"
+}
+trap cleanup EXIT
+domain=$(( (RANDOM % 150) + 50 ))
+cat >"$dir/calmon.toml" <<TOML
+[dds]
+domain_id = $domain
+[daemon]
+log_dir = "$dir/logs"
+TOML
+"$build/daemon/calmond" -c "$dir/calmon.toml" --sortie-id default >"$dir/daemon.log" 2>&1 &
+daemon_pid=$!
+for _ in $(seq 50); do grep -q "calmond ready" "$dir/daemon.log" && break; sleep 0.1; done
+# The publisher's defaults but for the pulse rate (4 kHz, inside the 2-4 kHz of production
+# lidars and light enough to simulate at ten times real time) and the length.
+"$build/tools/calmon-publish" --domain "$domain" --speed 10 sim --duration-s 180 --pulse-rate-hz 4000 >"$dir/pub.log"
+sleep 1
+kill -TERM "$daemon_pid"
+wait "$daemon_pid"
+daemon_pid=
+python3 - "$dir/logs/lidar0/default" <<'PY'
+import json, sys, pathlib
+d = pathlib.Path(sys.argv[1])
+s = json.load(open(d / "summary.json"))
+health = [json.loads(l) for l in open(d / "health.jsonl")]
+cov = s["coverage"]
+total = cov["blocks_used"] + cov["blocks_excluded"]
+assert cov["blocks_used"] >= 0.9 * total, cov
+assert cov["excluded_by_reason"]["rough_surface"] <= 0.05 * total, cov
+# After the first 40 s (the window calibrating its uncertainty), roll and pitch are judged.
+t0 = s["start_time_s"]
+later = [h for h in health if h["time_s"] > t0 + 40]
+for p in ("boresight_roll", "boresight_pitch"):
+    judged = sum(h["parameters"][p]["observable"] for h in later) / len(later)
+    assert judged >= 0.9, (p, judged)
+rough = later[-1]["roughness_m"]
+assert abs(rough - 0.25) < 0.25 * 0.25, rough   # Hs 1 m: 0.25 m RMS, measured from a 0.05 m start
+elevated = [a for a in s["alerts"]["list"] if a["level"] in ("warning", "drift", "blind")]
+assert not elevated, elevated
+print(f"default sortie ok: {cov['blocks_used']}/{total} blocks used, roll/pitch judged after 40 s, sea {rough:.3f} m, no alert")
+PY
