@@ -13,3 +13,6 @@ target_link_libraries(bench_monitor PRIVATE calmon::sim calmon_bench_common Thre
 add_executable(bench_dds bench_dds.cpp)
 target_link_libraries(bench_dds PRIVATE calmon::sim calmon::transport calmon_bench_common Threads::Threads calmon::warnings)
 target_compile_definitions(bench_dds PRIVATE CALMON_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+add_executable(bench_sea bench_sea.cpp)
+target_link_libraries(bench_sea PRIVATE calmon::app calmon::sim calmon_bench_common Threads::Threads calmon::warnings)

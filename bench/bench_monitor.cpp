@@ -1,6 +1,7 @@
-// The sliding-window monitor: throughput and memory of the recursive update, detection delay
-// of boresight steps and a ramp, and false alerts over 100 simulated flight hours.
-//   bench_monitor [--hours H] [--quick]
+// The sliding-window monitor: throughput and memory of the recursive update, and the honesty of
+// its sigma under correlated INS errors on a calm sea. Detection delays, cross-talk and false
+// alerts over real seas are in bench_sea.
+//   bench_monitor [--quick]
 #include "calmon/monitor.hpp"
 #include "calmon/simulator.hpp"
 #include "machine.hpp"
@@ -9,7 +10,6 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
-#include <future>
 #include <numbers>
 #include <string>
 
@@ -54,54 +54,6 @@ MonitorOptions options_for(const sim::Scenario& sc, const ParamMask& estimate) {
     m.window.min_returns_per_block = 100;
   }
   return m;
-}
-
-struct RunStats {
-  std::vector<Alert> alerts;
-  std::size_t updates = 0;
-  std::size_t returns = 0;
-  double flight_s = 0.0;
-};
-
-RunStats run(const sim::Scenario& sc, const MonitorOptions& mo) {
-  Monitor m(std::make_shared<PalmerScanner>(sc.nadir_angle_rad), mo);
-  sim::SortieSimulator simu(sc);
-  std::vector<InsSample> ins;
-  std::vector<ReturnSample> ret;
-  RunStats st;
-  auto take = [&](const std::vector<MonitorUpdate>& ups) {
-    for (const auto& u : ups) {
-      ++st.updates;
-      st.alerts.insert(st.alerts.end(), u.alerts.begin(), u.alerts.end());
-    }
-  };
-  for (double t = 1.0;; t += 1.0) {
-    ins.clear();
-    ret.clear();
-    const bool more = simu.advance(t, ins, ret);
-    st.returns += ret.size();
-    for (const auto& x : ins) m.push_ins(x);
-    for (const auto& r : ret) m.push_return(r);
-    take(m.poll());
-    if (!more) break;
-  }
-  take(m.finish());
-  for (const auto& l : sc.lines) st.flight_s += l.duration_s;
-  return st;
-}
-
-// Racetrack of 10-minute reciprocal lines with 40 s turns (no data) between them.
-std::vector<sim::FlightLine> racetrack(double hours) {
-  std::vector<sim::FlightLine> lines;
-  const double line_s = 600.0, turn_s = 40.0;
-  for (int i = 0; i * line_s < hours * 3600.0; ++i) {
-    sim::FlightLine l = sim::production_line(i * (line_s + turn_s), line_s, i % 2 ? 0.3 + std::numbers::pi : 0.3);
-    const double along = i % 2 ? 36'000.0 : 0.0;
-    l.start_north_m = along * std::cos(0.3) + 300.0 * i * std::sin(0.3);
-    l.start_east_m = along * std::sin(0.3) - 300.0 * i * std::cos(0.3);
-    lines.push_back(l);
-  }
-  return lines;
 }
 
 void throughput(const char* label, const ParamMask& estimate) {
@@ -174,30 +126,6 @@ void memory(double rate_hz, double seconds) {
               rss_max);
 }
 
-void detection(const char* label, Param p, double amount_deg, double ramp_s, bool quick) {
-  sim::Scenario sc = nominal(quick ? 2000.0 : 10'000.0, 7);
-  const double step_t = 120.0;
-  sc.lines = {sim::production_line(0.0, 300.0, 0.3)};
-  sc.changes = {{p, step_t, amount_deg * kDeg, ramp_s}};
-  const RunStats st = run(sc, options_for(sc, kBoresight));
-  double warn = -1, drift = -1;
-  std::string others;
-  for (const auto& a : st.alerts) {
-    const double t = sim::sortie_time_s(sc, a.time_ns);
-    if (a.param == p && a.level == ParamState::warning && warn < 0 && t >= step_t) warn = t - step_t;
-    if (a.param == p && a.level == ParamState::drift && drift < 0 && t >= step_t) drift = t - step_t;
-    if (a.param != p && (a.level == ParamState::drift)) others += std::string(name(a.param)) + " ";
-  }
-  auto fmt = [](double v) {
-    char b[32];
-    if (v < 0) return std::string("not within 180 s");
-    std::snprintf(b, sizeof b, "%.0f s", v);
-    return std::string(b);
-  };
-  std::printf("| %-34s | %8s | %16s | %16s | %s\n", label, ramp_s > 0 ? "ramp" : "step", fmt(warn).c_str(),
-              fmt(drift).c_str(), others.empty() ? "-" : others.c_str());
-}
-
 // Spread of final 60 s window estimates over seeds against the mean reported sigma.
 void honesty(double rate_hz, int seeds) {
   double s1[3] = {0, 0, 0}, s2[3] = {0, 0, 0}, sig[3] = {0, 0, 0}, formal[3] = {0, 0, 0};
@@ -254,12 +182,9 @@ void honesty(double rate_hz, int seeds) {
 
 int main(int argc, char** argv) {
   bool quick = false;
-  double hours = 100.0;
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--quick")) quick = true;
-    if (!std::strcmp(argv[i], "--hours") && i + 1 < argc) hours = std::atof(argv[++i]);
   }
-  if (quick) hours = std::min(hours, 4.0);
   std::printf("calmon monitor benchmark\nmachine: %s\n", bench::machine_description().c_str());
   std::printf("conditions: POS AV-class INS (white + Gauss-Markov 60 s attitude / 300 s position), 1 m waves,\n"
               "production lines +-2 deg roll and pitch, 400 m, 60 m/s; window 60 s of 1 s blocks; tolerance\n"
@@ -281,58 +206,6 @@ int main(int argc, char** argv) {
   memory(10'000.0, quick ? 60.0 : 600.0);
   memory(1'000'000.0, quick ? 2.0 : 8.0);
 
-  std::printf("\nDetection delay after a change at t = 120 s (%s)\n", quick ? "2 kHz, --quick" : "10 kHz");
-  std::printf("| %-34s | %8s | %16s | %16s | other parameters in drift\n|%s|----------|------------------|------------------|---\n",
-              "change", "kind", "first warning", "drift", std::string(36, '-').c_str());
-  for (Param p : {Param::boresight_roll, Param::boresight_pitch, Param::boresight_yaw}) {
-    for (double a : {0.02, 0.05, 0.1}) {
-      char label[64];
-      std::snprintf(label, sizeof label, "%s %+.2f deg", std::string(name(p)).c_str(), a);
-      detection(label, p, a, 0.0, quick);
-    }
-  }
-  detection("boresight_roll +0.10 deg over 300 s", Param::boresight_roll, 0.1, 300.0, quick);
-  detection("boresight_pitch +0.10 deg over 300 s", Param::boresight_pitch, 0.1, 300.0, quick);
-
-  // False alerts: independent sorties of 5 hours on two threads, returns decimated to 197 Hz
-  // (1/51 of 10 kHz; not commensurate with the 200 Hz INS).
-  const int sorties = std::max(1, static_cast<int>(std::lround(hours / 5.0)));
-  const double per = hours / sorties;
-  auto t0 = Clock::now();
-  std::vector<std::future<RunStats>> jobs;
-  std::vector<RunStats> done;
-  for (int i = 0; i < sorties; ++i) {
-    jobs.push_back(std::async(std::launch::async, [i, per] {
-      sim::Scenario sc = nominal(197.0, 100 + static_cast<std::uint64_t>(i));
-      sc.lines = racetrack(per);
-      return run(sc, options_for(sc, kBoresight));
-    }));
-    if (jobs.size() == 2 || i + 1 == sorties) {
-      for (auto& j : jobs) done.push_back(j.get());
-      jobs.clear();
-    }
-  }
-  double flight_s = 0;
-  std::size_t returns = 0, updates = 0;
-  int drift = 0, warning = 0;
-  std::string which;
-  for (const auto& st : done) {
-    flight_s += st.flight_s;
-    returns += st.returns;
-    updates += st.updates;
-    for (const auto& a : st.alerts) {
-      if (a.level == ParamState::drift) {
-        ++drift;
-        which += "    " + a.message + "\n";
-      }
-      if (a.level == ParamState::warning) ++warning;
-    }
-  }
-  std::printf("\nFalse alerts under nominal conditions: %.1f flight hours (%d sorties, %zu returns at 197 Hz, "
-              "%zu window updates) in %.0f s\n  drift alerts: %d (%.3f per flight hour); warnings: %d (%.3f per "
-              "flight hour)\n%s",
-              flight_s / 3600.0, sorties, returns, updates, seconds_since(t0), drift, drift / (flight_s / 3600.0),
-              warning, warning / (flight_s / 3600.0), which.c_str());
   std::printf("peak RSS %.0f MiB\n", bench::peak_rss_mib());
   return 0;
 }
