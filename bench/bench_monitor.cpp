@@ -46,7 +46,7 @@ MonitorOptions options_for(const sim::Scenario& sc, const ParamMask& estimate) {
   a.surface_roughness_m = std::max(0.02, sc.sea.significant_height_m / 4.0);
   a.ins_correlated_attitude_sigma_rad = sc.ins.markov_attitude_rad;
   a.ins_correlated_position_sigma_m = sc.ins.markov_position_m;
-  MonitorOptions m = monitor_options(a, by_kind(0.001 * kDeg, 0.01, 0.0005), by_kind(0.005 * kDeg, 0.05, 0.001));
+  MonitorOptions m = monitor_options(a, by_kind(0.001 * kDeg, 0.01, 0.0005), default_tolerance());
   m.aligner.return_rate_hz = sc.pulse_rate_hz;
   m.window.ins_attitude_correlation_s = sc.ins.markov_attitude_tau_s;
   if (sc.pulse_rate_hz < 1000) {

@@ -214,11 +214,12 @@ struct Change {
   double ramp_s = 0.0;
 };
 
-void detection(const std::vector<Sea>& seas, const std::vector<Change>& changes, double rate_hz, int seeds) {
+void detection(const std::vector<Sea>& seas, const std::vector<Change>& changes, double rate_hz, int seeds,
+               bool detect_changes = true) {
   constexpr double kStep = 150.0;
-  std::printf("\n### Step to drift at %.0f kHz (step at %.0f s of a production line; median over %d seed%s; "
+  std::printf("\n### Step to drift at %.0f kHz%s (step at %.0f s of a production line; median over %d seed%s; "
               "\"other in drift\": drift alerts on the other two angles after the step)\n\n",
-              rate_hz / 1000.0, kStep, seeds, seeds == 1 ? "" : "s");
+              rate_hz / 1000.0, detect_changes ? "" : ", change detection off", kStep, seeds, seeds == 1 ? "" : "s");
   std::printf("| sea |");
   for (const auto& c : changes) {
     std::printf(" %s %+.2f deg%s |", std::string(name(c.param)).c_str(), c.amount_deg,
@@ -242,7 +243,9 @@ void detection(const std::vector<Sea>& seas, const std::vector<Change>& changes,
     const Change& c = changes[j.change];
     sim::Scenario sc = sortie(seas[j.sea], rate_hz, kStep + 180.0 + c.ramp_s, 500 + static_cast<std::uint64_t>(j.seed));
     sc.changes = {{c.param, kStep, c.amount_deg * kDeg, c.ramp_s}};
-    const Result r = run(sc, daemon_defaults(rate_hz));
+    MonitorOptions mo = daemon_defaults(rate_hz);
+    mo.window.detect_changes = detect_changes;
+    const Result r = run(sc, mo);
     for (const auto& a : r.alerts) {
       const double t = sim::sortie_time_s(sc, a.time_ns);
       if (t < kStep || a.level != ParamState::drift) continue;
@@ -281,7 +284,7 @@ void detection(const std::vector<Sea>& seas, const std::vector<Change>& changes,
 // --- honesty ------------------------------------------------------------------------------------
 
 void honesty(const std::vector<std::pair<Sea, bool>>& cases, double rate_hz, int seeds, double duration_s) {
-  std::printf("\n### Sigma honesty at %.0f kHz: spread of the %.0f s window's estimates over %d seeds / mean reported "
+  std::printf("\n### Sigma honesty at %g kHz: spread of the %.0f s window's estimates over %d seeds / mean reported "
               "sigma (1.00 is honest; a spread from %d seeds is known to +-%.0f %%)\n\n",
               rate_hz / 1000.0, duration_s, seeds, seeds, 100.0 / std::sqrt(2.0 * seeds));
   std::printf("| sea, line | roll | pitch | yaw | mean sigma roll / pitch / yaw deg | least-squares sigma too small by |\n");
@@ -390,13 +393,18 @@ int main(int argc, char** argv) {
                                       long_crested(1.0)};
   detection(step_seas, changes, 2000.0, quick ? 1 : 3);
   if (!quick) detection({directional(1.0), directional(1.5)}, changes, 10'000.0, 1);
+  // What restarting the window at a detected change buys: the same steps without it.
+  std::vector<Change> with_big = changes;
+  with_big.push_back({Param::boresight_roll, 0.1});
+  detection({directional(1.0), long_crested(1.0)}, with_big, 2000.0, quick ? 1 : 3, false);
+  detection({directional(1.0), long_crested(1.0)}, {{Param::boresight_roll, 0.1}}, 2000.0, quick ? 1 : 3, true);
 
   const Sea calm{"calm (0.05 m white surface noise)", sim::SeaState::calm()};
   honesty({{directional(0.5), false}, {directional(1.0), false}, {directional(2.0), false}, {directional(1.5, true), false},
            {long_crested(1.0), false}, {calm, false}, {calm, true}, {directional(1.0), true}},
-          2000.0, quick ? 12 : 40, 90.0);
-  if (!quick) honesty({{directional(1.0), false}}, 10'000.0, 20, 90.0);
-  honesty({{directional(1.0), false}}, 500.0, quick ? 12 : 40, 90.0);
+          2000.0, quick ? 12 : 40, 180.0);
+  if (!quick) honesty({{directional(1.0), false}}, 10'000.0, 20, 120.0);
+  honesty({{directional(1.0), false}}, 500.0, quick ? 12 : 40, 180.0);
 
   false_alerts(directional(1.0), hours, 500.0);
   std::printf("\ntotal %.0f s; peak RSS %.0f MiB\n", std::chrono::duration<double>(Clock::now() - t0).count(), bench::peak_rss_mib());

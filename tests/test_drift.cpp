@@ -217,7 +217,7 @@ MonitorOptions options_for(const sim::Scenario& sc, double roughness_m) {
   a.surface_roughness_m = roughness_m;
   a.ins_correlated_attitude_sigma_rad = sc.ins.markov_attitude_rad;
   a.ins_correlated_position_sigma_m = sc.ins.markov_position_m;
-  MonitorOptions mo = monitor_options(a, by_kind(0.001 * kDeg, 0.01, 0.0005), by_kind(0.005 * kDeg, 0.05, 0.001));
+  MonitorOptions mo = monitor_options(a, by_kind(0.001 * kDeg, 0.01, 0.0005), default_tolerance());
   mo.aligner.return_rate_hz = sc.pulse_rate_hz;
   return mo;
 }
@@ -339,7 +339,7 @@ TEST(MonitorScenario, DetectsABoresightStepAndNothingBefore) {
   a.surface_roughness_m = 0.05;
   a.ins_correlated_attitude_sigma_rad = sc.ins.markov_attitude_rad;
   a.ins_correlated_position_sigma_m = sc.ins.markov_position_m;
-  MonitorOptions mo = monitor_options(a, by_kind(0.001 * kDeg, 0.01, 0.0005), by_kind(0.005 * kDeg, 0.05, 0.001));
+  MonitorOptions mo = monitor_options(a, by_kind(0.001 * kDeg, 0.01, 0.0005), default_tolerance());
   mo.aligner.return_rate_hz = sc.pulse_rate_hz;
   mo.window.provisional_returns = 250;
   Monitor m(std::make_shared<PalmerScanner>(sc.nadir_angle_rad), mo);

@@ -127,11 +127,10 @@ TEST(WindowedEstimator, EqualsTheBatchAdjustmentOnTheSameReturns) {
 
 // Honesty on realistic INS errors: POS AV-class, correlated over a minute, shared by the returns
 // of each 200 Hz solution. The spread of the final 60 s window estimates over 80 seeds against
-// the mean reported sigma must lie in [0.8, 1.25] for roll and pitch; 80 seeds estimate a spread
-// to about 8 % (1/sqrt(2N)). Yaw may be conservative down to 0.6 here: on a calm sea its error
-// comes from the slow INS attitude error, whose effect the aircraft's oscillations cancel over
-// the window, which the sandwich's short lags cannot see (with white INS errors it is honest:
-// bench_sea measures both).
+// the mean reported sigma must lie in [0.8, 1.25] for all three angles; 80 seeds estimate a
+// spread to about 8 % (1/sqrt(2N)). (Yaw's error here comes mostly from the slow INS attitude
+// error, whose effect the aircraft's oscillations cancel over the window: the sandwich must not
+// count it twice.)
 TEST(WindowedEstimator, ReportedSigmaMatchesTheSpreadUnderCorrelatedErrors) {
   constexpr int kSeeds = 80;
   const PalmerScanner palmer(0.3490658503988659);
@@ -157,7 +156,7 @@ TEST(WindowedEstimator, ReportedSigmaMatchesTheSpreadUnderCorrelatedErrors) {
   for (int i = 0; i < 3; ++i) {
     const double mean = sum[i] / kSeeds;
     const double spread = std::sqrt((sum2[i] - kSeeds * mean * mean) / (kSeeds - 1));
-    EXPECT_GT(spread / sig[i], i == 2 ? 0.6 : 0.8) << name(param_at(i)) << " spread " << spread / kDeg << " sigma " << sig[i] / kDeg;
+    EXPECT_GT(spread / sig[i], 0.8) << name(param_at(i)) << " spread " << spread / kDeg << " sigma " << sig[i] / kDeg;
     EXPECT_LT(spread / sig[i], 1.25) << name(param_at(i)) << " spread " << spread / kDeg << " sigma " << sig[i] / kDeg;
     // And for roll and pitch, which the slow INS attitude error moves one to one, the
     // least-squares sigma alone would have been far too small (what this guards against).

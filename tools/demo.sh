@@ -25,7 +25,7 @@ echo "== calmon-console: the operator's table every 15 s"
 console_pid=$!
 echo "== calmon-publish: a 300 s production line at 10 kHz, played 5x faster;"
 echo "   boresight_roll steps by +0.05 degree at t = 150 s"
-"$b/tools/calmon-publish" --speed 5 sim --duration-s 300 --pulse-rate-hz 10000 --wave-height-m 0.2 \
+"$b/tools/calmon-publish" --speed 5 sim --duration-s 300 --pulse-rate-hz 10000 \
   --step boresight_roll=0.05@150
 sleep 2
 kill -TERM "$daemon_pid"

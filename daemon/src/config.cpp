@@ -272,14 +272,7 @@ Config parse_table(const toml::table& root, const std::string& source) {
 
 }  // namespace
 
-ParamVector Config::default_tolerance() {
-  // Roll and pitch tilt the scan and so move heights (0.005 degree: 1.3 cm at the edge of a
-  // 145 m scan ring); yaw turns it about the vertical and moves positions only (0.05 degree:
-  // 13 cm at the edge), so its tolerance is ten times wider.
-  ParamVector t = by_kind(0.005 * kDeg, 0.05, 0.001);
-  t[index(Param::boresight_yaw)] = 0.05 * kDeg;
-  return t;
-}
+ParamVector Config::default_tolerance() { return calmon::default_tolerance(); }
 
 Config parse_config(std::string_view text, const std::string& source) {
   try {

@@ -55,6 +55,12 @@ ParamVector vertical_sensitivity(const SensorModel& sensor, const ParamVector& x
   return out;
 }
 
+ParamVector default_tolerance() {
+  ParamVector t = by_kind(8.726646259971648e-5, 0.05, 0.001);
+  t[index(Param::boresight_yaw)] = 8.726646259971648e-4;
+  return t;
+}
+
 std::string alert_message(const Alert& a, double unjudged_s) {
   const Param p = a.param;
   const std::string u(display_unit(p));

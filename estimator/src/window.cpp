@@ -387,13 +387,15 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
   }
 
   // Sandwich of the blocks' scores with Bartlett weights. Blocks are correlated while their
-  // footprints overlap (scan diameter over the distance flown per block) and, through the
-  // aircraft's attitude oscillations (periods of 10-20 s) and the slow INS errors, beyond: the
-  // lag covers the larger of the overlap and a fifth of the window, at most a quarter of it.
+  // footprints overlap (scan diameter over the distance flown per block) and beyond, with
+  // changing sign: waves longer than the distance flown per block, the aircraft's attitude
+  // oscillations (periods of 10-20 s). The lag covers a third of the window, and at least the
+  // overlap.
   VecN f = VecN::Ones(n);
   const double overlap = std::ceil(2.0 * footprint / std::max(speed * static_cast<double>(opt_.block_ns) * 1e-9, 1e-3));
-  const int lag = static_cast<int>(std::clamp(std::max(overlap, std::round(static_cast<double>(K) / 5.0)), 1.0,
-                                              std::max(1.0, static_cast<double>(K) / 4.0)));
+  const double third = std::max(1.0, std::round(static_cast<double>(K) / 3.0));
+  const int lag = static_cast<int>(std::clamp(std::max(overlap, third), 1.0, third));
+  auto kernel = [&](std::int64_t d) { return 1.0 - static_cast<double>(d) / (lag + 1.0); };
   est.correlation_lag_blocks = lag;
   if (opt_.honest_covariance && det.V.cols() > 0) {
     VecF z;
@@ -409,22 +411,58 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
       for (std::size_t l = k; l < K; ++l) {
         const std::int64_t d = blocks_[l].report.block - blocks_[k].report.block;
         if (d > lag) break;
-        const double kw = (1.0 - static_cast<double>(d) / (lag + 1.0)) * (l == k ? 1.0 : 2.0);
+        const double kw = kernel(d) * (l == k ? 1.0 : 2.0);
         B += 0.5 * kw * (score[k] * score[l].transpose() + score[l] * score[k].transpose());
       }
+    }
+    const MatN G = determined_inverse(det);
+    {
+      // The slow INS attitude error's expected share of the kernel sum: its variation inside the
+      // window shows in the scores, though the estimate moves only with its mean, which the
+      // consider covariance carries. With the block couplings H_k and the demeaning by the
+      // solution, s_k = H_k e_k - N_k G sum_m H_m e_m, Cov(e_k, e_l) = C_a exp(-|t_k - t_l| / tau).
+      const Eigen::Matrix3d Ca0 = a.ins_correlated_attitude_sigma_rad.cwiseAbs2().asDiagonal();
+      std::vector<MatN3> A(K);
+      std::vector<MatN> Nk(K);
+      std::vector<double> tk(K);
+      for (std::size_t k = 0; k < K; ++k) {
+        A[k] = J.transpose() * framed[k].Q.block(0, pf, pf, 3);
+        Nk[k] = J.transpose() * framed[k].Q.topLeftCorner(pf, pf) * J;
+        tk[k] = 0.5e-9 * static_cast<double>(blocks_[k].report.start_ns + blocks_[k].report.end_ns);
+      }
+      auto Ckl = [&](std::size_t k, std::size_t l) {
+        return (Ca0 * std::exp(-std::abs(tk[k] - tk[l]) / opt_.ins_attitude_correlation_s)).eval();
+      };
+      std::vector<MatN3> U(K, MatN3::Zero(n, 3));
+      MatN W = MatN::Zero(n, n);
+      for (std::size_t k = 0; k < K; ++k) {
+        for (std::size_t m = 0; m < K; ++m) U[k] += A[m] * Ckl(m, k);
+        W += U[k] * A[k].transpose();
+      }
+      MatN Bgm = MatN::Zero(n, n);
+      for (std::size_t k = 0; k < K; ++k) {
+        for (std::size_t l = k; l < K; ++l) {
+          const std::int64_t d = blocks_[l].report.block - blocks_[k].report.block;
+          if (d > lag) break;
+          const double kw = kernel(d) * (l == k ? 1.0 : 2.0);
+          const MatN E = A[k] * Ckl(k, l) * A[l].transpose() - A[k] * U[k].transpose() * G * Nk[l] -
+                         Nk[k] * G * U[l] * A[l].transpose() + Nk[k] * G * W * G * Nk[l];
+          Bgm += 0.5 * kw * (E + E.transpose());
+        }
+      }
+      B -= Bgm;
     }
     // Demeaned scores (they sum to the prior's gradient, about zero) make a kernel estimate low
     // by about (lag + 1) / K.
     B *= static_cast<double>(K) / std::max(1.0, static_cast<double>(K) - lag - 1.0);
-    const MatN G = determined_inverse(det);
     const MatN C_hac = G * B * G;
     for (int j = 0; j < n; ++j) {
       const Param p = layout_.params[static_cast<std::size_t>(j)];
       if (!determined[static_cast<std::size_t>(index(p))] || !(C_formal(j, j) > 0)) continue;
       f[j] = std::sqrt(std::max(1.0, C_hac(j, j) / C_formal(j, j)));
     }
-    // The sandwich needs several lags' worth of blocks to be estimated at all.
-    if (K >= std::max<std::size_t>(opt_.min_blocks_to_calibrate, 4 * static_cast<std::size_t>(lag + 1))) {
+    // The sandwich needs several footprints' worth of blocks to be estimated at all.
+    if (K >= std::max<std::size_t>(opt_.min_blocks_to_calibrate, 4 * static_cast<std::size_t>(overlap + 1))) {
       inflation_history_.emplace_back(est.time_ns, f.cwiseAbs2());
       while (!inflation_history_.empty() && inflation_history_.front().first < est.time_ns - 2 * opt_.window_ns) {
         inflation_history_.pop_front();

@@ -113,6 +113,12 @@ class DriftDetector {
 };
 
 
+/// The default operational tolerances: 0.005 degree, 5 cm, 1 ms, and 0.05 degree for
+/// boresight_yaw. Roll and pitch tilt the scan and so move heights (0.005 degree: 1.3 cm at the
+/// edge of a 145 m scan ring); yaw turns it about the vertical and moves positions only (0.05
+/// degree: 13 cm at the edge).
+ParamVector default_tolerance();
+
 /// The operator's one-line text of an alert (unjudged_s: how long the parameter has not been judged).
 std::string alert_message(const Alert& alert, double unjudged_s = 0.0);
 

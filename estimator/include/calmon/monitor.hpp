@@ -28,7 +28,7 @@ struct MonitorOptions {
   DriftOptions drift;
   ParamVector reference = ParamVector::Zero();
   ParamVector reference_sigma = by_kind(1.7453292519943296e-5, 0.01, 0.0005);  // 0.001 deg, 1 cm, 0.5 ms
-  ParamVector tolerance = by_kind(8.726646259971648e-5, 0.05, 0.001);          // 0.005 deg, 5 cm, 1 ms
+  ParamVector tolerance = default_tolerance();
 };
 
 struct MonitorUpdate {

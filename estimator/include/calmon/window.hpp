@@ -19,12 +19,12 @@
 //
 // Honest covariance: returns share INS solutions and waves, and nearby blocks see overlapping
 // sea, so the least-squares covariance is too small. The window's is a sandwich of the blocks'
-// scores (their gradients at the solution) with Bartlett weights over the lag at which block
-// footprints stop overlapping (scan diameter over the distance flown per block), inside the
-// directions the data determine; per parameter it scales the least-squares covariance by
-// f = max(1, sigma_sandwich / sigma_ls), and the slow INS attitude error shared by all blocks is
-// added as a consider covariance (S C_a S^T, a first-order Gauss-Markov variance averaged over
-// the window). The factors f are a property of sea and INS, and one window's sandwich has only
+// scores (their gradients at the solution) with Bartlett weights over a third of the window (at
+// least the footprint overlap), inside the directions the data determine, less the share the
+// slow INS attitude error is expected to have in it (from its Gauss-Markov model); per parameter
+// it scales the least-squares covariance by f = max(1, sigma_sandwich / sigma_ls), and the slow
+// INS attitude error shared by all blocks is added as a consider covariance (S C_a S^T, its
+// variance averaged over the window). The factors f are a property of sea and INS, and one window's sandwich has only
 // a few effective degrees of freedom: the factors used are the root mean of f^2 over the
 // calibrations of the last two windows. They are calibrated whenever the window holds enough
 // blocks (min_blocks_to_calibrate, and four lags' worth) and carried over otherwise (after a
