@@ -6,7 +6,7 @@
 //   - delay from a boresight step to drift, and drift on the other angles (cross-talk);
 //   - sigma honesty: spread of the estimates over seeds / mean reported sigma;
 //   - false drift, warning and blind alerts, and window restarts, over long no-change sorties.
-//   bench_sea [--quick] [--hours H]
+//   bench_sea [--quick] [--hours H] [--only judged|steps|honesty|false]
 #include "calmon/config.hpp"
 #include "calmon/monitor.hpp"
 #include "calmon/simulator.hpp"
@@ -353,7 +353,9 @@ void false_alerts(const Sea& sea, double hours, double rate_hz) {
       drift += a.level == ParamState::drift;
       warning += a.level == ParamState::warning;
       blind += a.level == ParamState::blind;
-      if (a.level == ParamState::drift || a.level == ParamState::warning) which += "    " + a.message + "\n";
+      if (a.level == ParamState::drift || a.level == ParamState::warning || a.level == ParamState::blind) {
+        which += "    " + a.message + "\n";
+      }
     }
   }
   const double h = flight_s / 3600.0;
@@ -371,10 +373,13 @@ void false_alerts(const Sea& sea, double hours, double rate_hz) {
 int main(int argc, char** argv) {
   bool quick = false;
   double hours = 100.0;
+  std::string only;
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--quick")) quick = true;
     if (!std::strcmp(argv[i], "--hours") && i + 1 < argc) hours = std::atof(argv[++i]);
+    if (!std::strcmp(argv[i], "--only") && i + 1 < argc) only = argv[++i];
   }
+  auto section = [&](const char* s) { return only.empty() || only == s; };
   if (quick) hours = std::min(hours, 5.0);
   std::printf("calmon sea benchmark (%s)\nmachine: %s\n", quick ? "--quick" : "full", bench::machine_description().c_str());
   std::printf("Monitor on calmond's embedded default configuration; production lines 400-450 m, 60-65 m/s, +-1.5-2 deg roll and\n"
@@ -383,7 +388,7 @@ int main(int argc, char** argv) {
   const auto t0 = Clock::now();
 
   const std::vector<Sea> seas = {directional(0.5), directional(1.0), directional(2.0), long_crested(1.0)};
-  judged_fraction(seas, quick ? std::vector<double>{2000.0} : std::vector<double>{2000.0, 10'000.0}, quick ? 300.0 : 900.0, 1);
+  if (section("judged")) judged_fraction(seas, quick ? std::vector<double>{2000.0} : std::vector<double>{2000.0, 10'000.0}, quick ? 300.0 : 900.0, 1);
 
   const std::vector<Change> changes = {{Param::boresight_roll, 0.05},  {Param::boresight_pitch, 0.05},
                                        {Param::boresight_roll, 0.02},  {Param::boresight_pitch, 0.02},
@@ -391,6 +396,7 @@ int main(int argc, char** argv) {
                                        {Param::boresight_roll, 0.1, 300.0}};
   const std::vector<Sea> step_seas = {directional(0.5), directional(1.0), directional(1.5), directional(1.5, true),
                                       long_crested(1.0)};
+  if (section("steps")) {
   detection(step_seas, changes, 2000.0, quick ? 1 : 3);
   if (!quick) detection({directional(1.0), directional(1.5)}, changes, 10'000.0, 1);
   // What restarting the window at a detected change buys: the same steps without it.
@@ -398,15 +404,18 @@ int main(int argc, char** argv) {
   with_big.push_back({Param::boresight_roll, 0.1});
   detection({directional(1.0), long_crested(1.0)}, with_big, 2000.0, quick ? 1 : 3, false);
   detection({directional(1.0), long_crested(1.0)}, {{Param::boresight_roll, 0.1}}, 2000.0, quick ? 1 : 3, true);
+  }
 
   const Sea calm{"calm (0.05 m white surface noise)", sim::SeaState::calm()};
+  if (section("honesty")) {
   honesty({{directional(0.5), false}, {directional(1.0), false}, {directional(2.0), false}, {directional(1.5, true), false},
            {long_crested(1.0), false}, {calm, false}, {calm, true}, {directional(1.0), true}},
           2000.0, quick ? 12 : 40, 180.0);
   if (!quick) honesty({{directional(1.0), false}}, 10'000.0, 20, 120.0);
   honesty({{directional(1.0), false}}, 500.0, quick ? 12 : 40, 180.0);
+  }
 
-  false_alerts(directional(1.0), hours, 500.0);
+  if (section("false")) false_alerts(directional(1.0), hours, 500.0);
   std::printf("\ntotal %.0f s; peak RSS %.0f MiB\n", std::chrono::duration<double>(Clock::now() - t0).count(), bench::peak_rss_mib());
   return 0;
 }

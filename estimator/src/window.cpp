@@ -97,6 +97,7 @@ WindowedEstimator::WindowedEstimator(const SensorModel& sensor, WindowOptions op
       last_estimate_(opt_.adjustment.initial),
       roughness_m_(opt_.adjustment.surface_roughness_m) {
   inflation_ = VecN::Ones(layout_.n());
+  baseline_inflation_ = inflation_;
 }
 
 void WindowedEstimator::set_reference(const ParamVector& value, const ParamVector& sigma) {
@@ -331,6 +332,24 @@ void WindowedEstimator::slide(std::int64_t newest) {
 
 WindowEstimate WindowedEstimator::solve() { return estimate_window(opt_.detect_changes); }
 
+VecN WindowedEstimator::history_inflation(bool median) const {
+  const int n = layout_.n();
+  VecN f(n);
+  std::vector<double> v;
+  for (int j = 0; j < n; ++j) {
+    v.clear();
+    for (const auto& [t, r] : inflation_history_) v.push_back(r[j]);
+    double m = 0.0;
+    if (median) {
+      m = median_of(v);
+    } else {
+      for (double x : v) m += x / static_cast<double>(v.size());
+    }
+    f[j] = std::sqrt(std::max(1.0, m));
+  }
+  return f;
+}
+
 WindowEstimate WindowedEstimator::estimate_window(bool detect) {
   WindowEstimate est;
   est.estimated = layout_.params;
@@ -456,20 +475,21 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
     // by about (lag + 1) / K.
     B *= static_cast<double>(K) / std::max(1.0, static_cast<double>(K) - lag - 1.0);
     const MatN C_hac = G * B * G;
+    VecN ratio = VecN::Ones(n);
     for (int j = 0; j < n; ++j) {
       const Param p = layout_.params[static_cast<std::size_t>(j)];
       if (!determined[static_cast<std::size_t>(index(p))] || !(C_formal(j, j) > 0)) continue;
-      f[j] = std::sqrt(std::max(1.0, C_hac(j, j) / C_formal(j, j)));
+      ratio[j] = C_hac(j, j) / C_formal(j, j);
+      f[j] = std::sqrt(std::max(1.0, ratio[j]));
     }
     // The sandwich needs several footprints' worth of blocks to be estimated at all.
     if (K >= std::max<std::size_t>(opt_.min_blocks_to_calibrate, 4 * static_cast<std::size_t>(overlap + 1))) {
-      inflation_history_.emplace_back(est.time_ns, f.cwiseAbs2());
+      inflation_history_.emplace_back(est.time_ns, ratio);
       while (!inflation_history_.empty() && inflation_history_.front().first < est.time_ns - 2 * opt_.window_ns) {
         inflation_history_.pop_front();
       }
-      VecN mean_f2 = VecN::Zero(n);
-      for (const auto& [t, f2] : inflation_history_) mean_f2 += f2 / static_cast<double>(inflation_history_.size());
-      inflation_ = mean_f2.cwiseSqrt();
+      inflation_ = history_inflation(false);
+      baseline_inflation_ = history_inflation(true);
       calibrated_ = true;
     }
     if (calibrated_) f = inflation_;
@@ -534,7 +554,8 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
   if (detect && est.calibrated && K >= 2 * opt_.change_min_blocks) {
     const MatN3 Sf = S;
     const MatN consider_full = Sf * Ca_full * Sf.transpose();
-    const auto m = detect_change(framed, xh, det, f, std::max(1.0, est.sigma0_squared), consider_full);
+    const auto m = detect_change(framed, xh, det, calibrated_ ? baseline_inflation_ : f,
+                                 std::max(1.0, est.sigma0_squared), consider_full);
     if (suspected_ && !m) {
       if (suspected_since_ns_ < 0) suspected_since_ns_ = est.time_ns;
       est.change_suspected = static_cast<double>(est.time_ns - suspected_since_ns_) * 1e-9 <= opt_.max_suspicion_s;
@@ -549,9 +570,8 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
       // keep those calibrated before it.
       while (!inflation_history_.empty() && inflation_history_.back().first >= t_change) inflation_history_.pop_back();
       if (!inflation_history_.empty()) {
-        VecN mean_f2 = VecN::Zero(n);
-        for (const auto& [t, f2] : inflation_history_) mean_f2 += f2 / static_cast<double>(inflation_history_.size());
-        inflation_ = mean_f2.cwiseSqrt();
+        inflation_ = history_inflation(false);
+        baseline_inflation_ = history_inflation(true);
       }
       last_estimate_ = xh;
       last_valid_ = true;

@@ -24,20 +24,22 @@
 // slow INS attitude error is expected to have in it (from its Gauss-Markov model); per parameter
 // it scales the least-squares covariance by f = max(1, sigma_sandwich / sigma_ls), and the slow
 // INS attitude error shared by all blocks is added as a consider covariance (S C_a S^T, its
-// variance averaged over the window). The factors f are a property of sea and INS, and one window's sandwich has only
-// a few effective degrees of freedom: the factors used are the root mean of f^2 over the
-// calibrations of the last two windows. They are calibrated whenever the window holds enough
-// blocks (min_blocks_to_calibrate, and four lags' worth) and carried over otherwise (after a
-// change); until they have been calibrated once the estimate is not `calibrated` and must not
-// be judged. A
+// variance averaged over the window). The factors f are a property of sea and INS, and one
+// window's sandwich has only a few effective degrees of freedom: the factors used are the root of
+// the mean variance ratio (sandwich over least squares) of the calibrations of the last two
+// windows, at least 1. They are calibrated whenever the window
+// holds enough blocks (min_blocks_to_calibrate, and four footprints' worth) and carried over
+// otherwise (after a change); until they have been calibrated once the estimate is not
+// `calibrated` and must not be judged. A
 // parameter outside the determined directions is reported as undetermined (sigma infinite).
 //
 // Change detection: after each solve the window is split at every block boundary with at
 // least change_min_blocks on either side; the two parts' estimates are compared with a Wald
 // statistic on their honest covariances (plus twice the slow INS floor), against the
 // 1 - change_alpha chi-square quantile, and located where it peaks (not at the newest candidate,
-// where it would still be growing). The factors are those averaged over two windows, which a
-// change inside the window raises only slowly. While the test sees a change it cannot yet place,
+// where it would still be growing). Its factors are the root of the two-window median variance
+// ratio, the sea's baseline, which a window that mixes two calibrations for a minute (its
+// sandwich rises) does not raise, so that the change it holds is not hidden. While the test sees a change it cannot yet place,
 // the estimate is marked change_suspected. A change seen at the same boundary (+-2 blocks) in
 // change_persistence consecutive solves restarts the window at it: the new calibration is then
 // estimated from post-change blocks only, without the cross-talk of a mixed window.
@@ -204,6 +206,7 @@ class WindowedEstimator {
   BlockReport finish_block();
   void slide(std::int64_t newest_ns);
   WindowEstimate estimate_window(bool detect);
+  VecN history_inflation(bool median) const;
   std::optional<std::size_t> detect_change(const std::vector<BlockQuadratic>& in_frame, const ParamVector& xh,
                                            const DeterminedSubspace& det, const VecN& f, double variance_factor,
                                            const MatN& consider_full);
@@ -226,8 +229,9 @@ class WindowedEstimator {
   std::deque<double> roughness_recent_;
   // Sandwich factors per estimated parameter, calibrated once the window was full enough.
   bool calibrated_ = false;
-  VecN inflation_;
-  std::deque<std::pair<std::int64_t, VecN>> inflation_history_;  // (time, f^2) of recent calibrations
+  VecN inflation_;             // root mean variance ratio of the recent calibrations: the reported sigma
+  VecN baseline_inflation_;    // root median: the sea's baseline, for the change test
+  std::deque<std::pair<std::int64_t, VecN>> inflation_history_;  // (time, sandwich / least-squares variance)
   // Change detection
   std::size_t changes_ = 0;
   int change_count_ = 0;
