@@ -56,11 +56,29 @@ TEST(Config, ErrorsNameFileLineAndKey) {
   EXPECT_EQ(error_of("[sensor]\nmodel = \"sonar\"\n"),
             "test.toml:2:9: sensor.model: 'sonar' is not one of: palmer, multibeam_fan");
   EXPECT_EQ(error_of("[sensor]\nsigma_range_m = -1\n"),
-            "test.toml:2:17: sensor.sigma_range_m: value -1 outside [0, 1e+300]");
+            "test.toml:2:17: sensor.sigma_range_m: value -1 outside [0, 100]");
   EXPECT_NE(error_of("[parameters.boresight_roll]\nreference_m = 0\n").find("use reference_deg"), std::string::npos);
   EXPECT_NE(error_of("[parameters.boresite_roll]\n").find("unknown calibration parameter"), std::string::npos);
   EXPECT_NE(error_of("[sensor\n").find("test.toml:1:"), std::string::npos);
   EXPECT_NE(error_of("[nonsense]\n").find("nonsense: unknown key"), std::string::npos);
+}
+
+// Every key is bounded: values the daemon cannot run with (the audit's D9: block_s 1e-10 gave a
+// division by zero, health_rate_hz 1e-12 and max_lag_s 1e300 were accepted) are refused with
+// file, line and key, and so are identifiers that are not a DDS key or not a safe directory name.
+TEST(Config, EveryKeyIsBounded) {
+  EXPECT_EQ(error_of("[window]\nblock_s = 1e-10\n"), "test.toml:2:11: window.block_s: value 1e-10 outside [0.05, 60]");
+  EXPECT_EQ(error_of("[daemon]\nhealth_rate_hz = 1e-12\n"),
+            "test.toml:2:18: daemon.health_rate_hz: value 1e-12 outside [0.01, 100]");
+  EXPECT_EQ(error_of("[ins]\nmax_lag_s = 1e300\n"), "test.toml:2:13: ins.max_lag_s: value 1e+300 outside [0.001, 60]");
+  EXPECT_NE(error_of("[window]\nwindow_s = 3600\nblock_s = 0.05\n").find("more than 3600 blocks"), std::string::npos);
+  EXPECT_NE(error_of("[parameters.boresight_roll]\nreference_deg = 400\n").find("outside [-180, 180]"), std::string::npos);
+  EXPECT_NE(error_of("[sensor]\nid = \"a-sensor-id-of-more-than-31-characters\"\n").find("longer than the 31 characters"),
+            std::string::npos);
+  EXPECT_NE(error_of("[sensor]\nid = \"../../etc\"\n").find("may hold only"), std::string::npos);
+  EXPECT_NE(error_of("[dds]\ntopic_prefix = \"a b\"\n").find("topic_prefix"), std::string::npos);
+  // The embedded default is within every bound.
+  EXPECT_EQ(error_of(std::string(default_config_text())), "");
 }
 
 TEST(Config, EffectiveConfigParsesBackToTheSame) {

@@ -3,6 +3,7 @@
 
 #include <gtest/gtest.h>
 
+#include <array>
 #include <filesystem>
 #include <fstream>
 #include <numbers>
@@ -104,6 +105,38 @@ TEST(Replay, BadInputNamesFileLineAndColumn) {
   std::ofstream(d / "t.sbet", std::ios::binary) << std::string(200, '\0');
   EXPECT_NE(error_of([&] { read_sbet(d / "t.sbet", 0, {}); }).find("truncated record after record 1"),
             std::string::npos);
+  fs::remove_all(d);
+}
+
+// The audit's D12 and D13: a time beyond int64 nanoseconds wrapped silently; impossible INS
+// values (a height or roll of 1e300, an SBET latitude of 100 rad) were accepted; binary junk was
+// reported at "line -1".
+TEST(Replay, ImpossibleValuesAndJunkAreRefusedClearly) {
+  EXPECT_FALSE(parse_time_ns("14000000038"));   // 1.4e10 s: would wrap int64 nanoseconds
+  EXPECT_FALSE(parse_time_ns("-99999999999.5"));
+  EXPECT_TRUE(parse_time_ns("8999999999.999999999"));
+  const fs::path d = temp_dir();
+  const std::string head = "time_s,latitude_deg,longitude_deg,height_m,roll_deg,pitch_deg,heading_deg\n";
+  std::ofstream(d / "h.csv") << head << "1.0,10,20,30,1,2,3\n2.0,10,20,1e300,1,2,3\n";
+  EXPECT_EQ(error_of([&] { read_ins_csv(d / "h.csv", {}); }),
+            (d / "h.csv").string() + ":3: column 'height_m': 1e+300 outside [-10000, 100000]");
+  std::ofstream(d / "r.csv") << head << "1.0,10,20,30,1e300,2,3\n";
+  EXPECT_NE(error_of([&] { read_ins_csv(d / "r.csv", {}); }).find(":2: column 'roll_deg'"), std::string::npos);
+  std::ofstream(d / "t.csv") << head << "14000000038,10,20,30,1,2,3\n";
+  EXPECT_NE(error_of([&] { read_ins_csv(d / "t.csv", {}); }).find(":2: column 'time_s'"), std::string::npos);
+  {
+    std::array<double, 17> rec{};
+    rec[0] = 1000.0;
+    rec[1] = 100.0;  // latitude in radians: impossible
+    std::ofstream(d / "l.sbet", std::ios::binary).write(reinterpret_cast<const char*>(rec.data()), sizeof rec);
+  }
+  EXPECT_NE(error_of([&] { read_sbet(d / "l.sbet", 0, {}); }).find("record 1 (byte 0): latitude beyond"), std::string::npos);
+  std::string junk(3000, '\0');
+  for (std::size_t i = 0; i < junk.size(); ++i) junk[i] = static_cast<char>((i * 2654435761u) >> 13);
+  std::ofstream(d / "j.csv", std::ios::binary) << junk;
+  const std::string e = error_of([&] { read_returns_csv(d / "j.csv"); });
+  EXPECT_NE(e, "");
+  EXPECT_EQ(e.find("line -1"), std::string::npos) << e;
   fs::remove_all(d);
 }
 

@@ -2,6 +2,8 @@
 
 #include <toml++/toml.h>
 
+#include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -53,8 +55,9 @@ class TableReader {
     out = *v * scale;
   }
 
-  void positive(std::string_view key, double& out, double scale = 1.0) {
-    number(key, out, scale, 0.0);
+  // A positive number no larger than max (in the file's units).
+  void positive(std::string_view key, double& out, double scale, double max) {
+    number(key, out, scale, 0.0, max);
     if (has(key) && !(out > 0.0)) fail(table_.get(key), key, "must be positive");
   }
 
@@ -89,6 +92,19 @@ class TableReader {
     }
     if (v->empty() && !allow_empty) fail(n, key, "must not be empty");
     out = *v;
+  }
+
+  // An identifier: a DDS key of at most 31 characters and a directory name, so only
+  // letters, digits, '.', '_' and '-' (and not "." or "..").
+  void identifier(std::string_view key, std::string& out, bool allow_empty = false) {
+    const toml::node* n = table_.get(key);
+    string(key, out, {}, allow_empty);
+    if (n == nullptr || out.empty()) return;
+    if (out.size() > 31) fail(n, key, "'" + out + "' is longer than the 31 characters of a DDS key");
+    const bool ok = std::all_of(out.begin(), out.end(), [](char c) {
+      return std::isalnum(static_cast<unsigned char>(c)) || c == '.' || c == '_' || c == '-';
+    });
+    if (!ok || out == "." || out == "..") fail(n, key, "'" + out + "' may hold only letters, digits, '.', '_' and '-'");
   }
 
   const toml::table* subtable(std::string_view key) {
@@ -128,9 +144,11 @@ void read_parameters(const toml::table& params, const std::string& source, Confi
     bool est = c.estimate[i];
     pr.boolean("estimate", est);
     c.estimate[i] = est;
-    pr.number("reference_" + unit, c.reference[index(*p)], scale);
-    pr.positive("sigma_" + unit, c.reference_sigma[index(*p)], scale);
-    pr.positive("tolerance_" + unit, c.tolerance[index(*p)], scale);
+    // Angles within 180 degrees, lengths within 100 m, times within 10 s.
+    const double limit = kind(*p) == ParamKind::angle ? 180.0 : kind(*p) == ParamKind::length ? 100.0 : 10.0;
+    pr.number("reference_" + unit, c.reference[index(*p)], scale, -limit, limit);
+    pr.positive("sigma_" + unit, c.reference_sigma[index(*p)], scale, limit);
+    pr.positive("tolerance_" + unit, c.tolerance[index(*p)], scale, limit);
     for (auto&& [key, node] : *t) {
       const std::string_view ks = key.str();
       for (std::string_view stem : {"reference_", "sigma_", "tolerance_"}) {
@@ -149,37 +167,37 @@ Config parse_table(const toml::table& root, const std::string& source) {
   TableReader top(root, "", source);
   if (const toml::table* t = top.subtable("sensor")) {
     TableReader r(*t, "sensor", source);
-    r.string("id", c.sensor_id);
+    r.identifier("id", c.sensor_id);
     r.string("model", c.sensor_model, {"palmer", "multibeam_fan"});
     r.number("nadir_angle_deg", c.nadir_angle_rad, kDeg, 0.0, 80.0);
-    r.positive("sigma_range_m", c.sigma_range_m);
-    r.positive("sigma_scan_angle_deg", c.sigma_scan_angle_rad, kDeg);
+    r.positive("sigma_range_m", c.sigma_range_m, 1.0, 100.0);
+    r.positive("sigma_scan_angle_deg", c.sigma_scan_angle_rad, kDeg, 10.0);
     r.reject_unknown();
   }
   if (const toml::table* t = top.subtable("ins")) {
     TableReader r(*t, "ins", source);
-    r.positive("sigma_roll_deg", c.ins_sigma_attitude_rad[0], kDeg);
-    r.positive("sigma_pitch_deg", c.ins_sigma_attitude_rad[1], kDeg);
-    r.positive("sigma_heading_deg", c.ins_sigma_attitude_rad[2], kDeg);
-    r.positive("sigma_north_m", c.ins_sigma_position_m[0]);
-    r.positive("sigma_east_m", c.ins_sigma_position_m[1]);
-    r.positive("sigma_down_m", c.ins_sigma_position_m[2]);
-    r.positive("max_gap_s", c.ins_max_gap_s);
-    r.number("sbet_time_offset_s", c.sbet_time_offset_s);
-    r.number("correlated_sigma_roll_deg", c.ins_correlated_attitude_rad[0], kDeg, 0.0);
-    r.number("correlated_sigma_pitch_deg", c.ins_correlated_attitude_rad[1], kDeg, 0.0);
-    r.number("correlated_sigma_heading_deg", c.ins_correlated_attitude_rad[2], kDeg, 0.0);
-    r.number("correlated_sigma_north_m", c.ins_correlated_position_m[0], 1.0, 0.0);
-    r.number("correlated_sigma_east_m", c.ins_correlated_position_m[1], 1.0, 0.0);
-    r.number("correlated_sigma_down_m", c.ins_correlated_position_m[2], 1.0, 0.0);
-    r.positive("correlation_s", c.ins_correlation_s);
-    r.positive("max_lag_s", c.ins_max_lag_s);
+    r.positive("sigma_roll_deg", c.ins_sigma_attitude_rad[0], kDeg, 10.0);
+    r.positive("sigma_pitch_deg", c.ins_sigma_attitude_rad[1], kDeg, 10.0);
+    r.positive("sigma_heading_deg", c.ins_sigma_attitude_rad[2], kDeg, 10.0);
+    r.positive("sigma_north_m", c.ins_sigma_position_m[0], 1.0, 1000.0);
+    r.positive("sigma_east_m", c.ins_sigma_position_m[1], 1.0, 1000.0);
+    r.positive("sigma_down_m", c.ins_sigma_position_m[2], 1.0, 1000.0);
+    r.number("max_gap_s", c.ins_max_gap_s, 1.0, 0.001, 10.0);
+    r.number("sbet_time_offset_s", c.sbet_time_offset_s, 1.0, -9e9, 9e9);
+    r.number("correlated_sigma_roll_deg", c.ins_correlated_attitude_rad[0], kDeg, 0.0, 10.0);
+    r.number("correlated_sigma_pitch_deg", c.ins_correlated_attitude_rad[1], kDeg, 0.0, 10.0);
+    r.number("correlated_sigma_heading_deg", c.ins_correlated_attitude_rad[2], kDeg, 0.0, 10.0);
+    r.number("correlated_sigma_north_m", c.ins_correlated_position_m[0], 1.0, 0.0, 1000.0);
+    r.number("correlated_sigma_east_m", c.ins_correlated_position_m[1], 1.0, 0.0, 1000.0);
+    r.number("correlated_sigma_down_m", c.ins_correlated_position_m[2], 1.0, 0.0, 1000.0);
+    r.number("correlation_s", c.ins_correlation_s, 1.0, 0.1, 1e5);
+    r.number("max_lag_s", c.ins_max_lag_s, 1.0, 0.001, 60.0);
     r.reject_unknown();
   }
   if (const toml::table* t = top.subtable("surface")) {
     TableReader r(*t, "surface", source);
-    r.positive("segment_s", c.segment_s);
-    r.positive("roughness_m", c.roughness_m);
+    r.number("segment_s", c.segment_s, 1.0, 0.1, 3600.0);
+    r.number("roughness_m", c.roughness_m, 1.0, 1e-4, 10.0);
     if (const toml::node* n = t->get("tilt_prior_sigma_deg"); n && n->is_string()) {
       r.find("tilt_prior_sigma_deg");
       if (n->value_exact<std::string>() != "free") {
@@ -187,7 +205,7 @@ Config parse_table(const toml::table& root, const std::string& source) {
       }
       c.tilt_prior_sigma_rad = kNoPrior;
     } else {
-      r.positive("tilt_prior_sigma_deg", c.tilt_prior_sigma_rad, kDeg);
+      r.positive("tilt_prior_sigma_deg", c.tilt_prior_sigma_rad, kDeg, 90.0);
     }
     r.boolean("require_surface_flag", c.require_surface_flag);
     r.reject_unknown();
@@ -196,7 +214,7 @@ Config parse_table(const toml::table& root, const std::string& source) {
     TableReader r(*t, "adjustment", source);
     std::int64_t it = c.max_iterations, mr = static_cast<std::int64_t>(c.min_returns_per_segment);
     r.integer("max_iterations", it, 1, 1000);
-    r.positive("gate_sigma", c.gate_sigma);
+    r.number("gate_sigma", c.gate_sigma, 1.0, 1.0, 1000.0);
     r.integer("min_returns_per_segment", mr, 4, 100'000'000);
     c.max_iterations = static_cast<int>(it);
     c.min_returns_per_segment = static_cast<std::size_t>(mr);
@@ -204,16 +222,16 @@ Config parse_table(const toml::table& root, const std::string& source) {
   }
   if (const toml::table* t = top.subtable("observability")) {
     TableReader r(*t, "observability", source);
-    r.positive("max_sigma_angle_deg", c.observability.max_sigma_angle_rad, kDeg);
-    r.positive("max_sigma_length_m", c.observability.max_sigma_length_m);
-    r.positive("max_sigma_time_s", c.observability.max_sigma_time_s);
+    r.positive("max_sigma_angle_deg", c.observability.max_sigma_angle_rad, kDeg, 90.0);
+    r.positive("max_sigma_length_m", c.observability.max_sigma_length_m, 1.0, 1000.0);
+    r.positive("max_sigma_time_s", c.observability.max_sigma_time_s, 1.0, 10.0);
     r.number("max_correlation", c.observability.max_correlation, 1.0, 0.5, 1.0);
     r.reject_unknown();
   }
   if (const toml::table* t = top.subtable("window")) {
     TableReader r(*t, "window", source);
-    r.positive("window_s", c.window_s);
-    r.positive("block_s", c.block_s);
+    r.number("window_s", c.window_s, 1.0, 1.0, 3600.0);
+    r.number("block_s", c.block_s, 1.0, 0.05, 60.0);
     std::int64_t mr = static_cast<std::int64_t>(c.min_returns_per_block), pr = static_cast<std::int64_t>(c.provisional_returns);
     r.integer("min_returns_per_block", mr, 4, 100'000'000);
     r.integer("provisional_returns", pr, 4, 1'000'000);
@@ -228,11 +246,12 @@ Config parse_table(const toml::table& root, const std::string& source) {
     r.number("change_alpha", c.change_alpha, 1.0, 1e-15, 0.1);
     r.reject_unknown();
     if (c.block_s > c.window_s) r.fail(t->get("block_s"), "block_s", "must not exceed window_s");
+    if (c.window_s / c.block_s > 3600.0) r.fail(t->get("block_s"), "block_s", "more than 3600 blocks per window");
   }
   if (const toml::table* t = top.subtable("detection")) {
     TableReader r(*t, "detection", source);
-    r.positive("k_drift", c.detection.k_drift);
-    r.positive("k_warning", c.detection.k_warning);
+    r.number("k_drift", c.detection.k_drift, 1.0, 0.1, 100.0);
+    r.number("k_warning", c.detection.k_warning, 1.0, 0.1, 100.0);
     std::int64_t pe = c.detection.persistence, cp = c.detection.clear_persistence;
     r.integer("persistence", pe, 1, 1000);
     r.integer("clear_persistence", cp, 1, 1000);
@@ -250,16 +269,22 @@ Config parse_table(const toml::table& root, const std::string& source) {
     r.integer("domain_id", d, 0, 232);
     c.dds_domain_id = static_cast<std::uint32_t>(d);
     r.string("topic_prefix", c.dds_topic_prefix);
-    r.string("ins_id", c.dds_ins_id, {}, true);  // "" = any INS
+    if (c.dds_topic_prefix.size() > 64 ||
+        !std::all_of(c.dds_topic_prefix.begin(), c.dds_topic_prefix.end(), [](char ch) {
+          return std::isalnum(static_cast<unsigned char>(ch)) || ch == '_' || ch == '/';
+        })) {
+      r.fail(t->get("topic_prefix"), "topic_prefix", "at most 64 letters, digits, '_' and '/'");
+    }
+    r.identifier("ins_id", c.dds_ins_id, true);  // "" = any INS
     r.reject_unknown();
   }
   if (const toml::table* t = top.subtable("daemon")) {
     TableReader r(*t, "daemon", source);
     r.string("log_dir", c.log_dir);
-    r.positive("publish_rate_hz", c.publish_rate_hz);
-    r.positive("health_rate_hz", c.health_rate_hz);
-    r.positive("sortie_idle_s", c.sortie_idle_s);
-    r.positive("return_rate_hz", c.return_rate_hz);
+    r.number("publish_rate_hz", c.publish_rate_hz, 1.0, 0.01, 100.0);
+    r.number("health_rate_hz", c.health_rate_hz, 1.0, 0.01, 100.0);
+    r.number("sortie_idle_s", c.sortie_idle_s, 1.0, 1.0, 86400.0);
+    r.number("return_rate_hz", c.return_rate_hz, 1.0, 1.0, 1e7);
     std::int64_t q = static_cast<std::int64_t>(c.queue_capacity);
     r.integer("queue_capacity", q, 16, 10'000'000);
     c.queue_capacity = static_cast<std::size_t>(q);

@@ -25,6 +25,15 @@ using Reader13 = io::CSVReader<13, io::trim_chars<' ', '\t'>, io::double_quote_e
   throw ReplayError(os.str());
 }
 
+// The CSV library's errors carry the line (or -1 when it could not tell, as for binary junk).
+[[noreturn]] void rethrow_csv(const std::filesystem::path& f, const io::error::base& e) {
+  if (const auto* wl = dynamic_cast<const io::error::with_file_line*>(&e); wl != nullptr && wl->file_line < 0) {
+    throw ReplayError(f.string() + ": not a readable CSV file (binary data, or an unterminated quote): " +
+                      std::string(e.what()).substr(0, std::string(e.what()).find(" in line")));
+  }
+  throw ReplayError(f.string() + ": " + e.what());
+}
+
 double number(const char* text, const std::filesystem::path& f, unsigned line, std::string_view col) {
   if (text == nullptr || *text == '\0') fail(f, line, col, "empty value");
   double v = 0.0;
@@ -59,8 +68,8 @@ std::optional<std::int64_t> parse_time_ns(std::string_view s) {
     if (c >= '0' && c <= '9') {
       any_digit = true;
       if (!dot) {
-        if (whole > 9'000'000'000) return std::nullopt;  // beyond int64 nanoseconds
         whole = whole * 10 + (c - '0');
+        if (whole > 9'000'000'000) return std::nullopt;  // beyond kMaxAbsTimeNs: never overflows int64
       } else if (frac_digits < 9) {
         frac = frac * 10 + (c - '0');
         ++frac_digits;
@@ -118,17 +127,26 @@ std::vector<InsSample> read_ins_csv(const std::filesystem::path& file, const Ins
           "time_s", "latitude_deg", "longitude_deg", "height_m", "roll_deg", "pitch_deg", "heading_deg",
           "sigma_roll_deg", "sigma_pitch_deg", "sigma_heading_deg", "sigma_north_m", "sigma_east_m",
           "sigma_down_m"};
-      auto num = [&](int k) { return number(f[static_cast<std::size_t>(k)], file, line, names[static_cast<std::size_t>(k)]); };
+      // The physical bounds of ins_sample_problem (trajectory.hpp), per column, in the file's units.
+      static constexpr std::array<std::pair<double, double>, 13> bounds = {{
+          {0, 0}, {-90, 90}, {-360, 360}, {-1e4, 1e5}, {-180, 180}, {-90, 90}, {-720, 720},
+          {0, 572.9}, {0, 572.9}, {0, 572.9}, {0, 1e4}, {0, 1e4}, {0, 1e4}}};
+      auto num = [&](int k) {
+        const auto i = static_cast<std::size_t>(k);
+        const double v = number(f[i], file, line, names[i]);
+        if (v < bounds[i].first || v > bounds[i].second) {
+          char b[96];
+          std::snprintf(b, sizeof b, "%.6g outside [%g, %g]", v, bounds[i].first, bounds[i].second);
+          fail(file, line, names[i], b);
+        }
+        return v;
+      };
       InsSample s;
       s.time_ns = time_value(f[0], file, line);
-      const double lat = num(1), lon = num(2);
-      if (std::abs(lat) > 90.0) fail(file, line, "latitude_deg", "outside [-90, 90]");
-      if (std::abs(lon) > 360.0) fail(file, line, "longitude_deg", "outside [-360, 360]");
-      s.position = {lat * kDeg, lon * kDeg, num(3)};
+      s.position = {num(1) * kDeg, num(2) * kDeg, num(3)};
       s.roll_rad = num(4) * kDeg;
       s.pitch_rad = num(5) * kDeg;
       s.heading_rad = num(6) * kDeg;
-      if (std::abs(s.pitch_rad) > 0.5 * std::numbers::pi) fail(file, line, "pitch_deg", "outside [-90, 90]");
       s.sigma_attitude_rad = d.sigma_attitude_rad;
       s.sigma_position_m = d.sigma_position_m;
       for (int k = 0; k < 3; ++k) {
@@ -138,7 +156,7 @@ std::vector<InsSample> read_ins_csv(const std::filesystem::path& file, const Ins
       out.push_back(s);
     }
   } catch (const io::error::base& e) {
-    throw ReplayError(file.string() + ": " + e.what());
+    rethrow_csv(file, e);
   }
   return out;
 }
@@ -163,7 +181,7 @@ std::vector<ReturnSample> read_returns_csv(const std::filesystem::path& file) {
       out.push_back(s);
     }
   } catch (const io::error::base& e) {
-    throw ReplayError(file.string() + ": " + e.what());
+    rethrow_csv(file, e);
   }
   return out;
 }
@@ -188,13 +206,21 @@ std::vector<InsSample> read_sbet(const std::filesystem::path& file, double offse
       }
     }
     InsSample s;
-    s.time_ns = static_cast<std::int64_t>(std::llround((rec[0] + offset_s) * 1e9));
+    const double t_s = rec[0] + offset_s;
+    if (!(std::abs(t_s) <= 9e9)) {
+      throw ReplayError(file.string() + ": record " + std::to_string(n) + ": time beyond +-9e9 s");
+    }
+    s.time_ns = static_cast<std::int64_t>(std::llround(t_s * 1e9));
     s.position = {rec[1], rec[2], rec[3]};
     s.roll_rad = rec[7];
     s.pitch_rad = rec[8];
     s.heading_rad = rec[9] - rec[10];
     s.sigma_attitude_rad = d.sigma_attitude_rad;
     s.sigma_position_m = d.sigma_position_m;
+    if (const char* why = ins_sample_problem(s)) {
+      throw ReplayError(file.string() + ": record " + std::to_string(n) + " (byte " + std::to_string((n - 1) * sizeof rec) +
+                        "): " + why + " (not an SBET: 17 little-endian float64 per record, angles in radians?)");
+    }
     out.push_back(s);
   }
   if (in.gcount() != 0) {

@@ -252,6 +252,15 @@ AdjustmentResult Adjuster::run() {
 
 }  // namespace
 
+const char* return_sample_problem(const ReturnSample& r, double max_range_m) {
+  if (r.time_ns > kMaxAbsTimeNs || r.time_ns < -kMaxAbsTimeNs) return "time beyond +-9e18 ns";
+  if (!std::isfinite(r.range_m) || !(r.range_m > 0.0) || r.range_m > max_range_m) return "range not in (0, max]";
+  if (!std::isfinite(r.scan_angle_rad) || std::abs(r.scan_angle_rad) > 4.0 * std::numbers::pi) {
+    return "scan angle not finite within +-720 degrees";
+  }
+  return nullptr;
+}
+
 ParamVector default_prior_sigma() { return by_kind(30.0 * std::numbers::pi / 180.0, 10.0, 1.0); }
 
 std::string_view to_string(AdjustmentStatus s) {

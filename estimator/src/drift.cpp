@@ -177,7 +177,7 @@ std::vector<Alert> DriftDetector::update(const WindowEstimate& w, const ParamVec
     }
     st.statistic = T;
     // A window that mixes two calibrations escalates nothing until the change is located.
-    const auto rank = [](ParamState s) { return s == ParamState::drift ? 2 : s == ParamState::warning ? 1 : 0; };
+    const auto rank = [](ParamState x) { return x == ParamState::drift ? 2 : x == ParamState::warning ? 1 : 0; };
     if (w.change_suspected && rank(cand) > rank(st.state)) cand = st.state;
     if (cand == st.state) {
       tr.count = 0;

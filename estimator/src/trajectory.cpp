@@ -5,8 +5,37 @@
 #include <Eigen/Geometry>
 
 #include <algorithm>
+#include <cmath>
 
 namespace calmon {
+
+const char* ins_sample_problem(const InsSample& s) {
+  constexpr double kPi = 3.141592653589793;
+  auto finite = [](std::initializer_list<double> v) {
+    for (double x : v) {
+      if (!std::isfinite(x)) return false;
+    }
+    return true;
+  };
+  if (s.time_ns > kMaxAbsTimeNs || s.time_ns < -kMaxAbsTimeNs) return "time beyond +-9e18 ns";
+  if (!finite({s.position.latitude_rad, s.position.longitude_rad, s.position.height_m, s.roll_rad, s.pitch_rad,
+               s.heading_rad})) {
+    return "non-finite position or attitude";
+  }
+  if (std::abs(s.position.latitude_rad) > kPi / 2) return "latitude beyond +-90 degrees";
+  if (std::abs(s.position.longitude_rad) > 2 * kPi) return "longitude beyond +-360 degrees";
+  if (s.position.height_m < -1e4 || s.position.height_m > 1e5) return "height outside -10 km to +100 km";
+  if (std::abs(s.roll_rad) > kPi) return "roll beyond +-180 degrees";
+  if (std::abs(s.pitch_rad) > kPi / 2) return "pitch beyond +-90 degrees";
+  if (std::abs(s.heading_rad) > 4 * kPi) return "heading beyond +-720 degrees";
+  for (int i = 0; i < 3; ++i) {
+    const double a = s.sigma_attitude_rad[i], p = s.sigma_position_m[i];
+    if (!std::isfinite(a) || a < 0 || a > 10.0) return "attitude sigma not in [0, 10 rad]";
+    if (!std::isfinite(p) || p < 0 || p > 1e4) return "position sigma not in [0, 10 km]";
+  }
+  return nullptr;
+}
+
 namespace {
 struct ByTime {
   template <class Node>

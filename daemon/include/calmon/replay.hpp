@@ -30,8 +30,8 @@ std::optional<std::int64_t> parse_time_ns(std::string_view text);
 std::string format_time_s(std::int64_t time_ns);
 
 struct InsDefaults {
-  Eigen::Vector3d sigma_attitude_rad;  // used where the file has no sigma columns
-  Eigen::Vector3d sigma_position_m;
+  Eigen::Vector3d sigma_attitude_rad = Eigen::Vector3d::Zero();  // used where the file has no sigma columns
+  Eigen::Vector3d sigma_position_m = Eigen::Vector3d::Zero();
 };
 
 std::vector<InsSample> read_ins_csv(const std::filesystem::path& file, const InsDefaults& defaults);

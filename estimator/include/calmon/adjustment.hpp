@@ -133,6 +133,10 @@ struct ReturnSample {
 };
 inline constexpr std::uint32_t kFlagWaterSurface = 1u;
 
+/// What is impossible about a return, or nullptr: range finite, positive and at most
+/// max_range_m, scan angle finite within +-720 degrees, time within kMaxAbsTimeNs.
+const char* return_sample_problem(const ReturnSample& r, double max_range_m);
+
 struct PreparationOptions {
   std::int64_t segment_ns = 10'000'000'000;  // surface nuisance segment length
   double latency_s = 0.0;                    // latency to interpolate the INS at

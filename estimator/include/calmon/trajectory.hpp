@@ -42,6 +42,16 @@ struct InterpolatedPose {
   Eigen::Vector3d sigma_position_m;
 };
 
+/// Sensor times beyond +-9e18 ns (285 years from the GPS epoch) are refused wherever times enter
+/// calmon, so that adding lags and latencies can never overflow int64.
+inline constexpr std::int64_t kMaxAbsTimeNs = 9'000'000'000'000'000'000;
+
+/// What is physically impossible about an INS solution, or nullptr: the one check that replay
+/// files and DDS samples share. Latitude within +-90 degrees, longitude within +-360, height
+/// within -10 km to +100 km, roll within +-180, pitch within +-90, heading within +-720,
+/// sigmas finite, non-negative and below 10 rad / 10 km, time within kMaxAbsTimeNs.
+const char* ins_sample_problem(const InsSample& s);
+
 enum class PoseStatus : std::uint8_t { ok, outside_coverage, in_gap };
 enum class InsertStatus : std::uint8_t { ok, duplicate, too_old };
 
