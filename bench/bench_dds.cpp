@@ -107,11 +107,12 @@ int main(int argc, char** argv) {
     std::atomic<std::uint64_t> n{0};
     Clock::time_point first{}, last{};
     std::mutex mu;
-    transport::SensorSubscriber sub(p, options(domain), {nullptr, [&](const std::string&, std::vector<ReturnSample>&& b) {
+    transport::SensorSubscriber sub(p, options(domain), {nullptr, [&](const std::string&, std::vector<ReturnSample>& b) {
                                                           std::lock_guard lk(mu);
                                                           if (n == 0) first = Clock::now();
                                                           n += b.size();
                                                           last = Clock::now();
+                                                          return true;
                                                         }});
     const auto end = Clock::now() + std::chrono::seconds(120);
     while (n < data.returns.size() && Clock::now() < end) std::this_thread::sleep_for(std::chrono::milliseconds(5));
@@ -142,7 +143,7 @@ int main(int argc, char** argv) {
   {
     std::ofstream c(dir / "calmon.toml");
     c << "[sensor]\nid = \"lidar0\"\n[dds]\ndomain_id = " << domain << "\n[daemon]\nlog_dir = \"" << (dir / "logs").string()
-      << "\"\nqueue_capacity = 100000\nhealth_rate_hz = 20.0\n[surface]\nroughness_m = 0.05\n";
+      << "\"\nqueue_returns = 10000000\nhealth_rate_hz = 20.0\n[surface]\nroughness_m = 0.05\n";
     for (const char* p : {"boresight_roll", "boresight_pitch", "boresight_yaw"}) c << "[parameters." << p << "]\nsigma_deg = 0.001\n";
   }
   const pid_t daemon = fork();

@@ -23,7 +23,13 @@ find_package(spdlog REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
 
+# The daemon's parts that need no event loop: the ingest queue and the sortie record (they render
+# DDS messages, so they sit beside transport). Unit-tested on their own.
+add_library(calmon_daemon_core src/ingest_queue.cpp src/sortie_record.cpp)
+add_library(calmon::daemon_core ALIAS calmon_daemon_core)
+target_link_libraries(calmon_daemon_core PUBLIC calmon::app calmon::transport PRIVATE calmon::warnings)
+
 add_executable(calmond src/calmond.cpp src/service.cpp)
-target_link_libraries(calmond PRIVATE calmon::app calmon::transport spdlog::spdlog PkgConfig::SYSTEMD CLI11::CLI11
+target_link_libraries(calmond PRIVATE calmon::daemon_core spdlog::spdlog PkgConfig::SYSTEMD CLI11::CLI11
                                       calmon::warnings)
 install(TARGETS calmond RUNTIME DESTINATION sbin)

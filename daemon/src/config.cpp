@@ -192,6 +192,7 @@ Config parse_table(const toml::table& root, const std::string& source) {
     r.number("correlated_sigma_down_m", c.ins_correlated_position_m[2], 1.0, 0.0, 1000.0);
     r.number("correlation_s", c.ins_correlation_s, 1.0, 0.1, 1e5);
     r.number("max_lag_s", c.ins_max_lag_s, 1.0, 0.001, 60.0);
+    r.number("max_time_jump_s", c.max_time_jump_s, 1.0, 1.0, 1e6);
     r.reject_unknown();
   }
   if (const toml::table* t = top.subtable("surface")) {
@@ -285,9 +286,10 @@ Config parse_table(const toml::table& root, const std::string& source) {
     r.number("health_rate_hz", c.health_rate_hz, 1.0, 0.01, 100.0);
     r.number("sortie_idle_s", c.sortie_idle_s, 1.0, 1.0, 86400.0);
     r.number("return_rate_hz", c.return_rate_hz, 1.0, 1.0, 1e7);
-    std::int64_t q = static_cast<std::int64_t>(c.queue_capacity);
-    r.integer("queue_capacity", q, 16, 10'000'000);
-    c.queue_capacity = static_cast<std::size_t>(q);
+    std::int64_t q = static_cast<std::int64_t>(c.queue_returns);
+    r.integer("queue_returns", q, 100'000, 100'000'000);
+    c.queue_returns = static_cast<std::size_t>(q);
+    r.number("stream_silence_s", c.stream_silence_s, 1.0, 0.1, 3600.0);
     r.reject_unknown();
   }
   if (const toml::table* t = top.subtable("parameters")) read_parameters(*t, source, c);
@@ -312,10 +314,16 @@ Config parse_config(std::string_view text, const std::string& source) {
 }
 
 Config load_config(const std::filesystem::path& file) {
+  // A directory or an empty file is no configuration (read as one, it would reset every key).
+  std::error_code ec;
+  if (std::filesystem::is_directory(file, ec)) throw ConfigError(file.string() + ": is a directory, not a configuration file");
   std::ifstream in(file, std::ios::binary);
   if (!in) throw ConfigError(file.string() + ": cannot open the configuration file");
   std::ostringstream text;
   text << in.rdbuf();
+  if (text.str().find_first_not_of(" \t\r\n") == std::string::npos) {
+    throw ConfigError(file.string() + ": the configuration file is empty");
+  }
   return parse_config(text.str(), file.string());
 }
 
@@ -352,7 +360,8 @@ std::string to_toml(const Config& c) {
                                  {"correlated_sigma_east_m", tidy(c.ins_correlated_position_m[1])},
                                  {"correlated_sigma_down_m", tidy(c.ins_correlated_position_m[2])},
                                  {"correlation_s", c.ins_correlation_s},
-                                 {"max_lag_s", c.ins_max_lag_s}});
+                                 {"max_lag_s", c.ins_max_lag_s},
+                                 {"max_time_jump_s", c.max_time_jump_s}});
   toml::table surface{{"segment_s", c.segment_s},
                       {"roughness_m", c.roughness_m},
                       {"require_surface_flag", c.require_surface_flag}};
@@ -398,7 +407,8 @@ std::string to_toml(const Config& c) {
                                     {"health_rate_hz", c.health_rate_hz},
                                     {"sortie_idle_s", c.sortie_idle_s},
                                     {"return_rate_hz", c.return_rate_hz},
-                                    {"queue_capacity", static_cast<std::int64_t>(c.queue_capacity)}});
+                                    {"queue_returns", static_cast<std::int64_t>(c.queue_returns)},
+                                    {"stream_silence_s", c.stream_silence_s}});
   toml::table params;
   for (Param p : all_params()) {
     const std::string u(display_unit(p));

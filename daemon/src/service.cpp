@@ -2,19 +2,23 @@
 
 #include "calmon/service.hpp"
 
+#include "calmon/ingest_queue.hpp"
 #include "calmon/monitor.hpp"
 #include "calmon/sortie_log.hpp"
+#include "calmon/sortie_record.hpp"
 #include "calmon/transport/bus.hpp"
+#include "calmon/transport/validation.hpp"
 
 #include <boost/asio.hpp>
 #include <spdlog/spdlog.h>
+#include <sys/socket.h>
+#include <sys/un.h>
 #include <systemd/sd-daemon.h>
+#include <unistd.h>
 
-#include <atomic>
 #include <chrono>
-#include <deque>
-#include <map>
-#include <mutex>
+#include <cstring>
+#include <sstream>
 
 namespace calmon {
 namespace {
@@ -29,11 +33,89 @@ transport::TransportOptions transport_options(const Config& c) {
   t.ins_filter = c.dds_ins_id;
   t.returns_filter = c.sensor_id;
   t.max_time_backwards_ns = static_cast<std::int64_t>(c.ins_max_lag_s * 2e9);
+  t.max_time_jump_ns = static_cast<std::int64_t>(c.max_time_jump_s * 1e9);
   return t;
 }
 
-std::chrono::nanoseconds period(double hz) {
-  return std::chrono::nanoseconds(static_cast<std::int64_t>(1e9 / hz));
+std::chrono::nanoseconds period(double hz) { return std::chrono::nanoseconds(static_cast<std::int64_t>(1e9 / hz)); }
+double seconds_since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+
+// One calmond per sensor and DDS domain on a machine: an abstract UNIX socket named after them
+// is held for the process's life (released by the kernel however it ends, even kill -9).
+class InstanceLock {
+ public:
+  InstanceLock(std::uint32_t domain, const std::string& sensor) {
+    fd_ = ::socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    if (fd_ < 0) throw std::runtime_error(std::string("instance lock: socket: ") + std::strerror(errno));
+    sockaddr_un a{};
+    a.sun_family = AF_UNIX;
+    const std::string name = "calmond/" + std::to_string(domain) + "/" + sensor;
+    std::memcpy(a.sun_path + 1, name.data(), std::min(name.size(), sizeof a.sun_path - 2));
+    const auto len = static_cast<socklen_t>(offsetof(sockaddr_un, sun_path) + 1 + std::min(name.size(), sizeof a.sun_path - 2));
+    if (::bind(fd_, reinterpret_cast<sockaddr*>(&a), len) != 0) {
+      const int e = errno;
+      ::close(fd_);
+      fd_ = -1;
+      if (e == EADDRINUSE) {
+        throw std::runtime_error("another calmond already monitors sensor '" + sensor + "' on DDS domain " +
+                                 std::to_string(domain) + " on this machine");
+      }
+      throw std::runtime_error(std::string("instance lock: bind: ") + std::strerror(e));
+    }
+  }
+  ~InstanceLock() {
+    if (fd_ >= 0) ::close(fd_);
+  }
+  InstanceLock(const InstanceLock&) = delete;
+  InstanceLock& operator=(const InstanceLock&) = delete;
+
+ private:
+  int fd_ = -1;
+};
+
+// A condition the operator is told about once when it starts and once when it ends.
+class Notice {
+ public:
+  explicit Notice(std::string what) : what_(std::move(what)) {}
+  void set(bool on, const std::string& detail = {}) {
+    if (on && !on_) spdlog::warn("{}: {}", what_, detail);
+    if (!on && on_) spdlog::info("{}: over", what_);
+    on_ = on;
+    if (on) detail_ = detail;
+  }
+  bool on() const { return on_; }
+  const std::string& detail() const { return detail_; }
+  const std::string& what() const { return what_; }
+
+ private:
+  std::string what_, detail_;
+  bool on_ = false;
+};
+
+// The lines of the effective configuration that differ, by table and key ("sensor.id").
+std::vector<std::string> changed_keys(const std::string& a, const std::string& b) {
+  auto keys = [](const std::string& text) {
+    std::map<std::string, std::string> out;
+    std::istringstream in(text);
+    std::string line, table;
+    while (std::getline(in, line)) {
+      if (line.empty() || line[0] == '#') continue;
+      if (line[0] == '[') {
+        table = line.substr(1, line.find(']') - 1);
+        continue;
+      }
+      const auto eq = line.find(" = ");
+      if (eq != std::string::npos) out[table + "." + line.substr(0, eq)] = line.substr(eq + 3);
+    }
+    return out;
+  };
+  const auto ka = keys(a), kb = keys(b);
+  std::vector<std::string> diff;
+  for (const auto& [k, v] : kb) {
+    const auto it = ka.find(k);
+    if (it == ka.end() || it->second != v) diff.push_back(k);
+  }
+  return diff;
 }
 
 }  // namespace
@@ -41,72 +123,66 @@ std::chrono::nanoseconds period(double hz) {
 struct Service::Impl {
   Config cfg;
   ServiceOptions opts;
+  // What the DDS threads touch is declared first and so destroyed last: the queue, and the
+  // io_context they post to. The DDS endpoints are declared last and destroyed first (and
+  // explicitly in ~Impl), so that no listener can run into a consumer that is gone.
+  IngestQueue queue;
   asio::io_context io;
   asio::signal_set signals{io, SIGINT, SIGTERM, SIGHUP};
-  asio::steady_timer health_timer{io}, idle_timer{io}, watchdog_timer{io}, stop_timer{io};
+  asio::steady_timer health_timer{io}, idle_timer{io}, watchdog_timer{io}, stop_timer{io}, log_retry_timer{io};
   std::shared_ptr<const SensorModel> sensor;
   transport::TransportOptions topts;
+  std::unique_ptr<InstanceLock> lock;
+
+  // Estimation and the sortie (io thread only).
+  std::unique_ptr<Monitor> monitor;
+  std::unique_ptr<SortieRecord> record;
+  std::unique_ptr<SortieLog> log;  // null while the sortie's files cannot be written
+  std::string sortie_id;
+  Clock::time_point started = Clock::now(), last_data = Clock::now();
+  Clock::time_point last_ins = Clock::time_point::min(), last_returns = Clock::time_point::min();
+  std::int64_t last_published_ns = 0, last_health_written_ns = 0;
+  std::uint64_t ins_in = 0, returns_in = 0, last_ins_in = 0, last_returns_in = 0;
+  std::uint64_t lines_lost_without_log = 0;
+  Clock::time_point last_rate = Clock::now();
+  bool stopping = false;
+  std::uint32_t last_ins_pubs = 0, last_ret_pubs = 0;
+  std::uint64_t last_lost = 0, last_rejected = 0, last_outliers = 0, last_jumps = 0;
+  Notice ins_silent{"INS stream silent"}, lidar_silent{"lidar stream silent"}, nothing_heard{"no sensor data"};
+  Notice other_sensor{"data of another sensor ignored"}, log_failing{"sortie files not written"};
+  Notice time_outliers{"samples far from their stream's time rejected"};
+  Notice dds_failing{"DDS write failed"}, handler_failing{"internal error, recovered"};
+
   std::unique_ptr<transport::Participant> participant;
   std::unique_ptr<transport::CalibrationPublisher> publisher;
   std::unique_ptr<transport::SensorSubscriber> subscriber;
 
-  // Hand-over from the DDS threads.
-  struct Item {
-    bool is_ins = false;
-    InsSample ins;
-    std::vector<ReturnSample> returns;
-  };
-  std::mutex qmu;
-  std::deque<Item> queue;
-  std::size_t queued_batches = 0;
-  std::atomic<bool> drain_posted{false};
-  std::atomic<std::uint64_t> decimated{0};
+  Impl(Config c, ServiceOptions o)
+      : cfg(std::move(c)),
+        opts(std::move(o)),
+        queue(IngestQueue::Limits{cfg.queue_returns, std::max<std::size_t>(256u << 20, cfg.queue_returns * 48)}),
+        sensor(make_sensor(cfg)),
+        topts(transport_options(cfg)) {}
 
-  // Estimation and the sortie (io thread only).
-  std::unique_ptr<Monitor> monitor;
-  std::unique_ptr<SortieLog> sortie;
-  std::optional<WindowEstimate> latest;
-  Clock::time_point started = Clock::now(), last_data = Clock::now();
-  std::int64_t first_data_ns = 0, last_data_ns = 0, last_published_ns = 0;
-  std::array<std::size_t, kNumBlockStatus> blocks_by_status{};
-  DataProblem data_problem;
-  std::vector<Alert> alerts;
-  std::array<double, kNumParams> worst_stat{};
-  std::array<std::int64_t, kNumParams> worst_time{};
-  std::uint64_t ins_in = 0, returns_in = 0, last_ins_in = 0, last_returns_in = 0;
-  Clock::time_point last_rate = Clock::now();
-  bool stopping = false;
-  std::uint32_t last_ins_pubs = 0, last_ret_pubs = 0;
-  std::uint64_t last_lost = 0, last_rejected = 0;
-
-  Impl(Config c, ServiceOptions o) : cfg(std::move(c)), opts(std::move(o)), sensor(make_sensor(cfg)), topts(transport_options(cfg)) {
-    worst_stat.fill(-1e300);
+  ~Impl() {
+    subscriber.reset();
+    publisher.reset();
+    participant.reset();
   }
 
-  // --- DDS side -------------------------------------------------------------------------
-  void enqueue(Item&& it) {
-    {
-      std::lock_guard lk(qmu);
-      if (queue.size() >= cfg.queue_capacity) {
-        // Falling behind: thin the returns, keep every INS solution.
-        if (!it.is_ins) {
-          decimated += it.returns.size();
-          return;
-        }
-        for (auto q = queue.begin(); q != queue.end(); ++q) {
-          if (!q->is_ins) {
-            decimated += q->returns.size();
-            queue.erase(q);
-            --queued_batches;
-            break;
-          }
-        }
-      }
-      if (!it.is_ins) ++queued_batches;
-      queue.push_back(std::move(it));
+  // Runs a handler; an exception is logged (once per kind) and the daemon goes on.
+  template <class F>
+  void guarded(const char* where, F&& f) {
+    try {
+      f();
+      if (handler_failing.on() && std::string(where) == "drain") handler_failing.set(false);
+    } catch (const std::exception& e) {
+      handler_failing.set(true, std::string(where) + ": " + e.what());
     }
-    if (!drain_posted.exchange(true)) asio::post(io, [this] { drain(); });
   }
+
+  // --- DDS side (Cyclone threads) ---------------------------------------------------------
+  void wake() { asio::post(io, [this] { guarded("drain", [this] { drain(); }); }); }
 
   void start_dds() {
     participant = std::make_unique<transport::Participant>(topts.domain_id);
@@ -116,62 +192,110 @@ struct Service::Impl {
         *participant, topts,
         transport::SensorSubscriber::Callbacks{
             [this, def_att, def_pos](const std::string&, const InsSample& s) {
-              Item it;
-              it.is_ins = true;
-              it.ins = s;
+              InsSample x = s;
               for (int k = 0; k < 3; ++k) {
-                if (it.ins.sigma_attitude_rad[k] <= 0) it.ins.sigma_attitude_rad[k] = def_att[k];
-                if (it.ins.sigma_position_m[k] <= 0) it.ins.sigma_position_m[k] = def_pos[k];
+                if (x.sigma_attitude_rad[k] <= 0) x.sigma_attitude_rad[k] = def_att[k];
+                if (x.sigma_position_m[k] <= 0) x.sigma_position_m[k] = def_pos[k];
               }
-              enqueue(std::move(it));
+              if (queue.push_ins(x)) wake();
             },
-            [this](const std::string&, std::vector<ReturnSample>&& r) {
-              Item it;
-              it.returns = std::move(r);
-              enqueue(std::move(it));
+            [this](const std::string&, std::vector<ReturnSample>& batch) {
+              switch (queue.push_returns(std::move(batch))) {
+                case IngestQueue::Push::queued_first:
+                  wake();
+                  return true;
+                case IngestQueue::Push::queued:
+                case IngestQueue::Push::refused:
+                  return true;
+                case IngestQueue::Push::full:
+                  return false;
+              }
+              return true;
             }});
   }
 
-  // --- io thread ------------------------------------------------------------------------
+  // --- io thread --------------------------------------------------------------------------
   void open_sortie() {
-    sortie = std::make_unique<SortieLog>(cfg.log_dir, cfg.sensor_id, opts.sortie_id, cfg.sortie_idle_s);
     monitor = std::make_unique<Monitor>(sensor, monitor_options(cfg));
-    spdlog::info("sortie {} {} in {}", sortie->id(), sortie->continued() ? "continued" : "started", sortie->dir().string());
-    blocks_by_status.fill(0);
-    data_problem = {};
-    alerts.clear();
-    worst_stat.fill(-1e300);
-    first_data_ns = 0;
+    try {
+      log = std::make_unique<SortieLog>(cfg.log_dir, cfg.sensor_id, opts.sortie_id, cfg.sortie_idle_s);
+      sortie_id = log->id();
+      log_failing.set(false);
+    } catch (const std::exception& e) {
+      // No files: estimating and alerting over DDS and the journal go on; the files are retried.
+      log.reset();
+      if (sortie_id.empty()) sortie_id = opts.sortie_id.empty() ? "unlogged" : opts.sortie_id;
+      log_failing.set(true, std::string(e.what()) + "; estimating and alerting go on over DDS and the journal");
+      schedule_log_retry();
+    }
+    record = std::make_unique<SortieRecord>(cfg.sensor_id, sortie_id);
+    if (log && log->continued()) {
+      record->restore(log->previous().first_health, log->previous().last_health, log->previous().alerts);
+    }
+    spdlog::info("sortie {} {}{}", sortie_id, log && log->continued() ? "continued" : "started",
+                 log ? " in " + log->dir().string() : " (not written to files)");
+    subscriber->reset_times();
+  }
+
+  void schedule_log_retry() {
+    log_retry_timer.expires_after(std::chrono::seconds(10));
+    log_retry_timer.async_wait([this](boost::system::error_code ec) {
+      if (ec || log || !record || stopping) return;
+      guarded("log retry", [this] {
+        try {
+          log = std::make_unique<SortieLog>(cfg.log_dir, cfg.sensor_id, sortie_id, cfg.sortie_idle_s);
+          log_failing.set(false);
+        } catch (const std::exception&) {
+          schedule_log_retry();
+        }
+      });
+    });
+  }
+
+  DaemonCounts daemon_counts() const {
+    return {queue.counters().refused_returns + subscriber->counters().refused_returns.load(),
+            lines_lost_without_log + (log ? log->lines_lost() : 0)};
+  }
+
+  bool write_line(bool health_line, const nlohmann::json& j) {
+    if (!log) {
+      ++lines_lost_without_log;
+      return false;
+    }
+    const bool ok = health_line ? log->health(j) : log->alert(j);
+    if (ok != !log_failing.on()) {
+      log_failing.set(!ok, log->dir().string() + ": " + log->last_error() + " (" + std::to_string(log->lines_lost()) +
+                               " lines lost so far); estimating and alerting go on over DDS and the journal");
+    }
+    return ok;
   }
 
   void drain() {
-    std::deque<Item> items;
-    {
-      std::lock_guard lk(qmu);
-      items.swap(queue);
-      queued_batches = 0;
-      drain_posted = false;
-    }
-    if (items.empty() || stopping) return;
-    if (!sortie) open_sortie();
-    last_data = Clock::now();
-    for (auto& it : items) {
-      if (it.is_ins) {
-        ++ins_in;
-        monitor->push_ins(it.ins);
-        if (first_data_ns == 0) first_data_ns = it.ins.time_ns;
-        last_data_ns = std::max(last_data_ns, it.ins.time_ns);
-      } else {
-        returns_in += it.returns.size();
-        for (const auto& r : it.returns) monitor->push_return(r);
+    std::deque<IngestQueue::Item> items = queue.take_all();
+    if (!items.empty() && !stopping) {
+      if (!monitor) open_sortie();
+      last_data = Clock::now();
+      for (auto& it : items) {
+        if (it.is_ins) {
+          ++ins_in;
+          last_ins = Clock::now();
+          monitor->push_ins(it.ins);
+          record->note_data(it.ins.time_ns);
+        } else {
+          returns_in += it.returns.size();
+          last_returns = Clock::now();
+          for (const auto& r : it.returns) monitor->push_return(r);
+        }
+        // Release after every item: the aligner's buffer is sized for the lag, not for a backlog.
+        handle(monitor->poll());
       }
-      // Release after every item: the aligner's buffer is sized for the lag, not for a backlog.
-      handle(monitor->poll());
     }
+    // Room again: what waits in the DDS reader comes in now.
+    if (subscriber && subscriber->backlogged()) subscriber->resume();
   }
 
   // Alerts proper (drift, warning, blind) are marked ALERT; other state changes are plain.
-  void log_alert(const Alert& a) {
+  static void log_alert(const Alert& a) {
     switch (a.level) {
       case ParamState::drift:
         spdlog::critical("ALERT {}", a.message);
@@ -185,227 +309,198 @@ struct Service::Impl {
     }
   }
 
-  HealthContext health_context() const { return {blocks_by_status, decimated.load(), data_problem}; }
+  void publish(const auto& message) {
+    try {
+      publisher->publish(message);
+      dds_failing.set(false);
+    } catch (const std::exception& e) {
+      dds_failing.set(true, e.what());
+    }
+  }
 
   void handle(const std::vector<MonitorUpdate>& ups) {
     for (const auto& u : ups) {
-      ++blocks_by_status[static_cast<std::size_t>(u.block.status)];
-      if (u.data.kind != data_problem.kind) {
-        if (!u.data.reason.empty()) spdlog::warn("data: {}; {}", u.data.reason, u.data.advice);
-        else if (!data_problem.reason.empty()) spdlog::info("data: usable again");
+      const DataProblem previous = record->has_report() ? record->latest().data : DataProblem{};
+      const UpdateReport& r = record->add(u, *monitor, daemon_counts());
+      if (u.data.kind != previous.kind) {
+        if (!u.data.reason.empty()) {
+          spdlog::warn("data: {}; {}", u.data.reason, u.data.advice);
+        } else {
+          spdlog::info("data: usable again");
+        }
       }
-      data_problem = u.data;
       if (u.estimate.change_at_ns) {
         spdlog::warn("calibration change detected: the window restarts at {:.1f} s of sensor time",
                      static_cast<double>(*u.estimate.change_at_ns) * 1e-9);
       }
-      latest = u.estimate;
-      for (Param p : u.estimate.estimated) {
-        const auto& st = monitor->detector().status(p);
-        if (judged(st.state) && st.statistic > worst_stat[static_cast<std::size_t>(index(p))]) {
-          worst_stat[static_cast<std::size_t>(index(p))] = st.statistic;
-          worst_time[static_cast<std::size_t>(index(p))] = u.estimate.time_ns;
-        }
-      }
       for (const auto& a : u.alerts) {
-        alerts.push_back(a);
         log_alert(a);
-        sortie->alert(alert_json(a));
-        publisher->publish(transport::AlertMessage{cfg.sensor_id, a});
+        write_line(false, alert_json(a));
+        publish(transport::AlertMessage{cfg.sensor_id, a, {}});
       }
-      maybe_publish_estimate();
+      maybe_publish_estimate(r);
     }
-  }
-
-  transport::EstimateMessage estimate_message(const WindowEstimate& e) const {
-    const DriftDetector& d = monitor->detector();
-    transport::EstimateMessage m;
-    m.sensor_id = cfg.sensor_id;
-    m.time_ns = e.time_ns;
-    m.window_s = e.span_s;
-    m.blocks_used = static_cast<std::uint32_t>(e.blocks_used);
-    m.blocks_excluded = static_cast<std::uint32_t>(e.blocks_excluded);
-    m.returns_used = e.returns_used;
-    m.returns_rejected = e.returns_rejected;
-    m.sigma0_squared = e.sigma0_squared;
-    m.tpu_horizontal_m = e.tpu_horizontal_m;
-    m.tpu_vertical_m = e.tpu_vertical_m;
-    m.joint_chi2 = d.joint().chi2;
-    m.joint_dof = static_cast<std::uint32_t>(d.joint().dof);
-    m.joint_threshold = d.joint().threshold;
-    for (int i = 0; i < kNumParams; ++i) {
-      const Param p = param_at(i);
-      auto& q = m.parameters[static_cast<std::size_t>(i)];
-      q.estimated = std::find(e.estimated.begin(), e.estimated.end(), p) != e.estimated.end();
-      q.observable = q.estimated && judged(d.status(p).state);
-      q.value = e.estimate[i];
-      q.sigma = e.sigma[i];
-      q.reference = d.reference()[i];
-      q.reference_sigma = d.reference_sigma()[i];
-      q.tolerance = d.tolerance()[i];
-      q.statistic = d.status(p).statistic;
-      q.state = d.status(p).state;
-    }
-    for (const auto& u : e.unobservable) {
-      if (!m.advice.empty()) m.advice += "; ";
-      m.advice += std::string(name(u.param)) + ": " + std::string(manoeuvre_advice(u.param));
-    }
-    m.valid = e.valid;
-    m.calibrated = e.calibrated;
-    m.roughness_m = e.roughness_m;
-    for (std::size_t k = 1; k < blocks_by_status.size(); ++k) {
-      m.blocks_excluded_by_reason[k - 1] = static_cast<std::uint32_t>(blocks_by_status[k]);
-    }
-    m.changes_detected = static_cast<std::uint32_t>(e.changes_detected);
-    m.data_problem = data_problem.reason;
-    m.data_advice = data_problem.advice;
-    return m;
   }
 
   // Estimates go out at publish_rate_hz of sensor time: the same as wall time in flight, and
   // a line per sensor second in health.jsonl when a recording is replayed faster.
-  void maybe_publish_estimate() {
-    if (!latest || !monitor) return;
+  void maybe_publish_estimate(const UpdateReport& r) {
     const auto every = static_cast<std::int64_t>(1e9 / cfg.publish_rate_hz);
-    if (last_published_ns != 0 && latest->time_ns - last_published_ns < every) return;
-    last_published_ns = latest->time_ns;
-    publisher->publish(estimate_message(*latest));
-    sortie->health(health_json(*latest, monitor->detector(), monitor->counters(), health_context()));
+    if (last_published_ns != 0 && r.estimate.time_ns - last_published_ns < every) return;
+    last_published_ns = r.estimate.time_ns;
+    publish(estimate_message(r));
+    if (write_line(true, health_json(r))) last_health_written_ns = r.estimate.time_ns;
+  }
+
+  // What is wrong now, once per condition, for the journal and the health topic.
+  std::string check_liveness(const transport::SubscriberCounters& sc) {
+    const bool sortie = monitor != nullptr;
+    const double silence = cfg.stream_silence_s;
+    const double ins_quiet = last_ins == Clock::time_point::min() ? seconds_since(started) : seconds_since(last_ins);
+    const double ret_quiet = last_returns == Clock::time_point::min() ? seconds_since(started) : seconds_since(last_returns);
+    char b[256];
+    std::snprintf(b, sizeof b, "no INS solution for %.0f s while lidar returns arrive (topic %s, dds.ins_id '%s')", ins_quiet,
+                  topts.topics.ins.c_str(), cfg.dds_ins_id.c_str());
+    ins_silent.set(sortie && ins_quiet > silence && ret_quiet < silence, b);
+    std::snprintf(b, sizeof b, "no lidar returns for %.0f s while INS solutions arrive (topic %s, sensor.id '%s')", ret_quiet,
+                  topts.topics.returns.c_str(), cfg.sensor_id.c_str());
+    lidar_silent.set(sortie && ret_quiet > silence && ins_quiet < silence, b);
+    std::snprintf(b, sizeof b,
+                  "nothing received for %.0f s on DDS domain %u (topics %s and %s; %u INS and %u lidar publishers matched)",
+                  std::min(ins_quiet, ret_quiet), cfg.dds_domain_id, topts.topics.ins.c_str(), topts.topics.returns.c_str(),
+                  sc.ins_publishers.load(), sc.returns_publishers.load());
+    nothing_heard.set(ins_quiet > 30.0 && ret_quiet > 30.0 && !stopping, b);
+    const std::string other = subscriber->last_other_sensor();
+    other_sensor.set(!other.empty() && sc.other_sensor > 0,
+                     "samples of sensor '" + other + "' ignored: this daemon monitors '" + cfg.sensor_id +
+                         "' (sensor.id) and INS '" + (cfg.dds_ins_id.empty() ? "any" : cfg.dds_ins_id) + "' (dds.ins_id)");
+    const std::uint64_t outliers = sc.time_outliers + sc.time_backwards;
+    if (outliers > last_outliers) {
+      std::snprintf(b, sizeof b, "%llu samples rejected so far (%llu far ahead, %llu behind)",
+                    static_cast<unsigned long long>(outliers), static_cast<unsigned long long>(sc.time_outliers.load()),
+                    static_cast<unsigned long long>(sc.time_backwards.load()));
+      time_outliers.set(true, b);
+      last_outliers = outliers;
+    } else {
+      time_outliers.set(false);
+    }
+    if (sc.time_jumps > last_jumps) {
+      spdlog::warn("a sensor clock jumped: {} jumps confirmed so far (samples far from the old time agreed with each other)",
+                   sc.time_jumps.load());
+      last_jumps = sc.time_jumps;
+    }
+    std::string problems;
+    for (const Notice* n : {&nothing_heard, &ins_silent, &lidar_silent, &other_sensor, &log_failing, &time_outliers, &dds_failing}) {
+      if (n->on()) problems += (problems.empty() ? "" : "; ") + n->what() + ": " + n->detail();
+    }
+    return problems;
   }
 
   void publish_health() {
-    subscriber->poll_status();
-    const auto& sc = subscriber->counters();
-    transport::HealthMessage h;
-    h.sensor_id = cfg.sensor_id;
-    h.time_ns = std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
-    h.uptime_s = std::chrono::duration<double>(Clock::now() - started).count();
-    const double dt = std::chrono::duration<double>(Clock::now() - last_rate).count();
-    h.ins_rate_hz = dt > 0 ? static_cast<double>(ins_in - last_ins_in) / dt : 0.0;
-    h.returns_rate_hz = dt > 0 ? static_cast<double>(returns_in - last_returns_in) / dt : 0.0;
-    last_ins_in = ins_in;
-    last_returns_in = returns_in;
-    last_rate = Clock::now();
-    h.ins_received = sc.ins_received;
-    h.returns_received = sc.returns_received;
-    h.returns_processed = returns_in;
-    h.dropped_invalid = sc.invalid_ins + sc.invalid_returns + sc.invalid_batches + sc.time_backwards;
-    if (monitor) {
-      const auto& c = monitor->counters();
-      h.dropped_invalid += c.dropped_invalid;
-      h.dropped_not_surface = c.dropped_not_surface;
-      h.dropped_outside_ins = c.dropped_outside_ins;
-      h.dropped_ins_gap = c.dropped_ins_gap;
-      h.dropped_late = c.dropped_late;
-      h.dropped_duplicate = c.dropped_duplicate;
-      h.dropped_overflow = c.dropped_overflow;
-    }
-    h.dropped_decimated = decimated;
-    h.samples_lost = sc.samples_lost;
-    h.samples_rejected = sc.samples_rejected;
-    {
-      std::lock_guard lk(qmu);
-      h.queue_depth = static_cast<std::uint32_t>(queue.size());
-    }
-    h.queue_capacity = static_cast<std::uint32_t>(cfg.queue_capacity);
-    h.ins_publishers = sc.ins_publishers;
-    h.returns_publishers = sc.returns_publishers;
-    if (h.ins_publishers != last_ins_pubs || h.returns_publishers != last_ret_pubs) {
-      spdlog::info("publishers matched: {} INS, {} lidar (were {} and {})", h.ins_publishers, h.returns_publishers,
-                   last_ins_pubs, last_ret_pubs);
-      last_ins_pubs = h.ins_publishers;
-      last_ret_pubs = h.returns_publishers;
-    }
-    if (h.samples_lost > last_lost || h.samples_rejected > last_rejected) {
-      spdlog::warn("DDS samples lost {} and rejected {} so far", h.samples_lost, h.samples_rejected);
-      last_lost = h.samples_lost;
-      last_rejected = h.samples_rejected;
-    }
-    h.sortie_id = sortie ? sortie->id() : "";
-    publisher->publish(h);
+    guarded("health", [this] {
+      subscriber->poll_status();
+      const auto& sc = subscriber->counters();
+      transport::HealthMessage h;
+      h.sensor_id = cfg.sensor_id;
+      h.time_ns =
+          std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
+      h.uptime_s = seconds_since(started);
+      const double dt = seconds_since(last_rate);
+      h.ins_rate_hz = dt > 0 ? static_cast<double>(ins_in - last_ins_in) / dt : 0.0;
+      h.returns_rate_hz = dt > 0 ? static_cast<double>(returns_in - last_returns_in) / dt : 0.0;
+      last_ins_in = ins_in;
+      last_returns_in = returns_in;
+      last_rate = Clock::now();
+      h.ins_received = sc.ins_received;
+      h.returns_received = sc.returns_received;
+      h.returns_processed = returns_in;
+      h.dropped_invalid = sc.invalid_ins + sc.invalid_returns + sc.invalid_batches + sc.time_backwards + sc.time_outliers;
+      if (monitor) {
+        const auto& c = monitor->counters();
+        h.dropped_invalid += c.dropped_invalid;
+        h.dropped_not_surface = c.dropped_not_surface;
+        h.dropped_outside_ins = c.dropped_outside_ins;
+        h.dropped_ins_gap = c.dropped_ins_gap;
+        h.dropped_late = c.dropped_late;
+        h.dropped_duplicate = c.dropped_duplicate;
+        h.dropped_overflow = c.dropped_overflow;
+      }
+      h.dropped_decimated = daemon_counts().refused_returns;
+      h.samples_lost = sc.samples_lost;
+      h.samples_rejected = sc.samples_rejected;
+      h.queue_depth = static_cast<std::uint32_t>(std::min<std::size_t>(queue.queued_returns(), UINT32_MAX));
+      h.queue_capacity = static_cast<std::uint32_t>(std::min<std::size_t>(cfg.queue_returns, UINT32_MAX));
+      h.ins_publishers = sc.ins_publishers;
+      h.returns_publishers = sc.returns_publishers;
+      if (h.ins_publishers != last_ins_pubs || h.returns_publishers != last_ret_pubs) {
+        spdlog::info("publishers matched: {} INS, {} lidar (were {} and {})", h.ins_publishers, h.returns_publishers,
+                     last_ins_pubs, last_ret_pubs);
+        last_ins_pubs = h.ins_publishers;
+        last_ret_pubs = h.returns_publishers;
+      }
+      if (h.samples_lost > last_lost || h.samples_rejected > last_rejected) {
+        spdlog::warn("DDS samples lost {} and rejected {} so far", h.samples_lost, h.samples_rejected);
+        last_lost = h.samples_lost;
+        last_rejected = h.samples_rejected;
+      }
+      h.sortie_id = monitor ? sortie_id : "";
+      h.time_outliers = sc.time_outliers;
+      h.other_sensor = sc.other_sensor;
+      h.ins_silent_s = last_ins == Clock::time_point::min() ? -1.0 : seconds_since(last_ins);
+      h.returns_silent_s = last_returns == Clock::time_point::min() ? -1.0 : seconds_since(last_returns);
+      h.log_lines_lost = daemon_counts().log_lines_lost;
+      h.problems = check_liveness(sc);
+      publish(h);
+    });
     health_timer.expires_after(period(cfg.health_rate_hz));
     health_timer.async_wait([this](boost::system::error_code ec) {
       if (!ec) publish_health();
     });
   }
 
-  nlohmann::json summary() const {
-    nlohmann::json s;
-    s["sortie_id"] = sortie->id();
-    s["sensor_id"] = cfg.sensor_id;
-    s["start_time_s"] = static_cast<double>(first_data_ns) * 1e-9;
-    s["end_time_s"] = static_cast<double>(last_data_ns) * 1e-9;
-    s["duration_s"] = static_cast<double>(last_data_ns - first_data_ns) * 1e-9;
-    std::size_t excluded = 0;
-    for (std::size_t k = 1; k < blocks_by_status.size(); ++k) excluded += blocks_by_status[k];
-    const AlignerCounters& c = monitor->counters();
-    s["coverage"] = {{"blocks_used", blocks_by_status[0]},
-                     {"blocks_excluded", excluded},
-                     {"excluded_by_reason", excluded_json(blocks_by_status)},
-                     {"returns_received", returns_in},
-                     {"returns_released", c.returns_released},
-                     {"returns_dropped", c.dropped()},
-                     {"returns_decimated", decimated.load()}};
+  nlohmann::json transport_summary() const {
     const auto& sc = subscriber->counters();
-    s["transport"] = {{"ins_received", sc.ins_received.load()},         {"returns_received", sc.returns_received.load()},
-                      {"invalid_ins", sc.invalid_ins.load()},           {"invalid_returns", sc.invalid_returns.load()},
-                      {"invalid_batches", sc.invalid_batches.load()},   {"time_backwards", sc.time_backwards.load()},
-                      {"batch_sequence_gaps", sc.batch_sequence_gaps.load()}, {"samples_lost", sc.samples_lost.load()}};
-    nlohmann::json fin = nlohmann::json::object(), worst = nlohmann::json::object();
-    if (latest) {
-      for (Param p : latest->estimated) {
-        const auto i = static_cast<std::size_t>(index(p));
-        const double sg = to_display(p, latest->sigma[index(p)]);
-        const ParamState st = monitor->detector().status(p).state;
-        fin[std::string(name(p))] = {{"value", to_display(p, latest->estimate[index(p)])},
-                                     {"sigma", std::isfinite(sg) ? nlohmann::json(sg) : nlohmann::json()},
-                                     {"unit", std::string(display_unit(p))},
-                                     {"state", std::string(to_string(st))},
-                                     {"observable", judged(st)}};
-        if (worst_stat[i] > -1e299) {
-          worst[std::string(name(p))] = {{"statistic", worst_stat[i]}, {"time_s", static_cast<double>(worst_time[i]) * 1e-9}};
-        }
-      }
-    }
-    s["final_estimate"] = fin;
-    s["worst_deviation"] = worst;
-    nlohmann::json list = nlohmann::json::array();
-    int drift = 0, warning = 0, blind = 0;
-    for (const auto& a : alerts) {
-      list.push_back(alert_json(a));
-      drift += a.level == ParamState::drift;
-      warning += a.level == ParamState::warning;
-      blind += a.level == ParamState::blind;
-    }
-    s["alerts"] = {{"count", alerts.size()}, {"drift", drift}, {"warning", warning}, {"blind", blind}, {"list", list}};
-    s["changes_detected"] = latest ? latest->changes_detected : 0;
-    return s;
+    return {{"ins_received", sc.ins_received.load()},       {"returns_received", sc.returns_received.load()},
+            {"invalid_ins", sc.invalid_ins.load()},         {"invalid_returns", sc.invalid_returns.load()},
+            {"invalid_batches", sc.invalid_batches.load()}, {"time_backwards", sc.time_backwards.load()},
+            {"time_outliers", sc.time_outliers.load()},     {"time_jumps", sc.time_jumps.load()},
+            {"other_sensor", sc.other_sensor.load()},       {"batch_sequence_gaps", sc.batch_sequence_gaps.load()},
+            {"samples_lost", sc.samples_lost.load()},       {"returns_processed", returns_in}};
   }
 
   void end_sortie(const char* why) {
-    if (!sortie) return;
-    drain();
-    handle(monitor->finish());
-    if (latest) sortie->health(health_json(*latest, monitor->detector(), monitor->counters(), health_context()));
-    sortie->close(summary());
-    std::size_t excluded = 0;
-    for (std::size_t k = 1; k < blocks_by_status.size(); ++k) excluded += blocks_by_status[k];
-    spdlog::info("sortie {} closed ({}): {} blocks used, {} excluded, {} alerts; summary in {}", sortie->id(), why,
-                 blocks_by_status[0], excluded, alerts.size(), (sortie->dir() / "summary.json").string());
-    sortie.reset();
+    if (!monitor) return;
+    guarded("end of sortie", [this, why] {
+      drain();
+      handle(monitor->finish());
+      // The last estimate, unless it is already the last line written.
+      if (record->has_report() && record->latest().estimate.time_ns != last_health_written_ns) {
+        write_line(true, health_json(record->latest()));
+      }
+      const nlohmann::json summary = record->summary(transport_summary());
+      const bool written = log && log->close(summary);
+      spdlog::info("sortie {} closed ({}): {} blocks used, {} excluded, {} alerts; {}", sortie_id, why, record->blocks_used(),
+                   record->blocks_excluded(), record->alert_count(),
+                   written ? "summary in " + (log->dir() / "summary.json").string()
+                           : std::string("summary NOT written: ") + (log ? log->last_error() : "no sortie files"));
+    });
+    log.reset();
+    record.reset();
     monitor.reset();
-    latest.reset();
-    last_published_ns = 0;
+    last_published_ns = last_health_written_ns = 0;
+    sortie_id.clear();
   }
 
   void check_idle() {
-    if (sortie && Clock::now() - last_data > std::chrono::duration<double>(cfg.sortie_idle_s)) end_sortie("idle");
+    if (monitor && seconds_since(last_data) > cfg.sortie_idle_s) end_sortie("idle");
     idle_timer.expires_after(std::chrono::seconds(1));
     idle_timer.async_wait([this](boost::system::error_code ec) {
       if (!ec) check_idle();
     });
   }
 
+  // SIGHUP: the reference calibration, its sigmas and the tolerances are applied without losing
+  // the window; everything else needs a restart and is said so, not pretended.
   void reload() {
     if (opts.config_file.empty()) {
       spdlog::warn("SIGHUP: no configuration file to reload (running on the embedded default)");
@@ -413,11 +508,19 @@ struct Service::Impl {
     }
     try {
       const Config c = load_config(opts.config_file);
-      cfg.reference = c.reference;
-      cfg.reference_sigma = c.reference_sigma;
-      cfg.tolerance = c.tolerance;
+      Config applied = cfg;
+      applied.reference = c.reference;
+      applied.reference_sigma = c.reference_sigma;
+      applied.tolerance = c.tolerance;
+      const std::vector<std::string> other = changed_keys(to_toml(applied), to_toml(c));
+      cfg = applied;
       if (monitor) monitor->set_reference(c.reference, c.reference_sigma, c.tolerance);
       spdlog::info("SIGHUP: reference calibration and tolerances reloaded from {} (window kept)", opts.config_file.string());
+      if (!other.empty()) {
+        std::string list;
+        for (const auto& k : other) list += (list.empty() ? "" : ", ") + k;
+        spdlog::warn("SIGHUP: {} changed too; these need a restart and were NOT applied", list);
+      }
     } catch (const std::exception& e) {
       spdlog::error("SIGHUP: {}; keeping the previous reference", e.what());
     }
@@ -433,7 +536,7 @@ struct Service::Impl {
     subscriber.reset();
     publisher.reset();
     participant.reset();
-    for (auto* t : {&health_timer, &idle_timer, &watchdog_timer, &stop_timer}) t->cancel();
+    for (auto* t : {&health_timer, &idle_timer, &watchdog_timer, &stop_timer, &log_retry_timer}) t->cancel();
     signals.cancel();
     io.stop();
   }
@@ -468,6 +571,7 @@ struct Service::Impl {
                      to_display(p, cfg.tolerance[index(p)]), display_unit(p));
       }
     }
+    lock = std::make_unique<InstanceLock>(cfg.dds_domain_id, cfg.sensor_id);
     start_dds();
     wait_signal();
     health_timer.expires_after(period(cfg.health_rate_hz));

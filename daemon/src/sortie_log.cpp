@@ -1,14 +1,15 @@
 #include "calmon/sortie_log.hpp"
 
 #include <fcntl.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <cerrno>
-#include <cmath>
 #include <chrono>
 #include <cstring>
 #include <ctime>
 #include <fstream>
+#include <optional>
 #include <stdexcept>
 
 namespace calmon {
@@ -19,22 +20,36 @@ namespace {
   throw std::runtime_error(p.string() + ": " + what + ": " + std::strerror(errno));
 }
 
-// Drops a last line cut short by a crash, so that appends start on a line boundary.
-void repair(const fs::path& p) {
+// Drops a last line cut short by a crash, so that appends start on a line boundary; returns the
+// file's whole lines, parsed (lines that are not JSON are skipped).
+std::vector<nlohmann::json> repair_and_read(const fs::path& p) {
+  std::vector<nlohmann::json> lines;
   std::error_code ec;
   const auto size = fs::file_size(p, ec);
-  if (ec || size == 0) return;
+  if (ec || size == 0) return lines;
   std::ifstream in(p, std::ios::binary);
   std::string text((std::istreambuf_iterator<char>(in)), {});
-  if (text.back() == '\n') return;
-  const auto cut = text.rfind('\n');
-  fs::resize_file(p, cut == std::string::npos ? 0 : cut + 1);
+  if (text.back() != '\n') {
+    const auto cut = text.rfind('\n');
+    text.resize(cut == std::string::npos ? 0 : cut + 1);
+    fs::resize_file(p, text.size());
+  }
+  std::size_t start = 0;
+  while (start < text.size()) {
+    const auto end = text.find('\n', start);
+    auto j = nlohmann::json::parse(text.begin() + static_cast<std::ptrdiff_t>(start),
+                                   text.begin() + static_cast<std::ptrdiff_t>(end), nullptr, false);
+    if (!j.is_discarded()) lines.push_back(std::move(j));
+    start = end + 1;
+  }
+  return lines;
 }
 
-int open_append(const fs::path& p) {
-  repair(p);
+int open_append(const fs::path& p, std::uint64_t& size) {
   const int fd = ::open(p.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
   if (fd < 0) fail(p, "cannot open");
+  struct stat st {};
+  size = ::fstat(fd, &st) == 0 ? static_cast<std::uint64_t>(st.st_size) : 0;
   return fd;
 }
 
@@ -51,12 +66,14 @@ std::string utc_now_id() {
 
 SortieLog::SortieLog(const fs::path& log_dir, const std::string& sensor, const std::string& sortie_id, double idle_s) {
   const fs::path base = log_dir / sensor;
-  fs::create_directories(base);
+  std::error_code ec;
+  fs::create_directories(base, ec);
+  if (ec) throw std::runtime_error(base.string() + ": cannot create the log directory: " + ec.message());
   id_ = sortie_id;
   if (id_.empty()) {
     // The newest unfinished sortie, if it was written to within the idle gap.
     std::optional<fs::directory_entry> newest;
-    for (const auto& e : fs::directory_iterator(base)) {
+    for (const auto& e : fs::directory_iterator(base, ec)) {
       if (!e.is_directory() || fs::exists(e.path() / "summary.json")) continue;
       if (!newest || e.last_write_time() > newest->last_write_time()) newest = e;
     }
@@ -68,137 +85,95 @@ SortieLog::SortieLog(const fs::path& log_dir, const std::string& sensor, const s
   }
   dir_ = base / id_;
   continued_ = fs::exists(dir_ / "health.jsonl");
-  if (fs::exists(dir_ / "summary.json")) fs::remove(dir_ / "summary.json");  // the sortie goes on
-  fs::create_directories(dir_);
-  health_fd_ = open_append(dir_ / "health.jsonl");
-  alerts_fd_ = open_append(dir_ / "alerts.jsonl");
+  fs::remove(dir_ / "summary.json", ec);  // the sortie goes on
+  fs::create_directories(dir_, ec);
+  if (ec) throw std::runtime_error(dir_.string() + ": cannot create the sortie directory: " + ec.message());
+  const std::vector<nlohmann::json> health = repair_and_read(dir_ / "health.jsonl");
+  if (!health.empty()) {
+    previous_.first_health = health.front();
+    previous_.last_health = health.back();
+  }
+  previous_.alerts = repair_and_read(dir_ / "alerts.jsonl");
+  health_.fd = open_append(dir_ / "health.jsonl", health_.good_size);
+  alerts_.fd = open_append(dir_ / "alerts.jsonl", alerts_.good_size);
 }
 
 SortieLog::~SortieLog() {
-  if (health_fd_ >= 0) ::close(health_fd_);
-  if (alerts_fd_ >= 0) ::close(alerts_fd_);
-}
-
-void SortieLog::append(int fd, const nlohmann::json& j) {
-  const std::string line = j.dump() + '\n';
-  std::size_t done = 0;
-  while (done < line.size()) {
-    const ssize_t n = ::write(fd, line.data() + done, line.size() - done);
-    if (n < 0) {
-      if (errno == EINTR) continue;
-      fail(dir_, "write failed");
+  for (File* f : {&health_, &alerts_}) {
+    if (f->fd >= 0) {
+      if (f->dirty) (void)::ftruncate(f->fd, static_cast<off_t>(f->good_size));
+      ::close(f->fd);
     }
-    done += static_cast<std::size_t>(n);
   }
 }
 
-void SortieLog::health(const nlohmann::json& line) { append(health_fd_, line); }
-void SortieLog::alert(const nlohmann::json& line) { append(alerts_fd_, line); }
+bool SortieLog::append(File& f, const nlohmann::json& j) {
+  // A partial line left by a failed write goes first; until it is gone nothing is appended.
+  if (f.dirty) {
+    if (::ftruncate(f.fd, static_cast<off_t>(f.good_size)) != 0) {
+      ++lost_;
+      last_error_ = std::strerror(errno);
+      return false;
+    }
+    f.dirty = false;
+  }
+  const std::string line = j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace) + '\n';
+  std::size_t done = 0;
+  while (done < line.size()) {
+    const ssize_t n = ::write(f.fd, line.data() + done, line.size() - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) {
+      ++lost_;
+      last_error_ = n < 0 ? std::strerror(errno) : "nothing written";
+      if (done > 0) f.dirty = ::ftruncate(f.fd, static_cast<off_t>(f.good_size)) != 0;
+      return false;
+    }
+    done += static_cast<std::size_t>(n);
+  }
+  f.good_size += line.size();
+  last_error_.clear();
+  return true;
+}
 
-void SortieLog::close(const nlohmann::json& summary) {
-  if (closed_) return;
-  closed_ = true;
-  ::fsync(health_fd_);
-  ::fsync(alerts_fd_);
+bool SortieLog::health(const nlohmann::json& line) { return append(health_, line); }
+bool SortieLog::alert(const nlohmann::json& line) { return append(alerts_, line); }
+
+bool SortieLog::close(const nlohmann::json& summary) {
+  if (closed_) return true;
+  ::fsync(health_.fd);
+  ::fsync(alerts_.fd);
   const fs::path tmp = dir_ / "summary.json.tmp";
-  const std::string text = summary.dump(2) + '\n';
+  const std::string text = summary.dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + '\n';
   const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0) fail(tmp, "cannot create");
-  if (::write(fd, text.data(), text.size()) != static_cast<ssize_t>(text.size())) fail(tmp, "write failed");
-  ::fsync(fd);
-  ::close(fd);
-  fs::rename(tmp, dir_ / "summary.json");
+  bool ok = fd >= 0;
+  if (ok) {
+    std::size_t done = 0;
+    while (ok && done < text.size()) {
+      const ssize_t n = ::write(fd, text.data() + done, text.size() - done);
+      if (n < 0 && errno == EINTR) continue;
+      ok = n > 0;
+      if (ok) done += static_cast<std::size_t>(n);
+    }
+    ok = ok && ::fsync(fd) == 0;
+    ok = ::close(fd) == 0 && ok;
+  }
+  std::error_code ec;
+  if (ok) {
+    fs::rename(tmp, dir_ / "summary.json", ec);
+    ok = !ec;
+  }
+  if (!ok) {
+    last_error_ = ec ? ec.message() : std::strerror(errno);
+    fs::remove(tmp, ec);
+    return false;
+  }
   const int dfd = ::open(dir_.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
   if (dfd >= 0) {
     ::fsync(dfd);
     ::close(dfd);
   }
-}
-
-bool judged(ParamState s) { return s == ParamState::nominal || s == ParamState::warning || s == ParamState::drift; }
-
-namespace {
-nlohmann::json finite_or_null(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); }
-}  // namespace
-
-nlohmann::json excluded_json(const std::array<std::size_t, kNumBlockStatus>& by_status) {
-  nlohmann::json j = nlohmann::json::object();
-  for (std::size_t k = 1; k < by_status.size(); ++k) j[std::string(to_string(static_cast<BlockStatus>(k)))] = by_status[k];
-  return j;
-}
-
-nlohmann::json health_json(const WindowEstimate& e, const DriftDetector& d, const AlignerCounters& c,
-                           const HealthContext& ctx) {
-  nlohmann::json j;
-  j["time_s"] = static_cast<double>(e.time_ns) * 1e-9;
-  j["valid"] = e.valid;
-  j["calibrated"] = e.calibrated;
-  nlohmann::json params = nlohmann::json::object();
-  for (Param p : e.estimated) {
-    const ParamState st = d.status(p).state;
-    params[std::string(name(p))] = {
-        {"value", to_display(p, e.estimate[index(p)])},
-        {"sigma", finite_or_null(to_display(p, e.sigma[index(p)]))},
-        {"reference", to_display(p, d.reference()[index(p)])},
-        {"tolerance", to_display(p, d.tolerance()[index(p)])},
-        {"statistic", d.status(p).statistic},
-        {"state", std::string(to_string(st))},
-        {"observable", judged(st)},
-        {"determined", e.determined[static_cast<std::size_t>(index(p))]},
-        {"unit", std::string(display_unit(p))},
-    };
-  }
-  j["parameters"] = params;
-  j["returns_used"] = e.returns_used;
-  j["returns_rejected"] = e.returns_rejected;
-  j["returns_dropped"] = {{"not_surface", c.dropped_not_surface}, {"invalid", c.dropped_invalid},
-                          {"outside_ins", c.dropped_outside_ins}, {"ins_gap", c.dropped_ins_gap},
-                          {"late", c.dropped_late},               {"duplicate", c.dropped_duplicate},
-                          {"overflow", c.dropped_overflow},       {"decimated", ctx.decimated}};
-  j["blocks_used"] = e.blocks_used;
-  j["blocks_excluded"] = e.blocks_excluded;
-  j["window_excluded_by_reason"] = excluded_json(e.excluded_by_reason);
-  std::size_t excluded = 0;
-  for (std::size_t k = 1; k < ctx.blocks_by_status.size(); ++k) excluded += ctx.blocks_by_status[k];
-  j["sortie_blocks"] = {{"used", ctx.blocks_by_status[0]},
-                        {"excluded", excluded},
-                        {"excluded_by_reason", excluded_json(ctx.blocks_by_status)}};
-  j["roughness_m"] = e.roughness_m;
-  j["changes_detected"] = e.changes_detected;
-  if (e.change_at_ns) j["window_restarted_at_s"] = static_cast<double>(*e.change_at_ns) * 1e-9;
-  if (!ctx.data.reason.empty()) j["data_problem"] = {{"reason", ctx.data.reason}, {"advice", ctx.data.advice}};
-  nlohmann::json un = nlohmann::json::array();
-  for (const auto& u : e.unobservable) {
-    un.push_back({{"parameter", std::string(name(u.param))}, {"reason", u.reason},
-                  {"advice", std::string(manoeuvre_advice(u.param))}});
-  }
-  j["unobservable"] = un;
-  j["tpu_horizontal_m"] = e.tpu_horizontal_m;
-  j["tpu_vertical_m"] = e.tpu_vertical_m;
-  j["sigma0_squared"] = e.sigma0_squared;
-  j["joint_chi2"] = d.joint().chi2;
-  j["joint_dof"] = d.joint().dof;
-  j["joint_threshold"] = d.joint().threshold;
-  return j;
-}
-
-nlohmann::json alert_json(const Alert& a) {
-  const Param p = a.param;
-  return {{"time_s", static_cast<double>(a.time_ns) * 1e-9},
-          {"parameter", std::string(name(p))},
-          {"level", std::string(to_string(a.level))},
-          {"previous", std::string(to_string(a.previous))},
-          {"estimate", to_display(p, a.estimate)},
-          {"sigma", finite_or_null(to_display(p, a.sigma))},
-          {"reference", to_display(p, a.reference)},
-          {"tolerance", to_display(p, a.tolerance)},
-          {"bound", finite_or_null(to_display(p, a.bound))},
-          {"statistic", a.statistic},
-          {"vertical_effect_m", a.vertical_effect_m},
-          {"unit", std::string(display_unit(p))},
-          {"message", a.message},
-          {"reason", a.reason},
-          {"advice", a.advice}};
+  closed_ = true;
+  return true;
 }
 
 }  // namespace calmon

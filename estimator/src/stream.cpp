@@ -7,6 +7,39 @@
 
 namespace calmon {
 
+TimeConsensus::TimeConsensus(std::int64_t max_back_ns, std::int64_t max_jump_ns, int confirm)
+    : max_back_(max_back_ns), max_jump_(max_jump_ns), confirm_(std::max(1, confirm)) {}
+
+TimeConsensus::Verdict TimeConsensus::check(std::int64_t t) {
+  if (!started_) {
+    started_ = true;
+    newest_ = t;
+    return Verdict::accept;
+  }
+  // Times are within kMaxAbsTimeNs (trajectory.hpp), so these differences cannot overflow.
+  const std::int64_t ahead = t - newest_;
+  if (ahead >= -max_back_ && ahead <= max_jump_) {
+    newest_ = std::max(newest_, t);
+    candidate_count_ = 0;
+    return Verdict::accept;
+  }
+  // Far from the consensus: the start or the continuation of a candidate jump.
+  if (candidate_count_ > 0 && t - candidate_newest_ >= -max_back_ && t - candidate_newest_ <= max_jump_) {
+    ++candidate_count_;
+    candidate_newest_ = std::max(candidate_newest_, t);
+  } else {
+    candidate_count_ = 1;
+    candidate_newest_ = t;
+  }
+  if (candidate_count_ >= confirm_) {
+    last_jump_ = candidate_newest_ - newest_;
+    newest_ = candidate_newest_;
+    candidate_count_ = 0;
+    return Verdict::jump;
+  }
+  return ahead > 0 ? Verdict::outlier : Verdict::behind;
+}
+
 std::int64_t block_of(std::int64_t t, std::int64_t block_ns) {
   return t >= 0 ? t / block_ns : -((-t + block_ns - 1) / block_ns);
 }

@@ -2,19 +2,26 @@
 
 #include <dds/dds.h>
 
-#include "calmon.h"
+#include "conversion.hpp"
+
+#include <ifaddrs.h>
+#include <net/if.h>
 
 #include <chrono>
-#include <cmath>
-#include <cstring>
+#include <cstdio>
+#include <cstdlib>
 #include <map>
 #include <mutex>
-#include <numbers>
+#include <optional>
+#include <set>
 #include <thread>
 #include <utility>
 
 namespace calmon::transport {
 namespace {
+
+using detail::bounded;
+using detail::copy_to;
 
 void check(dds_return_t rc, const char* what) {
   if (rc < 0) throw TransportError(std::string(what) + ": " + dds_strretcode(rc));
@@ -92,76 +99,81 @@ Entity make_reader(dds_entity_t pp, dds_entity_t topic, const Qos& q, void (*cb)
   return Entity(checked(r, what));
 }
 
-// Takes every available sample on loan and hands the valid ones to f.
+// Takes up to `max` available samples on loan and hands the valid ones to f(sample, info); f
+// returns false to stop taking (the rest stay in the reader).
 template <class T, class F>
-void take_all(dds_entity_t reader, F&& f) {
+void take_while(dds_entity_t reader, int max, F&& f) {
   constexpr int kMax = 64;
+  const int chunk = std::min(max, kMax);
   for (;;) {
     void* samples[kMax] = {nullptr};
     dds_sample_info_t infos[kMax];
-    const dds_return_t n = dds_take(reader, samples, infos, kMax, kMax);
+    const dds_return_t n = dds_take(reader, samples, infos, static_cast<std::size_t>(chunk), static_cast<std::uint32_t>(chunk));
     if (n <= 0) return;  // n < 0: an error of the reader; nothing to hand on
+    bool go_on = true;
     for (int i = 0; i < n; ++i) {
-      if (infos[i].valid_data) f(*static_cast<const T*>(samples[i]));
+      if (go_on && infos[i].valid_data) go_on = f(*static_cast<const T*>(samples[i]), infos[i]);
     }
     dds_return_loan(reader, samples, n);
-    if (n < kMax) return;
+    if (!go_on || n < chunk) return;
   }
 }
 
-std::string bounded(const char* s, std::size_t cap) { return std::string(s, strnlen(s, cap)); }
-
-template <std::size_t N>
-void copy_to(char (&dst)[N], const std::string& s) {
-  const std::size_t n = std::min(s.size(), N - 1);
-  std::memcpy(dst, s.data(), n);
-  dst[n] = '\0';
-}
-
-bool finite_all(std::initializer_list<double> v) {
-  for (double x : v) {
-    if (!std::isfinite(x)) return false;
+// The GUID of the participant that wrote a sample, as hex (cached per publication handle).
+class WriterNames {
+ public:
+  std::string of(dds_entity_t reader, dds_instance_handle_t publication) {
+    std::lock_guard lk(mu_);
+    if (const auto it = names_.find(publication); it != names_.end()) return it->second;
+    std::string hex;
+    if (dds_builtintopic_endpoint_t* ep = dds_get_matched_publication_data(reader, publication)) {
+      char b[3];
+      for (unsigned char c : ep->participant_key.v) {
+        std::snprintf(b, sizeof b, "%02x", c);
+        hex += b;
+      }
+      dds_builtintopic_free_endpoint(ep);
+    }
+    if (names_.size() > 1000) names_.clear();
+    names_.emplace(publication, hex);
+    return hex;
   }
-  return true;
-}
 
-calmon_ParameterState to_idl(ParamState s) {
-  switch (s) {
-    case ParamState::unobservable:
-      return calmon_STATE_UNOBSERVABLE;
-    case ParamState::nominal:
-      return calmon_STATE_NOMINAL;
-    case ParamState::warning:
-      return calmon_STATE_WARNING;
-    case ParamState::drift:
-      return calmon_STATE_DRIFT;
-    case ParamState::blind:
-      return calmon_STATE_BLIND;
-  }
-  return calmon_STATE_UNOBSERVABLE;
-}
+ private:
+  std::mutex mu_;
+  std::map<dds_instance_handle_t, std::string> names_;
+};
 
-ParamState from_idl(calmon_ParameterState s) {
-  switch (s) {
-    case calmon_STATE_NOMINAL:
-      return ParamState::nominal;
-    case calmon_STATE_WARNING:
-      return ParamState::warning;
-    case calmon_STATE_DRIFT:
-      return ParamState::drift;
-    case calmon_STATE_BLIND:
-      return ParamState::blind;
-    default:
-      return ParamState::unobservable;
+std::string interfaces_here() {
+  std::set<std::string> names;
+  ifaddrs* list = nullptr;
+  if (getifaddrs(&list) == 0) {
+    for (ifaddrs* a = list; a != nullptr; a = a->ifa_next) {
+      if (a->ifa_name != nullptr && (a->ifa_flags & IFF_UP) != 0) names.insert(a->ifa_name);
+    }
+    freeifaddrs(list);
   }
+  std::string out;
+  for (const auto& n : names) out += (out.empty() ? "" : ", ") + n;
+  return out.empty() ? "none" : out;
 }
 
 }  // namespace
 
 // ---------------------------------------------------------------------------------------------
 
-Participant::Participant(std::uint32_t domain_id)
-    : handle_(checked(dds_create_participant(domain_id, nullptr, nullptr), "create participant")) {}
+Participant::Participant(std::uint32_t domain_id) {
+  handle_ = dds_create_participant(domain_id, nullptr, nullptr);
+  if (handle_ < 0) {
+    const char* uri = std::getenv("CYCLONEDDS_URI");
+    throw TransportError("cannot create a DDS participant on domain " + std::to_string(domain_id) + " (Cyclone: " +
+                         dds_strretcode(handle_) + "). The Cyclone configuration" +
+                         (uri != nullptr ? " (CYCLONEDDS_URI=" + std::string(uri) + ")" : std::string(" (default)")) +
+                         " may name a network interface or an element this machine does not have; the interfaces "
+                         "up here are: " +
+                         interfaces_here() + ". Cyclone's own log says which.");
+  }
+}
 
 Participant::~Participant() { dds_delete(handle_); }
 
@@ -171,102 +183,115 @@ struct SensorSubscriber::Impl {
   TransportOptions opt;
   Callbacks cb;
   SubscriberCounters counters;
-  std::mutex mu;  // guards the per-sensor bookkeeping below (two listener threads may run)
-  std::map<std::string, std::int64_t> newest_ins, newest_batch;
+  StreamTimes ins_times, batch_times;
+  mutable std::mutex mu;  // the bookkeeping below
   std::map<std::string, std::uint32_t> last_seq;
+  std::string last_other;
+  std::mutex take_mu;     // one taker of return batches at a time (listener or resume)
+  std::optional<std::pair<std::string, std::vector<ReturnSample>>> held;
+  std::atomic<bool> backlog{false};
   Entity ins_topic, ret_topic, ins_reader, ret_reader;
+
+  explicit Impl(const TransportOptions& o)
+      : opt(o),
+        ins_times(o.max_time_backwards_ns, o.max_time_jump_ns, o.time_jump_confirm),
+        batch_times(o.max_time_backwards_ns, o.max_time_jump_ns, o.time_jump_confirm) {}
 
   bool accept_sensor(const std::string& filter, const std::string& s) {
     if (!filter.empty() && s != filter) {
       ++counters.other_sensor;
+      std::lock_guard lk(mu);
+      last_other = printable(s);
       return false;
     }
     return true;
   }
-  bool in_order(std::map<std::string, std::int64_t>& newest, const std::string& s, std::int64_t t) {
-    std::lock_guard lk(mu);
-    auto [it, fresh] = newest.try_emplace(s, t);
-    if (!fresh && t < it->second - opt.max_time_backwards_ns) {
-      ++counters.time_backwards;
-      return false;
+  // The stream's time consensus: behind or far ahead is dropped and counted, a confirmed clock
+  // jump is counted and accepted.
+  bool in_time(StreamTimes& times, const std::string& s, std::int64_t t) {
+    switch (times.check(s, t)) {
+      case TimeConsensus::Verdict::accept:
+        return true;
+      case TimeConsensus::Verdict::jump:
+        ++counters.time_jumps;
+        return true;
+      case TimeConsensus::Verdict::behind:
+        ++counters.time_backwards;
+        return false;
+      case TimeConsensus::Verdict::outlier:
+        ++counters.time_outliers;
+        return false;
     }
-    it->second = std::max(it->second, t);
-    return true;
+    return false;
   }
 
   static void on_ins(dds_entity_t reader, void* arg) {
     auto* self = static_cast<Impl*>(arg);
-    take_all<calmon_InsSolution>(reader, [self](const calmon_InsSolution& m) { self->handle(m); });
+    take_while<calmon_InsSolution>(reader, 64, [self](const calmon_InsSolution& m, const dds_sample_info_t&) {
+      self->handle(m);
+      return true;
+    });
   }
-  static void on_returns(dds_entity_t reader, void* arg) {
-    auto* self = static_cast<Impl*>(arg);
-    take_all<calmon_ReturnBatch>(reader, [self](const calmon_ReturnBatch& m) { self->handle(m); });
-  }
+  static void on_returns(dds_entity_t, void* arg) { static_cast<Impl*>(arg)->take_returns(); }
 
   void handle(const calmon_InsSolution& m) {
     ++counters.ins_received;
     const std::string sensor = bounded(m.sensor_id, sizeof m.sensor_id);
     if (!accept_sensor(opt.ins_filter, sensor)) return;
-    const bool ok = m.status == 0 &&
-                    finite_all({m.latitude_rad, m.longitude_rad, m.height_m, m.roll_rad, m.pitch_rad, m.heading_rad,
-                                m.sigma_roll_rad, m.sigma_pitch_rad, m.sigma_heading_rad, m.sigma_north_m,
-                                m.sigma_east_m, m.sigma_down_m}) &&
-                    std::abs(m.latitude_rad) <= std::numbers::pi / 2 && std::abs(m.longitude_rad) <= 2 * std::numbers::pi &&
-                    std::abs(m.roll_rad) <= std::numbers::pi && std::abs(m.pitch_rad) <= std::numbers::pi / 2 &&
-                    std::abs(m.heading_rad) <= 4 * std::numbers::pi && m.height_m > -1e4 && m.height_m < 1e5 &&
-                    m.sigma_roll_rad >= 0 && m.sigma_pitch_rad >= 0 && m.sigma_heading_rad >= 0 &&
-                    m.sigma_north_m >= 0 && m.sigma_east_m >= 0 && m.sigma_down_m >= 0;
-    if (!ok) {
+    const InsSample s = detail::from_idl(m);
+    if (ins_problem(s, m.status) != nullptr) {
       ++counters.invalid_ins;
       return;
     }
-    if (!in_order(newest_ins, sensor, m.time_ns)) return;
-    InsSample s;
-    s.time_ns = m.time_ns;
-    s.position = {m.latitude_rad, m.longitude_rad, m.height_m};
-    s.roll_rad = m.roll_rad;
-    s.pitch_rad = m.pitch_rad;
-    s.heading_rad = m.heading_rad;
-    s.sigma_attitude_rad = {m.sigma_roll_rad, m.sigma_pitch_rad, m.sigma_heading_rad};
-    s.sigma_position_m = {m.sigma_north_m, m.sigma_east_m, m.sigma_down_m};
+    if (!in_time(ins_times, sensor, s.time_ns)) return;
     if (cb.ins) cb.ins(sensor, s);
   }
 
-  void handle(const calmon_ReturnBatch& m) {
+  // Converts one batch; nullopt when it is not for us or not valid as a whole.
+  std::optional<std::pair<std::string, std::vector<ReturnSample>>> convert(const calmon_ReturnBatch& m) {
     ++counters.batches_received;
-    const std::string sensor = bounded(m.sensor_id, sizeof m.sensor_id);
-    if (!accept_sensor(opt.returns_filter, sensor)) return;
-    const std::uint32_t n = m.range_m._length;
-    if (n > opt.max_batch_returns || m.time_offset_ns._length != n || m.scan_angle_rad._length != n ||
-        m.flags._length != n) {
+    std::string sensor = bounded(m.sensor_id, sizeof m.sensor_id);
+    if (!accept_sensor(opt.returns_filter, sensor)) return std::nullopt;
+    if (batch_problem(detail::shape_of(m), opt.max_batch_returns) != nullptr) {
       ++counters.invalid_batches;
-      return;
+      return std::nullopt;
     }
-    counters.returns_received += n;
-    if (!in_order(newest_batch, sensor, m.time_base_ns)) return;
+    counters.returns_received += m.range_m._length;
+    if (!in_time(batch_times, sensor, m.time_base_ns)) return std::nullopt;
     {
       std::lock_guard lk(mu);
       auto [it, fresh] = last_seq.try_emplace(sensor, m.sequence_number);
       if (!fresh && m.sequence_number > it->second + 1) counters.batch_sequence_gaps += m.sequence_number - it->second - 1;
       if (!fresh) it->second = std::max(it->second, m.sequence_number);
     }
-    std::vector<ReturnSample> out;
-    out.reserve(n);
-    for (std::uint32_t i = 0; i < n; ++i) {
-      const double r = m.range_m._buffer[i], a = m.scan_angle_rad._buffer[i];
-      if (!std::isfinite(r) || !std::isfinite(a) || r <= 0.0 || r > opt.max_range_m ||
-          std::abs(a) > 4 * std::numbers::pi) {
-        ++counters.invalid_returns;
-        continue;
-      }
-      out.push_back({m.time_base_ns + m.time_offset_ns._buffer[i], r, a, m.flags._buffer[i]});
+    std::uint64_t invalid = 0;
+    std::vector<ReturnSample> out = detail::returns_of(m, opt.max_range_m, invalid);
+    counters.invalid_returns += invalid;
+    if (out.empty()) return std::nullopt;
+    return std::make_pair(std::move(sensor), std::move(out));
+  }
+
+  // Hands on the held batch and then the reader's, until the consumer is full.
+  void take_returns() {
+    std::lock_guard lk(take_mu);
+    if (held) {
+      if (!cb.returns || !cb.returns(held->first, held->second)) return;
+      held.reset();
     }
-    if (cb.returns && !out.empty()) cb.returns(sensor, std::move(out));
+    backlog = false;
+    take_while<calmon_ReturnBatch>(ret_reader.get(), 1, [this](const calmon_ReturnBatch& m, const dds_sample_info_t&) {
+      auto batch = convert(m);
+      if (!batch || !cb.returns) return true;
+      if (cb.returns(batch->first, batch->second)) return true;
+      held = std::move(batch);
+      backlog = true;
+      return false;
+    });
   }
 };
 
-SensorSubscriber::SensorSubscriber(Participant& p, const TransportOptions& o, Callbacks cb) : impl_(std::make_unique<Impl>()) {
-  impl_->opt = o;
+SensorSubscriber::SensorSubscriber(Participant& p, const TransportOptions& o, Callbacks cb)
+    : impl_(std::make_unique<Impl>(o)) {
   impl_->cb = std::move(cb);
   const dds_entity_t pp = p.handle();
   impl_->ins_topic = make_topic(pp, &calmon_InsSolution_desc, o.topics.ins);
@@ -278,12 +303,26 @@ SensorSubscriber::SensorSubscriber(Participant& p, const TransportOptions& o, Ca
 }
 
 SensorSubscriber::~SensorSubscriber() {
-  // Readers first: Cyclone waits for their listener callbacks to finish.
+  // Readers first: Cyclone waits for their listener callbacks to finish, so that none runs
+  // into a consumer that is going away.
   impl_->ins_reader.reset();
   impl_->ret_reader.reset();
 }
 
 const SubscriberCounters& SensorSubscriber::counters() const { return impl_->counters; }
+
+void SensorSubscriber::resume() { impl_->take_returns(); }
+bool SensorSubscriber::backlogged() const { return impl_->backlog; }
+
+std::string SensorSubscriber::last_other_sensor() const {
+  std::lock_guard lk(impl_->mu);
+  return impl_->last_other;
+}
+
+void SensorSubscriber::reset_times() {
+  impl_->ins_times.reset();
+  impl_->batch_times.reset();
+}
 
 void SensorSubscriber::poll_status() {
   for (auto [reader, pubs] : {std::pair{impl_->ins_reader.get(), &impl_->counters.ins_publishers},
@@ -330,20 +369,7 @@ SensorPublisher::~SensorPublisher() = default;
 void SensorPublisher::publish(const InsSample& s) {
   if (impl_->ins_writer.get() <= 0) throw TransportError("publish INS: this publisher has no INS stream");
   calmon_InsSolution m{};
-  copy_to(m.sensor_id, impl_->sensor);
-  m.time_ns = s.time_ns;
-  m.latitude_rad = s.position.latitude_rad;
-  m.longitude_rad = s.position.longitude_rad;
-  m.height_m = s.position.height_m;
-  m.roll_rad = s.roll_rad;
-  m.pitch_rad = s.pitch_rad;
-  m.heading_rad = s.heading_rad;
-  m.sigma_roll_rad = s.sigma_attitude_rad[0];
-  m.sigma_pitch_rad = s.sigma_attitude_rad[1];
-  m.sigma_heading_rad = s.sigma_attitude_rad[2];
-  m.sigma_north_m = s.sigma_position_m[0];
-  m.sigma_east_m = s.sigma_position_m[1];
-  m.sigma_down_m = s.sigma_position_m[2];
+  detail::to_idl(impl_->sensor, s, m);
   check(dds_write(impl_->ins_writer.get(), &m), "write INS");
 }
 
@@ -407,88 +433,19 @@ CalibrationPublisher::~CalibrationPublisher() = default;
 
 void CalibrationPublisher::publish(const EstimateMessage& e) {
   calmon_CalibrationEstimate m{};
-  copy_to(m.sensor_id, e.sensor_id);
-  m.time_ns = e.time_ns;
-  m.window_s = e.window_s;
-  m.blocks_used = e.blocks_used;
-  m.blocks_excluded = e.blocks_excluded;
-  m.returns_used = e.returns_used;
-  m.returns_rejected = e.returns_rejected;
-  m.sigma0_squared = e.sigma0_squared;
-  m.tpu_horizontal_m = e.tpu_horizontal_m;
-  m.tpu_vertical_m = e.tpu_vertical_m;
-  m.joint_chi2 = e.joint_chi2;
-  m.joint_dof = e.joint_dof;
-  m.joint_threshold = e.joint_threshold;
-  for (int i = 0; i < kNumParams; ++i) {
-    const ParameterMessage& p = e.parameters[static_cast<std::size_t>(i)];
-    calmon_ParameterEstimate& q = m.parameters[i];
-    copy_to(q.name, std::string(name(param_at(i))));
-    q.estimated = p.estimated;
-    q.observable = p.observable;
-    q.value = p.value;
-    q.sigma = p.sigma;
-    q.reference = p.reference;
-    q.reference_sigma = p.reference_sigma;
-    q.tolerance = p.tolerance;
-    q.statistic = p.statistic;
-    q.state = to_idl(p.state);
-  }
-  copy_to(m.advice, e.advice);
-  m.valid = e.valid;
-  m.calibrated = e.calibrated;
-  m.roughness_m = e.roughness_m;
-  for (std::size_t k = 0; k < e.blocks_excluded_by_reason.size(); ++k) m.blocks_excluded_by_reason[k] = e.blocks_excluded_by_reason[k];
-  m.changes_detected = e.changes_detected;
-  copy_to(m.data_problem, e.data_problem);
-  copy_to(m.data_advice, e.data_advice);
+  detail::to_idl(e, m);
   check(dds_write(impl_->est_writer.get(), &m), "write estimate");
 }
 
 void CalibrationPublisher::publish(const AlertMessage& a) {
   calmon_DriftAlert m{};
-  copy_to(m.sensor_id, a.sensor_id);
-  copy_to(m.parameter, std::string(name(a.alert.param)));
-  m.time_ns = a.alert.time_ns;
-  m.level = to_idl(a.alert.level);
-  m.previous = to_idl(a.alert.previous);
-  m.estimate = a.alert.estimate;
-  m.sigma = a.alert.sigma;
-  m.reference = a.alert.reference;
-  m.reference_sigma = a.alert.reference_sigma;
-  m.tolerance = a.alert.tolerance;
-  m.bound = a.alert.bound;
-  m.statistic = a.alert.statistic;
-  m.vertical_effect_m = a.alert.vertical_effect_m;
-  copy_to(m.message, a.alert.message);
+  detail::to_idl(a, m);
   check(dds_write(impl_->alert_writer.get(), &m), "write alert");
 }
 
 void CalibrationPublisher::publish(const HealthMessage& h) {
   calmon_DaemonHealth m{};
-  copy_to(m.sensor_id, h.sensor_id);
-  m.time_ns = h.time_ns;
-  m.uptime_s = h.uptime_s;
-  m.ins_rate_hz = h.ins_rate_hz;
-  m.returns_rate_hz = h.returns_rate_hz;
-  m.ins_received = h.ins_received;
-  m.returns_received = h.returns_received;
-  m.returns_processed = h.returns_processed;
-  m.dropped_invalid = h.dropped_invalid;
-  m.dropped_not_surface = h.dropped_not_surface;
-  m.dropped_outside_ins = h.dropped_outside_ins;
-  m.dropped_ins_gap = h.dropped_ins_gap;
-  m.dropped_late = h.dropped_late;
-  m.dropped_duplicate = h.dropped_duplicate;
-  m.dropped_overflow = h.dropped_overflow;
-  m.dropped_decimated = h.dropped_decimated;
-  m.samples_lost = h.samples_lost;
-  m.samples_rejected = h.samples_rejected;
-  m.queue_depth = h.queue_depth;
-  m.queue_capacity = h.queue_capacity;
-  m.ins_publishers = h.ins_publishers;
-  m.returns_publishers = h.returns_publishers;
-  copy_to(m.sortie_id, h.sortie_id);
+  detail::to_idl(h, m);
   check(dds_write(impl_->health_writer.get(), &m), "write health");
 }
 
@@ -496,92 +453,35 @@ void CalibrationPublisher::publish(const HealthMessage& h) {
 
 struct CalibrationSubscriber::Impl {
   Callbacks cb;
+  WriterNames writers;
   Entity est_topic, alert_topic, health_topic, est_reader, alert_reader, health_reader;
 
   static void on_estimate(dds_entity_t r, void* arg) {
     auto* self = static_cast<Impl*>(arg);
-    take_all<calmon_CalibrationEstimate>(r, [self](const calmon_CalibrationEstimate& m) {
-      EstimateMessage e;
-      e.sensor_id = bounded(m.sensor_id, sizeof m.sensor_id);
-      e.time_ns = m.time_ns;
-      e.window_s = m.window_s;
-      e.blocks_used = m.blocks_used;
-      e.blocks_excluded = m.blocks_excluded;
-      e.returns_used = m.returns_used;
-      e.returns_rejected = m.returns_rejected;
-      e.sigma0_squared = m.sigma0_squared;
-      e.tpu_horizontal_m = m.tpu_horizontal_m;
-      e.tpu_vertical_m = m.tpu_vertical_m;
-      e.joint_chi2 = m.joint_chi2;
-      e.joint_dof = m.joint_dof;
-      e.joint_threshold = m.joint_threshold;
-      for (int i = 0; i < kNumParams; ++i) {
-        const calmon_ParameterEstimate& q = m.parameters[i];
-        e.parameters[static_cast<std::size_t>(i)] = {q.estimated, q.observable, q.value, q.sigma, q.reference,
-                                                     q.reference_sigma, q.tolerance, q.statistic, from_idl(q.state)};
-      }
-      e.advice = bounded(m.advice, sizeof m.advice);
-      e.valid = m.valid;
-      e.calibrated = m.calibrated;
-      e.roughness_m = m.roughness_m;
-      for (std::size_t k = 0; k < e.blocks_excluded_by_reason.size(); ++k) e.blocks_excluded_by_reason[k] = m.blocks_excluded_by_reason[k];
-      e.changes_detected = m.changes_detected;
-      e.data_problem = bounded(m.data_problem, sizeof m.data_problem);
-      e.data_advice = bounded(m.data_advice, sizeof m.data_advice);
+    take_while<calmon_CalibrationEstimate>(r, 64, [self, r](const calmon_CalibrationEstimate& m, const dds_sample_info_t& i) {
+      EstimateMessage e = detail::from_idl(m);
+      e.writer = self->writers.of(r, i.publication_handle);
       if (self->cb.estimate) self->cb.estimate(std::move(e));
+      return true;
     });
   }
   static void on_alert(dds_entity_t r, void* arg) {
     auto* self = static_cast<Impl*>(arg);
-    take_all<calmon_DriftAlert>(r, [self](const calmon_DriftAlert& m) {
+    take_while<calmon_DriftAlert>(r, 64, [self, r](const calmon_DriftAlert& m, const dds_sample_info_t& i) {
       AlertMessage a;
-      a.sensor_id = bounded(m.sensor_id, sizeof m.sensor_id);
-      const auto p = param_from_name(bounded(m.parameter, sizeof m.parameter));
-      if (!p) return;
-      a.alert.param = *p;
-      a.alert.time_ns = m.time_ns;
-      a.alert.level = from_idl(m.level);
-      a.alert.previous = from_idl(m.previous);
-      a.alert.estimate = m.estimate;
-      a.alert.sigma = m.sigma;
-      a.alert.reference = m.reference;
-      a.alert.reference_sigma = m.reference_sigma;
-      a.alert.tolerance = m.tolerance;
-      a.alert.bound = m.bound;
-      a.alert.statistic = m.statistic;
-      a.alert.vertical_effect_m = m.vertical_effect_m;
-      a.alert.message = bounded(m.message, sizeof m.message);
+      if (!detail::from_idl(m, a)) return true;
+      a.writer = self->writers.of(r, i.publication_handle);
       if (self->cb.alert) self->cb.alert(std::move(a));
+      return true;
     });
   }
   static void on_health(dds_entity_t r, void* arg) {
     auto* self = static_cast<Impl*>(arg);
-    take_all<calmon_DaemonHealth>(r, [self](const calmon_DaemonHealth& m) {
-      HealthMessage h;
-      h.sensor_id = bounded(m.sensor_id, sizeof m.sensor_id);
-      h.time_ns = m.time_ns;
-      h.uptime_s = m.uptime_s;
-      h.ins_rate_hz = m.ins_rate_hz;
-      h.returns_rate_hz = m.returns_rate_hz;
-      h.ins_received = m.ins_received;
-      h.returns_received = m.returns_received;
-      h.returns_processed = m.returns_processed;
-      h.dropped_invalid = m.dropped_invalid;
-      h.dropped_not_surface = m.dropped_not_surface;
-      h.dropped_outside_ins = m.dropped_outside_ins;
-      h.dropped_ins_gap = m.dropped_ins_gap;
-      h.dropped_late = m.dropped_late;
-      h.dropped_duplicate = m.dropped_duplicate;
-      h.dropped_overflow = m.dropped_overflow;
-      h.dropped_decimated = m.dropped_decimated;
-      h.samples_lost = m.samples_lost;
-      h.samples_rejected = m.samples_rejected;
-      h.queue_depth = m.queue_depth;
-      h.queue_capacity = m.queue_capacity;
-      h.ins_publishers = m.ins_publishers;
-      h.returns_publishers = m.returns_publishers;
-      h.sortie_id = bounded(m.sortie_id, sizeof m.sortie_id);
+    take_while<calmon_DaemonHealth>(r, 64, [self, r](const calmon_DaemonHealth& m, const dds_sample_info_t& i) {
+      HealthMessage h = detail::from_idl(m);
+      h.writer = self->writers.of(r, i.publication_handle);
       if (self->cb.health) self->cb.health(std::move(h));
+      return true;
     });
   }
 };

@@ -48,6 +48,7 @@ struct Config {
   Eigen::Vector3d ins_correlated_position_m{0.049, 0.049, 0.098};
   double ins_correlation_s = 60.0;
   double ins_max_lag_s = 0.5;       // how late or out of order the streams may be
+  double max_time_jump_s = 10.0;    // further ahead of a stream's consensus: an outlier (unless confirmed)
 
   // [surface]
   double segment_s = 10.0;
@@ -90,7 +91,8 @@ struct Config {
   double health_rate_hz = 1.0;
   double sortie_idle_s = 120.0;
   double return_rate_hz = 10'000.0;  // sizes the buffers
-  std::size_t queue_capacity = 4096; // batches and INS solutions waiting for the estimator
+  std::size_t queue_returns = 4'000'000;  // returns waiting for the estimator (beyond: DDS flow control)
+  double stream_silence_s = 2.0;           // one stream silent this long while the other flows: a warning
 
   // [parameters.<name>]: reference value (start and prior mean), its sigma, the operational
   // tolerance (for drift detection), and whether it is estimated.

@@ -4,25 +4,29 @@
 //   summary.json   written atomically (temporary file, fsync, rename) when the sortie ends
 // Each line goes out in one write(2) on an O_APPEND descriptor, so a line is whole or absent; a
 // line cut short by a crash is removed when the sortie is continued. A daemon restarted within
-// the idle gap continues the newest unfinished sortie (no summary.json) instead of starting one.
+// the idle gap continues the newest unfinished sortie (no summary.json) instead of starting one,
+// and gets that sortie's first and last health lines and its alerts back, to restore its record.
+//
+// Once open the log never throws: a line that cannot be written (disk full, I/O error) is
+// counted as lost and any part of it that was written is cut off again, so the files hold whole
+// lines only; writing resumes by itself when it can.
 #pragma once
-
-#include "calmon/drift.hpp"
-#include "calmon/stream.hpp"
-#include "calmon/window.hpp"
 
 #include <nlohmann/json.hpp>
 
+#include <cstdint>
 #include <filesystem>
-#include <optional>
 #include <string>
+#include <vector>
 
 namespace calmon {
 
 class SortieLog {
  public:
-  /// Opens (or continues) a sortie. sortie_id empty: continue the newest unfinished sortie of
-  /// the sensor if it was written within idle_s, else start one named by the UTC time.
+  /// Opens (or continues) a sortie; throws std::runtime_error (naming the path and the system
+  /// error) when its directory or files cannot be created. sortie_id empty: continue the newest
+  /// unfinished sortie of the sensor if it was written within idle_s, else start one named by
+  /// the UTC time.
   SortieLog(const std::filesystem::path& log_dir, const std::string& sensor_id, const std::string& sortie_id,
             double idle_s);
   ~SortieLog();
@@ -33,36 +37,39 @@ class SortieLog {
   const std::filesystem::path& dir() const { return dir_; }
   bool continued() const { return continued_; }
 
-  void health(const nlohmann::json& line);
-  void alert(const nlohmann::json& line);
-  /// Writes summary.json atomically and flushes the logs to disk.
-  void close(const nlohmann::json& summary);
+  /// What a continued sortie had written (empty objects and no alerts for a new one).
+  struct Previous {
+    nlohmann::json first_health = nlohmann::json::object();
+    nlohmann::json last_health = nlohmann::json::object();
+    std::vector<nlohmann::json> alerts;
+  };
+  const Previous& previous() const { return previous_; }
+
+  /// Appends one line; false when it could not be written (counted in lines_lost()).
+  bool health(const nlohmann::json& line);
+  bool alert(const nlohmann::json& line);
+  /// Writes summary.json atomically and flushes the logs to disk; false when it could not.
+  bool close(const nlohmann::json& summary);
+
+  std::uint64_t lines_lost() const { return lost_; }
+  /// The system error of the last failed write ("" after a write that succeeded).
+  const std::string& last_error() const { return last_error_; }
 
  private:
-  void append(int fd, const nlohmann::json& j);
+  struct File {
+    int fd = -1;
+    std::uint64_t good_size = 0;  // bytes in whole lines
+    bool dirty = false;           // a partial line may follow good_size
+  };
+  bool append(File& f, const nlohmann::json& j);
   std::filesystem::path dir_;
   std::string id_;
   bool continued_ = false;
   bool closed_ = false;
-  int health_fd_ = -1;
-  int alerts_fd_ = -1;
+  File health_, alerts_;
+  Previous previous_;
+  std::uint64_t lost_ = 0;
+  std::string last_error_;
 };
-
-/// What the daemon adds to an estimate in health.jsonl: the sortie's running counts.
-struct HealthContext {
-  std::array<std::size_t, kNumBlockStatus> blocks_by_status{};  // since the sortie started
-  std::uint64_t decimated = 0;
-  DataProblem data;
-};
-
-/// JSON of an estimate for health.jsonl (angles in degrees, with units; an undetermined sigma
-/// is null).
-nlohmann::json health_json(const WindowEstimate& e, const DriftDetector& d, const AlignerCounters& c,
-                           const HealthContext& context);
-/// Blocks by status as a JSON object of the excluded reasons.
-nlohmann::json excluded_json(const std::array<std::size_t, kNumBlockStatus>& by_status);
-/// Judged: nominal, warning or drift.
-bool judged(ParamState s);
-nlohmann::json alert_json(const Alert& a);
 
 }  // namespace calmon

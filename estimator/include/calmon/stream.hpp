@@ -88,6 +88,38 @@ class StreamAligner {
   AlignerCounters counters_;
 };
 
+/// A stream's own consensus on time, so that one sample stamped far from it (a glitch, a hostile
+/// peer) is rejected instead of making every later sample look late. A sample far ahead of the
+/// newest accepted time (beyond max_jump_ns), or far behind it (beyond max_back_ns), is held as
+/// the candidate of a clock jump; the jump is accepted only when `confirm` consecutive samples
+/// agree with it (a recorder restarted, a GPS week rolled over), and any sample in line with the
+/// consensus cancels it.
+class TimeConsensus {
+ public:
+  enum class Verdict : std::uint8_t {
+    accept,    // in line with the consensus
+    behind,    // older than the consensus allows: rejected (it may yet confirm a backward jump)
+    outlier,   // far ahead: rejected (it may yet confirm a forward jump)
+    jump,      // the clock jumped and `confirm` samples agree: accepted, the consensus moved
+  };
+  TimeConsensus(std::int64_t max_back_ns, std::int64_t max_jump_ns, int confirm = 10);
+  Verdict check(std::int64_t time_ns);
+  bool started() const { return started_; }
+  std::int64_t newest_ns() const { return newest_; }
+  /// The size of the last accepted jump (jump verdicts only).
+  std::int64_t last_jump_ns() const { return last_jump_; }
+  void reset() { *this = TimeConsensus(max_back_, max_jump_, confirm_); }
+
+ private:
+  std::int64_t max_back_, max_jump_;
+  int confirm_;
+  bool started_ = false;
+  std::int64_t newest_ = 0;
+  int candidate_count_ = 0;
+  std::int64_t candidate_newest_ = 0;
+  std::int64_t last_jump_ = 0;
+};
+
 /// The block a time belongs to (blocks are aligned to multiples of block_ns of sensor time).
 std::int64_t block_of(std::int64_t time_ns, std::int64_t block_ns);
 

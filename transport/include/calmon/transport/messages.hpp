@@ -34,11 +34,13 @@ struct EstimateMessage {
   std::array<std::uint32_t, 6> blocks_excluded_by_reason{};  // BlockStatus order without `used`
   std::uint32_t changes_detected = 0;
   std::string data_problem, data_advice;
+  std::string writer;  // received: the DDS participant that wrote it (GUID, hex)
 };
 
 struct AlertMessage {
   std::string sensor_id;
   Alert alert;
+  std::string writer;  // received: the DDS participant that wrote it (GUID, hex)
 };
 
 struct HealthMessage {
@@ -51,6 +53,10 @@ struct HealthMessage {
   std::uint64_t samples_lost = 0, samples_rejected = 0;
   std::uint32_t queue_depth = 0, queue_capacity = 0, ins_publishers = 0, returns_publishers = 0;
   std::string sortie_id;
+  std::uint64_t time_outliers = 0, other_sensor = 0, log_lines_lost = 0;
+  double ins_silent_s = 0, returns_silent_s = 0;
+  std::string problems;
+  std::string writer;  // received: the DDS participant that wrote it (GUID, hex)
 };
 
 }  // namespace calmon::transport

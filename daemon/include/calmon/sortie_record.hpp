@@ -1,0 +1,83 @@
+// One sortie's running record, without I/O: each monitor update becomes one report, and the DDS
+// estimate, the health.jsonl line and summary.json are all rendered from reports and the record,
+// so that a new field is added once. A sortie continued after a restart (even after kill -9)
+// restores the record from its own files, so its summary covers the whole sortie.
+#pragma once
+
+#include "calmon/monitor.hpp"
+#include "calmon/transport/messages.hpp"
+
+#include <nlohmann/json.hpp>
+
+#include <array>
+#include <string>
+#include <vector>
+
+namespace calmon {
+
+/// Judged: the state is nominal, warning or drift.
+bool judged(ParamState s);
+
+struct ParameterReport {
+  Param param = Param::boresight_roll;
+  double value = 0, sigma = 0, reference = 0, reference_sigma = 0, tolerance = 0, statistic = 0;
+  ParamState state = ParamState::unobservable;
+  bool determined = false;
+};
+
+/// What the daemon knows besides the monitor, for each report.
+struct DaemonCounts {
+  std::uint64_t refused_returns = 0;   // batches the ingest queue could never hold
+  std::uint64_t log_lines_lost = 0;    // sortie log lines that could not be written
+};
+
+struct UpdateReport {
+  std::string sensor_id, sortie_id;
+  WindowEstimate estimate;
+  std::vector<ParameterReport> parameters;  // the estimated ones
+  JointTest joint;
+  AlignerCounters aligner;
+  std::array<std::size_t, kNumBlockStatus> sortie_blocks{};  // since the sortie began
+  DataProblem data;
+  DaemonCounts daemon;
+};
+
+class SortieRecord {
+ public:
+  SortieRecord(std::string sensor_id, std::string sortie_id);
+  /// Adds one update of the monitor and returns its report.
+  const UpdateReport& add(const MonitorUpdate& u, const Monitor& monitor, const DaemonCounts& daemon);
+  /// A sensor sample's time (for the sortie's start and end).
+  void note_data(std::int64_t time_ns);
+  /// Restores the counts, the start and the alerts of a sortie continued after a restart, from
+  /// the first and last lines of its health.jsonl and all of its alerts.jsonl.
+  void restore(const nlohmann::json& first_health, const nlohmann::json& last_health,
+               const std::vector<nlohmann::json>& alerts);
+  bool has_report() const { return has_report_; }
+  const UpdateReport& latest() const { return latest_; }
+  std::size_t alert_count() const { return alerts_.size(); }
+  std::size_t blocks_used() const { return blocks_[0]; }
+  std::size_t blocks_excluded() const;
+  /// summary.json; `transport` is the subscriber's counters as JSON.
+  nlohmann::json summary(const nlohmann::json& transport) const;
+
+ private:
+  std::string sensor_id_, sortie_id_;
+  bool has_report_ = false;
+  UpdateReport latest_;
+  std::array<std::size_t, kNumBlockStatus> blocks_{};
+  std::vector<nlohmann::json> alerts_;  // rendered, so that restored ones join them as they are
+  std::array<double, kNumParams> worst_stat_{};
+  std::array<std::int64_t, kNumParams> worst_time_{};
+  std::int64_t first_ns_ = 0, last_ns_ = 0;
+  bool have_time_ = false;
+};
+
+/// The renderings of a report.
+nlohmann::json health_json(const UpdateReport& r);
+transport::EstimateMessage estimate_message(const UpdateReport& r);
+nlohmann::json alert_json(const Alert& a);
+/// Blocks by status as a JSON object of the excluded reasons.
+nlohmann::json excluded_json(const std::array<std::size_t, kNumBlockStatus>& by_status);
+
+}  // namespace calmon
