@@ -30,3 +30,9 @@ calmon_add_test(test_sortie_log calmon::app)
 
 add_test(NAME e2e_default_sortie COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/e2e_default_sortie.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
 set_tests_properties(e2e_default_sortie PROPERTIES LABELS integration TIMEOUT 300)
+calmon_add_test(test_daemon_core calmon::daemon_core calmon::sim)
+# Over a real Cyclone DDS on loopback.
+add_executable(test_transport test_transport.cpp)
+target_link_libraries(test_transport PRIVATE calmon::transport GTest::gtest_main calmon::warnings)
+gtest_discover_tests(test_transport DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit
+                     ENVIRONMENT "CYCLONEDDS_URI=file://${PROJECT_SOURCE_DIR}/deploy/cyclonedds/loopback.xml")

@@ -120,5 +120,60 @@ TEST(StreamAligner, BuffersAreBoundedWhenAStreamIsMissing) {
   EXPECT_LT(no_returns.ins_buffered(), 260u);
 }
 
+// A stream's time: one sample stamped years away, first or in the middle, never becomes the
+// stream's time and never blocks the samples that follow; a real clock jump is taken once
+// `confirm` samples agree on it.
+using V = TimeConsensus::Verdict;
+constexpr std::int64_t kMs = 1'000'000;
+constexpr std::int64_t kYear = 365LL * 86'400 * 1'000'000'000;
+
+TEST(TimeConsensus, AFarFutureFirstSampleDoesNotBecomeTheStreamsTime) {
+  TimeConsensus c(2000 * kMs, 10'000 * kMs, 5);
+  EXPECT_EQ(c.check(kYear * 200), V::pending);  // 200 years ahead, alone
+  // The real stream at 200 Hz: pending until five agree, then accepted, and it stays so.
+  const std::int64_t t0 = 1'400'000'000'000'000'000;
+  int pending = 0, accepted = 0;
+  for (int k = 0; k < 100; ++k) {
+    const V v = c.check(t0 + k * 5 * kMs);
+    pending += v == V::pending;
+    accepted += v == V::accept;
+  }
+  EXPECT_EQ(pending, 4);   // the first four of the real stream (five are needed)
+  EXPECT_EQ(accepted, 96);
+  EXPECT_EQ(c.newest_ns(), t0 + 99 * 5 * kMs);
+}
+
+TEST(TimeConsensus, OutliersAreRejectedAndTheStreamGoesOn) {
+  TimeConsensus c(2000 * kMs, 10'000 * kMs, 5);
+  const std::int64_t t0 = 1'400'000'000'000'000'000;
+  for (int k = 0; k < 5; ++k) c.check(t0 + k * 5 * kMs);
+  ASSERT_TRUE(c.started());
+  std::int64_t t = t0 + 25 * kMs;
+  EXPECT_EQ(c.check(t + kYear), V::outlier);         // one far ahead
+  EXPECT_EQ(c.check(t - 3000 * kMs), V::behind);     // one beyond the allowed lag back
+  EXPECT_EQ(c.check(t - 1000 * kMs), V::accept);     // late but within the lag: the aligner's business
+  // Outliers interleaved with good samples never add up to a jump.
+  for (int k = 0; k < 50; ++k) {
+    t += 5 * kMs;
+    EXPECT_EQ(c.check(t), V::accept) << k;
+    EXPECT_EQ(c.check(t + kYear + k * kMs), V::outlier) << k;
+  }
+  EXPECT_EQ(c.newest_ns(), t);
+}
+
+TEST(TimeConsensus, AClockJumpIsTakenWhenConfirmed) {
+  TimeConsensus c(2000 * kMs, 10'000 * kMs, 5);
+  const std::int64_t t0 = 1'400'000'000'000'000'000;
+  for (int k = 0; k < 5; ++k) c.check(t0 + k * 5 * kMs);
+  const std::int64_t back = t0 - 3600'000 * kMs;  // the clock steps an hour back
+  for (int k = 0; k < 4; ++k) EXPECT_EQ(c.check(back + k * 5 * kMs), V::behind) << k;
+  EXPECT_EQ(c.check(back + 4 * 5 * kMs), V::jump);
+  EXPECT_EQ(c.last_jump_ns(), back + 20 * kMs - (t0 + 20 * kMs));
+  EXPECT_EQ(c.check(back + 25 * kMs), V::accept);
+  c.reset();
+  EXPECT_FALSE(c.started());
+  EXPECT_EQ(c.check(t0), V::pending);
+}
+
 }  // namespace
 }  // namespace calmon

@@ -6,6 +6,7 @@
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
+#include <csignal>
 #include <iostream>
 
 int main(int argc, char** argv) {
@@ -24,6 +25,9 @@ int main(int argc, char** argv) {
   app.add_option("--run-for-s", opts.run_for_s, "Stop after this many seconds (0: until signalled)");
   app.add_flag("--foreground,!--no-foreground", foreground, "Stay in the foreground (always; for systemd Type=notify)");
   CLI11_PARSE(app, argc, argv);
+  // A write past a file-size limit or to a closed pipe is an error to count, not a reason to die.
+  std::signal(SIGXFSZ, SIG_IGN);
+  std::signal(SIGPIPE, SIG_IGN);
 
   auto console = spdlog::stdout_color_mt("calmond");  // colour on a terminal, plain in the journal
   spdlog::set_default_logger(console);

@@ -18,6 +18,7 @@
 
 #include <chrono>
 #include <cstring>
+#include <ctime>
 #include <sstream>
 
 namespace calmon {
@@ -35,6 +36,16 @@ transport::TransportOptions transport_options(const Config& c) {
   t.max_time_backwards_ns = static_cast<std::int64_t>(c.ins_max_lag_s * 2e9);
   t.max_time_jump_ns = static_cast<std::int64_t>(c.max_time_jump_s * 1e9);
   return t;
+}
+
+// A sortie id from the UTC time, as SortieLog names new sorties.
+std::string utc_id() {
+  const std::time_t t = std::chrono::system_clock::to_time_t(std::chrono::system_clock::now());
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y%m%dT%H%M%SZ", &tm);
+  return buf;
 }
 
 std::chrono::nanoseconds period(double hz) { return std::chrono::nanoseconds(static_cast<std::int64_t>(1e9 / hz)); }
@@ -146,8 +157,10 @@ struct Service::Impl {
   std::uint64_t lines_lost_without_log = 0;
   Clock::time_point last_rate = Clock::now();
   bool stopping = false;
+  int sorties_opened = 0;
   std::uint32_t last_ins_pubs = 0, last_ret_pubs = 0;
-  std::uint64_t last_lost = 0, last_rejected = 0, last_outliers = 0, last_jumps = 0;
+  std::uint64_t last_lost = 0, last_rejected = 0, last_outliers = 0, last_jumps = 0, last_jumps_back = 0;
+  Clock::time_point last_outlier_at = Clock::now();
   Notice ins_silent{"INS stream silent"}, lidar_silent{"lidar stream silent"}, nothing_heard{"no sensor data"};
   Notice other_sensor{"data of another sensor ignored"}, log_failing{"sortie files not written"};
   Notice time_outliers{"samples far from their stream's time rejected"};
@@ -217,14 +230,19 @@ struct Service::Impl {
   // --- io thread --------------------------------------------------------------------------
   void open_sortie() {
     monitor = std::make_unique<Monitor>(sensor, monitor_options(cfg));
+    // An explicit --sortie-id names the first sortie of this run; later ones (after an idle gap
+    // or a clock jump) get a suffix, so that none continues a sortie that was closed.
+    ++sorties_opened;
+    const std::string wanted =
+        opts.sortie_id.empty() || sorties_opened == 1 ? opts.sortie_id : opts.sortie_id + "-" + std::to_string(sorties_opened);
     try {
-      log = std::make_unique<SortieLog>(cfg.log_dir, cfg.sensor_id, opts.sortie_id, cfg.sortie_idle_s);
+      log = std::make_unique<SortieLog>(cfg.log_dir, cfg.sensor_id, wanted, cfg.sortie_idle_s);
       sortie_id = log->id();
       log_failing.set(false);
     } catch (const std::exception& e) {
       // No files: estimating and alerting over DDS and the journal go on; the files are retried.
       log.reset();
-      if (sortie_id.empty()) sortie_id = opts.sortie_id.empty() ? "unlogged" : opts.sortie_id;
+      if (sortie_id.empty()) sortie_id = wanted.empty() ? utc_id() : wanted;
       log_failing.set(true, std::string(e.what()) + "; estimating and alerting go on over DDS and the journal");
       schedule_log_retry();
     }
@@ -374,6 +392,7 @@ struct Service::Impl {
     other_sensor.set(!other.empty() && sc.other_sensor > 0,
                      "samples of sensor '" + other + "' ignored: this daemon monitors '" + cfg.sensor_id +
                          "' (sensor.id) and INS '" + (cfg.dds_ins_id.empty() ? "any" : cfg.dds_ins_id) + "' (dds.ins_id)");
+    // Outliers: said when they start, over once none has come for 30 s (not at every second).
     const std::uint64_t outliers = sc.time_outliers + sc.time_backwards;
     if (outliers > last_outliers) {
       std::snprintf(b, sizeof b, "%llu samples rejected so far (%llu far ahead, %llu behind)",
@@ -381,13 +400,24 @@ struct Service::Impl {
                     static_cast<unsigned long long>(sc.time_backwards.load()));
       time_outliers.set(true, b);
       last_outliers = outliers;
-    } else {
+      last_outlier_at = Clock::now();
+    } else if (seconds_since(last_outlier_at) > 30.0) {
       time_outliers.set(false);
     }
+    // A stream that resumes ahead after a silence is a gap, which the estimator handles. A
+    // confirmed jump back in time is not: data either side of it cannot share a window (all
+    // that follows would be "late"), so the sortie ends here and the next data open a new one.
     if (sc.time_jumps > last_jumps) {
-      spdlog::warn("a sensor clock jumped: {} jumps confirmed so far (samples far from the old time agreed with each other)",
-                   sc.time_jumps.load());
+      const bool back = sc.time_jumps_back > last_jumps_back;
       last_jumps = sc.time_jumps;
+      last_jumps_back = sc.time_jumps_back;
+      if (back) {
+        spdlog::warn("a sensor clock jumped back ({} such jumps so far: samples far behind the stream agreed with each other)",
+                     sc.time_jumps_back.load());
+        end_sortie("a sensor clock jumped back");
+      } else {
+        spdlog::info("a sensor stream resumed more than {:.0f} s of its own time after it stopped", cfg.max_time_jump_s);
+      }
     }
     std::string problems;
     for (const Notice* n : {&nothing_heard, &ins_silent, &lidar_silent, &other_sensor, &log_failing, &time_outliers, &dds_failing}) {
@@ -464,6 +494,7 @@ struct Service::Impl {
             {"invalid_ins", sc.invalid_ins.load()},         {"invalid_returns", sc.invalid_returns.load()},
             {"invalid_batches", sc.invalid_batches.load()}, {"time_backwards", sc.time_backwards.load()},
             {"time_outliers", sc.time_outliers.load()},     {"time_jumps", sc.time_jumps.load()},
+            {"time_unconfirmed", sc.time_unconfirmed.load()}, {"time_jumps_back", sc.time_jumps_back.load()},
             {"other_sensor", sc.other_sensor.load()},       {"batch_sequence_gaps", sc.batch_sequence_gaps.load()},
             {"samples_lost", sc.samples_lost.load()},       {"returns_processed", returns_in}};
   }

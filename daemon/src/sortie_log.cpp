@@ -81,7 +81,11 @@ SortieLog::SortieLog(const fs::path& log_dir, const std::string& sensor, const s
       const auto age = fs::file_time_type::clock::now() - fs::last_write_time(newest->path() / "health.jsonl");
       if (std::chrono::duration<double>(age).count() < idle_s) id_ = newest->path().filename().string();
     }
-    if (id_.empty()) id_ = utc_now_id();
+    if (id_.empty()) {
+      // Named by the UTC time; a second sortie within the same second gets a suffix.
+      id_ = utc_now_id();
+      for (int n = 2; fs::exists(base / id_, ec); ++n) id_ = utc_now_id() + "-" + std::to_string(n);
+    }
   }
   dir_ = base / id_;
   continued_ = fs::exists(dir_ / "health.jsonl");

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <optional>
 
 namespace calmon {
 namespace {
@@ -69,18 +70,35 @@ const UpdateReport& SortieRecord::add(const MonitorUpdate& u, const Monitor& mon
 }
 
 void SortieRecord::restore(const nlohmann::json& first, const nlohmann::json& last, const std::vector<nlohmann::json>& alerts) {
-  if (first.contains("time_s")) note_data(static_cast<std::int64_t>(std::llround(first["time_s"].get<double>() * 1e9)));
-  if (last.contains("time_s")) note_data(static_cast<std::int64_t>(std::llround(last["time_s"].get<double>() * 1e9)));
-  if (last.contains("sortie_blocks")) {
+  // The files are the daemon's own, but a restore must not fail on a damaged one: what cannot
+  // be read is left out, the rest restored.
+  auto time_of = [](const nlohmann::json& j) -> std::optional<std::int64_t> {
+    if (!j.is_object() || !j.contains("time_s") || !j["time_s"].is_number()) return std::nullopt;
+    const double t = j["time_s"].get<double>();
+    if (!std::isfinite(t) || std::abs(t) > 9e9) return std::nullopt;
+    return static_cast<std::int64_t>(std::llround(t * 1e9));
+  };
+  auto count = [](const nlohmann::json& j, const std::string& key) -> std::size_t {
+    if (!j.is_object() || !j.contains(key) || !j[key].is_number_unsigned()) return 0;
+    return j[key].get<std::size_t>();
+  };
+  if (const auto t = time_of(first)) note_data(*t);
+  if (const auto t = time_of(last)) note_data(*t);
+  if (last.is_object() && last.contains("sortie_blocks") && last["sortie_blocks"].is_object()) {
     const auto& sb = last["sortie_blocks"];
-    blocks_[0] += sb.value("used", std::size_t{0});
+    blocks_[0] += count(sb, "used");
     if (sb.contains("excluded_by_reason")) {
       for (std::size_t k = 1; k < blocks_.size(); ++k) {
-        blocks_[k] += sb["excluded_by_reason"].value(std::string(to_string(static_cast<BlockStatus>(k))), std::size_t{0});
+        blocks_[k] += count(sb["excluded_by_reason"], std::string(to_string(static_cast<BlockStatus>(k))));
       }
     }
   }
-  alerts_.insert(alerts_.begin(), alerts.begin(), alerts.end());
+  std::vector<nlohmann::json> old;
+  for (const auto& a : alerts) {
+    if (a.is_object() && a.contains("level") && a["level"].is_string()) old.push_back(a);
+  }
+  alerts_.insert(alerts_.begin(), old.begin(), old.end());
+  ++restarts_;
 }
 
 nlohmann::json health_json(const UpdateReport& r) {
@@ -239,6 +257,7 @@ nlohmann::json SortieRecord::summary(const nlohmann::json& transport) const {
   }
   s["alerts"] = {{"count", alerts_.size()}, {"drift", drift}, {"warning", warning}, {"blind", blind}, {"list", alerts_}};
   s["changes_detected"] = has_report_ ? latest_.estimate.changes_detected : 0;
+  s["daemon_restarts"] = restarts_;  // times the sortie was continued after the daemon restarted
   if (latest_.daemon.log_lines_lost > 0) s["log_lines_lost"] = latest_.daemon.log_lines_lost;
   return s;
 }

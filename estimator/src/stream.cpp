@@ -11,20 +11,15 @@ TimeConsensus::TimeConsensus(std::int64_t max_back_ns, std::int64_t max_jump_ns,
     : max_back_(max_back_ns), max_jump_(max_jump_ns), confirm_(std::max(1, confirm)) {}
 
 TimeConsensus::Verdict TimeConsensus::check(std::int64_t t) {
-  if (!started_) {
-    started_ = true;
-    newest_ = t;
-    return Verdict::accept;
-  }
   // Times are within kMaxAbsTimeNs (trajectory.hpp), so these differences cannot overflow.
-  const std::int64_t ahead = t - newest_;
-  if (ahead >= -max_back_ && ahead <= max_jump_) {
+  auto agrees = [this](std::int64_t ref, std::int64_t x) { return x - ref >= -max_back_ && x - ref <= max_jump_; };
+  if (started_ && agrees(newest_, t)) {
     newest_ = std::max(newest_, t);
     candidate_count_ = 0;
     return Verdict::accept;
   }
-  // Far from the consensus: the start or the continuation of a candidate jump.
-  if (candidate_count_ > 0 && t - candidate_newest_ >= -max_back_ && t - candidate_newest_ <= max_jump_) {
+  // Not (yet) in line with the consensus: the start or the continuation of a candidate.
+  if (candidate_count_ > 0 && agrees(candidate_newest_, t)) {
     ++candidate_count_;
     candidate_newest_ = std::max(candidate_newest_, t);
   } else {
@@ -32,12 +27,15 @@ TimeConsensus::Verdict TimeConsensus::check(std::int64_t t) {
     candidate_newest_ = t;
   }
   if (candidate_count_ >= confirm_) {
-    last_jump_ = candidate_newest_ - newest_;
+    const bool was_started = started_;
+    last_jump_ = was_started ? candidate_newest_ - newest_ : 0;
     newest_ = candidate_newest_;
+    started_ = true;
     candidate_count_ = 0;
-    return Verdict::jump;
+    return was_started ? Verdict::jump : Verdict::accept;
   }
-  return ahead > 0 ? Verdict::outlier : Verdict::behind;
+  if (!started_) return Verdict::pending;
+  return t > newest_ ? Verdict::outlier : Verdict::behind;
 }
 
 std::int64_t block_of(std::int64_t t, std::int64_t block_ns) {

@@ -209,17 +209,22 @@ struct SensorSubscriber::Impl {
   // The stream's time consensus: behind or far ahead is dropped and counted, a confirmed clock
   // jump is counted and accepted.
   bool in_time(StreamTimes& times, const std::string& s, std::int64_t t) {
-    switch (times.check(s, t)) {
+    std::int64_t jump = 0;
+    switch (times.check(s, t, &jump)) {
       case TimeConsensus::Verdict::accept:
         return true;
       case TimeConsensus::Verdict::jump:
         ++counters.time_jumps;
+        if (jump < 0) ++counters.time_jumps_back;
         return true;
       case TimeConsensus::Verdict::behind:
         ++counters.time_backwards;
         return false;
       case TimeConsensus::Verdict::outlier:
         ++counters.time_outliers;
+        return false;
+      case TimeConsensus::Verdict::pending:
+        ++counters.time_unconfirmed;
         return false;
     }
     return false;

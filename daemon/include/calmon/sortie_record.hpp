@@ -50,7 +50,9 @@ class SortieRecord {
   /// A sensor sample's time (for the sortie's start and end).
   void note_data(std::int64_t time_ns);
   /// Restores the counts, the start and the alerts of a sortie continued after a restart, from
-  /// the first and last lines of its health.jsonl and all of its alerts.jsonl.
+  /// the first and last lines of its health.jsonl and all of its alerts.jsonl. Never throws:
+  /// fields that cannot be read (a damaged file) are left out. The start is that of the first
+  /// health line (the end of the sortie's first block).
   void restore(const nlohmann::json& first_health, const nlohmann::json& last_health,
                const std::vector<nlohmann::json>& alerts);
   bool has_report() const { return has_report_; }
@@ -71,6 +73,7 @@ class SortieRecord {
   std::array<std::int64_t, kNumParams> worst_time_{};
   std::int64_t first_ns_ = 0, last_ns_ = 0;
   bool have_time_ = false;
+  int restarts_ = 0;
 };
 
 /// The renderings of a report.

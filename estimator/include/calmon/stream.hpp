@@ -101,9 +101,12 @@ class TimeConsensus {
     behind,    // older than the consensus allows: rejected (it may yet confirm a backward jump)
     outlier,   // far ahead: rejected (it may yet confirm a forward jump)
     jump,      // the clock jumped and `confirm` samples agree: accepted, the consensus moved
+    pending,   // the stream has not yet `confirm` samples that agree: rejected, not an outlier
   };
   TimeConsensus(std::int64_t max_back_ns, std::int64_t max_jump_ns, int confirm = 10);
   Verdict check(std::int64_t time_ns);
+  /// Whether `confirm` consecutive samples have agreed (before that nothing is accepted, so
+  /// that one sample stamped years away cannot become the stream's time).
   bool started() const { return started_; }
   std::int64_t newest_ns() const { return newest_; }
   /// The size of the last accepted jump (jump verdicts only).

@@ -62,6 +62,10 @@ struct SubscriberCounters {
   std::atomic<std::uint64_t> ins_received{0}, returns_received{0}, batches_received{0};
   std::atomic<std::uint64_t> invalid_ins{0}, invalid_returns{0}, invalid_batches{0};
   std::atomic<std::uint64_t> time_backwards{0}, time_outliers{0}, time_jumps{0}, other_sensor{0};
+  // Samples before a stream's first `confirm` agreeing times (the start of every stream).
+  std::atomic<std::uint64_t> time_unconfirmed{0};
+  // Confirmed jumps back in time (a forward jump is a stream resuming after a silence).
+  std::atomic<std::uint64_t> time_jumps_back{0};
   std::atomic<std::uint64_t> refused_returns{0};  // batches the consumer could never take
   std::atomic<std::uint64_t> samples_lost{0}, samples_rejected{0};
   std::atomic<std::uint32_t> ins_publishers{0}, returns_publishers{0};
