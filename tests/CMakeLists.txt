@@ -36,3 +36,9 @@ add_executable(test_transport test_transport.cpp)
 target_link_libraries(test_transport PRIVATE calmon::transport GTest::gtest_main calmon::warnings)
 gtest_discover_tests(test_transport DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit
                      ENVIRONMENT "CYCLONEDDS_URI=file://${PROJECT_SOURCE_DIR}/deploy/cyclonedds/loopback.xml")
+
+# A hostile DDS peer for the fault suite.
+add_executable(calmon-test-peer hostile_peer.cpp)
+target_link_libraries(calmon-test-peer PRIVATE calmon::transport CLI11::CLI11 calmon::warnings)
+add_test(NAME e2e_faults COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/e2e_faults.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
+set_tests_properties(e2e_faults PROPERTIES LABELS integration TIMEOUT 400)

@@ -109,7 +109,7 @@ TEST(SortieLog, AFullDiskLosesLinesCountedNeverHalfWritten) {
   EXPECT_FALSE(log.last_error().empty());
   const auto before = lines(log.dir() / "health.jsonl");
   EXPECT_EQ(before.size(), 7u);
-  for (const auto& l : before) EXPECT_NO_THROW((void)nlohmann::json::parse(l)) << l;
+  for (const auto& l : before) EXPECT_TRUE(nlohmann::json::accept(l)) << l;
 }
 
 TEST(SortieLog, WritingResumesWhenSpaceReturns) {
@@ -129,7 +129,7 @@ TEST(SortieLog, WritingResumesWhenSpaceReturns) {
   EXPECT_TRUE(log.close({{"ok", true}}));
   const auto all = lines(log.dir() / "health.jsonl");
   ASSERT_EQ(all.size(), 8u);  // 7 before the limit, the one after; the cut 8th removed
-  for (const auto& l : all) EXPECT_NO_THROW((void)nlohmann::json::parse(l)) << l;
+  for (const auto& l : all) EXPECT_TRUE(nlohmann::json::accept(l)) << l;
   EXPECT_EQ(nlohmann::json::parse(all.back())["time_s"], 2.0);
   EXPECT_EQ(log.lines_lost(), 3u);
   EXPECT_TRUE(fs::exists(log.dir() / "summary.json"));

@@ -1,0 +1,271 @@
+#!/usr/bin/env bash
+# The fault suite over a real Cyclone DDS on loopback. Each case runs calmond on its own domain
+# and checks that the monitor goes on estimating and alerting, loses nothing it could keep,
+# counts what it could not, and says so once:
+#   no-daemon     a console on a domain without a daemon says so
+#   unwritable    a log_dir nobody can write: alerts still reach the console over DDS
+#   disk-full     the log dir on a small tmpfs fills up mid-sortie, then space returns
+#   hostile       samples stamped centuries away (first and throughout), another sensor's
+#                 returns, a forged DriftAlert with terminal escapes, a second calmond
+#   kill-9        the daemon killed mid-sortie and restarted: one sortie, summarised whole,
+#                 the console says STALE meanwhile
+#   sighup        SIGHUP with an empty file, a directory, a changed sensor.id
+# Usage: e2e_faults.sh BUILD_DIR SOURCE_DIR [CASE...]
+set -euo pipefail
+build=$1
+src=$2
+shift 2
+cases=("$@")
+[ ${#cases[@]} -gt 0 ] || cases=(no-daemon unwritable disk-full hostile kill-9 sighup)
+export CYCLONEDDS_URI=file://$src/deploy/cyclonedds/loopback.xml
+calmond=$build/daemon/calmond
+console=$build/tools/calmon-console
+peer=$build/tests/calmon-test-peer
+root=$(mktemp -d)
+pids=()
+mounted=
+cleanup() {
+  for p in "${pids[@]}"; do kill -9 "$p" 2>/dev/null || true; done
+  [ -n "$mounted" ] && umount "$mounted" 2>/dev/null || true
+  [ -n "${CALMON_KEEP:-}" ] && echo "kept $root" || rm -rf "$root"
+}
+trap cleanup EXIT
+fail() {
+  echo "FAIL [$case]: $*" >&2
+  for f in "$dir"/*.log; do echo "--- $f" >&2; tail -20 "$f" >&2; done
+  exit 1
+}
+
+# config DIR LOG_DIR: a daemon configuration for sensor lidar-f on a fresh domain.
+config() {
+  domain=$(( (RANDOM % 150) + 50 ))
+  cat >"$1/calmon.toml" <<TOML
+[sensor]
+id = "lidar-f"
+[ins]
+max_lag_s = 2.0
+[dds]
+domain_id = $domain
+[daemon]
+log_dir = "$2"
+return_rate_hz = 2000.0
+sortie_idle_s = 60.0
+[parameters.boresight_roll]
+sigma_deg = 0.001
+TOML
+}
+start_daemon() {  # [prefix command...]
+  "$@" "$calmond" -c "$dir/calmon.toml" >>"$dir/daemon.log" 2>&1 &
+  daemon_pid=$!
+  pids+=("$daemon_pid")
+  for _ in $(seq 100); do grep -q "calmond ready" "$dir/daemon.log" && return 0; sleep 0.1; done
+  fail "calmond did not start"
+}
+stop_daemon() {
+  kill -TERM "$daemon_pid"
+  wait "$daemon_pid" || fail "calmond exited with $? on SIGTERM"
+}
+start_console() {  # NAME [options]
+  local name=$1
+  shift
+  "$console" --domain "$domain" --alerts-only --plain "$@" >"$dir/$name.log" 2>&1 &
+  console_pid=$!
+  pids+=("$console_pid")
+}
+stop_console() {
+  kill -INT "$console_pid" 2>/dev/null || true
+  wait "$console_pid" || true
+}
+# publish [sim options]: a 120 s sortie at 2 kHz with a 0.1 degree roll step at 40 s, 40x real time.
+publish() {
+  "$build/tools/calmon-publish" --domain "$domain" --sensor-id lidar-f --speed 40 \
+    sim --duration-s 120 --pulse-rate-hz 2000 --seed 3 --step boresight_roll=0.1@40 "$@" >>"$dir/publish.log"
+}
+once() {  # PATTERN FILE: exactly one line matches
+  local n
+  n=$(grep -c -- "$1" "$2" || true)
+  [ "$n" -eq 1 ] || fail "'$1' found $n times in $(basename "$2"), expected once"
+}
+sortie_dir() { find "$1/lidar-f" -mindepth 1 -maxdepth 1 -type d | head -1; }
+
+for case in "${cases[@]}"; do
+  dir=$root/$case
+  mkdir -p "$dir"
+  t0=$SECONDS
+  case $case in
+  no-daemon)
+    config "$dir" "$dir/logs"
+    "$console" --domain "$domain" --alerts-only --plain --stale-s 1 --duration-s 2 >"$dir/console.log"
+    grep -q "no calmon daemon heard on domain $domain" "$dir/console.log" || fail "the console did not say no daemon"
+    ;;
+
+  unwritable)
+    config "$dir" "/proc/calmon-cannot-write-here"
+    start_daemon
+    start_console console
+    publish
+    sleep 2
+    kill -0 "$daemon_pid" || fail "calmond died"
+    stop_console
+    grep -q "boresight_roll DRIFT" "$dir/console.log" || fail "no drift alert over DDS without log files"
+    once "sortie files not written: /" "$dir/daemon.log"
+    grep -q "ALERT boresight_roll DRIFT" "$dir/daemon.log" || fail "no drift alert in the journal"
+    stop_daemon
+    grep -q "summary NOT written" "$dir/daemon.log" || fail "the lost summary was not reported"
+    ;;
+
+  disk-full)
+    logs=$dir/logs
+    mkdir -p "$logs"
+    how=tmpfs
+    if mount -t tmpfs -o size=256k tmpfs "$logs" 2>/dev/null; then
+      mounted=$logs
+      # Leave about 40 kB: a few dozen health lines, then the disk is full.
+      dd if=/dev/zero of="$logs/filler" bs=4k count=54 2>/dev/null || true
+      sync
+      config "$dir" "$logs"
+      start_daemon
+    else
+      # No mount here (not root): a file-size limit gives the same failed writes (EFBIG).
+      how=rlimit
+      config "$dir" "$logs"
+      start_daemon prlimit --fsize=40000
+    fi
+    start_console console
+    publish --to-s 70
+    sleep 1
+    kill -0 "$daemon_pid" || fail "calmond died on a full disk"
+    grep -q "sortie files not written: " "$dir/daemon.log" || fail "the full disk was not reported"
+    # Space returns.
+    if [ "$how" = tmpfs ]; then rm -f "$logs/filler"; else prlimit --pid "$daemon_pid" --fsize=unlimited; fi
+    publish --from-s 70
+    sleep 1
+    stop_console
+    grep -q "boresight_roll DRIFT" "$dir/console.log" || fail "no drift alert over DDS while the disk was full"
+    once "sortie files not written: /" "$dir/daemon.log"
+    once "sortie files not written: over" "$dir/daemon.log"
+    stop_daemon
+    python3 - "$(sortie_dir "$logs")" <<'PY' || fail "sortie files after a full disk"
+import json, sys, pathlib
+d = pathlib.Path(sys.argv[1])
+s = json.load(open(d / "summary.json"))
+health = [json.loads(l) for l in open(d / "health.jsonl")]   # whole lines only
+assert s["log_lines_lost"] > 0, s.get("log_lines_lost")
+assert len(health) + s["log_lines_lost"] >= 110, (len(health), s["log_lines_lost"])
+assert health[-1]["time_s"] - s["start_time_s"] > 110, "writing did not resume"
+print(f"disk-full: {s['log_lines_lost']} lines lost while full, {len(health)} written")
+PY
+    if [ -n "$mounted" ]; then umount "$mounted"; mounted=; fi
+    echo "disk-full ($how): ok"
+    ;;
+
+  hostile)
+    config "$dir" "$dir/logs"
+    # The hostile times are on the wire before any real sample, and throughout.
+    start_daemon
+    "$peer" --domain "$domain" --sensor-id lidar-f --duration-s 8 times >"$dir/peer-times.log" 2>&1 &
+    peers=($!)
+    sleep 1
+    start_console console --stale-s 3
+    "$peer" --domain "$domain" --sensor-id lidar-f --duration-s 6 other >"$dir/peer-other.log" 2>&1 &
+    peers+=($!)
+    "$peer" --domain "$domain" --sensor-id lidar-f --duration-s 3 forge >"$dir/peer-forge.log" 2>&1 &
+    peers+=($!)
+    pids+=("${peers[@]}")
+    # A second daemon for the same sensor and domain refuses to start.
+    if "$calmond" -c "$dir/calmon.toml" >"$dir/second.log" 2>&1; then fail "a second calmond started"; fi
+    grep -q "another calmond already monitors sensor 'lidar-f' on DDS domain $domain" "$dir/second.log" ||
+      fail "the second calmond did not say why it refused"
+    publish
+    for p in "${peers[@]}"; do wait "$p" || fail "a peer failed"; done
+    sleep 1
+    kill -0 "$daemon_pid" || fail "calmond died"
+    stop_console
+    grep -q "^lidar-f boresight_roll DRIFT" "$dir/console.log" || fail "the real drift did not reach the console"
+    grep -q "FORGED \[UNVERIFIED" "$dir/console.log" || fail "the forged alert was not marked"
+    if grep "FORGED" "$dir/console.log" | grep -qv UNVERIFIED; then fail "a forged alert shown as real"; fi
+    if LC_ALL=C grep -q $'[\x01-\x08\x0b-\x1f\x7f]' "$dir/console.log"; then fail "control characters reached the terminal"; fi
+    once "data of another sensor ignored: samples of sensor 'lidar-f-other'" "$dir/daemon.log"
+    stop_daemon
+    python3 - "$(sortie_dir "$dir/logs")" "$dir/publish.log" <<'PY' || fail "sortie after hostile samples"
+import json, re, sys, pathlib
+d = pathlib.Path(sys.argv[1])
+s = json.load(open(d / "summary.json"))
+t = s["transport"]
+sent = int(re.search(r"sent (\d+) returns", open(sys.argv[2]).read()).group(1))
+assert t["time_outliers"] + t["time_backwards"] + t["time_unconfirmed"] > 20, t
+assert t["other_sensor"] > 0, t
+assert t["time_jumps_back"] == 0, t
+# The real returns all reached the estimator but the first batches of the stream (ten confirm it).
+assert t["returns_processed"] >= 0.98 * sent, (t["returns_processed"], sent)
+assert s["alerts"]["drift"] >= 1 and any(a["parameter"] == "boresight_roll" and a["level"] == "drift" for a in s["alerts"]["list"])
+assert s["coverage"]["blocks_used"] > 100, s["coverage"]
+print(f"hostile: {t['time_outliers'] + t['time_backwards'] + t['time_unconfirmed']} hostile times and "
+      f"{t['other_sensor']} foreign batches dropped, {t['returns_processed']} of {sent} real returns processed")
+PY
+    ;;
+
+  kill-9)
+    config "$dir" "$dir/logs"
+    start_daemon
+    start_console console --stale-s 2
+    publish --to-s 70
+    sleep 1
+    kill -9 "$daemon_pid"
+    wait "$daemon_pid" 2>/dev/null || true
+    sleep 3
+    start_daemon
+    publish --from-s 70
+    sleep 1
+    stop_daemon
+    stop_console
+    grep -q "^lidar-f STALE: no health from its daemon" "$dir/console.log" || fail "the console did not show the dead daemon STALE"
+    grep -q "^lidar-f daemon heard again" "$dir/console.log" || fail "the console did not see the restarted daemon"
+    grep -q "continued in" "$dir/daemon.log" || fail "the restarted daemon did not continue the sortie"
+    [ "$(find "$dir/logs/lidar-f" -mindepth 1 -maxdepth 1 -type d | wc -l)" -eq 1 ] || fail "more than one sortie"
+    python3 - "$(sortie_dir "$dir/logs")" <<'PY' || fail "summary after kill -9"
+import json, sys, pathlib
+d = pathlib.Path(sys.argv[1])
+s = json.load(open(d / "summary.json"))
+health = [json.loads(l) for l in open(d / "health.jsonl")]
+start = health[0]["time_s"]
+assert s["daemon_restarts"] == 1, s["daemon_restarts"]
+assert abs(s["start_time_s"] - start) < 1e-6, (s["start_time_s"], start)
+assert s["duration_s"] > 110, s["duration_s"]
+early = [a for a in s["alerts"]["list"] if a["time_s"] - start < 70]
+assert any(a["parameter"] == "boresight_roll" and a["level"] == "drift" for a in early), "the drift before the kill is lost"
+assert s["coverage"]["blocks_used"] >= 100, s["coverage"]
+print(f"kill-9: one sortie of {s['duration_s']:.0f} s, {len(early)} alerts from before the kill kept")
+PY
+    ;;
+
+  sighup)
+    config "$dir" "$dir/logs"
+    start_daemon
+    cp "$dir/calmon.toml" "$dir/good.toml"
+    : >"$dir/calmon.toml"
+    kill -HUP "$daemon_pid"
+    sleep 0.5
+    rm "$dir/calmon.toml" && mkdir "$dir/calmon.toml"
+    kill -HUP "$daemon_pid"
+    sleep 0.5
+    rmdir "$dir/calmon.toml"
+    sed 's/^id = "lidar-f"$/id = "lidar-g"/' "$dir/good.toml" >"$dir/calmon.toml"
+    kill -HUP "$daemon_pid"
+    sleep 0.5
+    kill -0 "$daemon_pid" || fail "calmond died on SIGHUP"
+    [ "$(grep -c "SIGHUP: .*keeping the previous reference" "$dir/daemon.log")" -eq 2 ] || fail "bad files were not refused"
+    grep -q "SIGHUP: .*empty" "$dir/daemon.log" || fail "the empty file was not named"
+    grep -q "SIGHUP: .*directory" "$dir/daemon.log" || fail "the directory was not named"
+    grep -q "SIGHUP: sensor.id changed too; these need a restart and were NOT applied" "$dir/daemon.log" ||
+      fail "the changed sensor.id was not reported"
+    stop_daemon
+    ;;
+
+  *)
+    echo "unknown case $case" >&2
+    exit 2
+    ;;
+  esac
+  echo "$case: ok ($((SECONDS - t0)) s)"
+done
