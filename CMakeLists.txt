@@ -16,6 +16,22 @@ find_package(tomlplusplus REQUIRED)
 find_package(nlohmann_json 3.11 REQUIRED)
 find_package(CLI11 CONFIG REQUIRED)
 
+# Sanitizer builds (tools/test-sanitizers.sh) and the libFuzzer harnesses (tools/fuzz.sh, clang):
+# the only global flags, since every object must be instrumented alike.
+set(CALMON_SANITIZE "" CACHE STRING "Sanitizers for every target, e.g. address,undefined")
+option(CALMON_FUZZ "Build the libFuzzer harnesses in fuzz/ (needs clang)" OFF)
+if(CALMON_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "CALMON_FUZZ needs clang: cmake -DCMAKE_CXX_COMPILER=clang++-14 -DCMAKE_C_COMPILER=clang-14")
+  endif()
+  set(CALMON_SANITIZE "address,undefined")
+  add_compile_options(-fsanitize=fuzzer-no-link)
+endif()
+if(CALMON_SANITIZE)
+  add_compile_options(-fsanitize=${CALMON_SANITIZE} -fno-omit-frame-pointer -fno-sanitize-recover=all)
+  add_link_options(-fsanitize=${CALMON_SANITIZE})
+endif()
+
 # Common warnings, applied per target (no global flags).
 add_library(calmon_warnings INTERFACE)
 target_compile_options(calmon_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow -Wconversion
@@ -30,6 +46,10 @@ add_subdirectory(tools)
 
 if(BUILD_TESTING)
   add_subdirectory(tests)
+endif()
+
+if(CALMON_FUZZ)
+  add_subdirectory(fuzz)
 endif()
 
 option(CALMON_BUILD_BENCH "Build the benchmarks" ON)

@@ -17,7 +17,9 @@ target_compile_features(calmon_app PUBLIC cxx_std_20)
 target_link_libraries(calmon_app PUBLIC calmon::estimator nlohmann_json::nlohmann_json
                                  PRIVATE tomlplusplus::tomlplusplus calmon::warnings)
 # The fccp header's own strncpy into its fixed error buffer warns when inlined here.
-set_source_files_properties(src/replay.cpp PROPERTIES COMPILE_OPTIONS -Wno-stringop-truncation)
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  set_source_files_properties(src/replay.cpp PROPERTIES COMPILE_OPTIONS -Wno-stringop-truncation)
+endif()
 
 find_package(spdlog REQUIRED)
 find_package(PkgConfig REQUIRED)

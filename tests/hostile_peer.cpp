@@ -58,13 +58,15 @@ int main(int argc, char** argv) {
     transport::SensorPublisher ret(pp, o, *other ? sensor + "-other" : sensor, transport::Stream::returns);
     (void)ins.wait_for_subscriber(5.0);
     (void)ret.wait_for_subscriber(5.0);
-    const std::int64_t far_ahead = 8'900'000'000'000'000'000, far_back = -8'900'000'000'000'000'000;
+    // Far from the stream but valid times (an outlier), and beyond calmon's time range (invalid).
+    const std::int64_t far_ahead = 3'900'000'000'000'000'000, far_back = -3'900'000'000'000'000'000;
+    const std::int64_t beyond = 8'900'000'000'000'000'000;
     while (std::chrono::steady_clock::now() < end) {
       std::vector<ReturnSample> b(100, ReturnSample{0, 400.0, 0.2, kFlagWaterSurface});
       if (*times) {
         InsSample s;
         s.position = {0.8, 0.1, 400.0};
-        for (std::int64_t t : {far_ahead, far_back}) {
+        for (std::int64_t t : {far_ahead, far_back, beyond, -beyond}) {
           s.time_ns = t;
           ins.publish(s);
           for (std::size_t k = 0; k < b.size(); ++k) b[k].time_ns = t + static_cast<std::int64_t>(k) * 1000;

@@ -103,7 +103,7 @@ TEST(Dds, HostileTimesAndOtherSensorsAreKeptOutAndCounted) {
   ASSERT_TRUE(lidar.wait_for_subscriber(10.0));
   ASSERT_TRUE(other.wait_for_subscriber(10.0));
   const std::int64_t t0 = 1'400'000'000'000'000'000, dt = 5'000'000;  // 200 Hz
-  const std::int64_t far = 8'900'000'000'000'000'000;                 // 240 years on
+  const std::int64_t far = 3'900'000'000'000'000'000;                 // 80 years on
   InsSample s;
   s.position = {0.8, 0.1, 400.0};
   auto send_ins = [&](std::int64_t t) {

@@ -253,7 +253,7 @@ AdjustmentResult Adjuster::run() {
 }  // namespace
 
 const char* return_sample_problem(const ReturnSample& r, double max_range_m) {
-  if (r.time_ns > kMaxAbsTimeNs || r.time_ns < -kMaxAbsTimeNs) return "time beyond +-9e18 ns";
+  if (r.time_ns > kMaxAbsTimeNs || r.time_ns < -kMaxAbsTimeNs) return "time beyond +-4e18 ns (126 years from the GPS epoch)";
   if (!std::isfinite(r.range_m) || !(r.range_m > 0.0) || r.range_m > max_range_m) return "range not in (0, max]";
   if (!std::isfinite(r.scan_angle_rad) || std::abs(r.scan_angle_rad) > 4.0 * std::numbers::pi) {
     return "scan angle not finite within +-720 degrees";

@@ -17,7 +17,7 @@ const char* ins_sample_problem(const InsSample& s) {
     }
     return true;
   };
-  if (s.time_ns > kMaxAbsTimeNs || s.time_ns < -kMaxAbsTimeNs) return "time beyond +-9e18 ns";
+  if (s.time_ns > kMaxAbsTimeNs || s.time_ns < -kMaxAbsTimeNs) return "time beyond +-4e18 ns (126 years from the GPS epoch)";
   if (!finite({s.position.latitude_rad, s.position.longitude_rad, s.position.height_m, s.roll_rad, s.pitch_rad,
                s.heading_rad})) {
     return "non-finite position or attitude";

@@ -11,7 +11,7 @@ const char* batch_problem(const BatchShape& b, std::uint32_t max_returns) {
   if (b.ranges > max_returns) return "more returns than a batch may hold";
   if (b.offsets != b.ranges || b.angles != b.ranges || b.flags != b.ranges) return "sequences of different lengths";
   // Offsets are int32 nanoseconds, so base + offset stays within int64 when the base does.
-  if (b.time_base_ns > kMaxAbsTimeNs || b.time_base_ns < -kMaxAbsTimeNs) return "time base beyond +-9e18 ns";
+  if (b.time_base_ns > kMaxAbsTimeNs || b.time_base_ns < -kMaxAbsTimeNs) return "time base beyond +-4e18 ns (126 years from the GPS epoch)";
   return nullptr;
 }
 

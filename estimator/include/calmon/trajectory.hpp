@@ -42,9 +42,10 @@ struct InterpolatedPose {
   Eigen::Vector3d sigma_position_m;
 };
 
-/// Sensor times beyond +-9e18 ns (285 years from the GPS epoch) are refused wherever times enter
-/// calmon, so that adding lags and latencies can never overflow int64.
-inline constexpr std::int64_t kMaxAbsTimeNs = 9'000'000'000'000'000'000;
+/// Sensor times beyond +-4e18 ns (126 years either side of the GPS epoch: 1853 to 2106) are
+/// refused wherever times enter calmon, so that the difference of any two accepted times, plus
+/// lags and latencies, can never overflow int64 (found by fuzz/fuzz_samples.cpp).
+inline constexpr std::int64_t kMaxAbsTimeNs = 4'000'000'000'000'000'000;
 
 /// What is physically impossible about an INS solution, or nullptr: the one check that replay
 /// files and DDS samples share. Latitude within +-90 degrees, longitude within +-360, height
