@@ -29,6 +29,7 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   CLI11_PARSE(app, argc, argv);
 
+  try {
   transport::TransportOptions o;
   o.domain_id = domain;
   o.topics = transport::TopicNames::with_prefix(prefix);
@@ -83,4 +84,9 @@ int main(int argc, char** argv) {
   }
   std::printf("calmon-test-peer: %d rounds sent\n", sent);
   return 0;
+  } catch (const std::exception& e) {
+    // Refused (DDS Security) or broken: said, with its own exit status for the scripts.
+    std::printf("calmon-test-peer: refused: %s\n", e.what());
+    return 3;
+  }
 }
