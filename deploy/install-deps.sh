@@ -15,6 +15,8 @@ packages=(
   cyclonedds-dev cyclonedds-tools
   libsystemd-dev
   libgtest-dev libgmock-dev libbenchmark-dev
+  clang-14 libclang-rt-14-dev   # sanitizer build and libFuzzer harnesses (tools/test-sanitizers.sh)
+  openssl                       # the DDS Security test PKI (deploy/security/make-pki.sh)
 )
 missing=()
 for p in "${packages[@]}"; do

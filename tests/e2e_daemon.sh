@@ -72,6 +72,9 @@ kill -TERM "$daemon_pid"
 wait "$daemon_pid"
 daemon_pid=
 grep -q "sortie e2e closed (SIGTERM)" "$dir/daemon.log"
+# The INS outage was said, once, while the returns kept coming (and its end).
+[ "$(grep -c "INS stream silent: no INS solution" "$dir/daemon.log")" -eq 1 ]
+grep -q "INS stream silent: over" "$dir/daemon.log"
 
 python3 - "$dir/logs/lidar-e2e/e2e" "$src/tests/golden/e2e_step_roll.json" <<'PY'
 import json, sys, pathlib
@@ -82,6 +85,8 @@ health = [json.loads(l) for l in open(d / "health.jsonl")]  # every line whole
 alerts = [json.loads(l) for l in open(d / "alerts.jsonl")]
 assert not (d / "summary.json.tmp").exists()
 assert len(health) >= 290, len(health)  # one per sensor second of the 300 s sortie, outage included
+times = [h["time_s"] for h in health]
+assert all(b > a for a, b in zip(times, times[1:])), "a health line written twice or out of order"
 start = summary["start_time_s"]
 step = start + golden["step_s"]
 events = [(a["parameter"], a["level"], a["time_s"]) for a in alerts]

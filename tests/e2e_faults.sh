@@ -7,6 +7,7 @@
 #   disk-full     the log dir on a small tmpfs fills up mid-sortie, then space returns
 #   hostile       samples stamped centuries away (first and throughout), another sensor's
 #                 returns, a forged DriftAlert with terminal escapes, a second calmond
+#   burst         1.2 M returns in 100-return batches as fast as the publisher can: none lost
 #   kill-9        the daemon killed mid-sortie and restarted: one sortie, summarised whole,
 #                 the console says STALE meanwhile
 #   sighup        SIGHUP with an empty file, a directory, a changed sensor.id
@@ -16,7 +17,7 @@ build=$1
 src=$2
 shift 2
 cases=("$@")
-[ ${#cases[@]} -gt 0 ] || cases=(no-daemon unwritable disk-full hostile kill-9 sighup)
+[ ${#cases[@]} -gt 0 ] || cases=(no-daemon unwritable disk-full hostile burst kill-9 sighup)
 export CYCLONEDDS_URI=file://$src/deploy/cyclonedds/loopback.xml
 calmond=$build/daemon/calmond
 console=$build/tools/calmon-console
@@ -202,6 +203,33 @@ assert s["alerts"]["drift"] >= 1 and any(a["parameter"] == "boresight_roll" and 
 assert s["coverage"]["blocks_used"] > 100, s["coverage"]
 print(f"hostile: {t['time_outliers'] + t['time_backwards'] + t['time_unconfirmed']} hostile times and "
       f"{t['other_sensor']} foreign batches dropped, {t['returns_processed']} of {sent} real returns processed")
+PY
+    ;;
+
+  burst)
+    config "$dir" "$dir/logs"
+    sed -i 's/^return_rate_hz = 2000.0$/return_rate_hz = 10000.0/' "$dir/calmon.toml"
+    start_daemon
+    "$build/tools/calmon-publish" --domain "$domain" --sensor-id lidar-f --speed 0 --batch-s 0.01 \
+      sim --duration-s 120 --pulse-rate-hz 10000 --seed 5 >>"$dir/publish.log"
+    for _ in $(seq 300); do
+      grep -q "sortie .* closed" "$dir/daemon.log" && break
+      [ "$(grep -c "publishers matched: 0 INS, 0 lidar (were 1 and 1)" "$dir/daemon.log")" -ge 1 ] && break
+      sleep 0.2
+    done
+    sleep 2
+    stop_daemon
+    python3 - "$(sortie_dir "$dir/logs")" "$dir/publish.log" <<'PY' || fail "returns lost in a burst"
+import json, re, sys, pathlib
+d = pathlib.Path(sys.argv[1])
+s = json.load(open(d / "summary.json"))
+t = s["transport"]
+sent = int(re.search(r"sent (\d+) returns", open(sys.argv[2]).read()).group(1))
+lost = sent - t["returns_processed"]
+# Only the first nine batches go (with the tenth they confirm the stream's time); nothing thinned or refused.
+assert lost == 9 * 100, (sent, t["returns_processed"])
+assert s["coverage"]["returns_refused"] == 0 and t["samples_lost"] == 0, (s["coverage"], t)
+print(f"burst: {t['returns_processed']} of {sent} returns processed ({lost} before the stream's time was confirmed)")
 PY
     ;;
 

@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
-# Builds the libFuzzer harnesses (clang, ASan+UBSan) in build-fuzz/ and runs each for a bounded
+# Builds the libFuzzer harnesses (clang, ASan+UBSan) in build-fuzz/ (or $CALMON_FUZZ_BUILD) and runs each for a bounded
 # time from the seed corpus in fuzz/corpus/ (copied: the repository's corpus is not modified).
 #   tools/fuzz.sh [SECONDS_EACH] [HARNESS...]     (default 30 s each, all harnesses)
 # CI runs it for a short time; run it for hours before a release. A crash leaves its input in
-# build-fuzz/findings/ and the script fails. Prints executions per harness.
+# <build>/findings/ and the script fails. Prints executions per harness.
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 seconds=${1:-30}
@@ -11,33 +11,34 @@ shift || true
 harnesses=("$@")
 [ ${#harnesses[@]} -gt 0 ] || harnesses=(config ins_csv returns_csv sbet samples)
 cd "$here"
-if [ ! -f build-fuzz/CMakeCache.txt ]; then
-  cmake -S . -B build-fuzz -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_COMPILER=clang++-14 \
+b=${CALMON_FUZZ_BUILD:-build-fuzz}
+if [ ! -f "$b/CMakeCache.txt" ]; then
+  cmake -S . -B "$b" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_COMPILER=clang++-14 \
     -DCMAKE_C_COMPILER=clang-14 -DCALMON_FUZZ=ON -DBUILD_TESTING=OFF -DCALMON_BUILD_BENCH=OFF >/dev/null
 fi
 targets=()
 for h in "${harnesses[@]}"; do targets+=("fuzz_$h"); done
 cmake --build build-fuzz -j"$(nproc)" --target "${targets[@]}"
-mkdir -p build-fuzz/findings
-printf '\n| harness | seconds | executions | per second | corpus | result |\n| --- | --- | --- | --- | --- | --- |\n' >build-fuzz/summary.md
+mkdir -p "$b"/findings
+printf '\n| harness | seconds | executions | per second | corpus | result |\n| --- | --- | --- | --- | --- | --- |\n' >"$b"/summary.md
 status=0
 for h in "${harnesses[@]}"; do
-  work=build-fuzz/corpus-work/$h
+  work="$b"/corpus-work/$h
   mkdir -p "$work"
   cp -n fuzz/corpus/"$h"/* "$work"/ 2>/dev/null || true
-  log=build-fuzz/fuzz_$h.log
+  log="$b"/fuzz_$h.log
   result=clean
   if ! ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1 \
-    "build-fuzz/fuzz/fuzz_$h" -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 \
-    -artifact_prefix=build-fuzz/findings/"$h"- "$work" >"$log" 2>&1; then
-    result="FOUND (see $log and build-fuzz/findings/)"
+    "$b/fuzz/fuzz_$h" -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 \
+    -artifact_prefix="$b"/findings/"$h"- "$work" >"$log" 2>&1; then
+    result="FOUND (see $log and $b/findings/)"
     status=1
   fi
   execs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -1)
   files=$(find "$work" -type f | wc -l)
   printf '| %s | %s | %s | %s | %s | %s |\n' "$h" "$seconds" "${execs:-?}" "$(( ${execs:-0} / seconds ))" "$files" "$result" \
-    >>build-fuzz/summary.md
+    >>"$b"/summary.md
 done
 echo "fuzzing on $(lscpu | sed -n 's/^Model name: *//p' | head -1), $(nproc) cores:"
-cat build-fuzz/summary.md
+cat "$b"/summary.md
 exit $status

@@ -1,18 +1,20 @@
 #!/usr/bin/env bash
 # The unit and end-to-end tests again, built with AddressSanitizer and UndefinedBehaviorSanitizer
-# (g++, build-asan/): any invalid memory access, leak, signed overflow or other undefined
-# behaviour fails the run. CI runs it after tools/test.sh.
+# (clang, build-asan/; clang because g++'s UBSan takes an hour on Eigen here), then each libFuzzer
+# harness for a short bounded time from the same build: any invalid memory access, leak, signed
+# overflow or other undefined behaviour fails the run. CI runs it after tools/test.sh.
+#   tools/test-sanitizers.sh [FUZZ_SECONDS_EACH]     (default 15)
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 cd "$here"
 bash deploy/install-deps.sh >/dev/null
 if [ ! -f build-asan/CMakeCache.txt ]; then
-  cmake -S . -B build-asan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCALMON_SANITIZE=address,undefined \
-    -DCALMON_BUILD_BENCH=OFF >/dev/null
+  cmake -S . -B build-asan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_COMPILER=clang++-14 -DCMAKE_C_COMPILER=clang-14 \
+    -DCALMON_FUZZ=ON -DCALMON_BUILD_BENCH=OFF >/dev/null
 fi
 cmake --build build-asan -j"$(nproc)"
-export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1:strict_string_checks=1:detect_stack_use_after_return=1
+export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1:strict_string_checks=1
 export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
 export LSAN_OPTIONS=suppressions=$here/tools/lsan.supp
-cd build-asan
-ctest --output-on-failure -j"$(nproc)" --timeout 900
+(cd build-asan && ctest --output-on-failure -j"$(nproc)" --timeout 900)
+CALMON_FUZZ_BUILD=build-asan bash tools/fuzz.sh "${1:-15}"

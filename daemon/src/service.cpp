@@ -252,7 +252,6 @@ struct Service::Impl {
     }
     spdlog::info("sortie {} {}{}", sortie_id, log && log->continued() ? "continued" : "started",
                  log ? " in " + log->dir().string() : " (not written to files)");
-    subscriber->reset_times();
   }
 
   void schedule_log_retry() {
@@ -520,6 +519,9 @@ struct Service::Impl {
     monitor.reset();
     last_published_ns = last_health_written_ns = 0;
     sortie_id.clear();
+    // The next sortie's streams establish their time afresh (a clock that jumped back, a new
+    // recording).
+    if (subscriber) subscriber->reset_times();
   }
 
   void check_idle() {
