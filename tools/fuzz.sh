@@ -18,7 +18,7 @@ if [ ! -f "$b/CMakeCache.txt" ]; then
 fi
 targets=()
 for h in "${harnesses[@]}"; do targets+=("fuzz_$h"); done
-cmake --build build-fuzz -j"$(nproc)" --target "${targets[@]}"
+cmake --build "$b" -j"$(nproc)" --target "${targets[@]}"
 mkdir -p "$b"/findings
 printf '\n| harness | seconds | executions | per second | corpus | result |\n| --- | --- | --- | --- | --- | --- |\n' >"$b"/summary.md
 status=0
