@@ -181,9 +181,10 @@ void honesty(double rate_hz, int seeds) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  bool quick = false;
+  bool quick = false, throughput_only = false;
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--quick")) quick = true;
+    if (!std::strcmp(argv[i], "--throughput")) throughput_only = true;
   }
   std::printf("calmon monitor benchmark\nmachine: %s\n", bench::machine_description().c_str());
   std::printf("conditions: POS AV-class INS (white + Gauss-Markov 60 s attitude / 300 s position), 1 m waves,\n"
@@ -196,6 +197,7 @@ int main(int argc, char** argv) {
   ParamMask all{};
   all.fill(true);
   throughput("all thirteen parameters", all);
+  if (throughput_only) return 0;
 
   std::printf("\nSigma honesty of the 60 s window (POS AV-class INS, white 0.05 m surface; 1.00 is honest)\n");
   honesty(1000.0, quick ? 20 : 80);

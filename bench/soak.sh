@@ -67,7 +67,10 @@ print(f"\nreturns sent {sent}, received {t['returns_received']}, processed {t['r
 print(f"RSS {min(rss):.0f}-{max(rss):.0f} MiB (second half {min(half):.0f}-{max(half):.0f} MiB); "
       f"CPU {cpu_total:.0f} s in {wall:.0f} s ({100 * cpu_total / wall:.0f} % of one core); "
       f"{s['coverage']['blocks_used']} blocks used, {s['alerts']['count']} alerts")
-ok = t["returns_processed"] == sent and t["samples_lost"] == 0 and s["coverage"]["returns_refused"] == 0
-print("nothing lost" if ok else "LOST DATA")
+# The first nine batches of the stream (100 returns each at 10 kHz) establish its time and are
+# not used; anything else missing is lost.
+unconfirmed = 9 * 100
+ok = t["returns_processed"] == sent - unconfirmed and t["samples_lost"] == 0 and s["coverage"]["returns_refused"] == 0
+print(f"nothing lost (all but the {unconfirmed} returns that establish the stream's time)" if ok else "LOST DATA")
 sys.exit(0 if ok else 1)
 PY

@@ -153,5 +153,20 @@ TEST(Geolocation, LevelNadirGeometry) {
   EXPECT_NEAR(d.z(), 100.0 * std::cos(20 * kDeg), 1e-12);
 }
 
+
+// The aligner fills the attitude from the interpolated rotation without trigonometry; it must
+// equal the angles' version (rounding, 1e-15) over any attitude an aircraft can have.
+TEST(Observation, AttitudeFromTheRotationEqualsTheAnglesVersion) {
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  for (int k = 0; k < 1000; ++k) {
+    const double roll = 3.1 * u(rng), pitch = 1.5 * u(rng), heading = 3.1 * u(rng);
+    Observation a, b;
+    set_attitude(a, roll, pitch, heading);
+    set_attitude(b, a.R_n_b);
+    EXPECT_LT((a.R_n_b - b.R_n_b).cwiseAbs().maxCoeff(), 1e-15);
+    EXPECT_LT((a.E_n - b.E_n).cwiseAbs().maxCoeff(), 1e-14) << roll << " " << pitch << " " << heading;
+  }
+}
 }  // namespace
 }  // namespace calmon

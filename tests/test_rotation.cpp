@@ -3,6 +3,7 @@
 #include <Eigen/Geometry>
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <numbers>
 #include <random>
 
@@ -68,5 +69,28 @@ TEST(Rotation, WrapPi) {
   EXPECT_NEAR(wrap_pi(0.5 + 4 * std::numbers::pi), 0.5, kExact);
 }
 
+
+// The INS interpolation's exp: against Eigen's AngleAxis over the series' range and beyond, to
+// 1e-15 (rounding: the entries are of order one).
+TEST(Rotation, ExpMatchesAngleAxis) {
+  std::mt19937_64 rng(7);
+  std::normal_distribution<double> n(0.0, 1.0);
+  for (double scale : {1e-9, 1e-5, 1e-3, 9e-3, 1.1e-2, 0.3, 2.0}) {
+    for (int k = 0; k < 200; ++k) {
+      const Eigen::Vector3d phi = scale * Eigen::Vector3d(n(rng), n(rng), n(rng)).normalized();
+      const Eigen::Matrix3d ref = Eigen::AngleAxisd(phi.norm(), phi.normalized()).toRotationMatrix();
+      EXPECT_LT((so3_exp(phi) - ref).cwiseAbs().maxCoeff(), 1e-15) << scale;
+    }
+  }
+  EXPECT_EQ(so3_exp(Eigen::Vector3d::Zero()), Eigen::Matrix3d::Identity());
+}
+
+TEST(Rotation, WrapPiFastPathAgreesWithRemainder) {
+  for (double a : {0.0, 1.0, -1.0, std::numbers::pi, -std::numbers::pi, 3.2, -3.2, 7.0, -7.0, 1e6}) {
+    double ref = std::remainder(a, 2.0 * std::numbers::pi);
+    if (ref <= -std::numbers::pi) ref += 2.0 * std::numbers::pi;
+    EXPECT_DOUBLE_EQ(wrap_pi(a), ref) << a;
+  }
+}
 }  // namespace
 }  // namespace calmon

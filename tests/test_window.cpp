@@ -1,6 +1,7 @@
 // The sliding-window estimator: against the batch adjustment on the same returns (oracle),
 // against simulated truth and its own sigma under correlated INS errors and waves (Monte
 // Carlo), and its handling of bad surfaces, weak geometry, large start errors and memory.
+#include "calmon/block_statistics.hpp"
 #include "calmon/monitor.hpp"
 #include "calmon/simulator.hpp"
 
@@ -90,6 +91,26 @@ Fed feed(const sim::Scenario& sc, WindowedEstimator& w, double chunk_s = 1.0,
 
 // Oracle: with every block in the window, the windowed estimate equals the batch adjustment of
 // the same returns with one segment per block.
+// The per-return kernel against the plain reference (Eigen's selfadjoint rank update) at the
+// fixed sizes and a generic one: 10,000 updates with weights over six decades agree to 1e-13 of
+// the largest entry (different summation order only).
+TEST(BlockStatistics, Rank1KernelEqualsTheReference) {
+  std::mt19937_64 rng(3);
+  std::normal_distribution<double> n(0.0, 1.0);
+  for (int m : {16, 25, 11}) {
+    Eigen::MatrixXd fast = Eigen::MatrixXd::Zero(m, m), ref = Eigen::MatrixXd::Zero(m, m);
+    Eigen::VectorXd v(m);
+    for (int k = 0; k < 10'000; ++k) {
+      for (int i = 0; i < m; ++i) v[i] = n(rng);
+      const double w = std::pow(10.0, 3.0 * n(rng));
+      rank1_lower(fast.data(), v.data(), w, m);
+      ref.selfadjointView<Eigen::Lower>().rankUpdate(v, w);
+    }
+    const Eigen::MatrixXd f = fast.triangularView<Eigen::Lower>(), r = ref.triangularView<Eigen::Lower>();
+    EXPECT_LT((f - r).cwiseAbs().maxCoeff(), 1e-13 * r.cwiseAbs().maxCoeff()) << m;
+  }
+}
+
 TEST(WindowedEstimator, EqualsTheBatchAdjustmentOnTheSameReturns) {
   sim::Scenario sc = production(1000.0, 40.0, 3);
   sc.ins = sim::InsErrors::pos_av_white();

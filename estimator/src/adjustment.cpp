@@ -323,14 +323,13 @@ Observation make_observation(const ReturnSample& r, const InterpolatedPose& pose
   o.time_ns = r.time_ns;
   o.range_m = r.range_m;
   o.scan_angle_rad = r.scan_angle_rad;
-  set_attitude(o, pose.roll_rad, pose.pitch_rad, pose.heading_rad);
-  o.R_n_b = pose.R_n_b;
+  set_attitude(o, pose.R_n_b);
   o.v_n_mps = pose.v_n_mps;
   o.omega_b_radps = pose.omega_b_radps;
   o.height_m = pose.position.height_m;
   o.north_m = north_m;
   o.east_m = east_m;
-  o.radii = local_radii(pose.position.latitude_rad, pose.position.height_m);
+  o.radii = pose.radii;
   o.latency_lin_s = latency_lin_s;
   o.sigma_attitude_rad = pose.sigma_attitude_rad;
   o.sigma_position_m = pose.sigma_position_m;

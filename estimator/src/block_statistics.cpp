@@ -65,6 +65,53 @@ void BlockAccumulator::reset(const ParameterLayout& layout) {
   count_ = 0;
 }
 
+namespace {
+
+// The lower triangle of A (column-major, leading dimension M) += w v v^T: the per-return kernel.
+// Fixed sizes for the common layouts (3 boresight angles: 16; all thirteen parameters: 25) let
+// the compiler unroll and vectorise it; target_clones adds an AVX2/FMA version chosen at run
+// time, so the package stays a generic x86-64 binary. rank1_reference is the plain version the
+// tests hold it to (Eigen's selfadjoint rank update).
+template <int M>
+inline void rank1_lower_fixed(double* __restrict A, const double* __restrict v, double w) {
+  for (int j = 0; j < M; ++j) {
+    const double wv = w * v[j];
+    double* __restrict col = A + j * M;
+    for (int i = j; i < M; ++i) col[i] += wv * v[i];
+  }
+}
+
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(__SANITIZE_ADDRESS__)
+#define CALMON_CLONES __attribute__((target_clones("arch=haswell", "default")))
+#else
+#define CALMON_CLONES
+#endif
+
+CALMON_CLONES void rank1_lower_16(double* A, const double* v, double w) { rank1_lower_fixed<16>(A, v, w); }
+CALMON_CLONES void rank1_lower_25(double* A, const double* v, double w) { rank1_lower_fixed<25>(A, v, w); }
+CALMON_CLONES void rank1_lower_any(double* __restrict A, const double* __restrict v, double w, int m) {
+  for (int j = 0; j < m; ++j) {
+    const double wv = w * v[j];
+    double* __restrict col = A + j * m;
+    for (int i = j; i < m; ++i) col[i] += wv * v[i];
+  }
+}
+
+}  // namespace
+
+void rank1_lower(double* A, const double* v, double w, int m) {
+  switch (m) {
+    case 16:
+      rank1_lower_16(A, v, w);
+      break;
+    case 25:
+      rank1_lower_25(A, v, w);
+      break;
+    default:
+      rank1_lower_any(A, v, w, m);
+  }
+}
+
 void BlockAccumulator::add(const Condition& c, double w) {
   int k = 0;
   if (layout_->rotation) {
@@ -75,7 +122,7 @@ void BlockAccumulator::add(const Condition& c, double w) {
   v_.segment<3>(k) = c.d_dsurface;
   v_.segment<3>(k + 3) = c.d_dobservables.segment<3>(static_cast<int>(Observable::roll)).transpose();
   v_[k + 6] = c.misclosure_m;
-  M_.selfadjointView<Eigen::Lower>().rankUpdate(v_, w);
+  rank1_lower(M_.data(), v_.data(), w, static_cast<int>(M_.rows()));
   ++count_;
 }
 

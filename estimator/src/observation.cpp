@@ -28,6 +28,19 @@ void set_attitude(Observation& obs, double roll, double pitch, double heading) {
   obs.E_n.col(2) = Eigen::Vector3d::UnitZ();
 }
 
+void set_attitude(Observation& obs, const Eigen::Matrix3d& R) {
+  const double cp = std::hypot(R(0, 0), R(1, 0));  // cos(pitch), > 0 short of +-90 degrees pitch
+  if (!(cp > 1e-9)) {
+    const Eigen::Vector3d a = euler_zyx_angles(R);
+    set_attitude(obs, a.x(), a.y(), a.z());
+    return;
+  }
+  obs.R_n_b = R;
+  obs.E_n.col(0) = R.col(0);
+  obs.E_n.col(1) = Eigen::Vector3d(-R(1, 0) / cp, R(0, 0) / cp, 0.0);
+  obs.E_n.col(2) = Eigen::Vector3d::UnitZ();
+}
+
 Geolocator::Geolocator(const SensorModel& sensor, const ParamVector& x)
     : sensor_(sensor),
       x_(x),

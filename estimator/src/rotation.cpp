@@ -65,7 +65,25 @@ Eigen::Vector3d so3_log(const Eigen::Matrix3d& R) {
   return aa.angle() * aa.axis();
 }
 
+Eigen::Matrix3d so3_exp(const Eigen::Vector3d& phi) {
+  const double t2 = phi.squaredNorm();
+  double a, b;  // sin(t)/t and (1 - cos t)/t^2
+  if (t2 < 1e-4) {
+    a = 1.0 - t2 / 6.0 * (1.0 - t2 / 20.0 * (1.0 - t2 / 42.0 * (1.0 - t2 / 72.0)));
+    b = 0.5 * (1.0 - t2 / 12.0 * (1.0 - t2 / 30.0 * (1.0 - t2 / 56.0 * (1.0 - t2 / 90.0))));
+  } else {
+    const double t = std::sqrt(t2);
+    a = std::sin(t) / t;
+    b = (1.0 - std::cos(t)) / t2;
+  }
+  Eigen::Matrix3d K;
+  K << 0, -phi.z(), phi.y(), phi.z(), 0, -phi.x(), -phi.y(), phi.x(), 0;
+  return Eigen::Matrix3d::Identity() + a * K + b * K * K;
+}
+
 double wrap_pi(double a) {
+  // Almost every angle is already in range (differences of nearby longitudes): no division.
+  if (a > -std::numbers::pi && a <= std::numbers::pi) return a;
   a = std::remainder(a, 2.0 * std::numbers::pi);
   return a <= -std::numbers::pi ? a + 2.0 * std::numbers::pi : a;
 }

@@ -112,11 +112,11 @@ void StreamAligner::decide(const ReturnSample& r, const Sink& sink) {
   if (block != frame_block_) {
     frame_origin_ = pose.position;
     frame_radii_ = local_radii(pose.position.latitude_rad, pose.position.height_m);
+    frame_east_scale_ = frame_radii_.prime_vertical_plus_h_m * std::cos(frame_origin_.latitude_rad);
     frame_block_ = block;
   }
   const double north = (pose.position.latitude_rad - frame_origin_.latitude_rad) * frame_radii_.meridian_plus_h_m;
-  const double east = wrap_pi(pose.position.longitude_rad - frame_origin_.longitude_rad) *
-                      frame_radii_.prime_vertical_plus_h_m * std::cos(frame_origin_.latitude_rad);
+  const double east = wrap_pi(pose.position.longitude_rad - frame_origin_.longitude_rad) * frame_east_scale_;
   const Observation o = make_observation(r, pose, latency_s_, north, east, 0);
   ++counters_.returns_released;
   sink(o, block);

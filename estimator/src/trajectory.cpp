@@ -109,6 +109,10 @@ bool Trajectory::fill_interval(std::int64_t t, Interval& iv, PoseStatus& status)
   iv.a = a.sample.position;
   iv.b = b.sample.position;
   iv.dlon = wrap_pi(b.sample.position.longitude_rad - a.sample.position.longitude_rad);
+  // The radii of curvature change by 1e-9 of themselves over an interval: taken at its start.
+  const LocalRadii r0 = local_radii(iv.a.latitude_rad, 0.0);
+  iv.meridian_m = r0.meridian_plus_h_m;
+  iv.prime_vertical_m = r0.prime_vertical_plus_h_m;
   iv.R_a = a.R_n_b;
   // Geodesic on SO(3); the n frames of the two solutions differ by well under a microradian.
   iv.phi_b = so3_log(a.R_n_b.transpose() * b.R_n_b);
@@ -151,9 +155,7 @@ PoseStatus Trajectory::pose_at(std::int64_t t, InterpolatedPose& out) const {
   out.position = {iv.a.latitude_rad + f * (iv.b.latitude_rad - iv.a.latitude_rad),
                   wrap_pi(iv.a.longitude_rad + f * iv.dlon),
                   iv.a.height_m + f * (iv.b.height_m - iv.a.height_m)};
-  const double angle = iv.phi_b.norm();
-  out.R_n_b = angle > 0 ? Eigen::Matrix3d(iv.R_a * Eigen::AngleAxisd(f * angle, iv.phi_b / angle).toRotationMatrix())
-                        : iv.R_a;
+  out.R_n_b = iv.R_a * so3_exp(f * iv.phi_b);
   const Eigen::Vector3d angles = euler_zyx_angles(out.R_n_b);
   out.roll_rad = angles.x();
   out.pitch_rad = angles.y();
@@ -162,6 +164,8 @@ PoseStatus Trajectory::pose_at(std::int64_t t, InterpolatedPose& out) const {
   out.v_n_mps = iv.v_n;
   out.sigma_attitude_rad = (1.0 - f) * iv.sig_att_a + f * iv.sig_att_b;
   out.sigma_position_m = (1.0 - f) * iv.sig_pos_a + f * iv.sig_pos_b;
+  const double m = iv.meridian_m + out.position.height_m, n = iv.prime_vertical_m + out.position.height_m;
+  out.radii = {m, n, 1.0 / m, 1.0 / n};
   return PoseStatus::ok;
 }
 

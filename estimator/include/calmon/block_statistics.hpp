@@ -56,6 +56,10 @@ struct SensorRotation {
 SensorRotation sensor_rotation(const SensorModel& sensor, const ParamVector& x);
 
 /// A block's accumulated returns before its surface is eliminated.
+/// The per-return kernel: the lower triangle of the m x m column-major A += w v v^T (fixed-size
+/// and AVX2 versions for the common sizes; equal to Eigen's selfadjoint rank update, tested).
+void rank1_lower(double* A, const double* v, double w, int m);
+
 class BlockAccumulator {
  public:
   using Augmented = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxAccumulation, kMaxAccumulation>;

@@ -50,6 +50,10 @@ struct Observation {
 
 /// Fills R_n_b and E_n from INS angles (R_n_b = Rz(heading) Ry(pitch) Rx(roll)).
 void set_attitude(Observation& obs, double roll_rad, double pitch_rad, double heading_rad);
+/// The same from the rotation itself, without trigonometry (the aligner's path; tested against
+/// the angles' version): Rz Ry e_x is R_n_b e_x, and Rz e_y is (-sin h, cos h, 0) with
+/// (cos h, sin h) the horizontal direction of R_n_b e_x.
+void set_attitude(Observation& obs, const Eigen::Matrix3d& R_n_b);
 
 /// Surface of one segment: level in ellipsoidal height up to a small tilt.
 struct SurfaceSegment {

@@ -37,4 +37,8 @@ Eigen::Vector3d so3_log(const Eigen::Matrix3d& R);
 /// Wraps an angle to (-pi, pi].
 double wrap_pi(double angle_rad);
 
+/// exp of a rotation vector (Rodrigues); below 0.01 rad by the series of sin and 1 - cos to the
+/// eighth order (error below 1e-19), so the INS interpolation needs no trigonometry.
+Eigen::Matrix3d so3_exp(const Eigen::Vector3d& phi);
+
 }  // namespace calmon

@@ -85,6 +85,7 @@ class StreamAligner {
   // origin serves: its error, d^2 / 2R, is 8 cm at 1 km, under a micrometre of height.
   GeodeticPoint frame_origin_;
   LocalRadii frame_radii_;
+  double frame_east_scale_ = 0.0;  // (N + h) cos(latitude) at the origin
   AlignerCounters counters_;
 };
 

@@ -40,6 +40,7 @@ struct InterpolatedPose {
   Eigen::Vector3d omega_b_radps;  // angular rate in frame b (smoothed over the rate baseline)
   Eigen::Vector3d sigma_attitude_rad;
   Eigen::Vector3d sigma_position_m;
+  LocalRadii radii;  // at the interpolated point: the interval's radii of curvature plus its height
 };
 
 /// Sensor times beyond +-4e18 ns (126 years either side of the GPS epoch: 1853 to 2106) are
@@ -95,6 +96,7 @@ class Trajectory {
     std::uint64_t generation = 0;
     GeodeticPoint a, b;
     double dlon = 0.0;
+    double meridian_m = 0.0, prime_vertical_m = 0.0;  // radii of curvature at a (without height)
     Eigen::Matrix3d R_a;
     Eigen::Vector3d phi_b;
     Eigen::Vector3d v_n, omega_b;
