@@ -115,7 +115,8 @@ int main(int argc, char** argv) {
                                                           return true;
                                                         }});
     const auto end = Clock::now() + std::chrono::seconds(120);
-    while (n < data.returns.size() && Clock::now() < end) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    // All but the nine batches with which the stream establishes its time.
+    while (n < data.returns.size() - 9 * 1000 && Clock::now() < end) std::this_thread::sleep_for(std::chrono::milliseconds(5));
     const double secs = std::chrono::duration<double>(last - first).count();
     const double rate = secs > 0 ? static_cast<double>(n) / secs : 0.0;
     const std::uint64_t got = n;
@@ -177,12 +178,14 @@ int main(int argc, char** argv) {
   const auto t0 = Clock::now();
   const std::size_t sent = publish(lidar, ins, data, 0.0, [](std::int64_t) {});
   const double publish_s = std::chrono::duration<double>(Clock::now() - t0).count();
-  // Wait until the daemon has taken everything and emptied its queue.
+  // Wait until the daemon has taken everything and emptied its queue (all but the nine batches
+  // with which each stream establishes its time).
+  const std::size_t expected = sent - 9 * 1000;
   double done_s = 0;
   for (int k = 0; k < 6000; ++k) {
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
     std::lock_guard lk(mu);
-    if (health.returns_processed >= sent) {
+    if (health.returns_processed >= expected) {
       done_s = std::chrono::duration<double>(Clock::now() - t0).count();
       break;
     }
@@ -193,10 +196,11 @@ int main(int argc, char** argv) {
     h = health;
   }
   // Health comes 20 times a second: the end is known to 50 ms; the publish time is exact.
-  std::printf("through calmond: %zu returns published in %.2f s (%.2f M returns/s), all taken and processed within %.1f s "
-              "(%.2f M returns/s at least); decimated %llu, DDS samples lost %llu, invalid %llu, aligner overflow %llu, "
+  std::printf("through calmond: %zu returns published in %.2f s (%.2f M returns/s), %llu taken and processed within %.1f s "
+              "(%.2f M returns/s at least); refused %llu, DDS samples lost %llu, invalid %llu, aligner overflow %llu, "
               "outside INS %llu\n",
-              sent, publish_s, static_cast<double>(sent) / publish_s / 1e6, done_s,
+              sent, publish_s, static_cast<double>(sent) / publish_s / 1e6, static_cast<unsigned long long>(h.returns_processed),
+              done_s,
               done_s > 0 ? static_cast<double>(sent) / done_s / 1e6 : 0.0,
               static_cast<unsigned long long>(h.dropped_decimated), static_cast<unsigned long long>(h.samples_lost),
               static_cast<unsigned long long>(h.dropped_invalid), static_cast<unsigned long long>(h.dropped_overflow),
@@ -207,7 +211,8 @@ int main(int argc, char** argv) {
   // 3. Alert latency, in real time: a 0.1 degree roll step.
   const Data step = make_data(45.0, 10'000.0, 10.0, 0.1, 2);
   Data shifted = step;
-  const std::int64_t shift = data.returns.back().time_ns + 10'000'000'000 - step.returns.front().time_ns;
+  // Five seconds on: within the streams' time consensus (ins.max_time_jump_s), one sortie.
+  const std::int64_t shift = data.returns.back().time_ns + 5'000'000'000 - step.returns.front().time_ns;
   for (auto& x : shifted.ins) x.time_ns += shift;
   for (auto& x : shifted.returns) x.time_ns += shift;
   publish(lidar, ins, shifted, 1.0, [&](std::int64_t t) {

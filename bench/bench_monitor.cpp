@@ -10,6 +10,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <memory>
 #include <numbers>
 #include <string>
 
@@ -73,15 +74,33 @@ void throughput(const char* label, const ParamMask& estimate) {
     al.release([&](const Observation& o, std::int64_t b) { obs.emplace_back(o, b); });
   }
   al.flush([&](const Observation& o, std::int64_t b) { obs.emplace_back(o, b); });
-  const double align_s = seconds_since(t0);
-  const PalmerScanner palmer(sc.nadir_angle_rad);
-  WindowedEstimator w(palmer, mo.window);
-  std::size_t blocks = 0;
-  t0 = Clock::now();
-  for (const auto& [o, b] : obs) {
-    if (w.add(o, b)) ++blocks;
+  // The aligner alone, into a counting sink (storing 336-byte observations would time the page
+  // faults of the store): best of three.
+  double align_s = 1e300;
+  for (int rep = 0; rep < 3; ++rep) {
+    StreamAligner a2(mo.aligner);
+    std::size_t n = 0, j = 0;
+    const auto ta = Clock::now();
+    for (const auto& x : s.ins) {
+      a2.push_ins(x);
+      while (j < s.returns.size() && s.returns[j].time_ns <= x.time_ns) a2.push_return(s.returns[j++]);
+      a2.release([&](const Observation&, std::int64_t) { ++n; });
+    }
+    a2.flush([&](const Observation&, std::int64_t) { ++n; });
+    align_s = std::min(align_s, seconds_since(ta));
+    if (n != obs.size()) std::printf("aligner repeat released %zu, not %zu\n", n, obs.size());
   }
-  const double add_s = seconds_since(t0);
+  const PalmerScanner palmer(sc.nadir_angle_rad);
+  // The window's update: best of three passes over the same observations.
+  double add_s = 1e300;
+  std::unique_ptr<WindowedEstimator> wp;
+  for (int rep = 0; rep < 3; ++rep) {
+    wp = std::make_unique<WindowedEstimator>(palmer, mo.window);
+    t0 = Clock::now();
+    for (const auto& [o, b] : obs) wp->add(o, b);
+    add_s = std::min(add_s, seconds_since(t0));
+  }
+  WindowedEstimator& w = *wp;
   t0 = Clock::now();
   for (int i = 0; i < 20; ++i) w.solve();
   const double solve_s = seconds_since(t0) / 20.0;

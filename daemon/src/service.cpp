@@ -38,16 +38,6 @@ transport::TransportOptions transport_options(const Config& c) {
   return t;
 }
 
-// A sortie id from the UTC time, as SortieLog names new sorties.
-std::string utc_id() {
-  const std::time_t t = std::chrono::system_clock::to_time_t(std::chrono::system_clock::now());
-  std::tm tm{};
-  gmtime_r(&t, &tm);
-  char buf[32];
-  std::strftime(buf, sizeof buf, "%Y%m%dT%H%M%SZ", &tm);
-  return buf;
-}
-
 std::chrono::nanoseconds period(double hz) { return std::chrono::nanoseconds(static_cast<std::int64_t>(1e9 / hz)); }
 double seconds_since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
 
@@ -242,7 +232,7 @@ struct Service::Impl {
     } catch (const std::exception& e) {
       // No files: estimating and alerting over DDS and the journal go on; the files are retried.
       log.reset();
-      if (sortie_id.empty()) sortie_id = wanted.empty() ? utc_id() : wanted;
+      if (sortie_id.empty()) sortie_id = wanted.empty() ? utc_sortie_id() : wanted;
       log_failing.set(true, std::string(e.what()) + "; estimating and alerting go on over DDS and the journal");
       schedule_log_retry();
     }

@@ -53,7 +53,9 @@ int open_append(const fs::path& p, std::uint64_t& size) {
   return fd;
 }
 
-std::string utc_now_id() {
+}  // namespace
+
+std::string utc_sortie_id() {
   const std::time_t t = std::chrono::system_clock::to_time_t(std::chrono::system_clock::now());
   std::tm tm{};
   gmtime_r(&t, &tm);
@@ -61,8 +63,6 @@ std::string utc_now_id() {
   std::strftime(buf, sizeof buf, "%Y%m%dT%H%M%SZ", &tm);
   return buf;
 }
-
-}  // namespace
 
 SortieLog::SortieLog(const fs::path& log_dir, const std::string& sensor, const std::string& sortie_id, double idle_s) {
   const fs::path base = log_dir / sensor;
@@ -83,8 +83,8 @@ SortieLog::SortieLog(const fs::path& log_dir, const std::string& sensor, const s
     }
     if (id_.empty()) {
       // Named by the UTC time; a second sortie within the same second gets a suffix.
-      id_ = utc_now_id();
-      for (int n = 2; fs::exists(base / id_, ec); ++n) id_ = utc_now_id() + "-" + std::to_string(n);
+      id_ = utc_sortie_id();
+      for (int n = 2; fs::exists(base / id_, ec); ++n) id_ = utc_sortie_id() + "-" + std::to_string(n);
     }
   }
   dir_ = base / id_;

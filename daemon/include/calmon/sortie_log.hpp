@@ -21,6 +21,9 @@
 
 namespace calmon {
 
+/// A sortie id from the UTC time now: "20261215T034119Z".
+std::string utc_sortie_id();
+
 class SortieLog {
  public:
   /// Opens (or continues) a sortie; throws std::runtime_error (naming the path and the system
