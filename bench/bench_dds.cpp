@@ -91,7 +91,7 @@ int main(int argc, char** argv) {
   const double seconds = argc > 2 ? std::atof(argv[2]) : 300.0;
   const fs::path src = fs::path(CALMON_SOURCE_DIR);
   if (!std::getenv("CYCLONEDDS_URI")) setenv("CYCLONEDDS_URI", ("file://" + (src / "deploy/cyclonedds/loopback.xml").string()).c_str(), 1);
-  const std::uint32_t domain = 90 + static_cast<std::uint32_t>(getpid() % 50);
+  const std::uint32_t domain = 210 + static_cast<std::uint32_t>(getpid() % 20);  // not the tests' domains
   std::printf("calmon DDS benchmark\nmachine: %s\n", bench::machine_description().c_str());
   const Data data = make_data(seconds, 10'000.0, 0.0, 0.0, 1);
   std::printf("data: %.0f s of a 10 kHz production line: %zu returns in 1000-return batches, %zu INS solutions\n\n", seconds,

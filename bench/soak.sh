@@ -12,7 +12,7 @@ export CYCLONEDDS_URI=file://$src/deploy/cyclonedds/loopback.xml
 dir=$(mktemp -d)
 daemon_pid=
 trap '[ -n "$daemon_pid" ] && kill -9 "$daemon_pid" 2>/dev/null; rm -rf "$dir"' EXIT
-domain=$(( (RANDOM % 150) + 50 ))
+domain=$(( (RANDOM % 20) + 210 ))  # not the tests' domains
 "$build/daemon/calmond" --print-default-config |
   sed -e "s/^domain_id = .*/domain_id = $domain/" -e "s|^log_dir = .*|log_dir = \"$dir/logs\"|" >"$dir/calmon.toml"
 "$build/daemon/calmond" -c "$dir/calmon.toml" --sortie-id soak >"$dir/daemon.log" 2>&1 &

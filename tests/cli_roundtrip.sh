@@ -20,6 +20,8 @@ for key in ("sigma0_squared", "returns_used", "returns_rejected", "iterations", 
             "unobservable", "tpu_horizontal_m", "tpu_vertical_m"):
     assert key in r, key
 assert r["returns_used"] > 1800
+# Work counted honestly: every linearisation pass, at least one per step plus the two initial ones.
+assert r["passes"] >= r["iterations"] + 2 and r["seconds_per_pass"] > 0, (r["passes"], r["iterations"])
 print("cli round trip ok")
 PY
 # A bad file is an error with file and line, and exit status 2.

@@ -14,7 +14,7 @@ cleanup() {
   [ -n "${CALMON_KEEP:-}" ] && echo "kept $dir" || rm -rf "$dir"
 }
 trap cleanup EXIT
-domain=$(( (RANDOM % 150) + 50 ))  # its own DDS domain: parallel test runs never meet
+domain=$(( (RANDOM % 40) + 10 ))  # its own range of DDS domains (each test has one): parallel tests never meet
 cat >"$dir/calmon.toml" <<TOML
 [sensor]
 id = "lidar-e2e"

@@ -13,7 +13,7 @@ cleanup() {
   rm -rf "$dir"
 }
 trap cleanup EXIT
-domain=$(( (RANDOM % 150) + 50 ))
+domain=$(( (RANDOM % 40) + 50 ))  # this test's own range of DDS domains
 cat >"$dir/calmon.toml" <<TOML
 [dds]
 domain_id = $domain

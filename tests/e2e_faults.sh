@@ -39,7 +39,7 @@ fail() {
 
 # config DIR LOG_DIR: a daemon configuration for sensor lidar-f on a fresh domain.
 config() {
-  domain=$(( (RANDOM % 150) + 50 ))
+  domain=$(( (RANDOM % 40) + 90 ))  # this test's own range of DDS domains
   cat >"$1/calmon.toml" <<TOML
 [sensor]
 id = "lidar-f"

@@ -20,7 +20,7 @@ fail() {
   for f in "$dir"/*.log; do echo "--- $f" >&2; tail -15 "$f" >&2; done
   exit 1
 }
-domain=$(( (RANDOM % 150) + 50 ))
+domain=$(( (RANDOM % 40) + 130 ))  # this test's own range of DDS domains
 "$src/deploy/security/make-pki.sh" "$dir/pki" calmon "$domain" >/dev/null
 net=file://$src/deploy/cyclonedds/loopback.xml
 as() { echo "$net,file://$dir/pki/cyclonedds-$1.xml"; }

@@ -65,7 +65,8 @@ TEST(Validation, StreamTimesAreKeptPerSensor) {
 
 // --- over DDS ---------------------------------------------------------------------------
 
-std::uint32_t test_domain() { return 100 + static_cast<std::uint32_t>(::getpid() % 100); }
+// This test's own range of DDS domains (the end-to-end tests have theirs).
+std::uint32_t test_domain() { return 170 + static_cast<std::uint32_t>(::getpid() % 40); }
 
 template <class Pred>
 bool wait_until(Pred p, double timeout_s = 10.0) {

@@ -31,7 +31,9 @@ nlohmann::json to_json(const AdjustmentResult& r, const PreparedData& d) {
                           {"ins_gap", d.dropped_ins_gap},
                           {"invalid", d.dropped_invalid}};
   j["segments_used"] = r.segments_used;
-  j["iterations"] = r.iterations;
+  j["iterations"] = r.iterations;  // accepted or rejected steps
+  j["passes"] = r.passes;          // linearisations over every return, the initial surfaces' two included
+  j["seconds_per_pass"] = r.passes > 0 ? r.solve_seconds / r.passes : 0.0;
   nlohmann::json names = nlohmann::json::array();
   for (Param p : r.estimated) names.push_back(std::string(name(p)));
   nlohmann::json matrix = nlohmann::json::array();
@@ -52,8 +54,9 @@ nlohmann::json to_json(const AdjustmentResult& r, const PreparedData& d) {
 std::string format_table(const AdjustmentResult& r, const PreparedData& d, const ParamVector& reference) {
   std::ostringstream os;
   char buf[256];
-  std::snprintf(buf, sizeof buf, "calibration: %s after %d iterations\n", std::string(to_string(r.status)).c_str(),
-                r.iterations);
+  std::snprintf(buf, sizeof buf, "calibration: %s after %d iterations (%d passes over the returns, %.3f s each)\n",
+                std::string(to_string(r.status)).c_str(), r.iterations, r.passes,
+                r.passes > 0 ? r.solve_seconds / r.passes : 0.0);
   os << buf;
   std::snprintf(buf, sizeof buf, "returns: %zu used, %zu rejected, %zu dropped (%zu not surface, %zu outside INS, %zu in INS gaps, %zu invalid)\n",
                 r.returns_used, r.returns_rejected, d.dropped(), d.dropped_not_surface, d.dropped_outside_ins,

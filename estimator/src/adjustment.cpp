@@ -5,6 +5,7 @@
 #include <Eigen/Eigenvalues>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <map>
 #include <numbers>
@@ -162,6 +163,7 @@ void Adjuster::linearise(const ParamVector& x, const std::vector<SurfaceSegment>
 }
 
 AdjustmentResult Adjuster::run() {
+  const auto started = std::chrono::steady_clock::now();
   AdjustmentResult r;
   r.estimate = start_;
   r.estimated = sel_.params;
@@ -223,6 +225,7 @@ AdjustmentResult Adjuster::run() {
 
   r.iterations = it;
   r.passes = passes_ + 2;  // plus the two passes of initial_surfaces
+  r.solve_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
   r.returns_used = lin.used;
   r.returns_rejected = lin.rejected;
   r.segments_used = lin.segments_used;
