@@ -364,7 +364,7 @@ PreparedData prepare_observations(const Trajectory& trajectory,
       ++out.dropped_not_surface;
       continue;
     }
-    const PoseStatus st = trajectory.pose_at(rs.time_ns + latency_ns, pose);
+    const PoseStatus st = trajectory.pose_at(rs.time_ns + latency_ns, pose, false);
     if (st == PoseStatus::outside_coverage) {
       ++out.dropped_outside_ins;
       continue;

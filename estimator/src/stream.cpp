@@ -99,7 +99,7 @@ void StreamAligner::push_return(const ReturnSample& r) {
 void StreamAligner::decide(const ReturnSample& r, const Sink& sink) {
   released_until_ns_ = std::max(released_until_ns_, r.time_ns);
   InterpolatedPose pose;
-  const PoseStatus st = trajectory_.pose_at(r.time_ns + latency_ns_, pose);
+  const PoseStatus st = trajectory_.pose_at(r.time_ns + latency_ns_, pose, false);
   if (st == PoseStatus::outside_coverage) {
     ++counters_.dropped_outside_ins;
     return;

@@ -139,7 +139,7 @@ bool Trajectory::fill_interval(std::int64_t t, Interval& iv, PoseStatus& status)
   return true;
 }
 
-PoseStatus Trajectory::pose_at(std::int64_t t, InterpolatedPose& out) const {
+PoseStatus Trajectory::pose_at(std::int64_t t, InterpolatedPose& out, bool with_angles) const {
   // The interval of the previous call serves while t stays in it and no insertion changed it
   // (appending and forgetting the past never change an existing interval).
   if (!(t >= cache_.t_a && t <= cache_.t_b && cache_.generation == generation_)) {
@@ -156,10 +156,12 @@ PoseStatus Trajectory::pose_at(std::int64_t t, InterpolatedPose& out) const {
                   wrap_pi(iv.a.longitude_rad + f * iv.dlon),
                   iv.a.height_m + f * (iv.b.height_m - iv.a.height_m)};
   out.R_n_b = iv.R_a * so3_exp(f * iv.phi_b);
-  const Eigen::Vector3d angles = euler_zyx_angles(out.R_n_b);
-  out.roll_rad = angles.x();
-  out.pitch_rad = angles.y();
-  out.heading_rad = angles.z();
+  if (with_angles) {
+    const Eigen::Vector3d angles = euler_zyx_angles(out.R_n_b);
+    out.roll_rad = angles.x();
+    out.pitch_rad = angles.y();
+    out.heading_rad = angles.z();
+  }
   out.omega_b_radps = iv.omega_b;
   out.v_n_mps = iv.v_n;
   out.sigma_attitude_rad = (1.0 - f) * iv.sig_att_a + f * iv.sig_att_b;

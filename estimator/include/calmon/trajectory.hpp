@@ -69,7 +69,9 @@ class Trajectory {
   /// Forgets solutions that no time at or after t_ns needs (keeps the rate baseline before t).
   void discard_before(std::int64_t t_ns);
 
-  PoseStatus pose_at(std::int64_t time_ns, InterpolatedPose& out) const;
+  /// with_angles false: roll_rad, pitch_rad and heading_rad are left at zero (the observation
+  /// path takes the attitude from R_n_b and need not pay three atan2 per return).
+  PoseStatus pose_at(std::int64_t time_ns, InterpolatedPose& out, bool with_angles = true) const;
   std::optional<InterpolatedPose> pose_at(std::int64_t time_ns) const;
 
   std::size_t size() const { return nodes_.size(); }
