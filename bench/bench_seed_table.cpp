@@ -8,6 +8,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <numbers>
 #include <string>
 
@@ -41,6 +42,11 @@ AdjustmentOptions options(const sim::Scenario& sc, const ParamMask& m) {
   o.sigma_range_m = sc.sigma_range_m;
   o.sigma_scan_angle_rad = sc.sigma_scan_angle_rad;
   o.surface_roughness_m = std::max(sc.surface_white_noise_m, sc.sea.significant_height_m / 4.0);
+  // The correlated part of the INS errors, as a configuration gives it (ins.correlated_*).
+  o.ins_correlated_attitude_sigma_rad = sc.ins.markov_attitude_rad;
+  o.ins_correlated_position_sigma_m = sc.ins.markov_position_m;
+  o.ins_attitude_correlation_s = sc.ins.markov_attitude_tau_s;
+  o.ins_position_correlation_s = sc.ins.markov_position_tau_s;
   // Parameters not estimated are held at their true values (a surveyed installation).
   o.initial = sc.truth;
   for (int i = 0; i < kNumParams; ++i) {
@@ -57,7 +63,7 @@ struct Outcome {
   int passes = 0;
 };
 
-Outcome run(const sim::Scenario& sc, const ParamMask& m) {
+Outcome run(const sim::Scenario& sc, const ParamMask& m, bool with_timing = true) {
   const sim::SimulatedSortie s = sim::simulate(sc);
   const Trajectory traj(s.ins, 20'000'000);
   Outcome o;
@@ -65,6 +71,7 @@ Outcome run(const sim::Scenario& sc, const ParamMask& m) {
   const PalmerScanner palmer(sc.nadir_angle_rad);
   PreparationOptions prep;
   o.r = calibrate_batch(palmer, traj, s.returns, prep, options(sc, m));
+  if (!with_timing) return o;
   // Timing on its own: one interpolation, then the adjustment (no re-interpolation rounds).
   prep.latency_s = sc.truth[index(Param::time_latency)];
   auto t0 = Clock::now();
@@ -89,32 +96,49 @@ void print_unobservable(const Outcome& o) {
   for (const auto& u : o.r.unobservable) std::printf("    unobservable %s: %s\n", std::string(name(u.param)).c_str(), u.reason.c_str());
 }
 
-// Spread of estimates over seeds divided by the mean reported sigma.
+// Spread of the estimates about the truth over seeds, divided by the mean reported sigma (honest
+// and formal), and the slow INS errors' share of the honest variance, for the three angles.
 void honesty(const char* label, sim::Scenario sc, int seeds) {
-  double sum[3] = {0, 0, 0}, sum2[3] = {0, 0, 0}, sig[3] = {0, 0, 0};
+  double sum2[3] = {0, 0, 0}, sig[3] = {0, 0, 0}, formal[3] = {0, 0, 0}, slow[3] = {0, 0, 0};
+  int floored[3] = {0, 0, 0};
+  const auto t0 = Clock::now();
   for (int k = 1; k <= seeds; ++k) {
     sc.seed = static_cast<std::uint64_t>(1000 + k);
-    const Outcome o = run(sc, kBoresight);
+    const Outcome o = run(sc, kBoresight, false);
     for (int i = 0; i < 3; ++i) {
       const double e = o.r.estimate[i] - sc.truth[i];
-      sum[i] += e;
       sum2[i] += e * e;
       sig[i] += o.r.sigma[i];
+      formal[i] += o.r.sigma_formal[i];
+      slow[i] += o.r.sigma_ins_slow[i] * o.r.sigma_ins_slow[i] / (o.r.sigma[i] * o.r.sigma[i]);
+      if (static_cast<std::size_t>(i) < o.r.floor_factor.size() && o.r.floor_factor[static_cast<std::size_t>(i)] > 1.0) ++floored[i];
     }
   }
-  std::printf("| %-58s |", label);
+  std::printf("| %-50s | %3d |", label, seeds);
   for (int i = 0; i < 3; ++i) {
-    const double mean = sum[i] / seeds;
-    const double sd = std::sqrt((sum2[i] - seeds * mean * mean) / (seeds - 1));
-    std::printf(" %5.2f |", sd / (sig[i] / seeds));
+    // RMS about the truth (the estimator is unbiased; the truth is known).
+    const double rms = std::sqrt(sum2[i] / seeds);
+    std::printf(" %5.2f / %5.2f |", rms / (sig[i] / seeds), rms / (formal[i] / seeds));
   }
-  std::printf("\n");
+  std::printf(" %3.0f %% %3.0f %% %3.0f %% | %2d %2d %2d | %5.1f s |\n", 100 * slow[0] / seeds, 100 * slow[1] / seeds,
+              100 * slow[2] / seeds, floored[0], floored[1], floored[2], ms_since(t0) / 1e3);
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
-  const bool quick = argc > 1 && std::string(argv[1]) == "--quick";
+  bool quick = false, honesty_only = false;
+  int seeds = 50;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--quick") quick = true;
+    else if (a == "--honesty") honesty_only = true;
+    else if (a == "--seeds" && i + 1 < argc) seeds = std::max(2, std::atoi(argv[++i]));
+    else {
+      std::fprintf(stderr, "usage: bench_seed_table [--quick] [--honesty] [--seeds N]\n");
+      return 2;
+    }
+  }
   std::printf("calmon seed-table benchmark\nmachine: %s\n\n", bench::machine_description().c_str());
   std::printf(
       "Noise (every case): POS AV 610-class INS as white noise at 200 Hz (roll/pitch 0.0025 deg, heading\n"
@@ -147,17 +171,35 @@ int main(int argc, char** argv) {
   }
   print_unobservable(c4b);
 
-  if (!quick) {
-    std::printf("\nSigma honesty: spread of estimates over seeds / mean reported sigma (1.00 is honest)\n");
-    std::printf("| %-58s | roll  | pitch | yaw   |\n|%s|-------|-------|-------|\n", "scenario (boresight only)",
-                std::string(60, '-').c_str());
-    honesty("two lines 50 Hz, white INS, 1 return per INS epoch (100)", sim::seed_two_opposite_lines(50.0), 100);
-    sim::Scenario shared = sim::seed_one_dynamic_line(10'000.0, 18.8);
-    honesty("one line 10 kHz, white INS shared by 50 returns (30)", shared, 30);
-    sim::Scenario corr = shared;
-    corr.ins = sim::InsErrors::pos_av_class();
-    honesty("one line 10 kHz, POS AV-class correlated INS (30)", corr, 30);
+  if (!quick || honesty_only) {
+    std::printf("\nSigma honesty (boresight roll, pitch, yaw): RMS of estimate - truth over seeds / mean reported\n"
+                "sigma, honest / formal (1.00 is honest); the slow INS errors' share of the honest variance; in how\n"
+                "many seeds the batch-means floor raised the sigma. INS at 200 Hz; POS AV-class: white 0.0008/0.0008/\n"
+                "0.0015 deg + Gauss-Markov 0.0024/0.0024/0.0048 deg (60 s), position 0.01/0.01/0.02 m + 0.049/0.049/\n"
+                "0.098 m (300 s), the correlated part given to calmon; white: the same totals, all white.\n\n");
+    std::printf("| %-50s | n   | roll          | pitch         | yaw           | slow INS share | floored  | time    |\n"
+                "|%s|-----|---------------|---------------|---------------|----------------|----------|---------|\n",
+                "scenario", std::string(52, '-').c_str());
+    const int n = seeds;
+    auto both = [&](const char* label, sim::Scenario sc) {
+      sc.ins = sim::InsErrors::pos_av_white();
+      honesty((std::string(label) + ", white INS").c_str(), sc, n);
+      sc.ins = sim::InsErrors::pos_av_class();
+      honesty((std::string(label) + ", POS AV-class INS").c_str(), sc, n);
+    };
+    both("Table 1: two lines, opposite, 50 Hz", sim::seed_two_opposite_lines(50.0));
+    both("Table 1: one line, slow roll+heading, 50 Hz", sim::seed_one_dynamic_line(50.0, 38.0));
+    both("Table 1: one line, slow roll+heading, 10 kHz", sim::seed_one_dynamic_line(10'000.0, 18.8));
+    sim::Scenario prod;
+    prod.pulse_rate_hz = 2000.0;
+    prod.lines = {sim::production_line(0.0, 120.0, 0.3), sim::production_line(150.0, 120.0, 0.3 + std::numbers::pi)};
+    prod.truth[index(Param::boresight_roll)] = 0.02 * kDeg;
+    prod.truth[index(Param::boresight_pitch)] = -0.01 * kDeg;
+    prod.truth[index(Param::boresight_yaw)] = 0.03 * kDeg;
+    prod.surface_white_noise_m = 0.05;
+    both("production: two 120 s lines, 2 kHz", prod);
   }
+  if (honesty_only) return 0;
 
   std::printf("\nSolver throughput (one core; the adjustment is single-threaded)\n");
   auto throughput = [](const char* label, const Outcome& o, int n) {

@@ -126,6 +126,8 @@ TEST(WindowedEstimator, EqualsTheBatchAdjustmentOnTheSameReturns) {
   wo.adjustment.initial[index(Param::boresight_roll)] += 0.01 * kDeg;
   wo.adjustment.initial[index(Param::boresight_yaw)] -= 0.02 * kDeg;
   wo.adjustment.min_returns_per_segment = wo.min_returns_per_block;
+  // The window weights every return as independent; the batch is asked to do the same here.
+  wo.adjustment.ins_shared_weighting = false;
   const PalmerScanner palmer(sc.nadir_angle_rad);
   WindowedEstimator win(palmer, wo);
   const Fed f = feed(sc, win);
@@ -142,7 +144,7 @@ TEST(WindowedEstimator, EqualsTheBatchAdjustmentOnTheSameReturns) {
     // One first-order solve from blocks linearised within 0.02 degree of the solution: the
     // second-order remainder is far below 5 % of a sigma; gating may differ by a few returns.
     EXPECT_NEAR(f.last.estimate[index(p)], batch.estimate[index(p)], 0.05 * batch.sigma[index(p)]) << name(p);
-    EXPECT_NEAR(f.last.sigma_formal[index(p)], batch.sigma[index(p)], 0.02 * batch.sigma[index(p)]) << name(p);
+    EXPECT_NEAR(f.last.sigma_formal[index(p)], batch.sigma_formal[index(p)], 0.02 * batch.sigma_formal[index(p)]) << name(p);
   }
 }
 

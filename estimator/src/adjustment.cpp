@@ -50,10 +50,13 @@ class Adjuster {
   void linearise(const ParamVector& x, const std::vector<SurfaceSegment>& s, double scale,
                  Linearisation& lin);
   double robust_scale(std::size_t count);
-  MatN covariance(const Linearisation& lin) const {
-    return pseudo_inverse(estimate_information(determined_subspace(lin.N_data, sel_.params, opt_.observability),
-                                               sel_.params, opt_.prior_sigma));
-  }
+  struct ScoreCovariance {
+    MatN sensor, ins_white, ins_slow, batch;  // of the reduced gradient
+    std::size_t batches = 0;
+  };
+  ScoreCovariance score_covariance(const ParamVector& x, const std::vector<SurfaceSegment>& s,
+                                   double scale, const Linearisation& lin);
+  void honest_covariance(const ScoreCovariance& sc, const Linearisation& lin, AdjustmentResult& r) const;
 
   const SensorModel& sensor_;
   std::span<const Observation> obs_;
@@ -111,6 +114,7 @@ void Adjuster::linearise(const ParamVector& x, const std::vector<SurfaceSegment>
   LinearisedReturn lr;
   std::size_t i = 0;
   const Geolocator geo(sensor_, x);
+  InsShare share;
   for (const auto& o : obs_) {
     auto& seg = lin.segments[static_cast<std::size_t>(o.segment)];
     linearise_return(geo, o, s[static_cast<std::size_t>(o.segment)], sel_, opt_, lr);
@@ -119,10 +123,21 @@ void Adjuster::linearise(const ParamVector& x, const std::vector<SurfaceSegment>
       ++seg.gated;
       continue;
     }
-    seg.add(lr);
+    if (opt_.ins_shared_weighting) {
+      // The sensor weight here, the INS share once per group (Woodbury).
+      if (!share.holds(o)) share.flush(lin.segments);
+      const double w_total = lr.weight;
+      lr.weight = lr.weight_sensor;
+      seg.add(lr);
+      share.add(o, seg.v, lr);
+      lr.weight = w_total;
+    } else {
+      seg.add(lr);
+    }
     lin.sum_g2 += lr.condition.misclosure_m * lr.condition.misclosure_m;
     lin.sum_range += o.range_m;
   }
+  share.flush(lin.segments);
 
   // Eliminate every segment's surface parameters.
   lin.N.setZero(n_, n_);
@@ -159,6 +174,204 @@ void Adjuster::linearise(const ParamVector& x, const std::vector<SurfaceSegment>
     lin.cost += wp * r * r;
     lin.omega += wp * r * r;
     ++lin.prior_equations;
+  }
+}
+
+Adjuster::ScoreCovariance Adjuster::score_covariance(const ParamVector& x, const std::vector<SurfaceSegment>& s,
+                                                     double scale, const Linearisation& lin) {
+  ++passes_;
+  using Vec6 = Eigen::Matrix<double, 6, 1>;
+  using VecQ = InsShare::VecQ;
+  using MatQ = InsShare::MatQ;
+  using MatN6 = Eigen::Matrix<double, Eigen::Dynamic, 6, 0, kNumParams, 6>;
+  using MatNQ = Eigen::Matrix<double, Eigen::Dynamic, InsShare::kDim, 0, kNumParams, InsShare::kDim>;
+  const int n = n_;
+  ScoreCovariance out;
+  out.sensor.setZero(n, n);
+  out.ins_white.setZero(n, n);
+  out.ins_slow.setZero(n, n);
+  out.batch.setZero(n, n);
+
+  // Each usable segment's surface elimination gain.
+  std::vector<MatN3> K(lin.segments.size());
+  for (std::size_t k = 0; k < lin.segments.size(); ++k) {
+    if (lin.segments[k].usable) K[k] = lin.segments[k].Nxs * lin.segments[k].Nss_inv;
+  }
+  std::vector<VecN> seg_score(lin.segments.size(), VecN::Zero(n));
+
+  // The slow INS errors' sigmas and correlation factors per unit time.
+  Vec6 slow_sigma;
+  slow_sigma << opt_.ins_correlated_attitude_sigma_rad, opt_.ins_correlated_position_sigma_m;
+  Vec6 inv_tau;
+  inv_tau.head<3>().setConstant(1.0 / std::max(opt_.ins_attitude_correlation_s, 1e-9));
+  inv_tau.tail<3>().setConstant(1.0 / std::max(opt_.ins_position_correlation_s, 1e-9));
+  const bool slow = !slow_sigma.isZero();
+
+  struct Member {
+    VecN a_red;  // a - K c
+    double w;
+    Vec6 d;
+    VecQ u;      // [(1 - f) d, f d]
+    double g;
+    double f;
+  };
+  std::vector<Member> members;
+  InsShare group;  // its C and sigma; B_red below is the reduced form of its B
+  MatNQ B_red;
+  std::int64_t group_time_ns = 0;
+
+  // White errors of each INS solution: accumulated per solution until no later group uses it.
+  struct Record {
+    std::int64_t time_ns;
+    MatN6 T;
+    Vec6 sigma;
+  };
+  std::vector<Record> records;
+  auto record_flush = [&](const Record& rec) {
+    const MatN6 TS = rec.T * rec.sigma.asDiagonal();
+    out.ins_white.noalias() += TS * TS.transpose();
+  };
+  auto record_add = [&](std::int64_t t, const MatN6& T, const Vec6& sigma) {
+    for (auto& rec : records) {
+      if (rec.time_ns == t) {
+        rec.T += T;
+        return;
+      }
+    }
+    records.push_back({t, T, sigma});
+  };
+
+  MatN6 F = MatN6::Zero(n, 6);  // the slow errors' forward recursion
+  bool have_previous = false;
+  std::int64_t previous_ns = 0;
+
+  auto close_group = [&]() {
+    if (members.empty()) return;
+    const MatQ Q = opt_.ins_shared_weighting ? group.q() : MatQ::Zero();
+    const MatNQ BQ = B_red * Q;
+    MatN6 U = MatN6::Zero(n, 6), Ta = MatN6::Zero(n, 6), Tb = MatN6::Zero(n, 6);
+    VecN& score = seg_score[static_cast<std::size_t>(group.segment)];
+    for (const auto& m : members) {
+      const VecN h = m.w * (m.a_red - BQ * m.u);
+      out.sensor.selfadjointView<Eigen::Lower>().rankUpdate(h, 1.0 / m.w);
+      const MatN6 hd = h * m.d.transpose();
+      U += hd;
+      Ta += (1.0 - m.f) * hd;
+      Tb += m.f * hd;
+      score += h * m.g;
+    }
+    if (group.start_ns == 0 && group.end_ns == 0) {
+      // An unknown interval: the return's INS errors are its own.
+      record_flush({0, U, group.sigma.head<6>()});
+    } else {
+      // Solutions before this interval are complete (observations are in time order).
+      std::erase_if(records, [&](const Record& rec) {
+        if (rec.time_ns >= group.start_ns) return false;
+        record_flush(rec);
+        return true;
+      });
+      record_add(group.start_ns, Ta, group.sigma.head<6>());
+      record_add(group.end_ns, Tb, group.sigma.tail<6>());
+    }
+    if (slow) {
+      // F_G = rho(t_G - t_G-1) F_G-1 + U_G = sum over earlier groups of rho U; then
+      // sum_GG' rho U_G U_G'^T = sum_G (U_G F_G^T + F_G U_G^T - U_G U_G^T), per component.
+      const double dt = have_previous ? std::abs(static_cast<double>(group_time_ns - previous_ns)) * 1e-9 : 0.0;
+      for (int c = 0; c < 6; ++c) {
+        F.col(c) = std::exp(-dt * inv_tau[c]) * F.col(c) + U.col(c);
+        const double v = slow_sigma[c] * slow_sigma[c];
+        if (v == 0.0) continue;
+        out.ins_slow.noalias() += v * (U.col(c) * F.col(c).transpose() + F.col(c) * U.col(c).transpose() -
+                                       U.col(c) * U.col(c).transpose());
+      }
+      have_previous = true;
+      previous_ns = group_time_ns;
+    }
+    members.clear();
+    group.open = false;
+  };
+
+  const double gate = opt_.gate_sigma * scale;
+  LinearisedReturn lr;
+  const Geolocator geo(sensor_, x);
+  for (const auto& o : obs_) {
+    const auto k = static_cast<std::size_t>(o.segment);
+    if (!lin.segments[k].usable) continue;
+    linearise_return(geo, o, s[k], sel_, opt_, lr);
+    if (lr.z > gate) continue;
+    const bool joins = opt_.ins_shared_weighting && group.holds(o);
+    if (!joins) close_group();
+    Member m;
+    m.a_red = lr.a - K[k] * lr.condition.d_dsurface;
+    m.d = lr.d_ins;
+    m.u = InsShare::columns(o, lr);
+    m.g = lr.condition.misclosure_m;
+    m.f = o.ins_fraction;
+    if (opt_.ins_shared_weighting) {
+      m.w = lr.weight_sensor;
+    } else {
+      // Weighted as independent: the INS share is in the weight, none is eliminated.
+      m.w = lr.weight;
+    }
+    if (!group.open) {
+      group.open_for(o, lr, 1);
+      B_red.setZero(n, InsShare::kDim);
+      group_time_ns = o.time_ns;
+      if (!opt_.ins_shared_weighting) group.start_ns = group.end_ns = 0;
+    }
+    if (opt_.ins_shared_weighting) {
+      B_red.noalias() += (m.w * m.a_red) * m.u.transpose();
+      group.C.selfadjointView<Eigen::Lower>().rankUpdate(m.u, m.w);
+    }
+    members.push_back(std::move(m));
+  }
+  close_group();
+  for (const auto& rec : records) record_flush(rec);
+  out.sensor = out.sensor.selfadjointView<Eigen::Lower>();
+
+  // Batch means: the scatter of the usable segments' scores.
+  std::vector<const VecN*> used;
+  for (std::size_t k = 0; k < lin.segments.size(); ++k) {
+    if (lin.segments[k].usable) used.push_back(&seg_score[k]);
+  }
+  out.batches = used.size();
+  if (used.size() >= 2) {
+    VecN mean = VecN::Zero(n);
+    for (const VecN* b : used) mean += *b;
+    mean /= static_cast<double>(used.size());
+    for (const VecN* b : used) out.batch.noalias() += (*b - mean) * (*b - mean).transpose();
+    out.batch *= static_cast<double>(used.size()) / static_cast<double>(used.size() - 1);
+  }
+  return out;
+}
+
+void Adjuster::honest_covariance(const ScoreCovariance& sc, const Linearisation& lin, AdjustmentResult& r) const {
+  const DeterminedSubspace det = determined_subspace(lin.N_data, sel_.params, opt_.observability);
+  const MatN P = pseudo_inverse(estimate_information(det, sel_.params, opt_.prior_sigma));
+  const MatN L = prior_information(sel_.params, opt_.prior_sigma);
+  const double f = std::max(1.0, r.sigma0_squared);
+  const MatN model = project_to_determined(det, sc.sensor + sc.ins_white + sc.ins_slow);
+  MatN honest = f * (P * (model + L) * P);
+  const MatN slow = f * (P * project_to_determined(det, sc.ins_slow) * P);
+  r.covariance_formal = f * P;
+  r.floor_factor.assign(static_cast<std::size_t>(n_), 1.0);
+  r.floor_batches = 0;
+  if (sc.batches >= std::max<std::size_t>(opt_.batch_means_min_segments, 2)) {
+    r.floor_batches = sc.batches;
+    const MatN floor = P * (project_to_determined(det, sc.batch) + L) * P;
+    VecN scale = VecN::Ones(n_);
+    for (int j = 0; j < n_; ++j) {
+      if (honest(j, j) > 0.0 && floor(j, j) > honest(j, j)) scale[j] = std::sqrt(floor(j, j) / honest(j, j));
+      r.floor_factor[static_cast<std::size_t>(j)] = scale[j];
+    }
+    honest = scale.asDiagonal() * honest * scale.asDiagonal();
+  }
+  r.covariance = honest;
+  for (int i = 0; i < n_; ++i) {
+    const int p = index(sel_.params[static_cast<std::size_t>(i)]);
+    r.sigma[p] = std::sqrt(std::max(honest(i, i), 0.0));
+    r.sigma_formal[p] = std::sqrt(std::max(r.covariance_formal(i, i), 0.0));
+    r.sigma_ins_slow[p] = std::sqrt(std::max(slow(i, i), 0.0));
   }
 }
 
@@ -240,12 +453,10 @@ AdjustmentResult Adjuster::run() {
   r.status = converged ? AdjustmentStatus::ok : AdjustmentStatus::not_converged;
   r.sigma0_squared = lin.omega / static_cast<double>(equations - unknowns);
   r.residual_rms_m = std::sqrt(lin.sum_g2 / static_cast<double>(lin.used));
-  const MatN cov = covariance(lin) * std::max(1.0, r.sigma0_squared);
-  r.covariance = cov;
-  for (int i = 0; i < n_; ++i) {
-    r.sigma[index(sel_.params[static_cast<std::size_t>(i)])] = std::sqrt(std::max(cov(i, i), 0.0));
-  }
-  r.correlation = correlation_of(cov);
+  honest_covariance(score_covariance(x, s, scale, lin), lin, r);
+  r.passes = passes_ + 2;
+  r.solve_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
+  r.correlation = correlation_of(r.covariance);
   r.unobservable = analyse_observability(lin.N_data, r.correlation, r.sigma, sel_.params,
                                          opt_.prior_sigma, opt_.observability);
   propagate_tpu(sensor_, x, sel_.params, r.covariance, lin.sum_range / static_cast<double>(lin.used),
@@ -288,9 +499,15 @@ bool AdjustmentResult::observable(Param p) const {
 AdjustmentResult adjust(const SensorModel& sensor, std::span<const Observation> observations,
                         int num_segments, const AdjustmentOptions& options,
                         const ParamVector* start) {
-  return Adjuster(sensor, observations, num_segments, options,
-                  start != nullptr ? *start : options.initial)
-      .run();
+  const ParamVector& x0 = start != nullptr ? *start : options.initial;
+  auto earlier = [](const Observation& a, const Observation& b) { return a.time_ns < b.time_ns; };
+  if (!std::is_sorted(observations.begin(), observations.end(), earlier)) {
+    // The INS groups and the slow errors' recursion walk the returns in time order.
+    std::vector<Observation> sorted(observations.begin(), observations.end());
+    std::stable_sort(sorted.begin(), sorted.end(), earlier);
+    return Adjuster(sensor, sorted, num_segments, options, x0).run();
+  }
+  return Adjuster(sensor, observations, num_segments, options, x0).run();
 }
 
 void propagate_tpu(const SensorModel& sensor, const ParamVector& x,
@@ -337,6 +554,9 @@ Observation make_observation(const ReturnSample& r, const InterpolatedPose& pose
   o.sigma_attitude_rad = pose.sigma_attitude_rad;
   o.sigma_position_m = pose.sigma_position_m;
   o.segment = segment;
+  o.ins_start_ns = pose.interval_start_ns;
+  o.ins_end_ns = pose.interval_end_ns;
+  o.ins_fraction = pose.fraction;
   return o;
 }
 
@@ -383,6 +603,11 @@ PreparedData prepare_observations(const Trajectory& trajectory,
     out.observations.push_back(o);
   }
   out.num_segments = static_cast<int>(frames.size());
+  // In time order (adjust() walks INS intervals in order); replay files and streams normally are.
+  auto earlier = [](const Observation& a, const Observation& b) { return a.time_ns < b.time_ns; };
+  if (!std::is_sorted(out.observations.begin(), out.observations.end(), earlier)) {
+    std::stable_sort(out.observations.begin(), out.observations.end(), earlier);
+  }
   return out;
 }
 

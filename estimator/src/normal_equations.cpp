@@ -38,9 +38,12 @@ Selection select(const ParamMask& estimate, const SensorModel& sensor) {
 void linearise_return(const Geolocator& geo, const Observation& obs, const SurfaceSegment& surface,
                       const Selection& sel, const AdjustmentOptions& opt, LinearisedReturn& out) {
   geo.condition(obs, surface, sel.needed, out.condition, true);
-  double var = 0.0;
+  const auto& D = out.condition.d_dobservables;
+  const double var_sensor = D[static_cast<int>(Observable::range)] * D[static_cast<int>(Observable::range)] * opt.sigma_range_m * opt.sigma_range_m +
+                            D[static_cast<int>(Observable::scan_angle)] * D[static_cast<int>(Observable::scan_angle)] * opt.sigma_scan_angle_rad *
+                                opt.sigma_scan_angle_rad;
   if (opt.ins_correlated_attitude_sigma_rad.isZero() && opt.ins_correlated_position_sigma_m.isZero()) {
-    var = condition_variance(out.condition, obs, opt.sigma_range_m, opt.sigma_scan_angle_rad);
+    out.sigma_ins << obs.sigma_attitude_rad, obs.sigma_position_m;
   } else {
     // The white part of the reported INS sigmas, never below a tenth of them.
     if (obs.sigma_attitude_rad != out.sigma_in_att || obs.sigma_position_m != out.sigma_in_pos) {
@@ -52,10 +55,13 @@ void linearise_return(const Geolocator& geo, const Observation& obs, const Surfa
       out.sigma_white_att = part(obs.sigma_attitude_rad, opt.ins_correlated_attitude_sigma_rad);
       out.sigma_white_pos = part(obs.sigma_position_m, opt.ins_correlated_position_sigma_m);
     }
-    var = condition_variance(out.condition, out.sigma_white_att, out.sigma_white_pos, opt.sigma_range_m,
-                             opt.sigma_scan_angle_rad);
+    out.sigma_ins << out.sigma_white_att, out.sigma_white_pos;
   }
-  out.weight = 1.0 / (var + opt.surface_roughness_m * opt.surface_roughness_m);
+  out.d_ins = D.segment<6>(static_cast<int>(Observable::roll)).transpose();
+  const double var_ins = out.d_ins.cwiseProduct(out.sigma_ins).squaredNorm();
+  const double rough2 = opt.surface_roughness_m * opt.surface_roughness_m;
+  out.weight = 1.0 / (var_sensor + var_ins + rough2);
+  out.weight_sensor = 1.0 / (var_sensor + rough2);
   out.z = std::abs(out.condition.misclosure_m) * std::sqrt(out.weight);
   out.a.resize(sel.n());
   for (int j = 0; j < sel.n(); ++j) {
@@ -122,6 +128,74 @@ Eigen::Vector3d SegmentNormals::surface_step(const VecN& dx) const {
   return -(Nss_inv * (bs_with_prior + Nxs.transpose() * dx));
 }
 
+InsShare::VecQ InsShare::columns(const Observation& obs, const LinearisedReturn& r) {
+  VecQ u;
+  u << (1.0 - obs.ins_fraction) * r.d_ins, obs.ins_fraction * r.d_ins;
+  return u;
+}
+
+bool InsShare::holds(const Observation& obs) const {
+  return open && obs.segment == segment && obs.ins_start_ns == start_ns && obs.ins_end_ns == end_ns &&
+         (start_ns != 0 || end_ns != 0);
+}
+
+void InsShare::open_for(const Observation& obs, const LinearisedReturn& r, int rows) {
+  if (open) return;
+  open = true;
+  segment = obs.segment;
+  start_ns = obs.ins_start_ns;
+  end_ns = obs.ins_end_ns;
+  B.setZero(rows, kDim);
+  C.setZero();
+  sigma << r.sigma_ins, r.sigma_ins;
+}
+
+void InsShare::add(const Observation& obs, const SegmentNormals::AugmentedVec& v, const LinearisedReturn& r) {
+  open_for(obs, r, static_cast<int>(v.size()));
+  const double w = r.weight_sensor;
+  const VecQ u = columns(obs, r);
+  B.noalias() += (w * v) * u.transpose();
+  C.selfadjointView<Eigen::Lower>().rankUpdate(u, w);
+}
+
+InsShare::MatQ InsShare::q() const {
+  MatQ M = C.selfadjointView<Eigen::Lower>();
+  M = sigma.asDiagonal() * M * sigma.asDiagonal();
+  M.diagonal().array() += 1.0;
+  return sigma.asDiagonal() * M.llt().solve(MatQ::Identity()) * sigma.asDiagonal();
+}
+
+void InsShare::flush(std::vector<SegmentNormals>& segments) {
+  if (!open) return;
+  open = false;
+  // B Q B^T = Wt^T Wt with Wt = L^-1 Sh B^T, L L^T = I + Sh C Sh.
+  MatQ M = C.selfadjointView<Eigen::Lower>();
+  M = sigma.asDiagonal() * M * sigma.asDiagonal();
+  M.diagonal().array() += 1.0;
+  const Eigen::LLT<MatQ> llt(M);
+  const Eigen::Matrix<double, kDim, Eigen::Dynamic, 0, kDim, kNumParams + 7> Wt =
+      llt.matrixL().solve(sigma.asDiagonal() * B.transpose());
+  segments[static_cast<std::size_t>(segment)].M.selfadjointView<Eigen::Lower>().rankUpdate(Wt.transpose(), -1.0);
+}
+
+MatN project_to_determined(const DeterminedSubspace& d, const MatN& C) {
+  const MatN Pv = d.V * d.V.transpose();
+  const MatN Cy = Pv * (d.scale.asDiagonal() * C * d.scale.asDiagonal()) * Pv;
+  return d.scale.cwiseInverse().asDiagonal() * Cy * d.scale.cwiseInverse().asDiagonal();
+}
+
+MatN prior_information(std::span<const Param> params, const ParamVector& prior_sigma) {
+  const int n = static_cast<int>(params.size());
+  MatN L = MatN::Zero(n, n);
+  const ParamVector fallback = default_prior_sigma();
+  for (int j = 0; j < n; ++j) {
+    const int i = index(params[static_cast<std::size_t>(j)]);
+    const double sigma = std::isfinite(prior_sigma[i]) ? prior_sigma[i] : 1e3 * fallback[i];
+    L(j, j) = 1.0 / (sigma * sigma);
+  }
+  return L;
+}
+
 double observability_bound(Param p, const ObservabilityOptions& o) {
   return by_kind(o.max_sigma_angle_rad, o.max_sigma_length_m, o.max_sigma_time_s)[index(p)];
 }
@@ -144,15 +218,9 @@ DeterminedSubspace determined_subspace(const MatN& N_data, std::span<const Param
 MatN estimate_information(const DeterminedSubspace& d, std::span<const Param> params,
                           const ParamVector& prior_sigma) {
   const VecN lam = d.eigenvalues;
-  MatN N = d.scale.cwiseInverse().asDiagonal() * (d.V * lam.asDiagonal() * d.V.transpose()) *
-           d.scale.cwiseInverse().asDiagonal();
-  const ParamVector fallback = default_prior_sigma();
-  for (std::size_t j = 0; j < params.size(); ++j) {
-    const int i = index(params[j]);
-    const double sigma = std::isfinite(prior_sigma[i]) ? prior_sigma[i] : 1e3 * fallback[i];
-    N(static_cast<int>(j), static_cast<int>(j)) += 1.0 / (sigma * sigma);
-  }
-  return N;
+  return d.scale.cwiseInverse().asDiagonal() * (d.V * lam.asDiagonal() * d.V.transpose()) *
+             d.scale.cwiseInverse().asDiagonal() +
+         prior_information(params, prior_sigma);
 }
 
 VecN determined_step(const DeterminedSubspace& d, const MatN& N, const VecN& b, double lambda) {

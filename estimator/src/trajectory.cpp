@@ -168,6 +168,9 @@ PoseStatus Trajectory::pose_at(std::int64_t t, InterpolatedPose& out, bool with_
   out.sigma_position_m = (1.0 - f) * iv.sig_pos_a + f * iv.sig_pos_b;
   const double m = iv.meridian_m + out.position.height_m, n = iv.prime_vertical_m + out.position.height_m;
   out.radii = {m, n, 1.0 / m, 1.0 / n};
+  out.interval_start_ns = iv.t_a;
+  out.interval_end_ns = iv.t_b;
+  out.fraction = f;
   return PoseStatus::ok;
 }
 

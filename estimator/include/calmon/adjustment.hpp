@@ -8,8 +8,28 @@
 // gate_sigma times a robust scale (1.4826 MAD of the previous pass); gated returns are counted as
 // rejected and carry no weight. Segments with too few surviving returns are dropped whole.
 //
-// Covariance: (A^T W A + C_x0^-1)^-1 scaled by max(1, sigma0^2), so an optimistic noise model
-// never makes the reported sigma smaller than the data support.
+// Weights: returns interpolated between the same two INS solutions share those solutions' white
+// errors, so each such group (an INS interval; a multibeam ping) is weighted with its full
+// misclosure covariance diag(sensor, roughness) + D S D^T, exactly and in linear time by the
+// Woodbury identity: the group's reduced normal equations are sum w v v^T - B Q B^T with
+// B = sum w v d^T, Q = (S^-1 + sum w d d^T)^-1 (v: the return's parameter, surface and misclosure
+// row; d: its partials by the six INS observables; S: the INS solution's white covariance).
+//
+// Formal covariance: (A^T W A + C_x0^-1)^-1 scaled by max(1, sigma0^2), so an optimistic noise
+// model never makes the reported sigma smaller than the data support.
+//
+// Honest covariance (the reported sigma): the estimate is linear in the misclosures at the
+// solution, x - x_true = P sum_i h_i g_i (h_i: the return's influence after its segment's surface
+// and its group's INS share are eliminated), so its covariance is P Cov(sum h g) P under the full
+// noise model, computed in one streaming pass in linear time:
+//   - white sensor and sea errors:        sum h h^T / w
+//   - white INS errors per INS solution:  sum_k T_k S_k T_k^T, T_k = sum (interpolation weight) h d^T,
+//     so returns of neighbouring intervals that share a solution are correlated as they are
+//   - slow INS errors (first-order Gauss-Markov, ins_correlated_*, correlation times): the double
+//     sum over all returns with the exponential kernel, by a forward recursion (linear time)
+// plus the priors' share, all scaled by max(1, sigma0^2). A floor from the data: the scatter of
+// the segments' scores (batch means) gives a second covariance with no noise model; where it is
+// larger for a parameter, that parameter's sigma is raised to it (correlations kept).
 //
 // Observability: a parameter is reported unobservable (never with a confident value) when
 //   - the data carry no information on it, or it lies in a near-null direction of the data's own
@@ -66,6 +86,14 @@ struct AdjustmentOptions {
   // carried by the window estimator's consider covariance. Zero: all reported error is white.
   Eigen::Vector3d ins_correlated_attitude_sigma_rad = Eigen::Vector3d::Zero();
   Eigen::Vector3d ins_correlated_position_sigma_m = Eigen::Vector3d::Zero();
+  double ins_attitude_correlation_s = 60.0;     // first-order Gauss-Markov correlation times
+  double ins_position_correlation_s = 300.0;
+  // Returns interpolated between the same two INS solutions share those solutions' white errors:
+  // weight each such group with its full misclosure covariance (Woodbury), not as independent.
+  bool ins_shared_weighting = true;
+  // The honest covariance's floor from the scatter of segment scores (batch means) needs at
+  // least this many usable segments; with fewer it is not applied (and the result says so).
+  std::size_t batch_means_min_segments = 6;
   double tilt_prior_sigma_rad = 1e-5;           // sea: level up to geoid slope; kNoPrior: runway
   int max_iterations = 60;
   double convergence_sigma_ratio = 1e-4;        // stop when every |delta| < ratio * sigma
@@ -93,10 +121,23 @@ struct UnobservableParam {
 struct AdjustmentResult {
   AdjustmentStatus status = AdjustmentStatus::not_enough_returns;
   ParamVector estimate = ParamVector::Zero();   // all thirteen; fixed ones at their initial value
-  ParamVector sigma = ParamVector::Zero();      // zero for fixed parameters
+  // The honest sigma (see "Honest covariance" above); zero for fixed parameters.
+  ParamVector sigma = ParamVector::Zero();
+  // What least squares alone says: the inverse normal matrix of the weights used (white sensor
+  // errors, INS errors shared within an interval), scaled by max(1, sigma0^2).
+  ParamVector sigma_formal = ParamVector::Zero();
+  // The part of the honest sigma that the slow (Gauss-Markov) INS errors alone make: it bounds
+  // what a longer flight of the same kind can buy.
+  ParamVector sigma_ins_slow = ParamVector::Zero();
   std::vector<Param> estimated;                 // order of covariance rows
-  Eigen::MatrixXd covariance;                   // of the estimated parameters, SI/radians
+  Eigen::MatrixXd covariance;                   // honest, of the estimated parameters, SI/radians
+  Eigen::MatrixXd covariance_formal;
   Eigen::MatrixXd correlation;
+  // The batch-means floor: how many segment scores it was computed from (0: not applied, too
+  // few segments) and the factor it raised each estimated parameter's sigma by (1: the model's
+  // sigma stood).
+  std::size_t floor_batches = 0;
+  std::vector<double> floor_factor;             // per estimated parameter, covariance row order
   double sigma0_squared = 0.0;                  // a-posteriori variance factor
   double residual_rms_m = 0.0;
   std::size_t returns_used = 0;

@@ -37,8 +37,12 @@ Selection select(const ParamMask& estimate, const SensorModel& sensor);
 
 /// One return, linearised: the condition, its equivalent weight and its gathered A row.
 struct LinearisedReturn {
+  using Vec6 = Eigen::Matrix<double, 6, 1>;
   Condition condition;
   double weight = 0.0;   // 1 / (D C_l D^T + roughness^2)
+  double weight_sensor = 0.0;  // 1 / (range and scan-angle part of D C_l D^T + roughness^2)
+  Vec6 d_ins;            // partials by the INS observables: roll, pitch, heading, north, east, down
+  Vec6 sigma_ins;        // the white INS sigmas those errors have (the weight's INS part)
   double z = 0.0;        // |g| sqrt(w)
   VecN a;                // A row of the estimated parameters
   // White parts of the last INS sigmas seen (they rarely change from return to return).
@@ -85,6 +89,36 @@ struct SegmentNormals {
   Eigen::Vector3d surface_step(const VecN& dx) const;
 };
 
+/// The INS share of one group of returns that were interpolated between the same two INS
+/// solutions (adjustment.hpp, "Weights"): a return's INS error is (1 - f) e_a + f e_b, so the
+/// group's misclosures depend on the twelve errors of its two solutions through the columns
+/// [(1 - f) d, f d]. Added return by return beside the segment's own rank-1 update with the
+/// sensor weight; flush() applies the group's Woodbury correction to the segment.
+struct InsShare {
+  static constexpr int kDim = 12;
+  using MatQ = Eigen::Matrix<double, kDim, kDim>;
+  using VecQ = Eigen::Matrix<double, kDim, 1>;
+  using MatAugQ = Eigen::Matrix<double, Eigen::Dynamic, kDim, 0, kNumParams + 7, kDim>;
+  bool open = false;
+  std::int32_t segment = 0;
+  std::int64_t start_ns = 0, end_ns = 0;
+  MatAugQ B;    // sum w v u^T
+  MatQ C;       // sum w u u^T (lower triangle)
+  VecQ sigma;   // white INS sigmas of the two solutions (from the group's first return)
+  /// The return's columns u = [(1 - f) d, f d].
+  static VecQ columns(const Observation& obs, const LinearisedReturn& r);
+  /// Whether obs belongs to the open group (an unknown INS interval never shares).
+  bool holds(const Observation& obs) const;
+  /// Opens the group (if not open) with obs's segment, interval and sigmas, B of `rows` rows.
+  void open_for(const Observation& obs, const LinearisedReturn& r, int rows);
+  void add(const Observation& obs, const SegmentNormals::AugmentedVec& v, const LinearisedReturn& r);
+  /// Q = (S^-1 + C)^-1, formed as Sh (I + Sh C Sh)^-1 Sh with Sh = diag(sigma), so that a zero
+  /// sigma simply contributes nothing.
+  MatQ q() const;
+  /// M -= B Q B^T on the segment's augmented matrix (lower triangle), and closes the group.
+  void flush(std::vector<SegmentNormals>& segments);
+};
+
 /// Directions that the data determine to within freeze_sigma_ratio times the bounds. A direction
 /// outside is not estimated: steps do not move along it and its covariance is the prior's.
 struct DeterminedSubspace {
@@ -109,6 +143,12 @@ std::vector<UnobservableParam> analyse_observability(const MatN& N_data, const E
                                                      std::span<const Param> params,
                                                      const ParamVector& prior_sigma,
                                                      const ObservabilityOptions& o);
+
+/// The information of a score covariance C (of the reduced gradient) within the determined
+/// directions: what estimate_information() keeps of N_data when C = N_data.
+MatN project_to_determined(const DeterminedSubspace& d, const MatN& C);
+/// The prior information estimate_information() adds (diagonal).
+MatN prior_information(std::span<const Param> params, const ParamVector& prior_sigma);
 
 /// Correlation matrix of a covariance.
 Eigen::MatrixXd correlation_of(const MatN& covariance);

@@ -46,6 +46,11 @@ struct Observation {
   Eigen::Vector3d sigma_attitude_rad = Eigen::Vector3d::Zero();  // roll, pitch, heading
   Eigen::Vector3d sigma_position_m = Eigen::Vector3d::Zero();    // north, east, down
   std::int32_t segment = 0;        // surface segment index
+  // The INS solutions interpolated between (their times) and the later one's weight: returns of
+  // one interval share those solutions' errors (adjustment.hpp). Zero times: unknown, the
+  // return is its own group.
+  std::int64_t ins_start_ns = 0, ins_end_ns = 0;
+  double ins_fraction = 0.0;
 };
 
 /// Fills R_n_b and E_n from INS angles (R_n_b = Rz(heading) Ry(pitch) Rx(roll)).

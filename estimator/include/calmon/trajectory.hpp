@@ -41,6 +41,10 @@ struct InterpolatedPose {
   Eigen::Vector3d sigma_attitude_rad;
   Eigen::Vector3d sigma_position_m;
   LocalRadii radii;  // at the interpolated point: the interval's radii of curvature plus its height
+  // The two INS solutions interpolated between, and the weight of the later one: the pose's
+  // INS errors are (1 - fraction) of the first's plus fraction of the second's.
+  std::int64_t interval_start_ns = 0, interval_end_ns = 0;
+  double fraction = 0.0;
 };
 
 /// Sensor times beyond +-4e18 ns (126 years either side of the GPS epoch: 1853 to 2106) are
