@@ -107,6 +107,11 @@ std::string matching_config(const sim::Scenario& sc) {
   c.sigma_scan_angle_rad = sc.sigma_scan_angle_rad;
   c.ins_sigma_attitude_rad = sc.ins.total_attitude_rad();
   c.ins_sigma_position_m = sc.ins.total_position_m();
+  // Its slow part as simulated (none for a white INS), so that the honest sigma models it.
+  c.ins_correlated_attitude_rad = sc.ins.markov_attitude_rad;
+  c.ins_correlated_position_m = sc.ins.markov_position_m;
+  c.ins_correlation_s = sc.ins.markov_attitude_tau_s;
+  c.ins_position_correlation_s = sc.ins.markov_position_tau_s;
   c.roughness_m = std::max({sc.surface_white_noise_m, sc.sea.significant_height_m / 4.0, 0.01});
   c.reference_sigma = default_prior_sigma();  // a calibration from scratch: wide priors
   return to_toml(c);

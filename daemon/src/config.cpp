@@ -191,6 +191,7 @@ Config parse_table(const toml::table& root, const std::string& source) {
     r.number("correlated_sigma_east_m", c.ins_correlated_position_m[1], 1.0, 0.0, 1000.0);
     r.number("correlated_sigma_down_m", c.ins_correlated_position_m[2], 1.0, 0.0, 1000.0);
     r.number("correlation_s", c.ins_correlation_s, 1.0, 0.1, 1e5);
+    r.number("position_correlation_s", c.ins_position_correlation_s, 1.0, 0.1, 1e6);
     r.number("max_lag_s", c.ins_max_lag_s, 1.0, 0.001, 60.0);
     r.number("max_time_jump_s", c.max_time_jump_s, 1.0, 1.0, 1e6);
     r.reject_unknown();
@@ -217,8 +218,12 @@ Config parse_table(const toml::table& root, const std::string& source) {
     r.integer("max_iterations", it, 1, 1000);
     r.number("gate_sigma", c.gate_sigma, 1.0, 1.0, 1000.0);
     r.integer("min_returns_per_segment", mr, 4, 100'000'000);
+    r.boolean("shared_ins_weighting", c.shared_ins_weighting);
+    std::int64_t bm = static_cast<std::int64_t>(c.batch_means_min_segments);
+    r.integer("batch_means_min_segments", bm, 2, 1'000'000);
     c.max_iterations = static_cast<int>(it);
     c.min_returns_per_segment = static_cast<std::size_t>(mr);
+    c.batch_means_min_segments = static_cast<std::size_t>(bm);
     r.reject_unknown();
   }
   if (const toml::table* t = top.subtable("observability")) {
@@ -360,6 +365,7 @@ std::string to_toml(const Config& c) {
                                  {"correlated_sigma_east_m", tidy(c.ins_correlated_position_m[1])},
                                  {"correlated_sigma_down_m", tidy(c.ins_correlated_position_m[2])},
                                  {"correlation_s", c.ins_correlation_s},
+                                 {"position_correlation_s", c.ins_position_correlation_s},
                                  {"max_lag_s", c.ins_max_lag_s},
                                  {"max_time_jump_s", c.max_time_jump_s}});
   toml::table surface{{"segment_s", c.segment_s},
@@ -374,7 +380,9 @@ std::string to_toml(const Config& c) {
   root.insert("adjustment",
               toml::table{{"max_iterations", c.max_iterations},
                           {"gate_sigma", c.gate_sigma},
-                          {"min_returns_per_segment", static_cast<std::int64_t>(c.min_returns_per_segment)}});
+                          {"min_returns_per_segment", static_cast<std::int64_t>(c.min_returns_per_segment)},
+                          {"shared_ins_weighting", c.shared_ins_weighting},
+                          {"batch_means_min_segments", static_cast<std::int64_t>(c.batch_means_min_segments)}});
   root.insert("observability",
               toml::table{{"max_sigma_angle_deg", deg(c.observability.max_sigma_angle_rad)},
                           {"max_sigma_length_m", c.observability.max_sigma_length_m},
@@ -442,13 +450,18 @@ AdjustmentOptions adjustment_options(const Config& c) {
   o.gate_sigma = c.gate_sigma;
   o.min_returns_per_segment = c.min_returns_per_segment;
   o.observability = c.observability;
+  // The noise model of the honest sigma: the INS errors' slow part and their correlation times.
+  o.ins_correlated_attitude_sigma_rad = c.ins_correlated_attitude_rad;
+  o.ins_correlated_position_sigma_m = c.ins_correlated_position_m;
+  o.ins_attitude_correlation_s = c.ins_correlation_s;
+  o.ins_position_correlation_s = c.ins_position_correlation_s;
+  o.ins_shared_weighting = c.shared_ins_weighting;
+  o.batch_means_min_segments = c.batch_means_min_segments;
   return o;
 }
 
 MonitorOptions monitor_options(const Config& c) {
   AdjustmentOptions a = adjustment_options(c);
-  a.ins_correlated_attitude_sigma_rad = c.ins_correlated_attitude_rad;
-  a.ins_correlated_position_sigma_m = c.ins_correlated_position_m;
   MonitorOptions m = calmon::monitor_options(a, c.reference_sigma, c.tolerance);
   m.aligner.max_lag_ns = static_cast<std::int64_t>(std::llround(c.ins_max_lag_s * 1e9));
   m.aligner.max_gap_ns = static_cast<std::int64_t>(std::llround(c.ins_max_gap_s * 1e9));

@@ -17,11 +17,41 @@ nlohmann::json to_json(const AdjustmentResult& r, const PreparedData& d) {
     params[std::string(name(p))] = {
         {"value", to_display(p, r.estimate[index(p)])},
         {"sigma", finite_or_null(to_display(p, r.sigma[index(p)]))},
+        {"sigma_formal", finite_or_null(to_display(p, r.sigma_formal[index(p)]))},
+        {"sigma_ins_slow", finite_or_null(to_display(p, r.sigma_ins_slow[index(p)]))},
         {"unit", std::string(display_unit(p))},
         {"observable", r.observable(p)},
     };
   }
   j["parameters"] = params;
+  {
+    const NoiseModel& m = r.noise_model;
+    const double deg = 180.0 / 3.14159265358979323846;
+    nlohmann::json floor = nlohmann::json::object();
+    for (std::size_t i = 0; i < r.estimated.size() && i < r.floor_factor.size(); ++i) {
+      floor[std::string(name(r.estimated[i]))] = r.floor_factor[i];
+    }
+    j["noise_model"] = {
+        {"sigma", "honest: the estimate's covariance under white range, scan-angle and sea errors, white INS errors "
+                  "per INS solution shared by the returns interpolated from it, and slow (Gauss-Markov) INS errors; "
+                  "raised to the scatter of segment scores (batch means) where that is larger"},
+        {"sigma_formal", "least squares' own: the inverse normal matrix of the weights used, no slow INS errors, no floor"},
+        {"sigma_range_m", m.sigma_range_m},
+        {"sigma_scan_angle_deg", m.sigma_scan_angle_rad * deg},
+        {"surface_roughness_m", m.surface_roughness_m},
+        {"ins_weighting", m.ins_shared_weighting ? "shared per INS interval" : "independent"},
+        {"ins_slow_sigma", {{"roll_deg", m.ins_slow_attitude_sigma_rad[0] * deg},
+                            {"pitch_deg", m.ins_slow_attitude_sigma_rad[1] * deg},
+                            {"heading_deg", m.ins_slow_attitude_sigma_rad[2] * deg},
+                            {"north_m", m.ins_slow_position_sigma_m[0]},
+                            {"east_m", m.ins_slow_position_sigma_m[1]},
+                            {"down_m", m.ins_slow_position_sigma_m[2]}}},
+        {"ins_attitude_correlation_s", m.ins_attitude_correlation_s},
+        {"ins_position_correlation_s", m.ins_position_correlation_s},
+        {"floor_batches", r.floor_batches},
+        {"floor_factor", floor},
+    };
+  }
   j["sigma0_squared"] = r.sigma0_squared;
   j["residual_rms_m"] = r.residual_rms_m;
   j["returns_used"] = r.returns_used;
@@ -65,20 +95,27 @@ std::string format_table(const AdjustmentResult& r, const PreparedData& d, const
   std::snprintf(buf, sizeof buf, "sigma0^2 %.3f, residual RMS %.4f m, %zu surface segments\n\n", r.sigma0_squared,
                 r.residual_rms_m, r.segments_used);
   os << buf;
-  std::snprintf(buf, sizeof buf, "  %-20s %14s %12s %14s  %s\n", "parameter", "estimate", "1-sigma", "reference", "unit");
+  std::snprintf(buf, sizeof buf, "  %-20s %14s %12s %12s %12s %14s  %s\n", "parameter", "estimate", "1-sigma",
+                "formal", "slow INS", "reference", "unit");
   os << buf;
   for (Param p : r.estimated) {
     const std::string unit(display_unit(p));
     if (r.observable(p)) {
-      std::snprintf(buf, sizeof buf, "  %-20s %14.6f %12.6f %14.6f  %s\n", std::string(name(p)).c_str(),
+      std::snprintf(buf, sizeof buf, "  %-20s %14.6f %12.6f %12.6f %12.6f %14.6f  %s\n", std::string(name(p)).c_str(),
                     to_display(p, r.estimate[index(p)]), to_display(p, r.sigma[index(p)]),
+                    to_display(p, r.sigma_formal[index(p)]), to_display(p, r.sigma_ins_slow[index(p)]),
                     to_display(p, reference[index(p)]), unit.c_str());
     } else {
-      std::snprintf(buf, sizeof buf, "  %-20s %14s %12s %14.6f  %s\n", std::string(name(p)).c_str(), "UNOBSERVABLE",
-                    "-", to_display(p, reference[index(p)]), unit.c_str());
+      std::snprintf(buf, sizeof buf, "  %-20s %14s %12s %12s %12s %14.6f  %s\n", std::string(name(p)).c_str(),
+                    "UNOBSERVABLE", "-", "-", "-", to_display(p, reference[index(p)]), unit.c_str());
     }
     os << buf;
   }
+  std::snprintf(buf, sizeof buf,
+                "\n1-sigma: honest (white sensor and sea, INS errors shared per solution, slow INS errors%s); "
+                "formal: least squares alone; slow INS: the slow INS errors' part of the honest sigma\n",
+                r.floor_batches > 0 ? ", floored by the scatter of segments" : "");
+  os << buf;
   if (!r.unobservable.empty()) {
     os << "\nunobservable:\n";
     for (const auto& u : r.unobservable) os << "  " << name(u.param) << ": " << u.reason << '\n';

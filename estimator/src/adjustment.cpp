@@ -198,6 +198,14 @@ Adjuster::ScoreCovariance Adjuster::score_covariance(const ParamVector& x, const
     if (lin.segments[k].usable) K[k] = lin.segments[k].Nxs * lin.segments[k].Nss_inv;
   }
   std::vector<VecN> seg_score(lin.segments.size(), VecN::Zero(n));
+  // The tilt prior is an observation of each segment's tilt (the geoid's slope is not known to
+  // better): its share of the score, K T K^T, as the parameters' priors' share is added later.
+  const double wt = finite_inverse_square(opt_.tilt_prior_sigma_rad);
+  for (std::size_t k = 0; k < lin.segments.size(); ++k) {
+    if (!lin.segments[k].usable || wt == 0.0) continue;
+    const Eigen::Matrix<double, Eigen::Dynamic, 2, 0, kNumParams, 2> Kt = K[k].rightCols<2>() * std::sqrt(wt);
+    out.sensor.noalias() += Kt * Kt.transpose();
+  }
 
   // The slow INS errors' sigmas and correlation factors per unit time.
   Vec6 slow_sigma;
@@ -354,6 +362,14 @@ void Adjuster::honest_covariance(const ScoreCovariance& sc, const Linearisation&
   MatN honest = f * (P * (model + L) * P);
   const MatN slow = f * (P * project_to_determined(det, sc.ins_slow) * P);
   r.covariance_formal = f * P;
+  r.noise_model = {opt_.sigma_range_m,
+                   opt_.sigma_scan_angle_rad,
+                   opt_.surface_roughness_m,
+                   opt_.ins_shared_weighting,
+                   opt_.ins_correlated_attitude_sigma_rad,
+                   opt_.ins_correlated_position_sigma_m,
+                   opt_.ins_attitude_correlation_s,
+                   opt_.ins_position_correlation_s};
   r.floor_factor.assign(static_cast<std::size_t>(n_), 1.0);
   r.floor_batches = 0;
   if (sc.batches >= std::max<std::size_t>(opt_.batch_means_min_segments, 2)) {
@@ -402,6 +418,17 @@ AdjustmentResult Adjuster::run() {
     const DeterminedSubspace det = determined_subspace(lin.N_data, sel_.params, opt_.observability);
     const VecN dx = determined_step(det, lin.N, lin.b, lambda);
     if (!dx.allFinite()) break;
+    const MatN cov = pseudo_inverse(estimate_information(det, sel_.params, opt_.prior_sigma));
+    double step_ratio = 0.0;
+    for (int j = 0; j < n_; ++j) {
+      step_ratio = std::max(step_ratio, std::abs(dx[j]) / std::sqrt(std::max(cov(j, j), 1e-300)));
+    }
+    if (lambda == 0.0 && step_ratio < opt_.convergence_sigma_ratio) {
+      // The Gauss-Newton step itself is negligible: this is the minimum, to within a step no
+      // cost comparison can resolve (its change is below the rounding of the sums).
+      converged = true;
+      break;
+    }
     ParamVector xt = x;
     for (int j = 0; j < n_; ++j) xt[index(sel_.params[static_cast<std::size_t>(j)])] += dx[j];
     std::vector<SurfaceSegment> st = s;
@@ -414,11 +441,6 @@ AdjustmentResult Adjuster::run() {
     }
     linearise(xt, st, scale, trial);
     if (trial.cost <= lin.cost * (1.0 + 1e-12)) {
-      const MatN cov = pseudo_inverse(estimate_information(det, sel_.params, opt_.prior_sigma));
-      double step_ratio = 0.0;
-      for (int j = 0; j < n_; ++j) {
-        step_ratio = std::max(step_ratio, std::abs(dx[j]) / std::sqrt(std::max(cov(j, j), 1e-300)));
-      }
       x = xt;
       s = std::move(st);
       std::swap(lin, trial);
@@ -430,6 +452,9 @@ AdjustmentResult Adjuster::run() {
         linearise(x, s, scale, lin);
       }
       converged = step_ratio < opt_.convergence_sigma_ratio && !scale_moved;
+    } else if (lambda == 0.0 && -lin.b.dot(dx) <= 1e-9 * lin.cost) {
+      // The Gauss-Newton step promises less than the sums' rounding can show: the minimum.
+      converged = true;
     } else {
       lambda = std::max(1e-6, lambda * 10.0);
       if (lambda > 1e10) break;

@@ -47,20 +47,26 @@ TruePose true_pose(const Scenario& sc, const FlightLine& l, double t) {
   return p;
 }
 
-// First-order Gauss-Markov process per axis, stationary from the start.
+// First-order Gauss-Markov process per axis, stationary from the start, advanced over the real
+// time between samples (between flight lines too: the INS keeps running while no line is flown).
 struct Markov3 {
   Eigen::Vector3d state = Eigen::Vector3d::Zero();
   Eigen::Vector3d sigma = Eigen::Vector3d::Zero();
-  double phi = 0.0;
-  void init(const Eigen::Vector3d& s, double tau_s, double dt_s, std::mt19937_64& rng) {
+  double tau_s = 1.0;
+  double last_t = 0.0;
+  bool started = false;
+  void init(const Eigen::Vector3d& s, double tau, std::mt19937_64& rng) {
     sigma = s;
-    phi = std::exp(-dt_s / tau_s);
+    tau_s = tau;
     std::normal_distribution<double> n01;
     for (int i = 0; i < 3; ++i) state[i] = sigma[i] * n01(rng);
   }
-  const Eigen::Vector3d& step(std::mt19937_64& rng) {
+  const Eigen::Vector3d& step(double t, std::mt19937_64& rng) {
     std::normal_distribution<double> n01;
-    const double q = std::sqrt(1.0 - phi * phi);
+    const double phi = started ? std::exp(-std::abs(t - last_t) / tau_s) : 1.0;
+    started = true;
+    last_t = t;
+    const double q = std::sqrt(std::max(1.0 - phi * phi, 0.0));
     for (int i = 0; i < 3; ++i) state[i] = phi * state[i] + q * sigma[i] * n01(rng);
     return state;
   }
@@ -117,9 +123,8 @@ struct SortieSimulator::Impl {
         ins_rng(sc.seed),
         laser_rng(sc.seed ^ 0x9e3779b97f4a7c15ULL),
         sea(sc.sea, sc.seed) {
-    const double dt = 1.0 / sc.ins_rate_hz;
-    att_markov.init(sc.ins.markov_attitude_rad, sc.ins.markov_attitude_tau_s, dt, ins_rng);
-    pos_markov.init(sc.ins.markov_position_m, sc.ins.markov_position_tau_s, dt, ins_rng);
+    att_markov.init(sc.ins.markov_attitude_rad, sc.ins.markov_attitude_tau_s, ins_rng);
+    pos_markov.init(sc.ins.markov_position_m, sc.ins.markov_position_tau_s, ins_rng);
   }
 
   double wave(double n, double e, double t) const { return sea.elevation_m(n, e, t); }
@@ -148,8 +153,8 @@ struct SortieSimulator::Impl {
     const TruePose p = true_pose(sc, l, t);
     std::normal_distribution<double> n01;
     std::mt19937_64& rng = ins_rng;
-    const Eigen::Vector3d& am = att_markov.step(rng);
-    const Eigen::Vector3d& pm = pos_markov.step(rng);
+    const Eigen::Vector3d& am = att_markov.step(t, rng);
+    const Eigen::Vector3d& pm = pos_markov.step(t, rng);
     InsSample s;
     s.time_ns = to_ns(t);
     Eigen::Vector3d dpos;

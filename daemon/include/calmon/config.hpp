@@ -46,7 +46,8 @@ struct Config {
   // Slow parts of the INS errors (first-order Gauss-Markov), for the monitor's honest covariance.
   Eigen::Vector3d ins_correlated_attitude_rad{0.0024 * kRadPerDeg, 0.0024 * kRadPerDeg, 0.0048 * kRadPerDeg};
   Eigen::Vector3d ins_correlated_position_m{0.049, 0.049, 0.098};
-  double ins_correlation_s = 60.0;
+  double ins_correlation_s = 60.0;            // of the attitude part
+  double ins_position_correlation_s = 300.0;  // of the position part
   double ins_max_lag_s = 0.5;       // how late or out of order the streams may be
   double max_time_jump_s = 10.0;    // further ahead of a stream's consensus: an outlier (unless confirmed)
 
@@ -59,6 +60,8 @@ struct Config {
   // [adjustment]
   int max_iterations = 60;
   double gate_sigma = 4.0;
+  bool shared_ins_weighting = true;           // returns of one INS interval weighted together
+  std::size_t batch_means_min_segments = 6;   // the honest sigma's data floor needs this many
   std::size_t min_returns_per_segment = 20;
 
   // [observability]

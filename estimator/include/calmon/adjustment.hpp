@@ -118,6 +118,18 @@ struct UnobservableParam {
   double bound_ratio = 0.0;
 };
 
+/// The noise model a result's sigmas were computed with (from AdjustmentOptions).
+struct NoiseModel {
+  double sigma_range_m = 0.0;
+  double sigma_scan_angle_rad = 0.0;
+  double surface_roughness_m = 0.0;
+  bool ins_shared_weighting = true;
+  Eigen::Vector3d ins_slow_attitude_sigma_rad = Eigen::Vector3d::Zero();
+  Eigen::Vector3d ins_slow_position_sigma_m = Eigen::Vector3d::Zero();
+  double ins_attitude_correlation_s = 0.0;
+  double ins_position_correlation_s = 0.0;
+};
+
 struct AdjustmentResult {
   AdjustmentStatus status = AdjustmentStatus::not_enough_returns;
   ParamVector estimate = ParamVector::Zero();   // all thirteen; fixed ones at their initial value
@@ -138,6 +150,7 @@ struct AdjustmentResult {
   // sigma stood).
   std::size_t floor_batches = 0;
   std::vector<double> floor_factor;             // per estimated parameter, covariance row order
+  NoiseModel noise_model;
   double sigma0_squared = 0.0;                  // a-posteriori variance factor
   double residual_rms_m = 0.0;
   std::size_t returns_used = 0;
