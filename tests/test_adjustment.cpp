@@ -7,6 +7,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <string>
 #include <numbers>
 
 namespace calmon {
@@ -226,6 +228,68 @@ TEST(Adjustment, MonteCarloSpreadMatchesReportedSigma) {
     EXPECT_LT(ratio, 1.25) << name(param_at(k));
     // And no bias: the mean error is within 4 standard errors of zero.
     EXPECT_LT(std::abs(mean[k]), 4.0 * mean_sigma[k] / std::sqrt(kSeeds)) << name(param_at(k));
+  }
+}
+
+// When every return has its own INS errors and none are slow, the honest covariance (the
+// sandwich of the noise model) must be the formal one exactly: the estimator is then the best
+// linear one and P Cov(score) P = P. Two opposite lines at 50 Hz under a 200 Hz INS: no two
+// returns share an INS solution. The tolerance is rounding in sums of 1,900 returns.
+TEST(Adjustment, HonestSigmaIsTheFormalOneWhenEveryReturnHasItsOwnErrors) {
+  const sim::Scenario sc = sim::seed_two_opposite_lines(50.0);
+  const SimRun r = run(sc, options_for(sc, kBoresight));
+  ASSERT_EQ(r.result.status, AdjustmentStatus::ok);
+  for (Param p : r.result.estimated) {
+    EXPECT_NEAR(r.result.sigma[index(p)], r.result.sigma_formal[index(p)], 1e-9 * r.result.sigma_formal[index(p)]) << name(p);
+    EXPECT_EQ(r.result.sigma_ins_slow[index(p)], 0.0) << name(p);
+  }
+  ASSERT_EQ(r.result.floor_factor.size(), 3u);
+}
+
+// Honest sigma where it matters: a production line (1 kHz returns, 5 per 200 Hz INS solution),
+// POS AV-class INS errors, most of them slow (Gauss-Markov, 60 s attitude, 300 s position), the
+// slow part given to calmon as a configuration would. Over 40 seeds the RMS error about the truth
+// divided by the mean reported sigma must lie in [0.7, 1.4] for roll and pitch: 40 seeds estimate
+// an RMS to about 11 % (1/sqrt(2N)), so the window is about 3 standard errors wide either side.
+// The formal sigma (what calmon reported before the honest one) fails the same check by far:
+// its ratio must exceed 3 (measured 10-20 at 50 seeds in bench_seed_table), so this test tells
+// an honest sigma from least squares' own.
+TEST(Adjustment, HonestSigmaMatchesTheSpreadUnderSharedAndSlowInsErrors) {
+  constexpr int kSeeds = 40;
+  double sum2[3] = {0, 0, 0}, sigma[3] = {0, 0, 0}, formal[3] = {0, 0, 0};
+  for (int seed = 1; seed <= kSeeds; ++seed) {
+    sim::Scenario sc;
+    sc.pulse_rate_hz = 1000.0;
+    sc.lines = {sim::production_line(0.0, 30.0, 0.3)};
+    sc.truth[index(Param::boresight_roll)] = 0.02 * kDeg;
+    sc.truth[index(Param::boresight_pitch)] = -0.01 * kDeg;
+    sc.truth[index(Param::boresight_yaw)] = 0.03 * kDeg;
+    sc.surface_white_noise_m = 0.05;
+    sc.ins = sim::InsErrors::pos_av_class();
+    sc.seed = static_cast<std::uint64_t>(500 + seed);
+    AdjustmentOptions o = options_for(sc, kBoresight);
+    o.ins_correlated_attitude_sigma_rad = sc.ins.markov_attitude_rad;
+    o.ins_correlated_position_sigma_m = sc.ins.markov_position_m;
+    o.ins_attitude_correlation_s = sc.ins.markov_attitude_tau_s;
+    o.ins_position_correlation_s = sc.ins.markov_position_tau_s;
+    const SimRun r = run(sc, o, 5.0);
+    ASSERT_EQ(r.result.status, AdjustmentStatus::ok) << seed;
+    for (int k = 0; k < 3; ++k) {
+      const double e = r.result.estimate[k] - sc.truth[k];
+      sum2[k] += e * e;
+      sigma[k] += r.result.sigma[k] / kSeeds;
+      formal[k] += r.result.sigma_formal[k] / kSeeds;
+      // The slow INS part is a part of the honest sigma, never more.
+      EXPECT_LE(r.result.sigma_ins_slow[k], r.result.sigma[k] * (1.0 + 1e-12));
+    }
+  }
+  for (int k = 0; k < 2; ++k) {
+    const double rms = std::sqrt(sum2[k] / kSeeds);
+    std::printf("%s: RMS / honest sigma %.2f, RMS / formal sigma %.2f\n", std::string(name(param_at(k))).c_str(),
+                rms / sigma[k], rms / formal[k]);
+    EXPECT_GT(rms / sigma[k], 0.7) << name(param_at(k)) << " sigma " << sigma[k] / kDeg << " deg, rms " << rms / kDeg;
+    EXPECT_LT(rms / sigma[k], 1.4) << name(param_at(k)) << " sigma " << sigma[k] / kDeg << " deg, rms " << rms / kDeg;
+    EXPECT_GT(rms / formal[k], 3.0) << name(param_at(k));
   }
 }
 
