@@ -1,8 +1,10 @@
 // The batch adjustment against simulated truth: the seed's scenarios, robustness, observability,
 // and the honesty of its sigma over many seeds.
 #include "calmon/adjustment.hpp"
+#include "calmon/normal_equations.hpp"
 #include "calmon/simulator.hpp"
 
+#include <Eigen/Cholesky>
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -10,6 +12,7 @@
 #include <cstdio>
 #include <string>
 #include <numbers>
+#include <random>
 
 namespace calmon {
 namespace {
@@ -291,6 +294,61 @@ TEST(Adjustment, HonestSigmaMatchesTheSpreadUnderSharedAndSlowInsErrors) {
     EXPECT_LT(rms / sigma[k], 1.4) << name(param_at(k)) << " sigma " << sigma[k] / kDeg << " deg, rms " << rms / kDeg;
     EXPECT_GT(rms / formal[k], 3.0) << name(param_at(k));
   }
+}
+
+}  // namespace
+}  // namespace calmon
+
+namespace calmon {
+namespace {
+
+// The Woodbury reduction of one INS group equals the dense generalised least squares of the
+// same rows: V^T (W^-1 + U S U^T)^-1 V with W the sensor weights, U the rows [(1 - f) d, f d] and
+// S the two solutions' white covariance. Random rows of realistic scale (partials of order 1 to
+// 400 m, sigmas of 1e-5 rad and 0.1 m); tolerance 1e-9 of the largest entry (double rounding of
+// a 12x12 solve and sums of 30 terms).
+TEST(InsShare, WoodburyReductionEqualsTheDenseWeightedNormalMatrix) {
+  std::mt19937_64 rng(7);
+  std::normal_distribution<double> n01;
+  std::uniform_real_distribution<double> u01(0.0, 1.0);
+  constexpr int kParams = 5, kRows = 30;
+  const int m = kParams + 3 + 1;
+  std::vector<SegmentNormals> seg(1);
+  seg[0].reset(kParams);
+  InsShare share;
+  Eigen::MatrixXd V(kRows, m), U(kRows, 12);
+  Eigen::VectorXd w(kRows);
+  Eigen::Matrix<double, 6, 1> sigma;
+  sigma << 4e-5, 4e-5, 8e-5, 0.05, 0.05, 0.1;
+  for (int i = 0; i < kRows; ++i) {
+    Observation o;
+    o.ins_start_ns = 1000;
+    o.ins_end_ns = 2000;
+    o.ins_fraction = u01(rng);
+    LinearisedReturn lr;
+    lr.a.resize(kParams);
+    for (int j = 0; j < kParams; ++j) lr.a[j] = 100.0 * n01(rng);
+    lr.condition.d_dsurface << 1.0, 50.0 * n01(rng), 50.0 * n01(rng);
+    lr.condition.misclosure_m = 0.05 * n01(rng);
+    for (int j = 0; j < 3; ++j) lr.d_ins[j] = 400.0 * n01(rng);
+    for (int j = 3; j < 6; ++j) lr.d_ins[j] = n01(rng);
+    lr.sigma_ins = sigma;
+    lr.weight_sensor = 1.0 / (0.05 * 0.05 * (1.0 + u01(rng)));
+    lr.weight = lr.weight_sensor;
+    ASSERT_TRUE(i == 0 || share.holds(o));
+    seg[0].add(lr);
+    share.add(o, seg[0].v, lr);
+    V.row(i) = seg[0].v.transpose();
+    U.row(i) = InsShare::columns(o, lr).transpose();
+    w[i] = lr.weight_sensor;
+  }
+  share.flush(seg);
+  const Eigen::MatrixXd M = seg[0].M.selfadjointView<Eigen::Lower>();
+  Eigen::VectorXd s12(12);
+  s12 << sigma, sigma;
+  const Eigen::MatrixXd C = Eigen::MatrixXd(w.cwiseInverse().asDiagonal()) + U * s12.cwiseAbs2().asDiagonal() * U.transpose();
+  const Eigen::MatrixXd dense = V.transpose() * C.ldlt().solve(V);
+  EXPECT_LT((M - dense).cwiseAbs().maxCoeff(), 1e-9 * dense.cwiseAbs().maxCoeff());
 }
 
 }  // namespace
