@@ -36,8 +36,11 @@ const ParamMask kNine = mask_of({Param::boresight_roll, Param::boresight_pitch, 
                                  Param::lever_arm_x, Param::lever_arm_y, Param::lever_arm_z, Param::range_bias,
                                  Param::nadir_angle_offset, Param::time_latency});
 
+bool g_shared_weighting = false;
+
 AdjustmentOptions options(const sim::Scenario& sc, const ParamMask& m) {
   AdjustmentOptions o;
+  o.ins_shared_weighting = g_shared_weighting;
   o.estimate = m;
   o.sigma_range_m = sc.sigma_range_m;
   o.sigma_scan_angle_rad = sc.sigma_scan_angle_rad;
@@ -134,12 +137,14 @@ int main(int argc, char** argv) {
     if (a == "--quick") quick = true;
     else if (a == "--honesty") honesty_only = true;
     else if (a == "--seeds" && i + 1 < argc) seeds = std::max(2, std::atoi(argv[++i]));
+    else if (a == "--shared-weighting") g_shared_weighting = true;
     else {
-      std::fprintf(stderr, "usage: bench_seed_table [--quick] [--honesty] [--seeds N]\n");
+      std::fprintf(stderr, "usage: bench_seed_table [--quick] [--honesty] [--seeds N] [--shared-weighting]\n");
       return 2;
     }
   }
-  std::printf("calmon seed-table benchmark\nmachine: %s\n\n", bench::machine_description().c_str());
+  std::printf("calmon seed-table benchmark\nmachine: %s\nweights: %s\n\n", bench::machine_description().c_str(),
+              g_shared_weighting ? "shared per INS interval (Woodbury)" : "every return as independent");
   std::printf(
       "Noise (every case): POS AV 610-class INS as white noise at 200 Hz (roll/pitch 0.0025 deg, heading\n"
       "0.005 deg, position 0.05/0.05/0.10 m), range 0.02 m, scan angle 0.001 deg, surface 0.05 m white;\n"

@@ -217,7 +217,8 @@ Adjuster::ScoreCovariance Adjuster::score_covariance(const ParamVector& x, const
 
   struct Member {
     VecN a_red;  // a - K c
-    double w;
+    double w;         // the weight the estimate gave it
+    double w_sensor;  // 1 / its sensor and sea variance (the INS part is summed per solution)
     Vec6 d;
     VecQ u;      // [(1 - f) d, f d]
     double g;
@@ -261,7 +262,7 @@ Adjuster::ScoreCovariance Adjuster::score_covariance(const ParamVector& x, const
     VecN& score = seg_score[static_cast<std::size_t>(group.segment)];
     for (const auto& m : members) {
       const VecN h = m.w * (m.a_red - BQ * m.u);
-      out.sensor.selfadjointView<Eigen::Lower>().rankUpdate(h, 1.0 / m.w);
+      out.sensor.selfadjointView<Eigen::Lower>().rankUpdate(h, 1.0 / m.w_sensor);
       const MatN6 hd = h * m.d.transpose();
       U += hd;
       Ta += (1.0 - m.f) * hd;
@@ -315,6 +316,7 @@ Adjuster::ScoreCovariance Adjuster::score_covariance(const ParamVector& x, const
     m.u = InsShare::columns(o, lr);
     m.g = lr.condition.misclosure_m;
     m.f = o.ins_fraction;
+    m.w_sensor = lr.weight_sensor;
     if (opt_.ins_shared_weighting) {
       m.w = lr.weight_sensor;
     } else {

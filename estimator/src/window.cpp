@@ -118,8 +118,13 @@ std::size_t WindowedEstimator::stored_bytes() const {
 
 double WindowedEstimator::weight_variance(const Condition& c, const Observation& obs) {
   const AdjustmentOptions& a = opt_.adjustment;
+  // As linearise_return: a pose interpolated between two solutions with independent white
+  // errors has ((1 - f)^2 + f^2) of their variance.
+  const double f = obs.ins_fraction;
+  const double k = std::sqrt((obs.ins_start_ns != 0 || obs.ins_end_ns != 0) ? (1.0 - f) * (1.0 - f) + f * f : 1.0);
   if (a.ins_correlated_attitude_sigma_rad.isZero() && a.ins_correlated_position_sigma_m.isZero()) {
-    return condition_variance(c, obs, a.sigma_range_m, a.sigma_scan_angle_rad);
+    return condition_variance(c, k * obs.sigma_attitude_rad, k * obs.sigma_position_m, a.sigma_range_m,
+                              a.sigma_scan_angle_rad);
   }
   // The white part of the reported INS sigmas, never below a tenth of them.
   if (obs.sigma_attitude_rad != sigma_in_att_ || obs.sigma_position_m != sigma_in_pos_) {
@@ -131,7 +136,7 @@ double WindowedEstimator::weight_variance(const Condition& c, const Observation&
     sigma_white_att_ = part(obs.sigma_attitude_rad, a.ins_correlated_attitude_sigma_rad);
     sigma_white_pos_ = part(obs.sigma_position_m, a.ins_correlated_position_sigma_m);
   }
-  return condition_variance(c, sigma_white_att_, sigma_white_pos_, a.sigma_range_m, a.sigma_scan_angle_rad);
+  return condition_variance(c, k * sigma_white_att_, k * sigma_white_pos_, a.sigma_range_m, a.sigma_scan_angle_rad);
 }
 
 void WindowedEstimator::open_block(const Observation& first, std::int64_t block) {

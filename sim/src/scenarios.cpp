@@ -96,3 +96,63 @@ FlightLine production_line(double start_s, double duration_s, double course_rad)
 }
 
 }  // namespace calmon::sim
+
+namespace calmon::sim {
+
+namespace {
+Scenario sonar_base() {
+  Scenario sc;
+  sc.sonar.enabled = true;
+  // POS MV-class INS as white noise; a sonar's range and beam-angle noise; a smooth seafloor.
+  sc.ins = InsErrors{};
+  sc.ins.white_attitude_rad = Eigen::Vector3d(0.01, 0.01, 0.02) * kDeg;
+  sc.ins.white_position_m = {0.05, 0.05, 0.05};
+  sc.ins_rate_hz = 100.0;
+  sc.sigma_range_m = 0.05;
+  sc.sigma_scan_angle_rad = 0.02 * kDeg;
+  sc.sea = SeaState::calm();
+  sc.surface_white_noise_m = 0.05;
+  return sc;
+}
+}  // namespace
+
+Scenario seed_multibeam() {
+  Scenario sc = sonar_base();
+  sc.truth[index(Param::boresight_roll)] = 5.0 * kDeg;
+  sc.truth[index(Param::boresight_pitch)] = 10.0 * kDeg;
+  sc.truth[index(Param::boresight_yaw)] = 15.0 * kDeg;
+  FlightLine l;
+  l.duration_s = 60.0;
+  l.speed_mps = 2.5;
+  l.altitude_m = 0.0;  // the INS at the water line
+  l.roll = {{5.0 * kDeg, 10.0, 0.0}};
+  l.pitch = {{10.0 * kDeg, 20.0, 0.0}};
+  sc.lines = {l};
+  return sc;
+}
+
+Scenario multibeam_transects() {
+  Scenario sc = sonar_base();
+  sc.sonar.ping_rate_hz = 5.0;
+  sc.truth[index(Param::boresight_roll)] = 0.3 * kDeg;
+  sc.truth[index(Param::boresight_pitch)] = -0.2 * kDeg;
+  sc.truth[index(Param::boresight_yaw)] = 0.5 * kDeg;
+  FlightLine a;
+  a.duration_s = 300.0;
+  a.speed_mps = 4.0;
+  a.altitude_m = 0.0;
+  a.course_rad = 0.3;
+  a.roll = {{1.5 * kDeg, 7.0, 0.0}, {0.5 * kDeg, 3.1, 1.0}};
+  a.pitch = {{0.7 * kDeg, 5.0, 0.4}};
+  a.yaw = {{0.5 * kDeg, 30.0, 0.0}};
+  a.heave = {{0.3, 6.0, 0.0}};
+  FlightLine b = a;
+  b.start_s = 360.0;
+  b.course_rad = a.course_rad + std::numbers::pi;
+  b.start_north_m = a.speed_mps * a.duration_s * std::cos(a.course_rad);
+  b.start_east_m = a.speed_mps * a.duration_s * std::sin(a.course_rad) + 60.0;
+  sc.lines = {a, b};
+  return sc;
+}
+
+}  // namespace calmon::sim

@@ -106,6 +106,7 @@ struct SortieSimulator::Impl {
   Scenario sc;
   LocalTangentFrame frame;
   PalmerScanner scanner;
+  MultibeamFan fan;
   // One random stream per sensor, so that the data do not depend on how a sortie is chunked.
   std::mt19937_64 ins_rng;
   std::mt19937_64 laser_rng;
@@ -186,8 +187,20 @@ struct SortieSimulator::Impl {
                                             x[index(Param::ins_vessel_yaw)]);
     const Eigen::Vector3d lever_v(x[index(Param::lever_arm_x)], x[index(Param::lever_arm_y)],
                                   x[index(Param::lever_arm_z)]);
-    const double az_true = wrap_pi(kTwoPi * sc.scan_rate_hz * static_cast<double>(k) / sc.pulse_rate_hz);
-    const Beam b = scanner.beam(az_true, 0.0, x[index(Param::nadir_angle_offset)]);
+    const bool sonar = sc.sonar.enabled;
+    double az_true = 0.0;
+    Beam b;
+    if (sonar) {
+      const int beam = static_cast<int>(k % sc.sonar.beams);
+      az_true = sc.sonar.beams > 1 ? -sc.sonar.swath_half_angle_rad +
+                                         2.0 * sc.sonar.swath_half_angle_rad * beam / (sc.sonar.beams - 1)
+                                   : 0.0;
+      b = fan.beam(az_true, 0.0, 0.0);
+    } else {
+      az_true = wrap_pi(kTwoPi * sc.scan_rate_hz * static_cast<double>(k) / sc.pulse_rate_hz);
+      b = scanner.beam(az_true, 0.0, x[index(Param::nadir_angle_offset)]);
+    }
+    const double floor_h = sc.sea_height_m - sc.sonar.water_depth_m;
     const GeodeticPoint g = geodetic(p);
     const Eigen::Matrix3d Ren = R_e_n(g.latitude_rad, g.longitude_rad);
     const Eigen::Vector3d origin_n = R_n_b * (R_b_v * lever_v);
@@ -196,12 +209,12 @@ struct SortieSimulator::Impl {
     const Eigen::Vector3d origin_e = to_ecef(g) + Ren * origin_n;
     const Eigen::Vector3d dir_e = Ren * dir_n;
     // Newton on h(origin + s dir) = sea + wave, with dh/ds ~ -dir_D.
-    double s = (g.height_m - origin_n.z() - sc.sea_height_m) / dir_n.z();
+    double s = (g.height_m - origin_n.z() - (sonar ? floor_h : sc.sea_height_m)) / dir_n.z();
     for (int it = 0; it < 6; ++it) {
       const GeodeticPoint q = from_ecef(origin_e + s * dir_e);
       const double n = p.ned.x() + origin_n.x() + s * dir_n.x();
       const double e = p.ned.y() + origin_n.y() + s * dir_n.y();
-      const double f = q.height_m - (sc.sea_height_m + wave(n, e, t_true));
+      const double f = q.height_m - (sonar ? floor_h : sc.sea_height_m + wave(n, e, t_true));
       s += f / dir_n.z();
       if (std::abs(f) < 1e-6) break;
     }
@@ -224,6 +237,14 @@ struct SortieSimulator::Impl {
     return true;
   }
 
+  // Reported time of pulse k of a line (a sonar's beams share their ping's time).
+  double pulse_time(const FlightLine& l, std::int64_t k) const {
+    if (sc.sonar.enabled) {
+      return l.start_s + static_cast<double>(k / sc.sonar.beams) / sc.sonar.ping_rate_hz;
+    }
+    return l.start_s + static_cast<double>(k) / sc.pulse_rate_hz;
+  }
+
   bool advance(double until, std::vector<InsSample>& ins, std::vector<ReturnSample>& returns,
                std::vector<bool>* outlier) {
     while (line < sc.lines.size()) {
@@ -241,7 +262,7 @@ struct SortieSimulator::Impl {
       }
       const double ins_done = std::min(until, ins_t1);
       for (;;) {
-        const double t = l.start_s + static_cast<double>(pulse_index) / sc.pulse_rate_hz;
+        const double t = pulse_time(l, pulse_index);
         if (t >= l.start_s + l.duration_s || t >= ins_done - 0.5 * sc.ins_margin_s) break;
         ReturnSample r;
         bool is_outlier = false;
@@ -252,8 +273,7 @@ struct SortieSimulator::Impl {
         ++pulse_index;
       }
       const double t_next_ins = ins_t0 + static_cast<double>(ins_index) * dt_ins;
-      if (t_next_ins > ins_t1 &&
-          l.start_s + static_cast<double>(pulse_index) / sc.pulse_rate_hz >= l.start_s + l.duration_s) {
+      if (t_next_ins > ins_t1 && pulse_time(l, pulse_index) >= l.start_s + l.duration_s) {
         ++line;
         ins_index = pulse_index = 0;
         continue;

@@ -60,7 +60,7 @@ struct Config {
   // [adjustment]
   int max_iterations = 60;
   double gate_sigma = 4.0;
-  bool shared_ins_weighting = true;           // returns of one INS interval weighted together
+  bool shared_ins_weighting = false;          // returns of one INS interval weighted together
   std::size_t batch_means_min_segments = 6;   // the honest sigma's data floor needs this many
   std::size_t min_returns_per_segment = 20;
 

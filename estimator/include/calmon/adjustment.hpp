@@ -90,7 +90,9 @@ struct AdjustmentOptions {
   double ins_position_correlation_s = 300.0;
   // Returns interpolated between the same two INS solutions share those solutions' white errors:
   // weight each such group with its full misclosure covariance (Woodbury), not as independent.
-  bool ins_shared_weighting = true;
+  // Off by default: the honest covariance models the sharing either way, and the shared
+  // weighting was measured to bias weakly determined directions (README, Known limitations).
+  bool ins_shared_weighting = false;
   // The honest covariance's floor from the scatter of segment scores (batch means) needs at
   // least this many usable segments; with fewer it is not applied (and the result says so).
   std::size_t batch_means_min_segments = 6;

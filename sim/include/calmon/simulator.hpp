@@ -63,6 +63,17 @@ struct CalibrationChange {
   double ramp_s = 0.0;       // 0: a step; otherwise reached linearly over ramp_s
 };
 
+/// A multibeam echosounder in place of the lidar: a fan of beams across track (MultibeamFan),
+/// all beams of a ping at one time, over a flat seafloor level in ellipsoidal height; the
+/// water column of uniform sound speed (ranges are one-way ranges), as in the seed's section IV.A.
+struct MultibeamSonar {
+  bool enabled = false;
+  int beams = 101;
+  double swath_half_angle_rad = 1.0471975511965976;  // 60 degrees either side
+  double ping_rate_hz = 1.0;
+  double water_depth_m = 50.0;    // seafloor below mean sea level
+};
+
 struct Scenario {
   GeodeticPoint origin{0.5 * 0.5235987755982988, -1.4, 0.0};  // lat 15 deg, lon -80.2 deg
   double sea_height_m = -25.0;             // ellipsoidal height of mean sea level
@@ -82,6 +93,7 @@ struct Scenario {
   std::int64_t start_time_ns = 1'400'000'000'000'000'000;  // GPS time of sortie start
   double ins_margin_s = 1.0;               // INS runs this long before and after each line
   std::uint64_t seed = 1;
+  MultibeamSonar sonar;                    // enabled: a sonar sortie (ReturnSample = one beam)
 };
 
 /// A whole sortie in memory.
@@ -120,7 +132,15 @@ double sortie_time_s(const Scenario& scenario, std::int64_t time_ns);
 // Scenarios of the seed paper's Table 1 (pulse rate as given), with POS AV-class noise.
 Scenario seed_two_opposite_lines(double pulse_rate_hz);   // +10/-10 degree pitch, 2 x 19 s
 Scenario seed_one_dynamic_line(double pulse_rate_hz, double duration_s);  // slow roll + heading
-Scenario seed_four_lines(double pulse_rate_hz);           // roll/yaw and pitch/heave, 2 heights
+Scenario seed_four_lines(double pulse_rate_hz);
+/// The seed's multibeam proof of concept (section IV.A): one minute, +-5 deg roll every 10 s,
+/// +-10 deg pitch every 20 s, 1 Hz pings of 101 beams over +-60 deg, no roll stabilisation,
+/// boresight 5/10/15 deg; POS MV-class INS as white noise (roll/pitch 0.01 deg, heading 0.02 deg,
+/// position 0.05 m), range 0.05 m, beam angle 0.02 deg, 50 m of water.
+Scenario seed_multibeam();
+/// Production transects for a sonar: two opposite 300 s lines at 4 m/s, small motion (roll
+/// +-1.5 deg, pitch +-0.7 deg), 5 Hz pings, boresight a few tenths of a degree.
+Scenario multibeam_transects();           // roll/yaw and pitch/heave, 2 heights
 /// A production line: straight, +-2 degree roll and pitch, gentle heading oscillation.
 FlightLine production_line(double start_s, double duration_s, double course_rad);
 
