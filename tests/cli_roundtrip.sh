@@ -24,6 +24,29 @@ assert r["returns_used"] > 1800
 assert r["passes"] >= r["iterations"] + 2 and r["seconds_per_pass"] > 0, (r["passes"], r["iterations"])
 print("cli round trip ok")
 PY
+# The seed's multibeam proof of concept through files: pings.csv, sensor.model = multibeam_fan.
+"$calmon" simulate --scenario seed-multibeam --seed 3 --out "$dir/mb" >/dev/null
+grep -q "multibeam_fan" "$dir/mb/calmon.toml"
+"$calmon" calibrate --config "$dir/mb/calmon.toml" --ins "$dir/mb/ins.csv" --pings "$dir/mb/pings.csv" --json >"$dir/mb.json"
+python3 - "$dir/mb.json" <<'PY'
+import json, sys
+r = json.load(open(sys.argv[1]))
+assert r["status"] == "ok", r["status"]
+assert r["returns_used"] > 6000, r["returns_used"]
+truth = {"boresight_roll": 5.0, "boresight_pitch": 10.0, "boresight_yaw": 15.0}
+for k, v in truth.items():
+    p = r["parameters"][k]
+    # 4 honest sigmas (the Monte Carlo in test_adjustment checks the spread); an unobservable
+    # parameter still has a finite sigma here, or null when undetermined.
+    if p["sigma"] is not None:
+        assert abs(p["value"] - v) < 4 * p["sigma"], (k, p)
+    assert "sigma_formal" in p and "sigma_ins_slow" in p
+assert r["noise_model"]["ins_weighting"] in ("independent", "shared per INS interval")
+print("multibeam round trip ok")
+PY
+# pings.csv needs the fan model; --returns and --pings exclude each other.
+if "$calmon" calibrate --ins "$dir/mb/ins.csv" --pings "$dir/mb/pings.csv" 2>"$dir/err"; then exit 1; fi
+grep -q "multibeam_fan" "$dir/err"
 # A bad file is an error with file and line, and exit status 2.
 printf 'time_s,range_m,scan_azimuth_deg,flags\n1,x,0,1\n' >"$dir/bad.csv"
 if "$calmon" calibrate --ins "$dir/ins.csv" --returns "$dir/bad.csv" 2>"$dir/err"; then exit 1; fi

@@ -351,5 +351,42 @@ TEST(InsShare, WoodburyReductionEqualsTheDenseWeightedNormalMatrix) {
   EXPECT_LT((M - dense).cwiseAbs().maxCoeff(), 1e-9 * dense.cwiseAbs().maxCoeff());
 }
 
+// The seed's multibeam proof of concept (section IV.A): a fan of 101 beams at 1 Hz over a flat
+// seafloor, +-5 deg roll and +-10 deg pitch, boresight 5/10/15 deg. All beams of a ping share one
+// INS solution, so its errors move a whole ping together: the honest sigma must carry that. Over
+// 100 seeds the RMS error about the truth / mean reported sigma must lie in [0.8, 1.35] for all
+// three angles (100 seeds estimate an RMS to about 7 %; 200 seeds measured 1.13-1.15), while
+// least squares' own pitch sigma is too small by far (measured 6x): the ratio against it must
+// exceed 3.
+TEST(Adjustment, MultibeamSeedRecoversTheMisalignmentWithAnHonestSigma) {
+  constexpr int kSeeds = 100;
+  double sum2[3] = {0, 0, 0}, sigma[3] = {0, 0, 0}, formal[3] = {0, 0, 0};
+  for (int seed = 1; seed <= kSeeds; ++seed) {
+    sim::Scenario sc = sim::seed_multibeam();
+    sc.seed = static_cast<std::uint64_t>(300 + seed);
+    const sim::SimulatedSortie s = sim::simulate(sc);
+    AdjustmentOptions o = options_for(sc, kBoresight);
+    o.surface_roughness_m = sc.surface_white_noise_m;
+    const AdjustmentResult r =
+        calibrate_batch(MultibeamFan(), Trajectory(s.ins, 50'000'000), s.returns, PreparationOptions{}, o);
+    ASSERT_EQ(r.status, AdjustmentStatus::ok) << seed;
+    EXPECT_GT(r.returns_used, 6000u);
+    for (int k = 0; k < 3; ++k) {
+      const double e = r.estimate[k] - sc.truth[k];
+      sum2[k] += e * e;
+      sigma[k] += r.sigma[k] / kSeeds;
+      formal[k] += r.sigma_formal[k] / kSeeds;
+    }
+  }
+  for (int k = 0; k < 3; ++k) {
+    const double rms = std::sqrt(sum2[k] / kSeeds);
+    std::printf("%s: RMS %.4f deg, RMS / honest sigma %.2f, RMS / formal sigma %.2f\n",
+                std::string(name(param_at(k))).c_str(), rms / kDeg, rms / sigma[k], rms / formal[k]);
+    EXPECT_GT(rms / sigma[k], 0.8) << name(param_at(k));
+    EXPECT_LT(rms / sigma[k], 1.35) << name(param_at(k));
+  }
+  EXPECT_GT(std::sqrt(sum2[1] / kSeeds) / formal[1], 3.0);
+}
+
 }  // namespace
 }  // namespace calmon

@@ -140,5 +140,50 @@ TEST(Replay, ImpossibleValuesAndJunkAreRefusedClearly) {
   fs::remove_all(d);
 }
 
+// pings.csv (CONVENTIONS.md): one row per beam, beams of a ping at its time; written and read
+// back exactly to the file's precision (0.1 mm, 1e-6 degree); columns by name; a beam at another
+// time than its ping, a negative ping and a twtt_s-only file are refused naming file, line and
+// column.
+TEST(Replay, PingsRoundTripAndTheirErrors) {
+  const fs::path d = temp_dir();
+  std::vector<ReturnSample> beams;
+  for (int ping = 0; ping < 3; ++ping) {
+    for (int b = 0; b < 5; ++b) {
+      ReturnSample r;
+      r.time_ns = 1'400'000'000'000'000'000 + ping * 200'000'000LL;
+      r.scan_angle_rad = (-60.0 + 30.0 * b) * std::numbers::pi / 180.0;
+      r.range_m = 50.0 + 7.25 * b + ping;
+      r.flags = b == 2 ? 0u : 1u;
+      beams.push_back(r);
+    }
+  }
+  write_pings_csv(d / "pings.csv", beams);
+  const std::vector<ReturnSample> back = read_pings_csv(d / "pings.csv");
+  ASSERT_EQ(back.size(), beams.size());
+  for (std::size_t i = 0; i < beams.size(); ++i) {
+    EXPECT_EQ(back[i].time_ns, beams[i].time_ns);
+    EXPECT_NEAR(back[i].range_m, beams[i].range_m, 5e-5);
+    EXPECT_NEAR(back[i].scan_angle_rad, beams[i].scan_angle_rad, 1e-8);
+    EXPECT_EQ(back[i].flags, beams[i].flags);
+  }
+  std::ifstream in(d / "pings.csv");
+  std::string header, first;
+  std::getline(in, header);
+  std::getline(in, first);
+  EXPECT_EQ(header, "time_s,ping,beam_angle_deg,range_m,flags");
+  EXPECT_EQ(first.substr(0, 23), "1400000000.000000000,0,");
+
+  std::ofstream(d / "o.csv") << "flags,range_m,beam_angle_deg,ping,time_s,extra\n1,50,0,0,1,x\n1,51,1,0,1,y\n";
+  EXPECT_EQ(read_pings_csv(d / "o.csv").size(), 2u);
+  std::ofstream(d / "t.csv") << "time_s,ping,beam_angle_deg,range_m,flags\n1,0,0,50,1\n1.5,0,1,50,1\n";
+  EXPECT_NE(error_of([&] { read_pings_csv(d / "t.csv"); }).find(":3: column 'time_s': a beam of ping 0 at another time"),
+            std::string::npos);
+  std::ofstream(d / "n.csv") << "time_s,ping,beam_angle_deg,range_m,flags\n1,-2,0,50,1\n";
+  EXPECT_NE(error_of([&] { read_pings_csv(d / "n.csv"); }).find(":2: column 'ping'"), std::string::npos);
+  std::ofstream(d / "w.csv") << "time_s,ping,beam_angle_deg,twtt_s,flags\n1,0,0,0.07,1\n";
+  EXPECT_NE(error_of([&] { read_pings_csv(d / "w.csv"); }).find(":1: column 'twtt_s'"), std::string::npos);
+  fs::remove_all(d);
+}
+
 }  // namespace
 }  // namespace calmon

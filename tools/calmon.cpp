@@ -23,7 +23,7 @@ namespace {
 constexpr double kDeg = std::numbers::pi / 180.0;
 
 struct CalibrateArgs {
-  fs::path config, ins, sbet, returns;
+  fs::path config, ins, sbet, returns, pings;
   bool json = false;
 };
 
@@ -33,7 +33,11 @@ int calibrate(const CalibrateArgs& a) {
   const InsDefaults defaults{cfg.ins_sigma_attitude_rad, cfg.ins_sigma_position_m};
   std::vector<InsSample> ins = a.sbet.empty() ? read_ins_csv(a.ins, defaults)
                                               : read_sbet(a.sbet, cfg.sbet_time_offset_s, defaults);
-  const std::vector<ReturnSample> returns = read_returns_csv(a.returns);
+  const std::vector<ReturnSample> returns = a.pings.empty() ? read_returns_csv(a.returns) : read_pings_csv(a.pings);
+  if (!a.pings.empty() && cfg.sensor_model != "multibeam_fan") {
+    std::cerr << "calmon calibrate: --pings needs sensor.model = \"multibeam_fan\" in the configuration\n";
+    return 2;
+  }
   const Trajectory traj(std::move(ins), static_cast<std::int64_t>(std::llround(cfg.ins_max_gap_s * 1e9)));
   const auto sensor = make_sensor(cfg);
   PreparedData data;
@@ -77,6 +81,10 @@ sim::Scenario make_scenario(const SimulateArgs& a) {
     sc = sim::seed_one_dynamic_line(a.pulse_rate_hz > 0 ? a.pulse_rate_hz : 50.0, a.duration_s > 0 ? a.duration_s : 38.0);
   } else if (a.scenario == "seed-four-lines") {
     sc = sim::seed_four_lines(rate);
+  } else if (a.scenario == "seed-multibeam") {
+    sc = sim::seed_multibeam();
+  } else if (a.scenario == "multibeam-transects") {
+    sc = sim::multibeam_transects();
   } else {  // production
     sc.pulse_rate_hz = rate;
     sc.lines = {sim::production_line(0.0, a.duration_s > 0 ? a.duration_s : 120.0, 0.3)};
@@ -103,6 +111,10 @@ std::string matching_config(const sim::Scenario& sc) {
   Config c = parse_config(default_config_text(), "<embedded default>");
   c.source = "calmon simulate";
   c.nadir_angle_rad = sc.nadir_angle_rad;
+  if (sc.sonar.enabled) {
+    c.sensor_model = "multibeam_fan";
+    c.sensor_id = "sonar0";
+  }
   c.sigma_range_m = sc.sigma_range_m;
   c.sigma_scan_angle_rad = sc.sigma_scan_angle_rad;
   c.ins_sigma_attitude_rad = sc.ins.total_attitude_rad();
@@ -125,7 +137,12 @@ int simulate(const SimulateArgs& a) {
   simulator.advance(simulator.duration_s() + 1.0, ins, returns);
   fs::create_directories(a.out);
   write_ins_csv(a.out / "ins.csv", ins);
-  write_returns_csv(a.out / "returns.csv", returns);
+  const bool sonar = sc.sonar.enabled;
+  if (sonar) {
+    write_pings_csv(a.out / "pings.csv", returns);
+  } else {
+    write_returns_csv(a.out / "returns.csv", returns);
+  }
   if (a.sbet) write_sbet(a.out / "ins.sbet", ins, 0.0);
   std::vector<TruthRow> truth;
   for (double t = 0.0; t <= simulator.duration_s(); t += 1.0) {
@@ -133,8 +150,8 @@ int simulate(const SimulateArgs& a) {
   }
   write_truth_csv(a.out / "truth.csv", truth);
   std::ofstream(a.out / "calmon.toml") << matching_config(sc);
-  std::cout << "wrote " << ins.size() << " INS solutions and " << returns.size() << " returns to "
-            << a.out.string() << " (ins.csv, returns.csv, truth.csv, calmon.toml"
+  std::cout << "wrote " << ins.size() << " INS solutions and " << returns.size() << (sonar ? " beams" : " returns") << " to "
+            << a.out.string() << " (ins.csv, " << (sonar ? "pings.csv" : "returns.csv") << ", truth.csv, calmon.toml"
             << (a.sbet ? ", ins.sbet" : "") << ")\n";
   return 0;
 }
@@ -153,13 +170,15 @@ int main(int argc, char** argv) {
   cal->add_option("--config,-c", ca.config, "Configuration file (default: the embedded default)")->check(CLI::ExistingFile);
   cal->add_option("--ins", ca.ins, "INS solutions, ins.csv")->check(CLI::ExistingFile);
   cal->add_option("--sbet", ca.sbet, "INS solutions as an Applanix SBET instead of ins.csv")->check(CLI::ExistingFile);
-  cal->add_option("--returns", ca.returns, "Laser returns, returns.csv")->required()->check(CLI::ExistingFile);
+  cal->add_option("--returns", ca.returns, "Laser returns, returns.csv")->check(CLI::ExistingFile);
+  cal->add_option("--pings", ca.pings, "Multibeam beams, pings.csv (sensor.model = multibeam_fan)")->check(CLI::ExistingFile);
   cal->add_flag("--json", ca.json, "Print one JSON object instead of a table");
 
   SimulateArgs sa;
   CLI::App* simc = app.add_subcommand("simulate", "Write a simulated sortie as replay files");
   simc->add_option("--scenario", sa.scenario, "seed-two-lines, seed-one-line, seed-four-lines or production")
-      ->check(CLI::IsMember({"seed-two-lines", "seed-one-line", "seed-four-lines", "production"}));
+      ->check(CLI::IsMember({"seed-two-lines", "seed-one-line", "seed-four-lines", "production", "seed-multibeam",
+                             "multibeam-transects"}));
   simc->add_option("--pulse-rate-hz", sa.pulse_rate_hz, "Laser pulse rate (0: the scenario's)")->check(CLI::NonNegativeNumber);
   simc->add_option("--duration-s", sa.duration_s, "Line duration (0: the scenario's)")->check(CLI::NonNegativeNumber);
   simc->add_option("--seed", sa.seed, "Random seed");
@@ -184,6 +203,10 @@ int main(int argc, char** argv) {
     if (*cal) {
       if (ca.ins.empty() == ca.sbet.empty()) {
         std::cerr << "calmon calibrate: give exactly one of --ins and --sbet\n";
+        return 2;
+      }
+      if (ca.returns.empty() == ca.pings.empty()) {
+        std::cerr << "calmon calibrate: give exactly one of --returns and --pings\n";
         return 2;
       }
       return calibrate(ca);

@@ -9,7 +9,9 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <algorithm>
 #include <numbers>
+#include <string>
 #include <sstream>
 
 namespace calmon {
@@ -186,6 +188,54 @@ std::vector<ReturnSample> read_returns_csv(const std::filesystem::path& file) {
   return out;
 }
 
+std::vector<ReturnSample> read_pings_csv(const std::filesystem::path& file) {
+  {
+    // Which range the file gives: the header line, before the reader insists on range_m.
+    std::ifstream head(file);
+    std::string line;
+    std::getline(head, line);
+    std::string cols = "," + line + ",";
+    cols.erase(std::remove_if(cols.begin(), cols.end(), [](char c) { return c == ' ' || c == '\t' || c == '\r' || c == '"'; }),
+               cols.end());
+    if (cols.find(",range_m,") == std::string::npos && cols.find(",twtt_s,") != std::string::npos) {
+      fail(file, 1, "twtt_s",
+           "two-way travel times need refraction through a sound-velocity profile, which calmon does not do yet; "
+           "give one-way ranges in range_m");
+    }
+  }
+  std::vector<ReturnSample> out;
+  try {
+    io::CSVReader<5, io::trim_chars<' ', '\t'>, io::double_quote_escape<',', '"'>> in(file.string());
+    in.read_header(io::ignore_extra_column, "time_s", "ping", "beam_angle_deg", "range_m", "flags");
+    char *t = nullptr, *pg = nullptr, *a = nullptr, *r = nullptr, *fl = nullptr;
+    double last_ping = -1.0;
+    std::int64_t ping_time = 0;
+    while (in.read_row(t, pg, a, r, fl)) {
+      const unsigned line = in.get_file_line();
+      ReturnSample s;
+      s.time_ns = time_value(t, file, line);
+      const double ping = number(pg, file, line, "ping");
+      if (ping < 0 || ping > 9e15 || ping != std::floor(ping)) fail(file, line, "ping", "expected a non-negative integer");
+      if (ping == last_ping && s.time_ns != ping_time) {
+        fail(file, line, "time_s", "a beam of ping " + std::string(pg) + " at another time than the ping's first beam");
+      }
+      last_ping = ping;
+      ping_time = s.time_ns;
+      s.scan_angle_rad = number(a, file, line, "beam_angle_deg") * kDeg;
+      s.range_m = number(r, file, line, "range_m");
+      const double flags = number(fl, file, line, "flags");
+      if (flags < 0 || flags > 4294967295.0 || flags != std::floor(flags)) {
+        fail(file, line, "flags", "expected an unsigned integer");
+      }
+      s.flags = static_cast<std::uint32_t>(flags);
+      out.push_back(s);
+    }
+  } catch (const io::error::base& e) {
+    rethrow_csv(file, e);
+  }
+  return out;
+}
+
 namespace {
 constexpr int kSbetFields = 17;
 static_assert(std::endian::native == std::endian::little, "SBET reading assumes a little-endian host");
@@ -266,6 +316,22 @@ void write_returns_csv(const std::filesystem::path& file, const std::vector<Retu
   for (const auto& r : returns) {
     std::snprintf(buf, sizeof buf, "%s,%.4f,%.6f,%u\n", format_time_s(r.time_ns).c_str(), r.range_m,
                   r.scan_angle_rad / kDeg, r.flags);
+    out << buf;
+  }
+  close_out(out, file);
+}
+
+void write_pings_csv(const std::filesystem::path& file, const std::vector<ReturnSample>& beams) {
+  std::ofstream out = open_out(file);
+  out << "time_s,ping,beam_angle_deg,range_m,flags\n";
+  char buf[192];
+  long long ping = -1;
+  std::int64_t last = 0;
+  for (const auto& r : beams) {
+    if (ping < 0 || r.time_ns != last) ++ping;
+    last = r.time_ns;
+    std::snprintf(buf, sizeof buf, "%s,%lld,%.6f,%.4f,%u\n", format_time_s(r.time_ns).c_str(), ping,
+                  r.scan_angle_rad / kDeg, r.range_m, r.flags);
     out << buf;
   }
   close_out(out, file);

@@ -327,7 +327,6 @@ Adjuster::ScoreCovariance Adjuster::score_covariance(const ParamVector& x, const
       group.open_for(o, lr, 1);
       B_red.setZero(n, InsShare::kDim);
       group_time_ns = o.time_ns;
-      if (!opt_.ins_shared_weighting) group.start_ns = group.end_ns = 0;
     }
     if (opt_.ins_shared_weighting) {
       B_red.noalias() += (m.w * m.a_red) * m.u.transpose();
