@@ -4,6 +4,7 @@ add_library(calmon_estimator
   src/rotation.cpp
   src/geodesy.cpp
   src/sensor_model.cpp
+  src/sound_speed.cpp
   src/trajectory.cpp
   src/observation.cpp
   src/adjustment.cpp

@@ -15,6 +15,7 @@ calmon_add_test(test_trajectory calmon::estimator)
 calmon_add_test(test_adjustment calmon::estimator calmon::sim)
 calmon_add_test(test_simulator calmon::sim)
 calmon_add_test(test_sea calmon::sim)
+calmon_add_test(test_sound_speed calmon::estimator)
 calmon_add_test(test_config calmon::app)
 calmon_add_test(test_replay calmon::app calmon::sim)
 

@@ -1,0 +1,66 @@
+// Refraction of an acoustic ray through a layered sound-velocity profile (multibeam sonar).
+//
+// The profile is piecewise linear in depth: within each layer the sound speed has a constant
+// gradient, so a ray is an arc of a circle (radius 1 / (p |g|)) with Snell's parameter
+// p = sin(theta) / c constant along it (theta from the vertical). Per layer, from depth z1 (speed
+// c1, angle theta1) to z2 (c2, theta2), closed forms:
+//   horizontal distance  dx = (cos theta1 - cos theta2) / (p g)
+//   travel time          dt = ln[(c2 (1 + cos theta1)) / (c1 (1 + cos theta2))] / g
+// and, for g = 0, the straight ray dx = dz tan theta, dt = dz / (c cos theta). Below the last
+// depth of the profile the last speed holds; above the first, the first.
+//
+// Depths are metres below the water surface, positive down; angles in radians from the vertical.
+#pragma once
+
+#include <optional>
+#include <vector>
+
+namespace calmon {
+
+struct SoundSpeedSample {
+  double depth_m = 0.0;
+  double speed_mps = 1500.0;
+};
+
+/// Where a ray is after some travel: horizontal distance from the start and depth.
+struct RayPoint {
+  double horizontal_m = 0.0;
+  double depth_m = 0.0;
+  double time_s = 0.0;   // one-way travel time from the start
+  double angle_rad = 0.0;  // from the vertical, at this point
+};
+
+class SoundSpeedProfile {
+ public:
+  /// Depths strictly increasing, speeds in (1000, 2000) m/s; throws std::invalid_argument.
+  explicit SoundSpeedProfile(std::vector<SoundSpeedSample> samples);
+  /// A uniform water column.
+  static SoundSpeedProfile uniform(double speed_mps);
+
+  double speed_at(double depth_m) const;
+  /// The ray launched downwards at start_depth_m with angle launch_rad (from the vertical, in
+  /// [0, 90) degrees), followed until the one-way travel time time_s has passed. nullopt if it
+  /// turns back upwards before (total refraction) or never moves down.
+  std::optional<RayPoint> trace_for_time(double start_depth_m, double launch_rad, double time_s) const;
+  /// The same ray followed down to depth end_depth_m (> start).
+  std::optional<RayPoint> trace_to_depth(double start_depth_m, double launch_rad, double end_depth_m) const;
+  const std::vector<SoundSpeedSample>& samples() const { return samples_; }
+
+ private:
+  // One layer between two depths with constant gradient; the ray from z1 to z2 within it.
+  static bool layer(double z1, double c1, double z2, double c2, double p, RayPoint& at);
+  std::vector<SoundSpeedSample> samples_;
+};
+
+/// A ray's end point as calmon's straight-beam geometry sees it: the straight line from the
+/// transducer to where the ray is after the given one-way time. range_m is its length,
+/// depression_change_rad the angle by which it is steeper (negative) or shallower than the
+/// launch direction, in the vertical plane of the beam.
+struct EquivalentBeam {
+  double range_m = 0.0;
+  double angle_change_rad = 0.0;  // equivalent angle from the vertical minus the launch angle
+};
+std::optional<EquivalentBeam> equivalent_beam(const SoundSpeedProfile& svp, double transducer_depth_m,
+                                              double launch_rad, double one_way_time_s);
+
+}  // namespace calmon

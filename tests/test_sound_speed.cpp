@@ -1,0 +1,114 @@
+// Ray tracing through a layered sound-velocity profile against physics computed independently:
+// a fine numerical integration of the ray equations, Snell's law at every depth, the straight
+// ray of a uniform column, and the consistency of tracing by time and by depth.
+#include "calmon/sound_speed.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+
+namespace calmon {
+namespace {
+
+constexpr double kDeg = std::numbers::pi / 180.0;
+
+// A summer profile: warm surface layer, thermocline, cold water below.
+SoundSpeedProfile summer() {
+  return SoundSpeedProfile({{0.0, 1520.0}, {8.0, 1519.0}, {20.0, 1495.0}, {45.0, 1486.0}, {120.0, 1484.5}});
+}
+
+// x(z) and t(z) by Simpson integration of dx/dz = tan(theta), dt/dz = 1 / (c cos(theta)) with
+// sin(theta) = p c(z): no closed form involved.
+RayPoint integrate(const SoundSpeedProfile& svp, double z0, double launch, double z1) {
+  const double p = std::sin(launch) / svp.speed_at(z0);
+  auto fx = [&](double z) {
+    const double s = p * svp.speed_at(z);
+    return s / std::sqrt(1.0 - s * s);
+  };
+  auto ft = [&](double z) {
+    const double c = svp.speed_at(z), s = p * c;
+    return 1.0 / (c * std::sqrt(1.0 - s * s));
+  };
+  constexpr int kSteps = 200'000;  // even; the profile's kinks fall on 1e-4 m steps or near them
+  const double h = (z1 - z0) / kSteps;
+  double x = fx(z0) + fx(z1), t = ft(z0) + ft(z1);
+  for (int i = 1; i < kSteps; ++i) {
+    const double w = (i % 2 == 1) ? 4.0 : 2.0;
+    x += w * fx(z0 + i * h);
+    t += w * ft(z0 + i * h);
+  }
+  return {x * h / 3.0, z1, t * h / 3.0, std::asin(p * svp.speed_at(z1))};
+}
+
+TEST(SoundSpeed, UniformColumnIsAStraightRay) {
+  const SoundSpeedProfile svp = SoundSpeedProfile::uniform(1500.0);
+  for (double angle : {0.0, 30.0, 60.0, 75.0}) {
+    const auto at = svp.trace_for_time(3.0, angle * kDeg, 0.05);
+    ASSERT_TRUE(at) << angle;
+    // 75 m of travel: to 1e-6 m (the bisection stops at 1e-7 m of depth).
+    EXPECT_NEAR(at->horizontal_m, 75.0 * std::sin(angle * kDeg), 1e-6) << angle;
+    EXPECT_NEAR(at->depth_m, 3.0 + 75.0 * std::cos(angle * kDeg), 1e-6) << angle;
+    const auto eq = equivalent_beam(svp, 3.0, angle * kDeg, 0.05);
+    ASSERT_TRUE(eq);
+    EXPECT_NEAR(eq->range_m, 75.0, 1e-6);
+    EXPECT_NEAR(eq->angle_change_rad, 0.0, 1e-8);
+  }
+}
+
+// The closed-form arcs against a numerical integration of the ray equations: 1 mm in 60-250 m of
+// horizontal travel and 1e-8 s are Simpson's error with 2e5 steps across the profile's kinks.
+TEST(SoundSpeed, ConstantGradientArcsMatchTheIntegratedRay) {
+  const SoundSpeedProfile svp = summer();
+  for (double angle : {0.0, 20.0, 45.0, 65.0}) {
+    const auto at = svp.trace_to_depth(4.0, angle * kDeg, 110.0);
+    ASSERT_TRUE(at) << angle;
+    const RayPoint ref = integrate(svp, 4.0, angle * kDeg, 110.0);
+    EXPECT_NEAR(at->horizontal_m, ref.horizontal_m, 1e-3) << angle;
+    EXPECT_NEAR(at->time_s, ref.time_s, 1e-8) << angle;
+  }
+}
+
+// Snell's law: sin(theta) / c is the same at every depth the ray reaches; and the ray bends
+// towards the vertical where the water is slower.
+TEST(SoundSpeed, SnellsParameterIsInvariant) {
+  const SoundSpeedProfile svp = summer();
+  const double launch = 55.0 * kDeg;
+  const double p = std::sin(launch) / svp.speed_at(2.0);
+  double previous = launch;
+  for (double z : {8.0, 15.0, 20.0, 33.0, 45.0, 100.0, 150.0}) {
+    const auto at = svp.trace_to_depth(2.0, launch, z);
+    ASSERT_TRUE(at) << z;
+    EXPECT_NEAR(std::sin(at->angle_rad) / svp.speed_at(z), p, 1e-15) << z;
+    EXPECT_LE(at->angle_rad, previous + 1e-15) << z;  // the speed only falls with depth here
+    previous = at->angle_rad;
+  }
+}
+
+// Tracing for a time and tracing to the depth reached agree; the refracted ray is shorter in
+// straight-line terms and steeper than launched in water that slows with depth.
+TEST(SoundSpeed, TimeAndDepthTracesAgreeAndTheEquivalentBeamIsSteeper) {
+  const SoundSpeedProfile svp = summer();
+  const auto at = svp.trace_for_time(4.0, 60.0 * kDeg, 0.08);
+  ASSERT_TRUE(at);
+  EXPECT_NEAR(at->time_s, 0.08, 1e-9);
+  const auto again = svp.trace_to_depth(4.0, 60.0 * kDeg, at->depth_m);
+  ASSERT_TRUE(again);
+  EXPECT_NEAR(again->horizontal_m, at->horizontal_m, 1e-9);
+  const auto eq = equivalent_beam(svp, 4.0, 60.0 * kDeg, 0.08);
+  ASSERT_TRUE(eq);
+  EXPECT_LT(eq->angle_change_rad, 0.0);
+  EXPECT_LT(eq->range_m, 0.08 * svp.speed_at(4.0));
+}
+
+TEST(SoundSpeed, TurningRaysAndBadProfilesAreRefused) {
+  // Speed rising fast with depth: a ray at 80 degrees turns back within the profile.
+  const SoundSpeedProfile rising({{0.0, 1480.0}, {50.0, 1560.0}});
+  EXPECT_FALSE(rising.trace_to_depth(1.0, 80.0 * kDeg, 49.0));
+  EXPECT_THROW(SoundSpeedProfile({{0.0, 1500.0}, {0.0, 1501.0}}), std::invalid_argument);
+  EXPECT_THROW(SoundSpeedProfile({{0.0, 150.0}}), std::invalid_argument);
+  EXPECT_THROW(SoundSpeedProfile(std::vector<SoundSpeedSample>{}), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace calmon
