@@ -3,6 +3,7 @@
 #include "calmon/adjustment.hpp"
 #include "calmon/normal_equations.hpp"
 #include "calmon/simulator.hpp"
+#include "calmon/sound_speed.hpp"
 
 #include <Eigen/Cholesky>
 #include <gtest/gtest.h>
@@ -386,6 +387,40 @@ TEST(Adjustment, MultibeamSeedRecoversTheMisalignmentWithAnHonestSigma) {
     EXPECT_LT(rms / sigma[k], 1.35) << name(param_at(k));
   }
   EXPECT_GT(std::sqrt(sum2[1] / kSeeds) / formal[1], 3.0);
+}
+
+// Refraction end to end: the seed's multibeam case in a layered summer column (1520 m/s at the
+// surface, 1486 m/s below a thermocline), two-way travel times refracted by calmon's ray tracing
+// (two rounds: at the start values, then at the estimate) recover roll and yaw within 4 honest
+// sigmas; treating the same times as a uniform 1500 m/s column misses roll by more than ten.
+TEST(Adjustment, MultibeamTravelTimesRefractedThroughTheProfileRecoverTheMisalignment) {
+  const sim::Scenario sc = sim::multibeam_svp();
+  const sim::SimulatedSortie s = sim::simulate(sc);
+  ASSERT_EQ(s.twtt_s.size(), s.returns.size());
+  const Trajectory traj(s.ins, 50'000'000);
+  AdjustmentOptions o = options_for(sc, kBoresight);
+  o.surface_roughness_m = sc.surface_white_noise_m;
+  const MultibeamFan fan;
+  auto run_with = [&](const SoundSpeedProfile& svp) {
+    ParamVector at = o.initial;
+    AdjustmentResult r;
+    for (int round = 0; round < 2; ++round) {
+      std::vector<ReturnSample> beams = s.returns;
+      const std::size_t refused = refract_beams(fan, traj, at, svp, sc.sonar.draft_m, s.twtt_s, beams);
+      EXPECT_LT(refused, beams.size() / 50);
+      r = calibrate_batch(fan, traj, beams, PreparationOptions{}, o);
+      at = r.estimate;
+    }
+    return r;
+  };
+  const AdjustmentResult r = run_with(SoundSpeedProfile(sc.sonar.svp));
+  ASSERT_EQ(r.status, AdjustmentStatus::ok);
+  for (Param p : {Param::boresight_roll, Param::boresight_yaw}) {
+    EXPECT_LT(std::abs(r.estimate[index(p)] - sc.truth[index(p)]), 4.0 * r.sigma[index(p)]) << name(p);
+  }
+  const AdjustmentResult u = run_with(SoundSpeedProfile::uniform(1500.0));
+  const Param roll = Param::boresight_roll;
+  EXPECT_GT(std::abs(u.estimate[index(roll)] - sc.truth[index(roll)]), 10.0 * r.sigma[index(roll)]);
 }
 
 }  // namespace

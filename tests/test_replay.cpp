@@ -158,7 +158,7 @@ TEST(Replay, PingsRoundTripAndTheirErrors) {
     }
   }
   write_pings_csv(d / "pings.csv", beams);
-  const std::vector<ReturnSample> back = read_pings_csv(d / "pings.csv");
+  const std::vector<ReturnSample> back = read_pings_csv(d / "pings.csv").beams;
   ASSERT_EQ(back.size(), beams.size());
   for (std::size_t i = 0; i < beams.size(); ++i) {
     EXPECT_EQ(back[i].time_ns, beams[i].time_ns);
@@ -174,14 +174,30 @@ TEST(Replay, PingsRoundTripAndTheirErrors) {
   EXPECT_EQ(first.substr(0, 23), "1400000000.000000000,0,");
 
   std::ofstream(d / "o.csv") << "flags,range_m,beam_angle_deg,ping,time_s,extra\n1,50,0,0,1,x\n1,51,1,0,1,y\n";
-  EXPECT_EQ(read_pings_csv(d / "o.csv").size(), 2u);
+  EXPECT_EQ(read_pings_csv(d / "o.csv").beams.size(), 2u);
   std::ofstream(d / "t.csv") << "time_s,ping,beam_angle_deg,range_m,flags\n1,0,0,50,1\n1.5,0,1,50,1\n";
   EXPECT_NE(error_of([&] { read_pings_csv(d / "t.csv"); }).find(":3: column 'time_s': a beam of ping 0 at another time"),
             std::string::npos);
   std::ofstream(d / "n.csv") << "time_s,ping,beam_angle_deg,range_m,flags\n1,-2,0,50,1\n";
   EXPECT_NE(error_of([&] { read_pings_csv(d / "n.csv"); }).find(":2: column 'ping'"), std::string::npos);
-  std::ofstream(d / "w.csv") << "time_s,ping,beam_angle_deg,twtt_s,flags\n1,0,0,0.07,1\n";
-  EXPECT_NE(error_of([&] { read_pings_csv(d / "w.csv"); }).find(":1: column 'twtt_s'"), std::string::npos);
+  // Two-way travel times instead of ranges: read as times, written back the same.
+  std::vector<double> twtt(beams.size());
+  for (std::size_t i = 0; i < twtt.size(); ++i) twtt[i] = 0.06 + 1e-4 * static_cast<double>(i);
+  write_pings_csv(d / "tw.csv", beams, twtt);
+  const PingsFile tw = read_pings_csv(d / "tw.csv");
+  ASSERT_EQ(tw.twtt_s.size(), twtt.size());
+  for (std::size_t i = 0; i < twtt.size(); ++i) EXPECT_NEAR(tw.twtt_s[i], twtt[i], 1e-9);
+  std::ofstream(d / "w.csv") << "time_s,ping,beam_angle_deg,twtt_s,flags\n1,0,0,-0.07,1\n";
+  EXPECT_NE(error_of([&] { read_pings_csv(d / "w.csv"); }).find(":2: column 'twtt_s'"), std::string::npos);
+  std::ofstream(d / "x.csv") << "time_s,ping,beam_angle_deg,flags\n1,0,0,1\n";
+  EXPECT_NE(error_of([&] { read_pings_csv(d / "x.csv"); }).find(":1: column 'range_m'"), std::string::npos);
+  // svp.csv: round trip, and depths that do not increase named by line.
+  write_svp_csv(d / "svp.csv", SoundSpeedProfile({{0.0, 1520.0}, {10.0, 1500.5}, {60.0, 1487.25}}));
+  const SoundSpeedProfile svp = read_svp_csv(d / "svp.csv");
+  ASSERT_EQ(svp.samples().size(), 3u);
+  EXPECT_DOUBLE_EQ(svp.samples()[2].speed_mps, 1487.25);
+  std::ofstream(d / "s.csv") << "depth_m,sound_speed_mps\n0,1500\n10,1490\n5,1480\n";
+  EXPECT_NE(error_of([&] { read_svp_csv(d / "s.csv"); }).find(":4: column 'depth_m'"), std::string::npos);
   fs::remove_all(d);
 }
 

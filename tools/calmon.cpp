@@ -23,7 +23,7 @@ namespace {
 constexpr double kDeg = std::numbers::pi / 180.0;
 
 struct CalibrateArgs {
-  fs::path config, ins, sbet, returns, pings;
+  fs::path config, ins, sbet, returns, pings, svp;
   bool json = false;
 };
 
@@ -33,16 +33,46 @@ int calibrate(const CalibrateArgs& a) {
   const InsDefaults defaults{cfg.ins_sigma_attitude_rad, cfg.ins_sigma_position_m};
   std::vector<InsSample> ins = a.sbet.empty() ? read_ins_csv(a.ins, defaults)
                                               : read_sbet(a.sbet, cfg.sbet_time_offset_s, defaults);
-  const std::vector<ReturnSample> returns = a.pings.empty() ? read_returns_csv(a.returns) : read_pings_csv(a.pings);
   if (!a.pings.empty() && cfg.sensor_model != "multibeam_fan") {
     std::cerr << "calmon calibrate: --pings needs sensor.model = \"multibeam_fan\" in the configuration\n";
+    return 2;
+  }
+  PingsFile pings;
+  if (a.pings.empty()) {
+    pings.beams = read_returns_csv(a.returns);
+  } else {
+    pings = read_pings_csv(a.pings);
+  }
+  if (!a.svp.empty() && pings.twtt_s.empty()) {
+    std::cerr << "calmon calibrate: --svp refracts two-way travel times; " << a.pings.string() << " gives ranges (range_m)\n";
     return 2;
   }
   const Trajectory traj(std::move(ins), static_cast<std::int64_t>(std::llround(cfg.ins_max_gap_s * 1e9)));
   const auto sensor = make_sensor(cfg);
   PreparedData data;
-  const AdjustmentResult r =
-      calibrate_batch(*sensor, traj, returns, preparation_options(cfg), adjustment_options(cfg), &data);
+  const AdjustmentOptions options = adjustment_options(cfg);
+  AdjustmentResult r;
+  if (pings.twtt_s.empty()) {
+    r = calibrate_batch(*sensor, traj, pings.beams, preparation_options(cfg), options, &data);
+  } else {
+    // Refraction depends on where each beam points: refract at the reference calibration, adjust,
+    // refract again at the estimate and adjust from there (twice more at most, until the
+    // estimate moves by less than a hundredth of its sigma).
+    const SoundSpeedProfile svp = a.svp.empty() ? SoundSpeedProfile::uniform(cfg.sound_speed_mps) : read_svp_csv(a.svp);
+    ParamVector at = options.initial;
+    AdjustmentOptions o = options;
+    for (int round = 0; round < 3; ++round) {
+      std::vector<ReturnSample> beams = pings.beams;
+      refract_beams(*sensor, traj, at, svp, cfg.transducer_draft_m, pings.twtt_s, beams);
+      r = calibrate_batch(*sensor, traj, beams, preparation_options(cfg), o, &data);
+      bool moved = false;
+      for (Param p : r.estimated) {
+        moved = moved || std::abs(r.estimate[index(p)] - at[index(p)]) > 0.01 * std::max(r.sigma[index(p)], 1e-12);
+      }
+      if (!moved || (r.status != AdjustmentStatus::ok && r.status != AdjustmentStatus::not_converged)) break;
+      at = r.estimate;
+    }
+  }
   if (a.json) {
     std::cout << to_json(r, data).dump(2) << '\n';
   } else {
@@ -85,6 +115,8 @@ sim::Scenario make_scenario(const SimulateArgs& a) {
     sc = sim::seed_multibeam();
   } else if (a.scenario == "multibeam-transects") {
     sc = sim::multibeam_transects();
+  } else if (a.scenario == "multibeam-svp") {
+    sc = sim::multibeam_svp();
   } else {  // production
     sc.pulse_rate_hz = rate;
     sc.lines = {sim::production_line(0.0, a.duration_s > 0 ? a.duration_s : 120.0, 0.3)};
@@ -114,6 +146,7 @@ std::string matching_config(const sim::Scenario& sc) {
   if (sc.sonar.enabled) {
     c.sensor_model = "multibeam_fan";
     c.sensor_id = "sonar0";
+    c.transducer_draft_m = sc.sonar.draft_m;
   }
   c.sigma_range_m = sc.sigma_range_m;
   c.sigma_scan_angle_rad = sc.sigma_scan_angle_rad;
@@ -134,12 +167,14 @@ int simulate(const SimulateArgs& a) {
   sim::SortieSimulator simulator(sc);
   std::vector<InsSample> ins;
   std::vector<ReturnSample> returns;
-  simulator.advance(simulator.duration_s() + 1.0, ins, returns);
+  std::vector<double> twtt;
+  simulator.advance(simulator.duration_s() + 1.0, ins, returns, nullptr, &twtt);
   fs::create_directories(a.out);
   write_ins_csv(a.out / "ins.csv", ins);
   const bool sonar = sc.sonar.enabled;
   if (sonar) {
-    write_pings_csv(a.out / "pings.csv", returns);
+    write_pings_csv(a.out / "pings.csv", returns, twtt);
+    if (!sc.sonar.svp.empty()) write_svp_csv(a.out / "svp.csv", SoundSpeedProfile(sc.sonar.svp));
   } else {
     write_returns_csv(a.out / "returns.csv", returns);
   }
@@ -172,13 +207,14 @@ int main(int argc, char** argv) {
   cal->add_option("--sbet", ca.sbet, "INS solutions as an Applanix SBET instead of ins.csv")->check(CLI::ExistingFile);
   cal->add_option("--returns", ca.returns, "Laser returns, returns.csv")->check(CLI::ExistingFile);
   cal->add_option("--pings", ca.pings, "Multibeam beams, pings.csv (sensor.model = multibeam_fan)")->check(CLI::ExistingFile);
+  cal->add_option("--svp", ca.svp, "Sound-velocity profile, svp.csv, to refract the pings' twtt_s")->check(CLI::ExistingFile);
   cal->add_flag("--json", ca.json, "Print one JSON object instead of a table");
 
   SimulateArgs sa;
   CLI::App* simc = app.add_subcommand("simulate", "Write a simulated sortie as replay files");
   simc->add_option("--scenario", sa.scenario, "seed-two-lines, seed-one-line, seed-four-lines or production")
       ->check(CLI::IsMember({"seed-two-lines", "seed-one-line", "seed-four-lines", "production", "seed-multibeam",
-                             "multibeam-transects"}));
+                             "multibeam-transects", "multibeam-svp"}));
   simc->add_option("--pulse-rate-hz", sa.pulse_rate_hz, "Laser pulse rate (0: the scenario's)")->check(CLI::NonNegativeNumber);
   simc->add_option("--duration-s", sa.duration_s, "Line duration (0: the scenario's)")->check(CLI::NonNegativeNumber);
   simc->add_option("--seed", sa.seed, "Random seed");

@@ -188,29 +188,21 @@ std::vector<ReturnSample> read_returns_csv(const std::filesystem::path& file) {
   return out;
 }
 
-std::vector<ReturnSample> read_pings_csv(const std::filesystem::path& file) {
-  {
-    // Which range the file gives: the header line, before the reader insists on range_m.
-    std::ifstream head(file);
-    std::string line;
-    std::getline(head, line);
-    std::string cols = "," + line + ",";
-    cols.erase(std::remove_if(cols.begin(), cols.end(), [](char c) { return c == ' ' || c == '\t' || c == '\r' || c == '"'; }),
-               cols.end());
-    if (cols.find(",range_m,") == std::string::npos && cols.find(",twtt_s,") != std::string::npos) {
-      fail(file, 1, "twtt_s",
-           "two-way travel times need refraction through a sound-velocity profile, which calmon does not do yet; "
-           "give one-way ranges in range_m");
-    }
-  }
-  std::vector<ReturnSample> out;
+PingsFile read_pings_csv(const std::filesystem::path& file) {
+  PingsFile out;
   try {
-    io::CSVReader<5, io::trim_chars<' ', '\t'>, io::double_quote_escape<',', '"'>> in(file.string());
-    in.read_header(io::ignore_extra_column, "time_s", "ping", "beam_angle_deg", "range_m", "flags");
-    char *t = nullptr, *pg = nullptr, *a = nullptr, *r = nullptr, *fl = nullptr;
+    io::CSVReader<6, io::trim_chars<' ', '\t'>, io::double_quote_escape<',', '"'>> in(file.string());
+    in.read_header(io::ignore_extra_column | io::ignore_missing_column, "time_s", "ping", "beam_angle_deg", "range_m",
+                   "twtt_s", "flags");
+    for (const char* col : {"time_s", "ping", "beam_angle_deg", "flags"}) {
+      if (!in.has_column(col)) fail(file, 1, col, "missing column");
+    }
+    const bool ranges = in.has_column("range_m");
+    if (!ranges && !in.has_column("twtt_s")) fail(file, 1, "range_m", "missing column (or give twtt_s)");
+    char *t = nullptr, *pg = nullptr, *a = nullptr, *r = nullptr, *tw = nullptr, *fl = nullptr;
     double last_ping = -1.0;
     std::int64_t ping_time = 0;
-    while (in.read_row(t, pg, a, r, fl)) {
+    while (in.read_row(t, pg, a, r, tw, fl)) {
       const unsigned line = in.get_file_line();
       ReturnSample s;
       s.time_ns = time_value(t, file, line);
@@ -222,19 +214,47 @@ std::vector<ReturnSample> read_pings_csv(const std::filesystem::path& file) {
       last_ping = ping;
       ping_time = s.time_ns;
       s.scan_angle_rad = number(a, file, line, "beam_angle_deg") * kDeg;
-      s.range_m = number(r, file, line, "range_m");
+      if (ranges) {
+        s.range_m = number(r, file, line, "range_m");
+      } else {
+        const double twtt = number(tw, file, line, "twtt_s");
+        if (!(twtt > 0.0 && twtt < 100.0)) fail(file, line, "twtt_s", "expected a time in (0, 100) s");
+        out.twtt_s.push_back(twtt);
+      }
       const double flags = number(fl, file, line, "flags");
       if (flags < 0 || flags > 4294967295.0 || flags != std::floor(flags)) {
         fail(file, line, "flags", "expected an unsigned integer");
       }
       s.flags = static_cast<std::uint32_t>(flags);
-      out.push_back(s);
+      out.beams.push_back(s);
     }
   } catch (const io::error::base& e) {
     rethrow_csv(file, e);
   }
   return out;
 }
+
+SoundSpeedProfile read_svp_csv(const std::filesystem::path& file) {
+  std::vector<SoundSpeedSample> samples;
+  try {
+    io::CSVReader<2, io::trim_chars<' ', '\t'>, io::double_quote_escape<',', '"'>> in(file.string());
+    in.read_header(io::ignore_extra_column, "depth_m", "sound_speed_mps");
+    char *d = nullptr, *c = nullptr;
+    while (in.read_row(d, c)) {
+      const unsigned line = in.get_file_line();
+      SoundSpeedSample s{number(d, file, line, "depth_m"), number(c, file, line, "sound_speed_mps")};
+      if (!(s.speed_mps > 1000.0 && s.speed_mps < 2000.0)) fail(file, line, "sound_speed_mps", "expected 1000 to 2000 m/s");
+      if (!(s.depth_m > -100.0 && s.depth_m < 12000.0)) fail(file, line, "depth_m", "expected -100 to 12000 m");
+      if (!samples.empty() && !(s.depth_m > samples.back().depth_m)) fail(file, line, "depth_m", "depths must increase");
+      samples.push_back(s);
+    }
+  } catch (const io::error::base& e) {
+    rethrow_csv(file, e);
+  }
+  if (samples.empty()) throw ReplayError(file.string() + ": no sound-speed samples");
+  return SoundSpeedProfile(std::move(samples));
+}
+
 
 namespace {
 constexpr int kSbetFields = 17;
@@ -321,17 +341,36 @@ void write_returns_csv(const std::filesystem::path& file, const std::vector<Retu
   close_out(out, file);
 }
 
-void write_pings_csv(const std::filesystem::path& file, const std::vector<ReturnSample>& beams) {
+void write_pings_csv(const std::filesystem::path& file, const std::vector<ReturnSample>& beams,
+                     const std::vector<double>& twtt_s) {
   std::ofstream out = open_out(file);
-  out << "time_s,ping,beam_angle_deg,range_m,flags\n";
+  const bool times = !twtt_s.empty();
+  out << (times ? "time_s,ping,beam_angle_deg,twtt_s,flags\n" : "time_s,ping,beam_angle_deg,range_m,flags\n");
   char buf[192];
   long long ping = -1;
   std::int64_t last = 0;
-  for (const auto& r : beams) {
+  for (std::size_t i = 0; i < beams.size(); ++i) {
+    const auto& r = beams[i];
     if (ping < 0 || r.time_ns != last) ++ping;
     last = r.time_ns;
-    std::snprintf(buf, sizeof buf, "%s,%lld,%.6f,%.4f,%u\n", format_time_s(r.time_ns).c_str(), ping,
-                  r.scan_angle_rad / kDeg, r.range_m, r.flags);
+    if (times) {
+      std::snprintf(buf, sizeof buf, "%s,%lld,%.6f,%.9f,%u\n", format_time_s(r.time_ns).c_str(), ping,
+                    r.scan_angle_rad / kDeg, i < twtt_s.size() ? twtt_s[i] : 0.0, r.flags);
+    } else {
+      std::snprintf(buf, sizeof buf, "%s,%lld,%.6f,%.4f,%u\n", format_time_s(r.time_ns).c_str(), ping,
+                    r.scan_angle_rad / kDeg, r.range_m, r.flags);
+    }
+    out << buf;
+  }
+  close_out(out, file);
+}
+
+void write_svp_csv(const std::filesystem::path& file, const SoundSpeedProfile& svp) {
+  std::ofstream out = open_out(file);
+  out << "depth_m,sound_speed_mps\n";
+  char buf[96];
+  for (const auto& s : svp.samples()) {
+    std::snprintf(buf, sizeof buf, "%.3f,%.3f\n", s.depth_m, s.speed_mps);
     out << buf;
   }
   close_out(out, file);

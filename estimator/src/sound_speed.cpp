@@ -1,5 +1,7 @@
 #include "calmon/sound_speed.hpp"
 
+#include "calmon/rotation.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
@@ -101,6 +103,55 @@ std::optional<EquivalentBeam> equivalent_beam(const SoundSpeedProfile& svp, doub
   b.range_m = std::hypot(at->horizontal_m, dz);
   b.angle_change_rad = std::atan2(at->horizontal_m, dz) - launch_rad;
   return b;
+}
+
+std::size_t refract_beams(const SensorModel& fan, const Trajectory& trajectory, const ParamVector& x,
+                          const SoundSpeedProfile& svp, double draft_m, std::span<const double> twtt_s,
+                          std::vector<ReturnSample>& beams) {
+  std::size_t refused = 0;
+  const Eigen::Matrix3d R_b_s =
+      euler_zyx(x[index(Param::boresight_roll)], x[index(Param::boresight_pitch)], x[index(Param::boresight_yaw)]);
+  const BeamTerms terms = fan.terms(x[index(Param::scan_azimuth_offset)], x[index(Param::nadir_angle_offset)]);
+  const auto latency_ns = static_cast<std::int64_t>(std::llround(x[index(Param::time_latency)] * 1e9));
+  InterpolatedPose pose;
+  for (std::size_t i = 0; i < beams.size() && i < twtt_s.size(); ++i) {
+    ReturnSample& r = beams[i];
+    const double t = twtt_s[i];
+    auto refuse = [&] {
+      r.range_m = 0.0;
+      ++refused;
+    };
+    if (!(t > 0.0) || !std::isfinite(t) || trajectory.pose_at(r.time_ns + latency_ns, pose, false) != PoseStatus::ok) {
+      refuse();
+      continue;
+    }
+    const Eigen::Matrix3d R = pose.R_n_b * R_b_s;
+    auto depression = [&](double beta) {
+      const Eigen::Vector3d d = R * fan.beam(beta, terms).u_s;
+      return std::acos(std::clamp(d.z(), -1.0, 1.0));
+    };
+    const double launch = depression(r.scan_angle_rad);
+    const auto eq = launch < 1.5707963267948966 ? equivalent_beam(svp, draft_m, launch, 0.5 * t) : std::nullopt;
+    if (!eq) {
+      refuse();
+      continue;
+    }
+    // The beam angle whose straight beam leaves at the equivalent angle from the vertical
+    // (secant iterations; the angle from the vertical is monotonic in the beam angle on each side).
+    const double target = launch + eq->angle_change_rad;
+    double b0 = r.scan_angle_rad, f0 = launch - target;
+    double b1 = r.scan_angle_rad + (r.scan_angle_rad >= 0 ? 1e-4 : -1e-4), f1 = depression(b1) - target;
+    for (int it = 0; it < 20 && std::abs(f1) > 1e-13 && f1 != f0; ++it) {
+      const double b2 = b1 - f1 * (b1 - b0) / (f1 - f0);
+      b0 = b1;
+      f0 = f1;
+      b1 = b2;
+      f1 = depression(b1) - target;
+    }
+    r.range_m = eq->range_m;
+    r.scan_angle_rad = std::abs(eq->angle_change_rad) < 1e-15 ? r.scan_angle_rad : b1;
+  }
+  return refused;
 }
 
 }  // namespace calmon

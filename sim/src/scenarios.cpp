@@ -155,4 +155,16 @@ Scenario multibeam_transects() {
   return sc;
 }
 
+std::vector<SoundSpeedSample> summer_profile() {
+  return {{0.0, 1520.0}, {8.0, 1519.0}, {20.0, 1495.0}, {45.0, 1486.0}, {120.0, 1484.5}};
+}
+
+Scenario multibeam_svp() {
+  Scenario sc = seed_multibeam();
+  sc.sonar.svp = summer_profile();
+  sc.sonar.draft_m = 3.0;
+  for (auto& l : sc.lines) l.altitude_m = -sc.sonar.draft_m;
+  return sc;
+}
+
 }  // namespace calmon::sim

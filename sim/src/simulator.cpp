@@ -116,6 +116,7 @@ struct SortieSimulator::Impl {
   std::int64_t pulse_index = 0;  // next pulse of the current line
   bool line_started = false;
   SeaSurface sea;
+  std::optional<SoundSpeedProfile> svp;  // a sonar's layered water column
 
   explicit Impl(Scenario s)
       : sc(std::move(s)),
@@ -124,6 +125,7 @@ struct SortieSimulator::Impl {
         ins_rng(sc.seed),
         laser_rng(sc.seed ^ 0x9e3779b97f4a7c15ULL),
         sea(sc.sea, sc.seed) {
+    if (sc.sonar.enabled && !sc.sonar.svp.empty()) svp.emplace(sc.sonar.svp);
     att_markov.init(sc.ins.markov_attitude_rad, sc.ins.markov_attitude_tau_s, ins_rng);
     pos_markov.init(sc.ins.markov_position_m, sc.ins.markov_position_tau_s, ins_rng);
   }
@@ -174,7 +176,7 @@ struct SortieSimulator::Impl {
   }
 
   // One laser pulse at reported time t; false if the beam misses the surface.
-  bool pulse(const FlightLine& l, double t, std::int64_t k, ReturnSample& out, bool& is_outlier) {
+  bool pulse(const FlightLine& l, double t, std::int64_t k, ReturnSample& out, bool& is_outlier, double& twtt_out) {
     const ParamVector x = truth_at(t);
     const double t_true = t + x[index(Param::time_latency)];
     const TruePose p = true_pose(sc, l, t_true);
@@ -221,6 +223,33 @@ struct SortieSimulator::Impl {
     std::mt19937_64& rng = laser_rng;
     std::normal_distribution<double> n01;
     std::uniform_real_distribution<double> u01(0.0, 1.0);
+    if (sonar && svp) {
+      // Refracted: the ray from the transducer through the layered column to the floor (its
+      // depth below the water line found so that the end point's ellipsoidal height is the
+      // floor's, curvature included), its one-way time doubled.
+      const double roughness = sc.surface_white_noise_m * n01(rng);
+      const double z_t = (sc.sea_height_m - g.height_m) + origin_n.z();
+      const double launch = std::acos(std::clamp(dir_n.z(), -1.0, 1.0));
+      Eigen::Vector2d horiz(dir_n.x(), dir_n.y());
+      horiz = horiz.norm() > 1e-12 ? Eigen::Vector2d(horiz.normalized()) : Eigen::Vector2d(1.0, 0.0);
+      double depth = sc.sonar.water_depth_m + roughness;
+      std::optional<RayPoint> ray;
+      for (int it = 0; it < 4; ++it) {
+        ray = svp->trace_to_depth(z_t, launch, depth);
+        if (!ray) return false;
+        const Eigen::Vector3d end_n = origin_n + Eigen::Vector3d(ray->horizontal_m * horiz.x(), ray->horizontal_m * horiz.y(),
+                                                                 depth - z_t);
+        const double h = from_ecef(to_ecef(g) + Ren * end_n).height_m;
+        depth += h - (floor_h - roughness);
+      }
+      out.time_ns = to_ns(t);
+      out.range_m = 0.0;
+      twtt_out = 2.0 * ray->time_s + 2.0 * sc.sigma_range_m / svp->speed_at(z_t) * n01(rng);
+      out.scan_angle_rad = az_true - x[index(Param::scan_azimuth_offset)] + sc.sigma_scan_angle_rad * n01(rng);
+      out.flags = kFlagWaterSurface;
+      is_outlier = false;
+      return true;
+    }
     double range = s + sc.surface_white_noise_m * n01(rng) / dir_n.z();
     out.flags = kFlagWaterSurface;
     is_outlier = sc.outlier_fraction > 0 && u01(rng) < sc.outlier_fraction;
@@ -246,7 +275,7 @@ struct SortieSimulator::Impl {
   }
 
   bool advance(double until, std::vector<InsSample>& ins, std::vector<ReturnSample>& returns,
-               std::vector<bool>* outlier) {
+               std::vector<bool>* outlier, std::vector<double>* twtt_s) {
     while (line < sc.lines.size()) {
       const FlightLine& l = sc.lines[line];
       const double ins_t0 = l.start_s - sc.ins_margin_s;
@@ -266,9 +295,11 @@ struct SortieSimulator::Impl {
         if (t >= l.start_s + l.duration_s || t >= ins_done - 0.5 * sc.ins_margin_s) break;
         ReturnSample r;
         bool is_outlier = false;
-        if (pulse(l, t, pulse_index, r, is_outlier)) {
+        double twtt = 0.0;
+        if (pulse(l, t, pulse_index, r, is_outlier, twtt)) {
           returns.push_back(r);
           if (outlier) outlier->push_back(is_outlier);
+          if (twtt_s && svp) twtt_s->push_back(twtt);
         }
         ++pulse_index;
       }
@@ -295,8 +326,9 @@ SortieSimulator::SortieSimulator(Scenario scenario)
 SortieSimulator::~SortieSimulator() = default;
 
 bool SortieSimulator::advance(double until_s, std::vector<InsSample>& ins,
-                              std::vector<ReturnSample>& returns, std::vector<bool>* outlier) {
-  return impl_->advance(until_s, ins, returns, outlier);
+                              std::vector<ReturnSample>& returns, std::vector<bool>* outlier,
+                              std::vector<double>* twtt_s) {
+  return impl_->advance(until_s, ins, returns, outlier, twtt_s);
 }
 double SortieSimulator::duration_s() const { return impl_->duration(); }
 const Scenario& SortieSimulator::scenario() const { return impl_->sc; }
@@ -305,7 +337,7 @@ ParamVector SortieSimulator::truth_at(double t_s) const { return impl_->truth_at
 SimulatedSortie simulate(const Scenario& scenario) {
   SortieSimulator sim(scenario);
   SimulatedSortie out;
-  sim.advance(sim.duration_s() + 1.0, out.ins, out.returns, &out.outlier);
+  sim.advance(sim.duration_s() + 1.0, out.ins, out.returns, &out.outlier, &out.twtt_s);
   return out;
 }
 

@@ -34,6 +34,8 @@ struct Config {
   // [sensor]
   std::string sensor_id = "lidar0";
   std::string sensor_model = "palmer";              // "palmer" or "multibeam_fan"
+  double transducer_draft_m = 0.0;   // multibeam: transducer below the water line (svp.csv depth)
+  double sound_speed_mps = 1500.0;   // multibeam: uniform column for twtt_s without svp.csv
   double nadir_angle_rad = 20.0 * kRadPerDeg;
   double sigma_range_m = 0.02;
   double sigma_scan_angle_rad = 0.001 * kRadPerDeg;

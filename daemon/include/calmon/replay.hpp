@@ -7,6 +7,7 @@
 #pragma once
 
 #include "calmon/adjustment.hpp"
+#include "calmon/sound_speed.hpp"
 #include "calmon/trajectory.hpp"
 
 #include <cstdint>
@@ -37,11 +38,18 @@ struct InsDefaults {
 std::vector<InsSample> read_ins_csv(const std::filesystem::path& file, const InsDefaults& defaults);
 std::vector<ReturnSample> read_returns_csv(const std::filesystem::path& file);
 /// pings.csv (multibeam), one row per beam: time_s, ping, beam_angle_deg, range_m (one-way,
-/// uniform sound speed), flags (bit 0: a seafloor detection); each beam becomes one ReturnSample
-/// with the beam angle as its scan angle. All beams of one ping must share its time_s. A file
-/// giving twtt_s instead of range_m is refused with that reason (refraction through svp.csv is
-/// not implemented yet).
-std::vector<ReturnSample> read_pings_csv(const std::filesystem::path& file);
+/// uniform sound speed) or twtt_s (two-way travel time, to be refracted: sound_speed.hpp), flags
+/// (bit 0: a seafloor detection); each beam becomes one ReturnSample with the beam angle as its
+/// scan angle. All beams of one ping must share its time_s. With twtt_s (and no range_m), the
+/// samples' range_m is 0 and twtt_s holds the times.
+struct PingsFile {
+  std::vector<ReturnSample> beams;
+  std::vector<double> twtt_s;  // empty when the file gives ranges
+};
+PingsFile read_pings_csv(const std::filesystem::path& file);
+/// svp.csv: depth_m (below the water surface, increasing), sound_speed_mps.
+SoundSpeedProfile read_svp_csv(const std::filesystem::path& file);
+void write_svp_csv(const std::filesystem::path& file, const SoundSpeedProfile& svp);
 /// SBET: 17 little-endian float64 per record (time of week s, lat, lon rad, height m, 3 velocities,
 /// roll, pitch, platform heading, wander angle rad, 3 accelerations, 3 angular rates). Heading is
 /// platform heading minus wander angle. time_offset_s is added to the time of week.
@@ -51,7 +59,8 @@ std::vector<InsSample> read_sbet(const std::filesystem::path& file, double time_
 void write_ins_csv(const std::filesystem::path& file, const std::vector<InsSample>& ins);
 void write_returns_csv(const std::filesystem::path& file, const std::vector<ReturnSample>& returns);
 /// Beams of one ping are consecutive samples of one time; pings are numbered from 0 in order.
-void write_pings_csv(const std::filesystem::path& file, const std::vector<ReturnSample>& beams);
+void write_pings_csv(const std::filesystem::path& file, const std::vector<ReturnSample>& beams,
+                     const std::vector<double>& twtt_s = {});
 void write_sbet(const std::filesystem::path& file, const std::vector<InsSample>& ins,
                 double time_offset_s);
 

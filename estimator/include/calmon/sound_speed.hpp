@@ -12,7 +12,12 @@
 // Depths are metres below the water surface, positive down; angles in radians from the vertical.
 #pragma once
 
+#include "calmon/adjustment.hpp"
+#include "calmon/sensor_model.hpp"
+#include "calmon/trajectory.hpp"
+
 #include <optional>
+#include <span>
 #include <vector>
 
 namespace calmon {
@@ -62,5 +67,17 @@ struct EquivalentBeam {
 };
 std::optional<EquivalentBeam> equivalent_beam(const SoundSpeedProfile& svp, double transducer_depth_m,
                                               double launch_rad, double one_way_time_s);
+
+/// Two-way travel times to straight-beam returns: each beam is launched from the transducer at
+/// draft_m below the water surface in the direction R_n_b R_b_s u_s(beam angle) of calibration x
+/// (the INS interpolated at t + latency), refracted through svp for half its two-way time, and
+/// replaced by the straight beam in the fan's plane that reaches the same depth at the same
+/// distance: range_m the equivalent range, scan_angle_rad the equivalent beam angle. The beam
+/// angle is the steered one (steering uses the speed at the transducer, which the profile gives).
+/// Beams that turn back, point upwards or lie outside the INS get range 0 (refused later as
+/// invalid) and are counted in the return value.
+std::size_t refract_beams(const SensorModel& fan, const Trajectory& trajectory, const ParamVector& x,
+                          const SoundSpeedProfile& svp, double draft_m, std::span<const double> twtt_s,
+                          std::vector<ReturnSample>& beams);
 
 }  // namespace calmon

@@ -10,6 +10,7 @@
 #include "calmon/adjustment.hpp"
 #include "calmon/params.hpp"
 #include "calmon/sea.hpp"
+#include "calmon/sound_speed.hpp"
 #include "calmon/trajectory.hpp"
 
 #include <cstdint>
@@ -72,6 +73,10 @@ struct MultibeamSonar {
   double swath_half_angle_rad = 1.0471975511965976;  // 60 degrees either side
   double ping_rate_hz = 1.0;
   double water_depth_m = 50.0;    // seafloor below mean sea level
+  // A layered water column: empty for the seed's uniform column (one-way ranges reported);
+  // otherwise each beam is refracted through it and its two-way travel time reported.
+  std::vector<SoundSpeedSample> svp;
+  double draft_m = 0.0;           // the INS reference point below the water line (with svp)
 };
 
 struct Scenario {
@@ -101,6 +106,7 @@ struct SimulatedSortie {
   std::vector<InsSample> ins;
   std::vector<ReturnSample> returns;
   std::vector<bool> outlier;  // per return: injected non-surface return
+  std::vector<double> twtt_s; // per return, sonar with a profile: two-way travel time (range_m 0)
 };
 
 class SortieSimulator {
@@ -113,7 +119,7 @@ class SortieSimulator {
   /// Appends all INS solutions and returns with time before until_s (sortie seconds), in time
   /// order per stream. Returns false once the sortie has ended.
   bool advance(double until_s, std::vector<InsSample>& ins, std::vector<ReturnSample>& returns,
-               std::vector<bool>* outlier = nullptr);
+               std::vector<bool>* outlier = nullptr, std::vector<double>* twtt_s = nullptr);
   double duration_s() const;
   const Scenario& scenario() const;
   /// True calibration at sortie time t_s.
@@ -140,7 +146,12 @@ Scenario seed_four_lines(double pulse_rate_hz);
 Scenario seed_multibeam();
 /// Production transects for a sonar: two opposite 300 s lines at 4 m/s, small motion (roll
 /// +-1.5 deg, pitch +-0.7 deg), 5 Hz pings, boresight a few tenths of a degree.
-Scenario multibeam_transects();           // roll/yaw and pitch/heave, 2 heights
+Scenario multibeam_transects();
+/// The seed's multibeam case in a layered summer water column (thermocline 8-20 m, 1520 to
+/// 1486 m/s), transducer 3 m below the water line: two-way travel times, refraction.
+Scenario multibeam_svp();
+/// That profile.
+std::vector<SoundSpeedSample> summer_profile();           // roll/yaw and pitch/heave, 2 heights
 /// A production line: straight, +-2 degree roll and pitch, gentle heading oscillation.
 FlightLine production_line(double start_s, double duration_s, double course_rad);
 
