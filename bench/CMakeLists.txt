@@ -16,3 +16,6 @@ target_compile_definitions(bench_dds PRIVATE CALMON_SOURCE_DIR="${PROJECT_SOURCE
 
 add_executable(bench_sea bench_sea.cpp)
 target_link_libraries(bench_sea PRIVATE calmon::app calmon::sim calmon_bench_common Threads::Threads calmon::warnings)
+
+add_executable(bench_multibeam bench_multibeam.cpp)
+target_link_libraries(bench_multibeam PRIVATE calmon::sim calmon_bench_common calmon::warnings)

@@ -7,6 +7,7 @@ mkdir -p "$here/bench-out"
 quick=()
 [ "${1:-}" = "--quick" ] && quick=(--quick)
 "$here/build/bench/bench_seed_table" "${quick[@]}" | tee "$here/bench-out/seed_table.txt"
+"$here/build/bench/bench_multibeam" "${quick[@]}" | tee "$here/bench-out/multibeam.txt"
 "$here/build/bench/bench_monitor" "${quick[@]}" | tee "$here/bench-out/monitor.txt"
 "$here/build/bench/bench_sea" "${quick[@]}" | tee "$here/bench-out/sea.txt"
 "$here/build/bench/bench_dds" "$here/build" | grep -v '^20[0-9][0-9]-' | tee "$here/bench-out/dds.txt"
