@@ -45,3 +45,5 @@ add_test(NAME e2e_faults COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/e2e_faults.sh ${PRO
 set_tests_properties(e2e_faults PROPERTIES LABELS integration TIMEOUT 400)
 add_test(NAME e2e_security COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/e2e_security.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
 set_tests_properties(e2e_security PROPERTIES LABELS integration TIMEOUT 300)
+add_test(NAME e2e_multibeam COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/e2e_multibeam.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
+set_tests_properties(e2e_multibeam PROPERTIES LABELS integration TIMEOUT 300)

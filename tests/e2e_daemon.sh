@@ -39,7 +39,7 @@ for _ in $(seq 50); do grep -q "calmond ready" "$dir/daemon.log" && break; sleep
 grep -q "calmond ready" "$dir/daemon.log"
 
 # The operator's console over the whole sortie, alerts as they come.
-"$build/tools/calmon-console" --domain "$domain" --alerts-only --plain --duration-s 60 >"$dir/console-live.log" &
+"$build/tools/calmon-console" --domain "$domain" --alerts-only --plain --duration-s 900 >"$dir/console-live.log" &  # stopped below; long enough for a loaded sanitizer run
 console_pid=$!
 
 pub=("$build/tools/calmon-publish" --domain "$domain" --sensor-id lidar-e2e --speed 20)

@@ -137,8 +137,9 @@ int main(int argc, char** argv) {
   tools::SeaArgs sea;
   std::uint64_t seed = 1;
   std::vector<std::string> steps;
-  sim->add_option("--scenario", scenario, "production (reciprocal lines) or seed-four-lines")
-      ->check(CLI::IsMember({"production", "seed-four-lines"}));
+  sim->add_option("--scenario", scenario,
+                  "production (reciprocal lines), seed-four-lines, or a multibeam sonar: multibeam-transects, seed-multibeam")
+      ->check(CLI::IsMember({"production", "seed-four-lines", "multibeam-transects", "seed-multibeam"}));
   sim->add_option("--duration-s", duration, "Sortie length");
   sim->add_option("--pulse-rate-hz", rate, "Laser pulse rate");
   tools::add_sea_options(*sim, sea);
@@ -155,7 +156,10 @@ int main(int argc, char** argv) {
   std::string ins_file, sbet_file, ret_file, config_file;
   rep->add_option("--ins", ins_file, "ins.csv")->check(CLI::ExistingFile);
   rep->add_option("--sbet", sbet_file, "SBET trajectory instead of ins.csv")->check(CLI::ExistingFile);
-  rep->add_option("--returns", ret_file, "returns.csv")->required()->check(CLI::ExistingFile);
+  std::string pings_file;
+  rep->add_option("--returns", ret_file, "returns.csv")->check(CLI::ExistingFile);
+  rep->add_option("--pings", pings_file, "pings.csv (multibeam, one-way ranges) instead of returns.csv")
+      ->check(CLI::ExistingFile);
   rep->add_option("--config", config_file, "calmon.toml for INS sigma defaults and the SBET time offset")
       ->check(CLI::ExistingFile);
   CLI11_PARSE(app, argc, argv);
@@ -170,6 +174,10 @@ int main(int argc, char** argv) {
       sim::Scenario sc;
       if (scenario == "seed-four-lines") {
         sc = sim::seed_four_lines(rate);
+      } else if (scenario == "multibeam-transects") {
+        sc = sim::multibeam_transects();
+      } else if (scenario == "seed-multibeam") {
+        sc = sim::seed_multibeam();
       } else {
         sc.pulse_rate_hz = rate;
         sc.ins = sim::InsErrors::pos_av_class();
@@ -207,7 +215,21 @@ int main(int argc, char** argv) {
       const Config cfg = config_file.empty() ? parse_config(default_config_text(), "<embedded default>") : load_config(config_file);
       const InsDefaults d{cfg.ins_sigma_attitude_rad, cfg.ins_sigma_position_m};
       ins = sbet_file.empty() ? read_ins_csv(ins_file, d) : read_sbet(sbet_file, cfg.sbet_time_offset_s, d);
-      ret = read_returns_csv(ret_file);
+      if (ret_file.empty() == pings_file.empty()) {
+        std::cerr << "calmon-publish replay: give exactly one of --returns and --pings\n";
+        return 2;
+      }
+      if (pings_file.empty()) {
+        ret = read_returns_csv(ret_file);
+      } else {
+        PingsFile pf = read_pings_csv(pings_file);
+        if (!pf.twtt_s.empty()) {
+          std::cerr << "calmon-publish replay: " << pings_file
+                    << " gives two-way travel times; the daemon takes one-way ranges (refract them with calmon calibrate --svp)\n";
+          return 2;
+        }
+        ret = std::move(pf.beams);
+      }
       std::sort(ins.begin(), ins.end(), [](const InsSample& x, const InsSample& y) { return x.time_ns < y.time_ns; });
       std::sort(ret.begin(), ret.end(), [](const ReturnSample& x, const ReturnSample& y) { return x.time_ns < y.time_ns; });
       if (!pacer.wait()) {

@@ -140,6 +140,11 @@ void Geolocator::condition(const Observation& obs, const SurfaceSegment& s,
   const double east = obs.east_m + d_n.y();
   out.point_height_m = height_at_offset(obs.height_m, d_n, obs.radii);
   out.horizontal_offset_m = std::sqrt(d_n.x() * d_n.x() + d_n.y() * d_n.y());
+  {
+    const double speed = std::hypot(obs.v_n_mps.x(), obs.v_n_mps.y());
+    out.along_track_offset_m = speed > 0.1 ? std::abs(d_n.x() * obs.v_n_mps.x() + d_n.y() * obs.v_n_mps.y()) / speed
+                                           : out.horizontal_offset_m;
+  }
   out.misclosure_m =
       out.point_height_m - (s.height_m + s.tilt_north_rad * north + s.tilt_east_rad * east);
   if (!with_partials) return;

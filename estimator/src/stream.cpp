@@ -78,14 +78,18 @@ void StreamAligner::push_return(const ReturnSample& r) {
     ++counters_.dropped_late;
     return;
   }
-  if (pending_.empty() || r.time_ns > pending_.back().time_ns) {
+  if (pending_.empty() || r.time_ns > pending_.back().time_ns) {  // the common case: in order
     pending_.push_back(r);
   } else {
-    const auto it = std::lower_bound(pending_.begin(), pending_.end(), r.time_ns,
-                                     [](const ReturnSample& x, std::int64_t t) { return x.time_ns < t; });
-    if (it != pending_.end() && it->time_ns == r.time_ns) {
-      ++counters_.dropped_duplicate;
-      return;
+    // Returns of one time are a multibeam ping's beams; a duplicate repeats a beam (same time,
+    // angle and range). New beams of a time go after those already there.
+    auto it = std::lower_bound(pending_.begin(), pending_.end(), r.time_ns,
+                               [](const ReturnSample& x, std::int64_t t) { return x.time_ns < t; });
+    for (; it != pending_.end() && it->time_ns == r.time_ns; ++it) {
+      if (it->scan_angle_rad == r.scan_angle_rad && it->range_m == r.range_m) {
+        ++counters_.dropped_duplicate;
+        return;
+      }
     }
     pending_.insert(it, r);
   }

@@ -237,7 +237,9 @@ void WindowedEstimator::accumulate(const Observation& o) {
   cur_.acc.add(c_, 1.0 / (var + cur_.roughness_m * cur_.roughness_m));
   cur_.sum_variance += var;
   cur_.sum_range += o.range_m;
-  cur_.footprint_m = std::max(cur_.footprint_m, c_.horizontal_offset_m);
+  // Blocks overlap along the track: a scan circle by its radius, a multibeam fan by its small
+  // along-track extent (not its swath).
+  cur_.footprint_m = std::max(cur_.footprint_m, c_.along_track_offset_m);
 }
 
 std::optional<BlockReport> WindowedEstimator::close_block() {

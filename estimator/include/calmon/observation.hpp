@@ -84,6 +84,7 @@ struct Condition {
   Eigen::Matrix<double, 9, 1> d_drotation;
   double point_height_m = 0.0;                            // h(p)
   double horizontal_offset_m = 0.0;                       // |d_n| in the horizontal, from the INS point
+  double along_track_offset_m = 0.0;                      // its part along the INS velocity (all of it when still)
 };
 
 /// Geolocation at one parameter vector. The mounting rotations and their derivatives are

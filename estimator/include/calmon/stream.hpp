@@ -41,7 +41,7 @@ struct AlignerCounters {
   std::size_t dropped_outside_ins = 0;
   std::size_t dropped_ins_gap = 0;
   std::size_t dropped_late = 0;        // arrived after later returns were released
-  std::size_t dropped_duplicate = 0;   // same time as a pending return
+  std::size_t dropped_duplicate = 0;   // a pending return again (same time, angle and range)
   std::size_t dropped_overflow = 0;    // buffer full: the INS stream is missing or far behind
   std::size_t dropped() const {
     return dropped_not_surface + dropped_invalid + dropped_outside_ins + dropped_ins_gap +
