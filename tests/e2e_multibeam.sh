@@ -73,7 +73,9 @@ assert all(h["parameters"]["boresight_roll"]["state"] != "drift" for h in first)
 alerts = s["alerts"]["list"]
 drift = [a for a in alerts if a["parameter"] == "boresight_roll" and a["level"] == "drift"]
 assert drift and drift[0]["time_s"] > t0 + 400, drift
-blind = {a["parameter"] for a in alerts if a["level"] == "blind"}
-assert {"boresight_pitch", "boresight_yaw"} <= blind, blind
+blind = {a["parameter"]: a for a in alerts if a["level"] == "blind"}
+assert {"boresight_pitch", "boresight_yaw"} <= set(blind), blind
+# The advice speaks of the vessel and the line plan, not of an aircraft.
+assert "vessel" in blind["boresight_pitch"]["advice"] and "aircraft" not in blind["boresight_pitch"]["advice"], blind["boresight_pitch"]
 print(f"multibeam sortie ok: roll judged {judged:.0%} before the step, drift {drift[0]['time_s'] - t0 - 400:.0f} s after it")
 PY

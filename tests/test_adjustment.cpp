@@ -423,5 +423,25 @@ TEST(Adjustment, MultibeamTravelTimesRefractedThroughTheProfileRecoverTheMisalig
   EXPECT_GT(std::abs(u.estimate[index(roll)] - sc.truth[index(roll)]), 10.0 * r.sigma[index(roll)]);
 }
 
+// The seafloor as the reference surface: level per segment with the tilt prior, or free (a
+// sloping shelf). A free tilt on the seed's single multibeam line leaves boresight roll to the
+// floor's across-track slope: the observability analysis must say roll is unobservable then,
+// while with the level prior it is determined to a few thousandths of a degree.
+TEST(Adjustment, MultibeamFreeSeafloorTiltMakesRollUnobservableOnOneLine) {
+  const sim::Scenario sc = sim::seed_multibeam();
+  const sim::SimulatedSortie s = sim::simulate(sc);
+  const Trajectory traj(s.ins, 50'000'000);
+  AdjustmentOptions o = options_for(sc, kBoresight);
+  o.surface_roughness_m = sc.surface_white_noise_m;
+  const AdjustmentResult level = calibrate_batch(MultibeamFan(), traj, s.returns, PreparationOptions{}, o);
+  ASSERT_EQ(level.status, AdjustmentStatus::ok);
+  EXPECT_TRUE(level.observable(Param::boresight_roll));
+  EXPECT_LT(level.sigma[index(Param::boresight_roll)], 0.005 * kDeg);
+  o.tilt_prior_sigma_rad = kNoPrior;
+  const AdjustmentResult free = calibrate_batch(MultibeamFan(), traj, s.returns, PreparationOptions{}, o);
+  EXPECT_FALSE(free.observable(Param::boresight_roll));
+  EXPECT_GT(free.sigma[index(Param::boresight_roll)], 10.0 * level.sigma[index(Param::boresight_roll)]);
+}
+
 }  // namespace
 }  // namespace calmon

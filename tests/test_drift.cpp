@@ -35,7 +35,7 @@ WindowEstimate roll_estimate(double value_deg, double sigma_deg, bool observable
   w.estimate[index(Param::boresight_roll)] = value_deg * kDeg;
   w.sigma[index(Param::boresight_roll)] = sigma_deg * kDeg;
   w.covariance = Eigen::MatrixXd::Constant(1, 1, sigma_deg * sigma_deg * kDeg * kDeg);
-  if (!observable) w.unobservable.push_back({Param::boresight_roll, "test"});
+  if (!observable) w.unobservable.push_back({Param::boresight_roll, "test", 0.0, {}});
   return w;
 }
 
@@ -164,7 +164,7 @@ TEST_F(Detector, AJudgedParameterJustBeyondItsBoundDoesNotFlap) {
   ASSERT_EQ(state(), ParamState::nominal);
   // The window calls it unobservable only for a sigma 10 % beyond its bound: still judged.
   WindowEstimate w = roll_estimate(0.0, 0.001);
-  w.unobservable.push_back({Param::boresight_roll, "sigma beyond the bound", 1.1});
+  w.unobservable.push_back({Param::boresight_roll, "sigma beyond the bound", 1.1, {}});
   for (int i = 0; i < 5; ++i) EXPECT_TRUE(det.update(w, vertical).empty());
   EXPECT_EQ(state(), ParamState::nominal);
   // 40 % beyond: no longer.

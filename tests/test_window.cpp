@@ -313,6 +313,9 @@ TEST(WindowedEstimator, AStraightLevelLineLeavesYawUnobservableWithAdvice) {
   EXPECT_FALSE(f.last.observable(Param::boresight_yaw));
   EXPECT_TRUE(f.last.observable(Param::boresight_pitch));
   EXPECT_NE(manoeuvre_advice(Param::boresight_yaw).find("roll or pitch"), std::string_view::npos);
+  // A sonar's advice is the vessel's motion and the line plan.
+  EXPECT_NE(manoeuvre_advice(Param::boresight_pitch, "multibeam_fan").find("vessel"), std::string_view::npos);
+  EXPECT_EQ(manoeuvre_advice(Param::boresight_yaw, "multibeam_fan").find("aircraft"), std::string_view::npos);
 }
 
 TEST(WindowedEstimator, MemoryDoesNotGrowWithSortieLength) {

@@ -141,7 +141,7 @@ nlohmann::json health_json(const UpdateReport& r) {
   if (!r.data.reason.empty()) j["data_problem"] = {{"reason", r.data.reason}, {"advice", r.data.advice}};
   nlohmann::json un = nlohmann::json::array();
   for (const auto& u : e.unobservable) {
-    un.push_back({{"parameter", std::string(name(u.param))}, {"reason", u.reason}, {"advice", std::string(manoeuvre_advice(u.param))}});
+    un.push_back({{"parameter", std::string(name(u.param))}, {"reason", u.reason}, {"advice", u.advice.empty() ? std::string(manoeuvre_advice(u.param)) : u.advice}});
   }
   j["unobservable"] = un;
   j["tpu_horizontal_m"] = e.tpu_horizontal_m;
@@ -184,7 +184,7 @@ transport::EstimateMessage estimate_message(const UpdateReport& r) {
   }
   for (const auto& u : e.unobservable) {
     if (!m.advice.empty()) m.advice += "; ";
-    m.advice += std::string(name(u.param)) + ": " + std::string(manoeuvre_advice(u.param));
+    m.advice += std::string(name(u.param)) + ": " + (u.advice.empty() ? std::string(manoeuvre_advice(u.param)) : u.advice);
   }
   m.valid = e.valid;
   m.calibrated = e.calibrated;

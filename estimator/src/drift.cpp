@@ -222,7 +222,7 @@ std::vector<Alert> DriftDetector::update(const WindowEstimate& w, const ParamVec
         al.advice = "keep flying: judgement starts when the window holds enough blocks";
       } else if (u != w.unobservable.end()) {
         al.reason = "geometry: " + u->reason;
-        al.advice = std::string(manoeuvre_advice(p));
+        al.advice = u->advice.empty() ? std::string(manoeuvre_advice(p)) : u->advice;
       } else {
         al.reason = "no finite uncertainty";
       }

@@ -329,7 +329,7 @@ std::vector<UnobservableParam> analyse_observability(const MatN& N_data, const E
   std::vector<UnobservableParam> out;
   for (int j = 0; j < n; ++j) {
     if (!reasons[static_cast<std::size_t>(j)].empty()) {
-      out.push_back({params[static_cast<std::size_t>(j)], reasons[static_cast<std::size_t>(j)], bound_ratio[static_cast<std::size_t>(j)]});
+      out.push_back({params[static_cast<std::size_t>(j)], reasons[static_cast<std::size_t>(j)], bound_ratio[static_cast<std::size_t>(j)], {}});
     }
   }
   return out;

@@ -61,7 +61,27 @@ bool WindowEstimate::observable(Param p) const {
                       [p](const UnobservableParam& u) { return u.param == p; });
 }
 
-std::string_view manoeuvre_advice(Param p) {
+std::string_view manoeuvre_advice(Param p, std::string_view sensor_model) {
+  if (sensor_model == "multibeam_fan") {
+    switch (p) {
+      case Param::boresight_roll:
+        return "run reciprocal lines, or let the vessel roll a few degrees; over a flat seafloor keep the tilt prior tight";
+      case Param::boresight_pitch:
+        return "pitch changes of several degrees (head or following seas), or lines up and down a slope: over a flat "
+               "floor a fan shows pitch only through the vessel's pitch";
+      case Param::boresight_yaw:
+        return "lines over a sloping seafloor with overlapping outer beams, or the vessel rolling and pitching together; "
+               "a flat floor and small motion cannot decide yaw";
+      case Param::time_latency:
+        return "brisk roll (rates of several degrees per second), e.g. across a swell";
+      case Param::lever_arm_x:
+      case Param::lever_arm_y:
+      case Param::lever_arm_z:
+        return "roll and pitch of several degrees; better: survey the lever arm and fix it";
+      default:
+        break;
+    }
+  }
   switch (p) {
     case Param::boresight_roll:
       return "fly reciprocal headings or bank the aircraft; over the sea keep the tilt prior tight";
@@ -540,6 +560,7 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
                                              a.prior_sigma, a.observability);
     for (auto& u : est.unobservable) {
       if (!determined[static_cast<std::size_t>(index(u.param))]) u.reason = "undetermined by the data in this window; " + u.reason;
+      u.advice = std::string(manoeuvre_advice(u.param, sensor_.name()));
     }
   }
   {

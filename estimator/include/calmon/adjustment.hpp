@@ -118,6 +118,8 @@ struct UnobservableParam {
   // The only reason is a sigma beyond the bound, by this factor (0 when there are others): a
   // monitor may keep judging a parameter just across its bound (hysteresis).
   double bound_ratio = 0.0;
+  // What would help, in the words of the sensor's platform (set by the monitor's window).
+  std::string advice;
 };
 
 /// The noise model a result's sigmas were computed with (from AdjustmentOptions).

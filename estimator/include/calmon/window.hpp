@@ -140,7 +140,9 @@ struct WindowEstimate {
 };
 
 /// Which manoeuvre would make an unobservable parameter observable.
-std::string_view manoeuvre_advice(Param p);
+/// What would make p observable, for the sensor model named (a lidar's aircraft manoeuvres, or a
+/// multibeam's vessel motion and line plan).
+std::string_view manoeuvre_advice(Param p, std::string_view sensor_model = "palmer");
 
 class WindowedEstimator {
  public:
