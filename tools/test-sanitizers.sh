@@ -16,5 +16,7 @@ cmake --build build-asan -j"$(nproc)"
 export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1:strict_string_checks=1
 export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
 export LSAN_OPTIONS=suppressions=$here/tools/lsan.supp
-(cd build-asan && ctest --output-on-failure -j"$(nproc)" --timeout 900)
+# The window's 80-seed honesty Monte Carlo takes 3-6 minutes under ASan and runs no code the other
+# window tests do not; tools/test.sh runs it in the optimised build.
+(cd build-asan && ctest --output-on-failure -j"$(nproc)" --timeout 900 -E 'ReportedSigmaMatchesTheSpreadUnderCorrelatedErrors')
 CALMON_FUZZ_BUILD=build-asan bash tools/fuzz.sh "${1:-15}"
