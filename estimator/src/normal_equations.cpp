@@ -59,10 +59,8 @@ void linearise_return(const Geolocator& geo, const Observation& obs, const Surfa
   }
   out.d_ins = D.segment<6>(static_cast<int>(Observable::roll)).transpose();
   // The INS errors of a pose interpolated between two solutions with independent white errors:
-  // (1 - f) e_a + f e_b, of variance ((1 - f)^2 + f^2) S (the sandwich assumes the same).
-  const double f = obs.ins_fraction;
-  const double interpolation = (obs.ins_start_ns != 0 || obs.ins_end_ns != 0) ? (1.0 - f) * (1.0 - f) + f * f : 1.0;
-  const double var_ins = interpolation * out.d_ins.cwiseProduct(out.sigma_ins).squaredNorm();
+  // (1 - f) e_a + f e_b (the sandwich assumes the same).
+  const double var_ins = ins_interpolation_variance_factor(obs) * out.d_ins.cwiseProduct(out.sigma_ins).squaredNorm();
   const double rough2 = opt.surface_roughness_m * opt.surface_roughness_m;
   out.weight = 1.0 / (var_sensor + var_ins + rough2);
   out.weight_sensor = 1.0 / (var_sensor + rough2);

@@ -138,10 +138,8 @@ std::size_t WindowedEstimator::stored_bytes() const {
 
 double WindowedEstimator::weight_variance(const Condition& c, const Observation& obs) {
   const AdjustmentOptions& a = opt_.adjustment;
-  // As linearise_return: a pose interpolated between two solutions with independent white
-  // errors has ((1 - f)^2 + f^2) of their variance.
-  const double f = obs.ins_fraction;
-  const double k = std::sqrt((obs.ins_start_ns != 0 || obs.ins_end_ns != 0) ? (1.0 - f) * (1.0 - f) + f * f : 1.0);
+  // As linearise_return: a pose interpolated between two solutions has part of their variance.
+  const double k = std::sqrt(ins_interpolation_variance_factor(obs));
   if (a.ins_correlated_attitude_sigma_rad.isZero() && a.ins_correlated_position_sigma_m.isZero()) {
     return condition_variance(c, k * obs.sigma_attitude_rad, k * obs.sigma_position_m, a.sigma_range_m,
                               a.sigma_scan_angle_rad);

@@ -138,6 +138,11 @@ void surface_condition(const SensorModel& sensor, const ParamVector& x, const Ob
                        const SurfaceSegment& surface, const ParamMask& needed, Condition& out,
                        bool with_partials = true);
 
+/// The share of one INS solution's white error variance in a pose interpolated at fraction f
+/// between two solutions with independent errors: (1 - f)^2 + f^2 (1 when the interval is
+/// unknown). The weights and the honest covariance assume the same.
+double ins_interpolation_variance_factor(const Observation& obs);
+
 /// Variance of g from the observables: D C_l D^T, C_l diagonal, from obs sigmas and the sensor's.
 double condition_variance(const Condition& c, const Observation& obs, double sigma_range_m,
                           double sigma_scan_angle_rad);
