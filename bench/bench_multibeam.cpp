@@ -33,21 +33,14 @@ AdjustmentOptions options(const sim::Scenario& sc) {
 
 // Uniform column (ranges), or travel times refracted through svp (two rounds).
 AdjustmentResult calibrate(const sim::Scenario& sc, const sim::SimulatedSortie& s, const SoundSpeedProfile* svp,
-                           const ParamVector* start = nullptr) {
+                           const ParamVector* start = nullptr, double steering_error_mps = 0.0) {
   const Trajectory traj(s.ins, 50'000'000);
   AdjustmentOptions o = options(sc);
   if (start != nullptr) o.initial = *start;
   const MultibeamFan fan;
   if (svp == nullptr) return calibrate_batch(fan, traj, s.returns, PreparationOptions{}, o);
-  ParamVector at = o.initial;
-  AdjustmentResult r;
-  for (int round = 0; round < 2; ++round) {
-    std::vector<ReturnSample> beams = s.returns;
-    refract_beams(fan, traj, at, *svp, sc.sonar.draft_m, s.twtt_s, beams);
-    r = calibrate_batch(fan, traj, beams, PreparationOptions{}, o);
-    at = r.estimate;
-  }
-  return r;
+  return calibrate_refracted(fan, traj, s.returns, s.twtt_s, *svp, sc.sonar.draft_m, PreparationOptions{}, o,
+                             steering_error_mps);
 }
 
 void row(const char* label, const sim::Scenario& sc, const AdjustmentResult& r) {
@@ -97,6 +90,12 @@ int main(int argc, char** argv) {
   wrong[1].speed_mps += 2.0;
   const SoundSpeedProfile surface_error(wrong);
   row("surface sound speed 2 m/s too fast (top 8 m)", svp_sc, calibrate(svp_sc, sv, &surface_error));
+  // The sonar steered with a probe reading 2 m/s too fast: every beam left steeper than reported.
+  sim::SimulatedSortie steered = sv;
+  const double c = svp.speed_at(svp_sc.sonar.draft_m);
+  for (auto& b : steered.returns) b.scan_angle_rad = std::asin(std::sin(b.scan_angle_rad) * (c + 2.0) / c);
+  row("beams steered with a 2 m/s too fast probe, as reported", svp_sc, calibrate(svp_sc, steered, &svp));
+  row("the same, steering_sound_speed_error_mps = 2", svp_sc, calibrate(svp_sc, steered, &svp, nullptr, 2.0));
   std::vector<SoundSpeedSample> all = svp_sc.sonar.svp;
   for (auto& x : all) x.speed_mps += 2.0;
   const SoundSpeedProfile all_error(all);

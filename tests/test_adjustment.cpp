@@ -423,6 +423,39 @@ TEST(Adjustment, MultibeamTravelTimesRefractedThroughTheProfileRecoverTheMisalig
   EXPECT_GT(std::abs(u.estimate[index(roll)] - sc.truth[index(roll)]), 10.0 * r.sigma[index(roll)]);
 }
 
+// A sonar that steered its beams with a surface sound speed 2 m/s too fast (a drifting probe):
+// the beams left at asin(sin(beta) c / (c + 2)), so the outer beams point steeper than reported
+// and the seafloor "smiles". Processed as reported, roll is biased by several sigmas (the roll
+// manoeuvres turn the symmetric smile into an asymmetric misclosure); told the steering error,
+// refract_beams undoes it and roll is back within 4 sigmas. steered_beam_angle inverts the
+// steering exactly (1e-15 rad: asin of a product, rounding only).
+TEST(Adjustment, MultibeamSteeringSoundSpeedErrorBiasesRollAndIsUndoneWhenKnown) {
+  const sim::Scenario sc = sim::multibeam_svp();
+  sim::SimulatedSortie s = sim::simulate(sc);
+  const SoundSpeedProfile svp(sc.sonar.svp);
+  const double c = svp.speed_at(sc.sonar.draft_m);
+  constexpr double kError = 2.0;
+  for (auto& b : s.returns) {
+    const double reported = std::asin(std::sin(b.scan_angle_rad) * (c + kError) / c);
+    EXPECT_NEAR(steered_beam_angle(reported, c, kError), b.scan_angle_rad, 1e-15);
+    b.scan_angle_rad = reported;
+  }
+  const Trajectory traj(s.ins, 50'000'000);
+  AdjustmentOptions o = options_for(sc, kBoresight);
+  o.surface_roughness_m = sc.surface_white_noise_m;
+  const MultibeamFan fan;
+  const AdjustmentResult as_reported =
+      calibrate_refracted(fan, traj, s.returns, s.twtt_s, svp, sc.sonar.draft_m, PreparationOptions{}, o);
+  const AdjustmentResult corrected =
+      calibrate_refracted(fan, traj, s.returns, s.twtt_s, svp, sc.sonar.draft_m, PreparationOptions{}, o, kError);
+  ASSERT_EQ(as_reported.status, AdjustmentStatus::ok);
+  ASSERT_EQ(corrected.status, AdjustmentStatus::ok);
+  const int roll = index(Param::boresight_roll);
+  EXPECT_GT(std::abs(as_reported.estimate[roll] - sc.truth[roll]), 5.0 * as_reported.sigma[roll]);
+  EXPECT_LT(std::abs(corrected.estimate[roll] - sc.truth[roll]), 4.0 * corrected.sigma[roll]);
+  EXPECT_TRUE(std::isnan(steered_beam_angle(80.0 * kDeg, 1500.0, -100.0)));  // no such beam
+}
+
 // The seafloor as the reference surface: level per segment with the tilt prior, or free (a
 // sloping shelf). A free tilt on the seed's single multibeam line leaves boresight roll to the
 // floor's across-track slope: the observability analysis must say roll is unobservable then,

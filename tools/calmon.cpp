@@ -55,23 +55,9 @@ int calibrate(const CalibrateArgs& a) {
   if (pings.twtt_s.empty()) {
     r = calibrate_batch(*sensor, traj, pings.beams, preparation_options(cfg), options, &data);
   } else {
-    // Refraction depends on where each beam points: refract at the reference calibration, adjust,
-    // refract again at the estimate and adjust from there (twice more at most, until the
-    // estimate moves by less than a hundredth of its sigma).
     const SoundSpeedProfile svp = a.svp.empty() ? SoundSpeedProfile::uniform(cfg.sound_speed_mps) : read_svp_csv(a.svp);
-    ParamVector at = options.initial;
-    AdjustmentOptions o = options;
-    for (int round = 0; round < 3; ++round) {
-      std::vector<ReturnSample> beams = pings.beams;
-      refract_beams(*sensor, traj, at, svp, cfg.transducer_draft_m, pings.twtt_s, beams);
-      r = calibrate_batch(*sensor, traj, beams, preparation_options(cfg), o, &data);
-      bool moved = false;
-      for (Param p : r.estimated) {
-        moved = moved || std::abs(r.estimate[index(p)] - at[index(p)]) > 0.01 * std::max(r.sigma[index(p)], 1e-12);
-      }
-      if (!moved || (r.status != AdjustmentStatus::ok && r.status != AdjustmentStatus::not_converged)) break;
-      at = r.estimate;
-    }
+    r = calibrate_refracted(*sensor, traj, pings.beams, pings.twtt_s, svp, cfg.transducer_draft_m,
+                            preparation_options(cfg), options, cfg.steering_sound_speed_error_mps, &data);
   }
   if (a.json) {
     std::cout << to_json(r, data).dump(2) << '\n';

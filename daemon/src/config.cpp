@@ -174,6 +174,7 @@ Config parse_table(const toml::table& root, const std::string& source) {
     r.positive("sigma_scan_angle_deg", c.sigma_scan_angle_rad, kDeg, 10.0);
     r.number("transducer_draft_m", c.transducer_draft_m, 1.0, 0.0, 1000.0);
     r.number("sound_speed_mps", c.sound_speed_mps, 1.0, 1000.0, 2000.0);
+    r.number("steering_sound_speed_error_mps", c.steering_sound_speed_error_mps, 1.0, -100.0, 100.0);
     r.reject_unknown();
   }
   if (const toml::table* t = top.subtable("ins")) {
@@ -353,7 +354,8 @@ std::string to_toml(const Config& c) {
                                     {"sigma_range_m", c.sigma_range_m},
                                     {"sigma_scan_angle_deg", deg(c.sigma_scan_angle_rad)},
                                     {"transducer_draft_m", c.transducer_draft_m},
-                                    {"sound_speed_mps", c.sound_speed_mps}});
+                                    {"sound_speed_mps", c.sound_speed_mps},
+                                    {"steering_sound_speed_error_mps", c.steering_sound_speed_error_mps}});
   root.insert("ins", toml::table{{"sigma_roll_deg", deg(c.ins_sigma_attitude_rad[0])},
                                  {"sigma_pitch_deg", deg(c.ins_sigma_attitude_rad[1])},
                                  {"sigma_heading_deg", deg(c.ins_sigma_attitude_rad[2])},

@@ -2,8 +2,10 @@
 
 #include "calmon/rotation.hpp"
 
+
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 
 namespace calmon {
@@ -107,8 +109,9 @@ std::optional<EquivalentBeam> equivalent_beam(const SoundSpeedProfile& svp, doub
 
 std::size_t refract_beams(const SensorModel& fan, const Trajectory& trajectory, const ParamVector& x,
                           const SoundSpeedProfile& svp, double draft_m, std::span<const double> twtt_s,
-                          std::vector<ReturnSample>& beams) {
+                          std::vector<ReturnSample>& beams, double steering_error_mps) {
   std::size_t refused = 0;
+  const double c_transducer = svp.speed_at(draft_m);
   const Eigen::Matrix3d R_b_s =
       euler_zyx(x[index(Param::boresight_roll)], x[index(Param::boresight_pitch)], x[index(Param::boresight_yaw)]);
   const BeamTerms terms = fan.terms(x[index(Param::scan_azimuth_offset)], x[index(Param::nadir_angle_offset)]);
@@ -130,6 +133,12 @@ std::size_t refract_beams(const SensorModel& fan, const Trajectory& trajectory, 
       const Eigen::Vector3d d = R * fan.beam(beta, terms).u_s;
       return std::acos(std::clamp(d.z(), -1.0, 1.0));
     };
+    if (steering_error_mps != 0.0) r.scan_angle_rad = steered_beam_angle(r.scan_angle_rad, c_transducer, steering_error_mps);
+    if (!std::isfinite(r.scan_angle_rad)) {
+      r.scan_angle_rad = 0.0;
+      refuse();
+      continue;
+    }
     const double launch = depression(r.scan_angle_rad);
     const auto eq = launch < 1.5707963267948966 ? equivalent_beam(svp, draft_m, launch, 0.5 * t) : std::nullopt;
     if (!eq) {
@@ -152,6 +161,32 @@ std::size_t refract_beams(const SensorModel& fan, const Trajectory& trajectory, 
     r.scan_angle_rad = std::abs(eq->angle_change_rad) < 1e-15 ? r.scan_angle_rad : b1;
   }
   return refused;
+}
+
+double steered_beam_angle(double reported_rad, double c_transducer_mps, double steering_error_mps) {
+  const double s = std::sin(reported_rad) * c_transducer_mps / (c_transducer_mps + steering_error_mps);
+  return std::abs(s) <= 1.0 ? std::asin(s) : std::numeric_limits<double>::quiet_NaN();
+}
+
+AdjustmentResult calibrate_refracted(const SensorModel& fan, const Trajectory& trajectory,
+                                     std::span<const ReturnSample> beams, std::span<const double> twtt_s,
+                                     const SoundSpeedProfile& svp, double draft_m,
+                                     const PreparationOptions& preparation, const AdjustmentOptions& options,
+                                     double steering_error_mps, PreparedData* prepared) {
+  ParamVector at = options.initial;
+  AdjustmentResult r;
+  for (int round = 0; round < 3; ++round) {
+    std::vector<ReturnSample> refracted(beams.begin(), beams.end());
+    refract_beams(fan, trajectory, at, svp, draft_m, twtt_s, refracted, steering_error_mps);
+    r = calibrate_batch(fan, trajectory, refracted, preparation, options, prepared);
+    bool moved = false;
+    for (Param p : r.estimated) {
+      moved = moved || std::abs(r.estimate[index(p)] - at[index(p)]) > 0.01 * std::max(r.sigma[index(p)], 1e-12);
+    }
+    if (!moved || (r.status != AdjustmentStatus::ok && r.status != AdjustmentStatus::not_converged)) break;
+    at = r.estimate;
+  }
+  return r;
 }
 
 }  // namespace calmon

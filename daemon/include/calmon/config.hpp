@@ -35,6 +35,9 @@ struct Config {
   std::string sensor_id = "lidar0";
   std::string sensor_model = "palmer";              // "palmer" or "multibeam_fan"
   double transducer_draft_m = 0.0;   // multibeam: transducer below the water line (svp.csv depth)
+  // multibeam: how much faster than the profile at the transducer the sonar's steering speed was
+  // (a probe found off against a cast); refract_beams undoes it for twtt_s pings.
+  double steering_sound_speed_error_mps = 0.0;
   double sound_speed_mps = 1500.0;   // multibeam: uniform column for twtt_s without svp.csv
   double nadir_angle_rad = 20.0 * kRadPerDeg;
   double sigma_range_m = 0.02;

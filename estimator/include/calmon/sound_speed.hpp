@@ -76,8 +76,26 @@ std::optional<EquivalentBeam> equivalent_beam(const SoundSpeedProfile& svp, doub
 /// angle is the steered one (steering uses the speed at the transducer, which the profile gives).
 /// Beams that turn back, point upwards or lie outside the INS get range 0 (refused later as
 /// invalid) and are counted in the return value.
+/// steering_error_mps: how much faster than the profile's speed at the transducer the sound speed
+/// was that the sonar steered its beams with (a wrong surface sound-speed probe). A beam steered to
+/// beta with speed c + e leaves at asin(sin(beta) c / (c + e)) in the array's plane (Snell at the
+/// array: the steering delays fix sin(beta) / c).
 std::size_t refract_beams(const SensorModel& fan, const Trajectory& trajectory, const ParamVector& x,
                           const SoundSpeedProfile& svp, double draft_m, std::span<const double> twtt_s,
-                          std::vector<ReturnSample>& beams);
+                          std::vector<ReturnSample>& beams, double steering_error_mps = 0.0);
+
+/// The beam angle a beam actually left at when the sonar steered it to reported_rad with a sound
+/// speed steering_error_mps faster than the true c_transducer_mps; NaN if no such angle exists.
+double steered_beam_angle(double reported_rad, double c_transducer_mps, double steering_error_mps);
+
+/// Two-way travel times through the batch adjustment: refract at options.initial, adjust, refract
+/// again at the estimate and adjust from there, until the estimate moves by less than a hundredth
+/// of its sigma (three rounds at most). Refraction depends on where each beam points, so the
+/// rounds are needed once the misalignment is more than a few tenths of a degree.
+AdjustmentResult calibrate_refracted(const SensorModel& fan, const Trajectory& trajectory,
+                                     std::span<const ReturnSample> beams, std::span<const double> twtt_s,
+                                     const SoundSpeedProfile& svp, double draft_m,
+                                     const PreparationOptions& preparation, const AdjustmentOptions& options,
+                                     double steering_error_mps = 0.0, PreparedData* prepared = nullptr);
 
 }  // namespace calmon
