@@ -19,3 +19,6 @@ target_link_libraries(bench_sea PRIVATE calmon::app calmon::sim calmon_bench_com
 
 add_executable(bench_multibeam bench_multibeam.cpp)
 target_link_libraries(bench_multibeam PRIVATE calmon::sim calmon_bench_common calmon::warnings)
+
+add_executable(bench_readers bench_readers.cpp)
+target_link_libraries(bench_readers PRIVATE calmon::app calmon::sim calmon_bench_common calmon::warnings)

@@ -110,9 +110,9 @@ int main(int argc, char** argv) {
 
   // A production sortie from the simulator, written by calmon's writers: lidar returns at the
   // scenario's rate, the INS at 200 Hz, and the same INS as an SBET; a multibeam transect run.
-  sim::Scenario sc = sim::production_sortie();
-  const double keep_s = quick ? 60.0 : 300.0;
-  for (auto& l : sc.lines) l.duration_s = std::min(l.duration_s, keep_s);
+  sim::Scenario sc;
+  sc.pulse_rate_hz = 10'000.0;
+  sc.lines = {sim::production_line(0.0, quick ? 30.0 : 120.0, 0.3)};
   const sim::SimulatedSortie s = sim::simulate(sc);
   const sim::Scenario mb = sim::multibeam_transects();
   const sim::SimulatedSortie ms = sim::simulate(mb);

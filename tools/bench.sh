@@ -10,4 +10,5 @@ quick=()
 "$here/build/bench/bench_multibeam" "${quick[@]}" | tee "$here/bench-out/multibeam.txt"
 "$here/build/bench/bench_monitor" "${quick[@]}" | tee "$here/bench-out/monitor.txt"
 "$here/build/bench/bench_sea" "${quick[@]}" | tee "$here/bench-out/sea.txt"
+"$here/build/bench/bench_readers" "${quick[@]}" --dir "$here/build/bench-readers-tmp" | tee "$here/bench-out/readers.txt"
 "$here/build/bench/bench_dds" "$here/build" | grep -v '^20[0-9][0-9]-' | tee "$here/bench-out/dds.txt"
