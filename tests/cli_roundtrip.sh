@@ -44,6 +44,22 @@ for k, v in truth.items():
 assert r["noise_model"]["ins_weighting"] in ("independent", "shared per INS interval")
 print("multibeam round trip ok")
 PY
+# Nothing observable is exit 3 with the reason, not 0: pitch alone from a fan over a flat floor.
+python3 - "$dir/mb/calmon.toml" "$dir/pitch-only.toml" <<'PY'
+import re, sys
+t = open(sys.argv[1]).read()
+for p in ("boresight_roll", "boresight_yaw"):
+    t = re.sub(r"(\[parameters\.%s\]\s*\nestimate = )true" % p, r"\1false", t)
+assert t.count("estimate = false") >= 2, t
+open(sys.argv[2], "w").write(t)
+PY
+set +e
+"$calmon" calibrate --config "$dir/pitch-only.toml" --ins "$dir/mb/ins.csv" --pings "$dir/mb/pings.csv" --json >"$dir/p.json" 2>"$dir/err"
+status=$?
+set -e
+[ "$status" -eq 3 ] || { echo "pitch-only calibrate exited $status, expected 3"; cat "$dir/err"; exit 1; }
+grep -q "no parameter is observable" "$dir/err"
+python3 -c 'import json,sys; r=json.load(open(sys.argv[1])); assert r["unobservable"], r' "$dir/p.json"
 # pings.csv needs the fan model; --returns and --pings exclude each other.
 if "$calmon" calibrate --ins "$dir/mb/ins.csv" --pings "$dir/mb/pings.csv" 2>"$dir/err"; then exit 1; fi
 grep -q "multibeam_fan" "$dir/err"

@@ -88,6 +88,23 @@ TEST(Config, EffectiveConfigParsesBackToTheSame) {
   EXPECT_EQ(to_toml(d), text);
 }
 
+// The effective configuration prints each number in the shortest form that reads back as the same
+// double: what a person wrote (0.049, not 0.049000000000000002), and exact (the parse of the
+// printed text gives the same doubles, so printing twice is identical: the test above).
+TEST(Config, EffectiveConfigPrintsTheShortestExactNumbers) {
+  const Config c = parse_config("[ins]\ncorrelated_sigma_north_m = 0.049\n[parameters.boresight_roll]\n"
+                                "tolerance_deg = 0.005\nreference_deg = -1.25e-7\n", "t");
+  const std::string text = to_toml(c);
+  EXPECT_NE(text.find("correlated_sigma_north_m = 0.049\n"), std::string::npos);
+  EXPECT_NE(text.find("tolerance_deg = 0.005\n"), std::string::npos);
+  EXPECT_NE(text.find("reference_deg = -1.25e-07\n"), std::string::npos) << text;
+  EXPECT_EQ(text.find("00000000"), std::string::npos) << "a binary tail survived";
+  EXPECT_EQ(text.find("99999999"), std::string::npos) << "a binary tail survived";
+  const Config d = parse_config(text, "t");
+  EXPECT_EQ(d.reference[index(Param::boresight_roll)], c.reference[index(Param::boresight_roll)]);
+  EXPECT_EQ(d.tolerance[index(Param::boresight_roll)], c.tolerance[index(Param::boresight_roll)]);
+}
+
 TEST(Config, OptionsCarryTheConfiguration) {
   const Config c = parse_config("[parameters.range_bias]\nestimate = true\nsigma_m = 0.5\n", "t");
   const AdjustmentOptions o = adjustment_options(c);

@@ -9,6 +9,7 @@
 
 #include <CLI/CLI.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -64,7 +65,24 @@ int calibrate(const CalibrateArgs& a) {
   } else {
     std::cout << format_table(r, data, cfg.reference);
   }
-  return r.status == AdjustmentStatus::ok || r.status == AdjustmentStatus::not_converged ? 0 : 3;
+  // Exit 3 when nothing could be estimated: no solution, or one in which no parameter is
+  // observable (the values are the prior's, not the data's).
+  if (r.status != AdjustmentStatus::ok && r.status != AdjustmentStatus::not_converged) {
+    std::cerr << "calmon calibrate: nothing could be estimated (" << to_string(r.status) << ")\n";
+    return 3;
+  }
+  const bool any_observable =
+      std::any_of(r.estimated.begin(), r.estimated.end(), [&](Param p) { return r.observable(p); });
+  if (!any_observable) {
+    std::cerr << "calmon calibrate: nothing could be estimated: no parameter is observable from these data "
+                 "(see the reasons under unobservable)\n";
+    return 3;
+  }
+  if (r.status == AdjustmentStatus::not_converged) {
+    std::cerr << "calmon calibrate: warning: the adjustment did not converge in " << r.iterations
+              << " iterations; the estimate is the last accepted step\n";
+  }
+  return 0;
 }
 
 struct SimulateArgs {

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cctype>
+#include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -336,6 +337,66 @@ Config load_config(const std::filesystem::path& file) {
 }
 
 namespace {
+// toml++ (Debian's 3.3, built without floating-point to_chars) prints every float with 17
+// significant digits: 0.049 comes out as 0.049000000000000002. Rewrites each float literal
+// outside strings and comments in its shortest form that reads back as the same double
+// (std::to_chars), so the printed configuration is what a person wrote and still exact.
+std::string shortest_floats(const std::string& text) {
+  std::string out;
+  out.reserve(text.size());
+  bool in_string = false, in_comment = false;
+  for (std::size_t i = 0; i < text.size();) {
+    const char c = text[i];
+    if (in_comment) {
+      out += c;
+      in_comment = c != '\n';
+      ++i;
+      continue;
+    }
+    if (in_string) {
+      out += c;
+      if (c == '\\' && i + 1 < text.size()) {
+        out += text[i + 1];
+        i += 2;
+        continue;
+      }
+      in_string = c != '"';
+      ++i;
+      continue;
+    }
+    if (c == '"') in_string = true;
+    if (c == '#') in_comment = true;
+    const bool starts = (std::isdigit(static_cast<unsigned char>(c)) != 0 || c == '-' || c == '+') &&
+                        (i == 0 || text[i - 1] == ' ' || text[i - 1] == '[' || text[i - 1] == '=');
+    if (!starts) {
+      out += c;
+      ++i;
+      continue;
+    }
+    std::size_t j = i;
+    while (j < text.size() && (std::isdigit(static_cast<unsigned char>(text[j])) != 0 || text[j] == '.' ||
+                               text[j] == 'e' || text[j] == 'E' || text[j] == '-' || text[j] == '+')) {
+      ++j;
+    }
+    const std::string token = text.substr(i, j - i);
+    double v = 0.0;
+    const char* first = token.data() + (token[0] == '+' ? 1 : 0);
+    const auto parsed = std::from_chars(first, token.data() + token.size(), v);
+    if (token.find_first_of(".eE") == std::string::npos || parsed.ec != std::errc{} ||
+        parsed.ptr != token.data() + token.size()) {
+      out += token;  // an integer, a date or anything else: as printed
+    } else {
+      char buf[64];
+      const auto printed = std::to_chars(buf, buf + sizeof buf, v);
+      std::string shortest(buf, printed.ptr);
+      if (shortest.find_first_of(".eEn") == std::string::npos) shortest += ".0";  // stays a float
+      out += shortest;
+    }
+    i = j;
+  }
+  return out;
+}
+
 // Twelve significant digits: what a person wrote, without the binary tail of a conversion.
 double tidy(double v) {
   char buf[32];
@@ -435,7 +496,7 @@ std::string to_toml(const Config& c) {
   root.insert("parameters", std::move(params));
   std::ostringstream os;
   os << "# effective configuration (from " << c.source << ")\n" << root << '\n';
-  return os.str();
+  return shortest_floats(os.str());
 }
 
 std::unique_ptr<SensorModel> make_sensor(const Config& c) {
