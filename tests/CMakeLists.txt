@@ -19,7 +19,7 @@ calmon_add_test(test_sound_speed calmon::estimator)
 calmon_add_test(test_config calmon::app)
 calmon_add_test(test_replay calmon::app calmon::sim)
 
-add_test(NAME cli_roundtrip COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli_roundtrip.sh $<TARGET_FILE:calmon>)
+add_test(NAME cli_roundtrip COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli_roundtrip.sh $<TARGET_FILE:calmon> $<TARGET_FILE:calmond>)
 set_tests_properties(cli_roundtrip PROPERTIES LABELS integration)
 calmon_add_test(test_stream calmon::estimator calmon::sim)
 calmon_add_test(test_window calmon::estimator calmon::sim)

@@ -2,6 +2,7 @@
 # calmon simulate | calmon calibrate --json through files: the seed's two lines, 10/15/20 degrees.
 set -euo pipefail
 calmon=$1
+calmond=${2:-}
 dir=$(mktemp -d)
 trap 'rm -rf "$dir"' EXIT
 "$calmon" simulate --scenario seed-two-lines --seed 5 --out "$dir" >/dev/null
@@ -67,3 +68,11 @@ grep -q "multibeam_fan" "$dir/err"
 printf 'time_s,range_m,scan_azimuth_deg,flags\n1,x,0,1\n' >"$dir/bad.csv"
 if "$calmon" calibrate --ins "$dir/ins.csv" --returns "$dir/bad.csv" 2>"$dir/err"; then exit 1; fi
 grep -q "bad.csv:2: column 'range_m'" "$dir/err"
+# --check-config prints the warnings start-up would log (on stderr), and still exits 0.
+if [ -n "$calmond" ]; then
+  printf '[parameters.boresight_pitch]\nsigma_deg = 0.5\ntolerance_deg = 0.005\n' >"$dir/wide.toml"
+  "$calmond" --check-config -c "$dir/wide.toml" >"$dir/eff.toml" 2>"$dir/err"
+  grep -q "warning: boresight_pitch: reference sigma 0.5 deg exceeds its tolerance 0.005 deg" "$dir/err"
+  grep -q "^tolerance_deg = 0.005$" "$dir/eff.toml"
+  echo "check-config warnings ok"
+fi

@@ -105,6 +105,17 @@ TEST(Config, EffectiveConfigPrintsTheShortestExactNumbers) {
   EXPECT_EQ(d.tolerance[index(Param::boresight_roll)], c.tolerance[index(Param::boresight_roll)]);
 }
 
+// Allowed but probably not meant: a reference sigma above the tolerance. The same sentence goes to
+// the start-up log and to --check-config (tests/cli_roundtrip.sh); the default has none.
+TEST(Config, WarningsNameTheParameterWhoseDriftCannotBeDetected) {
+  EXPECT_TRUE(config_warnings(parse_config(default_config_text(), "d")).empty());
+  const Config c = parse_config("[parameters.boresight_pitch]\nsigma_deg = 0.5\ntolerance_deg = 0.005\n", "t");
+  const auto w = config_warnings(c);
+  ASSERT_EQ(w.size(), 1u);
+  EXPECT_NE(w[0].find("boresight_pitch"), std::string::npos) << w[0];
+  EXPECT_NE(w[0].find("cannot be detected"), std::string::npos) << w[0];
+}
+
 TEST(Config, OptionsCarryTheConfiguration) {
   const Config c = parse_config("[parameters.range_bias]\nestimate = true\nsigma_m = 0.5\n", "t");
   const AdjustmentOptions o = adjustment_options(c);

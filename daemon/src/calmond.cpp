@@ -43,6 +43,8 @@ int main(int argc, char** argv) {
                                              : calmon::load_config(config_file);
     if (!log_dir.empty()) cfg.log_dir = log_dir;
     if (check) {
+      // The same warnings that start-up logs, on stderr, before the effective configuration.
+      for (const std::string& w : calmon::config_warnings(cfg)) std::cerr << "warning: " << w << '\n';
       std::cout << calmon::to_toml(cfg);
       return 0;
     }

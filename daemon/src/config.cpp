@@ -336,6 +336,21 @@ Config load_config(const std::filesystem::path& file) {
   return parse_config(text.str(), file.string());
 }
 
+std::vector<std::string> config_warnings(const Config& c) {
+  std::vector<std::string> out;
+  for (Param p : all_params()) {
+    const auto i = static_cast<std::size_t>(index(p));
+    if (c.estimate[i] && c.reference_sigma[index(p)] > c.tolerance[index(p)]) {
+      std::ostringstream m;
+      m << name(p) << ": reference sigma " << to_display(p, c.reference_sigma[index(p)]) << ' ' << display_unit(p)
+        << " exceeds its tolerance " << to_display(p, c.tolerance[index(p)]) << ' ' << display_unit(p)
+        << ": drift of it cannot be detected; give the installed calibration's own uncertainty";
+      out.push_back(m.str());
+    }
+  }
+  return out;
+}
+
 namespace {
 // toml++ (Debian's 3.3, built without floating-point to_chars) prints every float with 17
 // significant digits: 0.049 comes out as 0.049000000000000002. Rewrites each float literal

@@ -585,15 +585,7 @@ struct Service::Impl {
   }
 
   int run() {
-    for (Param p : all_params()) {
-      const auto i = static_cast<std::size_t>(index(p));
-      if (cfg.estimate[i] && cfg.reference_sigma[index(p)] > cfg.tolerance[index(p)]) {
-        spdlog::warn("{}: reference sigma {} {} exceeds its tolerance {} {}: drift of it cannot be detected; "
-                     "give the installed calibration's own uncertainty",
-                     name(p), to_display(p, cfg.reference_sigma[index(p)]), display_unit(p),
-                     to_display(p, cfg.tolerance[index(p)]), display_unit(p));
-      }
-    }
+    for (const std::string& w : config_warnings(cfg)) spdlog::warn("{}", w);
     lock = std::make_unique<InstanceLock>(cfg.dds_domain_id, cfg.sensor_id);
     start_dds();
     wait_signal();

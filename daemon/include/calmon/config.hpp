@@ -18,6 +18,7 @@
 #include <memory>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 namespace calmon {
 
@@ -122,6 +123,10 @@ Config parse_config(std::string_view text, const std::string& source);
 std::string_view default_config_text();
 /// The effective configuration as TOML (what --check-config prints).
 std::string to_toml(const Config& config);
+/// What is allowed but probably not meant (a reference sigma above its tolerance: drift of that
+/// parameter cannot be detected), one sentence each; calmond logs them at start-up and
+/// --check-config prints them.
+std::vector<std::string> config_warnings(const Config& config);
 
 std::unique_ptr<SensorModel> make_sensor(const Config& config);
 AdjustmentOptions adjustment_options(const Config& config);
