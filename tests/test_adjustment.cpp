@@ -454,6 +454,86 @@ TEST(Adjustment, MultibeamSteeringSoundSpeedErrorBiasesRollAndIsUndoneWhenKnown)
   EXPECT_GT(std::abs(as_reported.estimate[roll] - sc.truth[roll]), 5.0 * as_reported.sigma[roll]);
   EXPECT_LT(std::abs(corrected.estimate[roll] - sc.truth[roll]), 4.0 * corrected.sigma[roll]);
   EXPECT_TRUE(std::isnan(steered_beam_angle(80.0 * kDeg, 1500.0, -100.0)));  // no such beam
+
+  // Not told: --fit-sound-speed estimates the steering error from the smile (the outer beams'
+  // misclosure, even in the beam angle, which no mounting angle makes) and recovers 2 m/s within
+  // 3 of its sigma, with roll back within 4 (the Monte Carlo of bench_multibeam checks the
+  // spread: 1.06 sigma over 8 seeds).
+  const SteeringFit fit =
+      fit_steering_error(fan, traj, s.returns, s.twtt_s, svp, sc.sonar.draft_m, PreparationOptions{}, o);
+  ASSERT_TRUE(fit.observable);
+  EXPECT_GT(fit.sigma_mps, 0.0);
+  EXPECT_LT(fit.sigma_mps, 0.2);
+  EXPECT_LT(std::abs(fit.error_mps - kError), 3.0 * fit.sigma_mps) << fit.error_mps << " +- " << fit.sigma_mps;
+  EXPECT_LT(std::abs(fit.result.estimate[roll] - sc.truth[roll]), 4.0 * fit.result.sigma[roll]);
+  EXPECT_GE(fit.result.sigma[roll], corrected.sigma[roll]);  // the error's share is added, never removed
+
+  // A narrow fan (+-15 degrees) hardly smiles: the fit says it cannot decide and leaves the
+  // steering at its start value.
+  std::vector<ReturnSample> narrow;
+  std::vector<double> narrow_twtt;
+  for (std::size_t i = 0; i < s.returns.size(); ++i) {
+    if (std::abs(s.returns[i].scan_angle_rad) > 15.0 * kDeg) continue;
+    narrow.push_back(s.returns[i]);
+    narrow_twtt.push_back(s.twtt_s[i]);
+  }
+  const SteeringFit blind =
+      fit_steering_error(fan, traj, narrow, narrow_twtt, svp, sc.sonar.draft_m, PreparationOptions{}, o, 0.0, 0.5);
+  EXPECT_FALSE(blind.observable) << blind.error_mps << " +- " << blind.sigma_mps;
+  EXPECT_EQ(blind.error_mps, 0.0);
+}
+
+// The equivalent straight beam of every refracted beam leaves at the refracted angle from the
+// vertical that equivalent_beam gives (1e-9 rad), on the same side of the vertical as the launch,
+// and within 5 degrees of it; where no beam of the (pitched) fan is that close to the vertical,
+// the most vertical one, ending at the ray's depth. The former secant search diverged or found the mirror beam for
+// beams near the vertical (0.9 % of the seed's beams came out with angles of up to 1e10 degrees
+// and were silently gated as outliers).
+TEST(Adjustment, RefractedBeamsLeaveAtTheRefractedAngleOnTheLaunchSide) {
+  const sim::Scenario sc = sim::multibeam_svp();
+  const sim::SimulatedSortie s = sim::simulate(sc);
+  const SoundSpeedProfile svp(sc.sonar.svp);
+  const Trajectory traj(s.ins, 50'000'000);
+  const MultibeamFan fan;
+  std::vector<ReturnSample> beams = s.returns;
+  const ParamVector x = sc.truth;
+  ASSERT_EQ(refract_beams(fan, traj, x, svp, sc.sonar.draft_m, s.twtt_s, beams), 0u);
+  const Eigen::Matrix3d R_b_s = euler_zyx(x[0], x[1], x[2]);
+  const BeamTerms terms = fan.terms(x[index(Param::scan_azimuth_offset)], 0.0);
+  InterpolatedPose pose;
+  std::size_t checked = 0, unreachable = 0;
+  for (std::size_t i = 0; i < beams.size(); ++i) {
+    ASSERT_EQ(traj.pose_at(s.returns[i].time_ns, pose, false), PoseStatus::ok);
+    const Eigen::Matrix3d R = pose.R_n_b * R_b_s;
+    const Eigen::Vector3d d0 = R * fan.beam(s.returns[i].scan_angle_rad, terms).u_s;
+    const Eigen::Vector3d d1 = R * fan.beam(beams[i].scan_angle_rad, terms).u_s;
+    const double launch = std::acos(d0.z());
+    const auto eq = equivalent_beam(svp, sc.sonar.draft_m, launch, 0.5 * s.twtt_s[i]);
+    ASSERT_TRUE(eq.has_value());
+    const double target = launch + eq->angle_change_rad;
+    const double most_vertical = std::acos(std::hypot(R(2, 1), R(2, 2)));  // the fan's closest beam
+    if (target >= most_vertical) {
+      EXPECT_NEAR(std::acos(d1.z()), target, 1e-9) << "beam " << i;
+      EXPECT_NEAR(beams[i].range_m, eq->range_m, 1e-9);
+      // The same side of the fan's most vertical beam (the mirror beam has the same angle).
+      const double phi = std::atan2(R(2, 1), R(2, 2));
+      const double b0 = s.returns[i].scan_angle_rad + terms.angle_offset_rad - phi;
+      const double b1 = beams[i].scan_angle_rad + terms.angle_offset_rad - phi;
+      if (std::abs(b0) > 1e-6) {
+        EXPECT_GT(b0 * b1, 0.0) << "beam " << i;
+      }
+    } else {
+      // Bent closer to the vertical than any beam of the pitched fan: the most vertical beam,
+      // ending at the ray's depth.
+      EXPECT_NEAR(std::acos(d1.z()), most_vertical, 1e-9) << "beam " << i;
+      EXPECT_NEAR(beams[i].range_m * d1.z(), eq->range_m * std::cos(target), 1e-9) << "beam " << i;
+      ++unreachable;
+    }
+    EXPECT_LT(std::abs(beams[i].scan_angle_rad - s.returns[i].scan_angle_rad), 5.0 * kDeg) << "beam " << i;
+    ++checked;
+  }
+  EXPECT_EQ(checked, beams.size());
+  EXPECT_LT(unreachable, beams.size() / 20);  // near the most vertical beam only (3 % here)
 }
 
 // The seafloor as the reference surface: level per segment with the tilt prior, or free (a

@@ -13,7 +13,9 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <cstdio>
 #include <iostream>
+#include <optional>
 #include <numbers>
 
 namespace fs = std::filesystem;
@@ -26,6 +28,7 @@ constexpr double kDeg = std::numbers::pi / 180.0;
 struct CalibrateArgs {
   fs::path config, ins, sbet, returns, pings, svp;
   bool json = false;
+  bool fit_sound_speed = false;
 };
 
 int calibrate(const CalibrateArgs& a) {
@@ -48,22 +51,56 @@ int calibrate(const CalibrateArgs& a) {
     std::cerr << "calmon calibrate: --svp refracts two-way travel times; " << a.pings.string() << " gives ranges (range_m)\n";
     return 2;
   }
+  if (a.fit_sound_speed && pings.twtt_s.empty()) {
+    std::cerr << "calmon calibrate: --fit-sound-speed needs two-way travel times (twtt_s) in the pings\n";
+    return 2;
+  }
   const Trajectory traj(std::move(ins), static_cast<std::int64_t>(std::llround(cfg.ins_max_gap_s * 1e9)));
   const auto sensor = make_sensor(cfg);
   PreparedData data;
   const AdjustmentOptions options = adjustment_options(cfg);
   AdjustmentResult r;
+  std::optional<SteeringFit> steering;
   if (pings.twtt_s.empty()) {
     r = calibrate_batch(*sensor, traj, pings.beams, preparation_options(cfg), options, &data);
   } else {
     const SoundSpeedProfile svp = a.svp.empty() ? SoundSpeedProfile::uniform(cfg.sound_speed_mps) : read_svp_csv(a.svp);
-    r = calibrate_refracted(*sensor, traj, pings.beams, pings.twtt_s, svp, cfg.transducer_draft_m,
-                            preparation_options(cfg), options, cfg.steering_sound_speed_error_mps, &data);
+    if (a.fit_sound_speed) {
+      steering = fit_steering_error(*sensor, traj, pings.beams, pings.twtt_s, svp, cfg.transducer_draft_m,
+                                    preparation_options(cfg), options, cfg.steering_sound_speed_error_mps, 1.0,
+                                    &data);
+      r = steering->result;
+    } else {
+      r = calibrate_refracted(*sensor, traj, pings.beams, pings.twtt_s, svp, cfg.transducer_draft_m,
+                              preparation_options(cfg), options, cfg.steering_sound_speed_error_mps, &data);
+    }
   }
   if (a.json) {
-    std::cout << to_json(r, data).dump(2) << '\n';
+    nlohmann::json j = to_json(r, data);
+    if (steering) {
+      j["steering_sound_speed"] = {{"observable", steering->observable},
+                                   {"error_mps", steering->error_mps},
+                                   {"sigma_mps", steering->sigma_mps},
+                                   {"adjustments", steering->adjustments}};
+    }
+    std::cout << j.dump(2) << '\n';
   } else {
     std::cout << format_table(r, data, cfg.reference);
+    if (steering) {
+      char line[256];
+      if (steering->observable) {
+        std::snprintf(line, sizeof line,
+                      "steering sound speed: %+.2f m/s faster than the profile at the transducer (sigma %.2f m/s; "
+                      "its share is in the sigmas above) [%d adjustments]\n",
+                      steering->error_mps, steering->sigma_mps, steering->adjustments);
+      } else {
+        std::snprintf(line, sizeof line,
+                      "steering sound speed: not decided by these pings (sigma %.2f m/s); the calibration above "
+                      "assumes %+.2f m/s [%d adjustments]\n",
+                      steering->sigma_mps, steering->error_mps, steering->adjustments);
+      }
+      std::cout << line;
+    }
   }
   // Exit 3 when nothing could be estimated: no solution, or one in which no parameter is
   // observable (the values are the prior's, not the data's).
@@ -212,6 +249,8 @@ int main(int argc, char** argv) {
   cal->add_option("--returns", ca.returns, "Laser returns, returns.csv")->check(CLI::ExistingFile);
   cal->add_option("--pings", ca.pings, "Multibeam beams, pings.csv (sensor.model = multibeam_fan)")->check(CLI::ExistingFile);
   cal->add_option("--svp", ca.svp, "Sound-velocity profile, svp.csv, to refract the pings' twtt_s")->check(CLI::ExistingFile);
+  cal->add_flag("--fit-sound-speed", ca.fit_sound_speed,
+                "With twtt_s pings: also estimate the error of the sound speed the sonar steered with");
   cal->add_flag("--json", ca.json, "Print one JSON object instead of a table");
 
   SimulateArgs sa;

@@ -477,6 +477,7 @@ AdjustmentResult Adjuster::run() {
     return r;
   }
   r.status = converged ? AdjustmentStatus::ok : AdjustmentStatus::not_converged;
+  r.weighted_cost = lin.omega;
   r.sigma0_squared = lin.omega / static_cast<double>(equations - unknowns);
   r.residual_rms_m = std::sqrt(lin.sum_g2 / static_cast<double>(lin.used));
   honest_covariance(score_covariance(x, s, scale, lin), lin, r);

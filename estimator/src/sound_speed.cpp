@@ -2,6 +2,8 @@
 
 #include "calmon/rotation.hpp"
 
+#include <Eigen/Cholesky>
+
 
 #include <algorithm>
 #include <cmath>
@@ -128,37 +130,41 @@ std::size_t refract_beams(const SensorModel& fan, const Trajectory& trajectory, 
       refuse();
       continue;
     }
-    const Eigen::Matrix3d R = pose.R_n_b * R_b_s;
-    auto depression = [&](double beta) {
-      const Eigen::Vector3d d = R * fan.beam(beta, terms).u_s;
-      return std::acos(std::clamp(d.z(), -1.0, 1.0));
-    };
     if (steering_error_mps != 0.0) r.scan_angle_rad = steered_beam_angle(r.scan_angle_rad, c_transducer, steering_error_mps);
     if (!std::isfinite(r.scan_angle_rad)) {
       r.scan_angle_rad = 0.0;
       refuse();
       continue;
     }
-    const double launch = depression(r.scan_angle_rad);
+    // The fan's beams in n: d(b) = R [0, sin b, cos b] with b = beta + offset, so the cosine of a
+    // beam's angle from the vertical is d_z(b) = A cos(b - phi), A = hypot(R_zy, R_zz),
+    // phi = atan2(R_zy, R_zz): phi is the fan's most vertical beam, and the beam at a given angle
+    // from the vertical on the launch's side of it is phi +- acos(cos(angle) / A), in closed form.
+    // (A secant search on acos(d_z) diverged or found the mirror beam for beams within a few
+    // degrees of phi, where acos(d_z) has its kink: 0.9 % of the seed's beams.)
+    const Eigen::Matrix3d R = pose.R_n_b * R_b_s;
+    const double r_zy = R(2, 1), r_zz = R(2, 2);
+    const double A = std::hypot(r_zy, r_zz), phi = std::atan2(r_zy, r_zz);
+    const double b_launch = r.scan_angle_rad + terms.angle_offset_rad;
+    const double cos_launch = std::clamp(fan.beam(r.scan_angle_rad, terms).u_s.dot(R.row(2).transpose()), -1.0, 1.0);
+    const double launch = std::acos(cos_launch);
     const auto eq = launch < 1.5707963267948966 ? equivalent_beam(svp, draft_m, launch, 0.5 * t) : std::nullopt;
-    if (!eq) {
+    if (!eq || !(A > 0.0)) {
       refuse();
       continue;
     }
-    // The beam angle whose straight beam leaves at the equivalent angle from the vertical
-    // (secant iterations; the angle from the vertical is monotonic in the beam angle on each side).
+    // A ray near the fan's most vertical beam may bend to an angle from the vertical that no beam
+    // of the fan reaches (with a pitched fan, none is vertical): then the most vertical beam, with
+    // the range that puts its end at the ray's depth. Over a level floor the depth is what the
+    // misclosure sees; the end point moves horizontally by depth (tan(acos A) - tan(target)),
+    // centimetres.
     const double target = launch + eq->angle_change_rad;
-    double b0 = r.scan_angle_rad, f0 = launch - target;
-    double b1 = r.scan_angle_rad + (r.scan_angle_rad >= 0 ? 1e-4 : -1e-4), f1 = depression(b1) - target;
-    for (int it = 0; it < 20 && std::abs(f1) > 1e-13 && f1 != f0; ++it) {
-      const double b2 = b1 - f1 * (b1 - b0) / (f1 - f0);
-      b0 = b1;
-      f0 = f1;
-      b1 = b2;
-      f1 = depression(b1) - target;
-    }
-    r.range_m = eq->range_m;
-    r.scan_angle_rad = std::abs(eq->angle_change_rad) < 1e-15 ? r.scan_angle_rad : b1;
+    const double side = wrap_pi(b_launch - phi) >= 0.0 ? 1.0 : -1.0;
+    const double c_target = std::cos(target);
+    const bool reachable = c_target <= A;
+    const double b_eq = reachable ? phi + side * std::acos(std::max(c_target / A, -1.0)) : phi;
+    r.range_m = reachable ? eq->range_m : eq->range_m * c_target / A;
+    if (std::abs(eq->angle_change_rad) >= 1e-15) r.scan_angle_rad += wrap_pi(b_eq - b_launch);
   }
   return refused;
 }
@@ -187,6 +193,95 @@ AdjustmentResult calibrate_refracted(const SensorModel& fan, const Trajectory& t
     at = r.estimate;
   }
   return r;
+}
+
+SteeringFit fit_steering_error(const SensorModel& fan, const Trajectory& trajectory,
+                               std::span<const ReturnSample> beams, std::span<const double> twtt_s,
+                               const SoundSpeedProfile& svp, double draft_m,
+                               const PreparationOptions& preparation, const AdjustmentOptions& options,
+                               double start_mps, double max_sigma_mps, PreparedData* prepared) {
+  SteeringFit fit;
+  fit.error_mps = start_mps;
+  struct Point {
+    double e;
+    AdjustmentResult r;
+  };
+  auto run = [&](double e) {
+    ++fit.adjustments;
+    return calibrate_refracted(fan, trajectory, beams, twtt_s, svp, draft_m, preparation, options, e, prepared);
+  };
+  auto usable = [](const AdjustmentResult& r) {
+    return r.status == AdjustmentStatus::ok || r.status == AdjustmentStatus::not_converged;
+  };
+  auto profile = [&](double centre, double step, int half) {
+    std::vector<Point> pts;
+    for (int k = -half; k <= half; ++k) {
+      AdjustmentResult r = run(centre + step * k);
+      if (usable(r)) pts.push_back({centre + step * k, std::move(r)});
+    }
+    return pts;
+  };
+  // Least squares y = c0 + c1 (e - centre) + c2 (e - centre)^2 over the points.
+  auto quadratic = [](const std::vector<Point>& pts, double centre, auto&& value) {
+    Eigen::Matrix3d N = Eigen::Matrix3d::Zero();
+    Eigen::Vector3d b = Eigen::Vector3d::Zero();
+    for (const auto& p : pts) {
+      const double d = p.e - centre;
+      const Eigen::Vector3d a(1.0, d, d * d);
+      N += a * a.transpose();
+      b += a * value(p.r);
+    }
+    return Eigen::Vector3d(N.ldlt().solve(b));
+  };
+  auto cost = [](const AdjustmentResult& r) { return r.weighted_cost; };
+  auto nominal = [&] {
+    fit.result = run(start_mps);
+    return fit;
+  };
+  // Coarse: five points 2 m/s apart. Fine: seven points four (coarse) sigmas apart around the
+  // coarse vertex, so the profile changes by tens of units of cost across them: a return that the
+  // gate takes or leaves moves the cost by at most gate^2 = 16 and the least-squares parabola
+  // averages that over the seven.
+  const std::vector<Point> coarse = profile(start_mps, 2.0, 2);
+  if (coarse.size() < 4) return nominal();
+  const Eigen::Vector3d q1 = quadratic(coarse, start_mps, cost);
+  if (!(q1[2] > 0.0)) return nominal();  // no minimum: these pings do not decide the steering
+  const double v1 = start_mps + std::clamp(-q1[1] / (2.0 * q1[2]), -10.0, 10.0);
+  const double sigma1 = std::sqrt(std::max(1.0, coarse[coarse.size() / 2].r.sigma0_squared) / q1[2]);
+  const double step = std::clamp(4.0 * sigma1, 0.1, 2.0);
+  const std::vector<Point> fine = profile(v1, step, 3);
+  if (fine.size() < 5) return nominal();
+  const Eigen::Vector3d q2 = quadratic(fine, v1, cost);
+  if (!(q2[2] > 0.0)) return nominal();
+  const double vertex = v1 - q2[1] / (2.0 * q2[2]);
+  const double s0 = std::max(1.0, fine[fine.size() / 2].r.sigma0_squared);
+  fit.sigma_mps = std::sqrt(s0 / q2[2]);  // cost = c0 + q2 (e - vertex)^2: Delta cost = 1 at q2 sigma^2 = 1
+  if (!(fit.sigma_mps <= max_sigma_mps) || std::abs(vertex - v1) > 3.0 * step) return nominal();
+  AdjustmentResult r = run(vertex);
+  if (!usable(r)) return nominal();
+  fit.observable = true;
+  fit.error_mps = vertex;
+  const auto n = static_cast<Eigen::Index>(r.estimated.size());
+  Eigen::VectorXd slope(n);
+  for (Eigen::Index j = 0; j < n; ++j) {
+    const int i = index(r.estimated[static_cast<std::size_t>(j)]);
+    slope[j] = quadratic(fine, v1, [i](const AdjustmentResult& q) { return q.estimate[i]; })[1];
+  }
+  const Eigen::MatrixXd share = slope * slope.transpose() * (fit.sigma_mps * fit.sigma_mps);
+  r.covariance += share;
+  const bool formal = r.covariance_formal.rows() == n;
+  if (formal) r.covariance_formal += share;
+  for (Eigen::Index j = 0; j < n; ++j) {
+    const int i = index(r.estimated[static_cast<std::size_t>(j)]);
+    r.sigma[i] = std::sqrt(r.covariance(j, j));
+    if (formal) r.sigma_formal[i] = std::sqrt(r.covariance_formal(j, j));
+  }
+  if (r.correlation.rows() == n) {
+    const Eigen::VectorXd d = r.covariance.diagonal().cwiseSqrt().cwiseMax(1e-300).cwiseInverse();
+    r.correlation = d.asDiagonal() * r.covariance * d.asDiagonal();
+  }
+  fit.result = std::move(r);
+  return fit;
 }
 
 }  // namespace calmon

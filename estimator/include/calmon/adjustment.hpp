@@ -156,6 +156,7 @@ struct AdjustmentResult {
   std::vector<double> floor_factor;             // per estimated parameter, covariance row order
   NoiseModel noise_model;
   double sigma0_squared = 0.0;                  // a-posteriori variance factor
+  double weighted_cost = 0.0;                   // its numerator: weighted squared misclosures and priors
   double residual_rms_m = 0.0;
   std::size_t returns_used = 0;
   std::size_t returns_rejected = 0;             // gated as outliers, or in an unusable segment

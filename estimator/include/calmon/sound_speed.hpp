@@ -98,4 +98,27 @@ AdjustmentResult calibrate_refracted(const SensorModel& fan, const Trajectory& t
                                      const PreparationOptions& preparation, const AdjustmentOptions& options,
                                      double steering_error_mps = 0.0, PreparedData* prepared = nullptr);
 
+/// The steering sound-speed error as an optional extra unknown (`calmon calibrate
+/// --fit-sound-speed`). Not one of the thirteen calibration parameters of the conventions: it
+/// belongs to the sonar's sound-speed probe, not to the mounting. Estimated by profiling: the
+/// adjustment's weighted cost as a function of the error, every point with the calibration
+/// parameters adjusted; a least-squares parabola through the points around the minimum gives the
+/// error and its sigma (its curvature: Delta chi^2 = 1, scaled by max(1, sigma0^2)), and the slope
+/// of the estimates with the error adds its share to their covariance,
+///   Cov(x) = Cov(x | e) + (dx/de) (dx/de)^T sigma_e^2,
+/// the marginal covariance of the joint linear problem (its Schur complement).
+struct SteeringFit {
+  bool observable = false;   // the profile has a minimum, sigma_mps <= max_sigma_mps
+  double error_mps = 0.0;    // estimate (the start value when not observable)
+  double sigma_mps = 0.0;    // its 1-sigma (0 when the profile has no minimum)
+  int adjustments = 0;       // adjustments run
+  AdjustmentResult result;   // at the estimate; sigma and covariance include the error's share
+};
+SteeringFit fit_steering_error(const SensorModel& fan, const Trajectory& trajectory,
+                               std::span<const ReturnSample> beams, std::span<const double> twtt_s,
+                               const SoundSpeedProfile& svp, double draft_m,
+                               const PreparationOptions& preparation, const AdjustmentOptions& options,
+                               double start_mps = 0.0, double max_sigma_mps = 1.0,
+                               PreparedData* prepared = nullptr);
+
 }  // namespace calmon
