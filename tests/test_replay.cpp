@@ -131,6 +131,17 @@ TEST(Replay, ImpossibleValuesAndJunkAreRefusedClearly) {
     std::ofstream(d / "l.sbet", std::ios::binary).write(reinterpret_cast<const char*>(rec.data()), sizeof rec);
   }
   EXPECT_NE(error_of([&] { read_sbet(d / "l.sbet", 0, {}); }).find("record 1 (byte 0): latitude beyond"), std::string::npos);
+  // What the daemon refuses in a sample is refused in the file, with the line and column (the
+  // fuzzer found a scan angle of -944 degrees read without a word).
+  const std::string rhead = "time_s,range_m,scan_azimuth_deg,flags\n";
+  std::ofstream(d / "a.csv") << rhead << "1.0,500,10,1\n1.1,500,-943.999846,1\n";
+  EXPECT_EQ(error_of([&] { read_returns_csv(d / "a.csv"); }),
+            (d / "a.csv").string() + ":3: column 'scan_azimuth_deg': expected an angle within +-720 degrees");
+  std::ofstream(d / "z.csv") << rhead << "1.0,0,10,1\n";
+  EXPECT_NE(error_of([&] { read_returns_csv(d / "z.csv"); }).find(":2: column 'range_m': expected a range in (0, 1e9] m"),
+            std::string::npos);
+  std::ofstream(d / "p.csv") << "time_s,ping,beam_angle_deg,range_m,flags\n1.0,0,1000,50,1\n";
+  EXPECT_NE(error_of([&] { read_pings_csv(d / "p.csv"); }).find(":2: column 'beam_angle_deg'"), std::string::npos);
   std::string junk(3000, '\0');
   for (std::size_t i = 0; i < junk.size(); ++i) junk[i] = static_cast<char>((i * 2654435761u) >> 13);
   std::ofstream(d / "j.csv", std::ios::binary) << junk;

@@ -163,6 +163,22 @@ std::vector<InsSample> read_ins_csv(const std::filesystem::path& file, const Ins
   return out;
 }
 
+namespace {
+// What return_sample_problem refuses in the daemon is refused here with the line and column: a
+// range must be positive (the file is a record of returns, not of pulses without one), a scan
+// or beam angle within +-720 degrees.
+double positive_range(const char* field, const std::filesystem::path& file, unsigned line, const char* column) {
+  const double v = number(field, file, line, column);
+  if (!(v > 0.0) || v > 1e9) fail(file, line, column, "expected a range in (0, 1e9] m");
+  return v;
+}
+double scan_angle(const char* field, const std::filesystem::path& file, unsigned line, const char* column) {
+  const double v = number(field, file, line, column);
+  if (!(std::abs(v) <= 720.0)) fail(file, line, column, "expected an angle within +-720 degrees");
+  return v * kDeg;
+}
+}  // namespace
+
 std::vector<ReturnSample> read_returns_csv(const std::filesystem::path& file) {
   std::vector<ReturnSample> out;
   try {
@@ -173,8 +189,8 @@ std::vector<ReturnSample> read_returns_csv(const std::filesystem::path& file) {
       const unsigned line = in.get_file_line();
       ReturnSample s;
       s.time_ns = time_value(t, file, line);
-      s.range_m = number(r, file, line, "range_m");
-      s.scan_angle_rad = number(a, file, line, "scan_azimuth_deg") * kDeg;
+      s.range_m = positive_range(r, file, line, "range_m");
+      s.scan_angle_rad = scan_angle(a, file, line, "scan_azimuth_deg");
       const double flags = number(fl, file, line, "flags");
       if (flags < 0 || flags > 4294967295.0 || flags != std::floor(flags)) {
         fail(file, line, "flags", "expected an unsigned integer");
@@ -213,9 +229,9 @@ PingsFile read_pings_csv(const std::filesystem::path& file) {
       }
       last_ping = ping;
       ping_time = s.time_ns;
-      s.scan_angle_rad = number(a, file, line, "beam_angle_deg") * kDeg;
+      s.scan_angle_rad = scan_angle(a, file, line, "beam_angle_deg");
       if (ranges) {
-        s.range_m = number(r, file, line, "range_m");
+        s.range_m = positive_range(r, file, line, "range_m");
       } else {
         const double twtt = number(tw, file, line, "twtt_s");
         if (!(twtt > 0.0 && twtt < 100.0)) fail(file, line, "twtt_s", "expected a time in (0, 100) s");
