@@ -96,6 +96,12 @@ int main(int argc, char** argv) {
   for (auto& b : steered.returns) b.scan_angle_rad = std::asin(std::sin(b.scan_angle_rad) * (c + 2.0) / c);
   row("beams steered with a 2 m/s too fast probe, as reported", svp_sc, calibrate(svp_sc, steered, &svp));
   row("the same, steering_sound_speed_error_mps = 2", svp_sc, calibrate(svp_sc, steered, &svp, nullptr, 2.0));
+  const Trajectory svp_traj(steered.ins, 50'000'000);
+  const SteeringFit fit = fit_steering_error(MultibeamFan(), svp_traj, steered.returns, steered.twtt_s, svp,
+                                             svp_sc.sonar.draft_m, PreparationOptions{}, options(svp_sc));
+  char label[96];
+  std::snprintf(label, sizeof label, "the same, --fit-sound-speed: %+.3f (%.3f) m/s", fit.error_mps, fit.sigma_mps);
+  row(label, svp_sc, fit.result);
   std::vector<SoundSpeedSample> all = svp_sc.sonar.svp;
   for (auto& x : all) x.speed_mps += 2.0;
   const SoundSpeedProfile all_error(all);
@@ -122,6 +128,40 @@ int main(int argc, char** argv) {
     const double rms = std::sqrt(sum2[i] / seeds);
     std::printf("  %-16s RMS %.4f deg, sigma %.4f (formal %.4f): %.2f / %.2f\n", std::string(name(param_at(i))).c_str(),
                 rms / kDeg, sig[i] / kDeg, formal[i] / kDeg, rms / sig[i], rms / formal[i]);
+  }
+
+  // The steering fit over seeds: a 2 m/s steering error in the layered case each time.
+  const int fit_seeds = std::max(4, seeds / 5);
+  std::printf("\nSteering sound-speed fit over %d seeds (layered case, beams steered 2 m/s too fast): RMS / mean sigma\n",
+              fit_seeds);
+  double e2 = 0.0, esig = 0.0, ebias = 0.0, r2[3] = {0, 0, 0}, rsig[3] = {0, 0, 0};
+  int adjustments = 0;
+  for (int k = 1; k <= fit_seeds; ++k) {
+    sim::Scenario sc = sim::multibeam_svp();
+    sc.seed = static_cast<std::uint64_t>(3000 + k);
+    sim::SimulatedSortie sk = sim::simulate(sc);
+    const SoundSpeedProfile prof(sc.sonar.svp);
+    const double ck = prof.speed_at(sc.sonar.draft_m);
+    for (auto& b : sk.returns) b.scan_angle_rad = std::asin(std::sin(b.scan_angle_rad) * (ck + 2.0) / ck);
+    const Trajectory tk(sk.ins, 50'000'000);
+    const SteeringFit f =
+        fit_steering_error(MultibeamFan(), tk, sk.returns, sk.twtt_s, prof, sc.sonar.draft_m, PreparationOptions{}, options(sc));
+    e2 += (f.error_mps - 2.0) * (f.error_mps - 2.0);
+    ebias += (f.error_mps - 2.0) / fit_seeds;
+    esig += f.sigma_mps / fit_seeds;
+    adjustments += f.adjustments;
+    for (int i = 0; i < 3; ++i) {
+      const double e = f.result.estimate[i] - sc.truth[i];
+      r2[i] += e * e;
+      rsig[i] += f.result.sigma[i] / fit_seeds;
+    }
+  }
+  std::printf("  steering error   RMS %.3f m/s, mean bias %+.3f, sigma %.3f: %.2f (%d adjustments per fit)\n",
+              std::sqrt(e2 / fit_seeds), ebias, esig, std::sqrt(e2 / fit_seeds) / esig, adjustments / fit_seeds);
+  for (int i = 0; i < 3; ++i) {
+    const double rms = std::sqrt(r2[i] / fit_seeds);
+    std::printf("  %-16s RMS %.4f deg, sigma %.4f: %.2f\n", std::string(name(param_at(i))).c_str(), rms / kDeg,
+                rsig[i] / kDeg, rms / rsig[i]);
   }
   return 0;
 }

@@ -61,6 +61,23 @@ set -e
 [ "$status" -eq 3 ] || { echo "pitch-only calibrate exited $status, expected 3"; cat "$dir/err"; exit 1; }
 grep -q "no parameter is observable" "$dir/err"
 python3 -c 'import json,sys; r=json.load(open(sys.argv[1])); assert r["unobservable"], r' "$dir/p.json"
+# Travel times through a layered profile, with the steering sound speed fitted: none was simulated,
+# so the fit must find zero within 3 of its sigma.
+"$calmon" simulate --scenario multibeam-svp --seed 4 --out "$dir/svp" >/dev/null
+"$calmon" calibrate --config "$dir/svp/calmon.toml" --ins "$dir/svp/ins.csv" --pings "$dir/svp/pings.csv" \
+  --svp "$dir/svp/svp.csv" --fit-sound-speed --json >"$dir/svp.json"
+python3 - "$dir/svp.json" <<'PY'
+import json, sys
+r = json.load(open(sys.argv[1]))
+s = r["steering_sound_speed"]
+assert s["observable"], s
+assert 0 < s["sigma_mps"] < 0.5 and abs(s["error_mps"]) < 3 * s["sigma_mps"], s
+p = r["parameters"]["boresight_roll"]
+assert abs(p["value"] - 5.0) < 4 * p["sigma"], p
+print("sound-speed fit ok:", s)
+PY
+if "$calmon" calibrate --config "$dir/mb/calmon.toml" --ins "$dir/mb/ins.csv" --pings "$dir/mb/pings.csv" --fit-sound-speed 2>"$dir/err"; then exit 1; fi
+grep -q "needs two-way travel times" "$dir/err"
 # pings.csv needs the fan model; --returns and --pings exclude each other.
 if "$calmon" calibrate --ins "$dir/mb/ins.csv" --pings "$dir/mb/pings.csv" 2>"$dir/err"; then exit 1; fi
 grep -q "multibeam_fan" "$dir/err"
