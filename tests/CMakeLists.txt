@@ -41,6 +41,8 @@ gtest_discover_tests(test_transport DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit
 # A hostile DDS peer for the fault suite.
 add_executable(calmon-test-peer hostile_peer.cpp)
 target_link_libraries(calmon-test-peer PRIVATE calmon::transport CLI11::CLI11 calmon::warnings)
+add_test(NAME e2e_journal COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/e2e_journal.sh ${PROJECT_BINARY_DIR})
+set_tests_properties(e2e_journal PROPERTIES LABELS integration TIMEOUT 60 SKIP_RETURN_CODE 77 RUN_SERIAL TRUE)
 add_test(NAME e2e_faults COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/e2e_faults.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
 set_tests_properties(e2e_faults PROPERTIES LABELS integration TIMEOUT 400)
 add_test(NAME e2e_security COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/e2e_security.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})

@@ -4,10 +4,29 @@
 
 #include <CLI/CLI.hpp>
 #include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/sinks/systemd_sink.h>
 #include <spdlog/spdlog.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 #include <csignal>
+#include <cstdio>
+#include <cstdlib>
 #include <iostream>
+#include <memory>
+
+namespace {
+// systemd sets JOURNAL_STREAM to "device:inode" of the stream it connected stdout (or stderr) to
+// the journal with; a redirected stdout keeps the variable but not the stream.
+bool stdout_is_journal() {
+  const char* js = std::getenv("JOURNAL_STREAM");
+  unsigned long long dev = 0, ino = 0;
+  if (js == nullptr || std::sscanf(js, "%llu:%llu", &dev, &ino) != 2) return false;
+  struct stat st {};
+  if (::fstat(STDOUT_FILENO, &st) != 0) return false;
+  return static_cast<unsigned long long>(st.st_dev) == dev && static_cast<unsigned long long>(st.st_ino) == ino;
+}
+}  // namespace
 
 int main(int argc, char** argv) {
   CLI::App app{"calmond: background calibration monitor for airborne bathymetric lidar (DDS in, drift alerts out)"};
@@ -29,9 +48,16 @@ int main(int argc, char** argv) {
   std::signal(SIGXFSZ, SIG_IGN);
   std::signal(SIGPIPE, SIG_IGN);
 
-  auto console = spdlog::stdout_color_mt("calmond");  // colour on a terminal, plain in the journal
-  spdlog::set_default_logger(console);
-  spdlog::set_pattern("%Y-%m-%d %H:%M:%S.%e %^%-8l%$ %v");
+  // Under systemd, stdout is a stream to the journal (JOURNAL_STREAM names it): then every line
+  // goes to the journal itself with its priority, so `journalctl -p warning` finds warnings and
+  // drifts (critical). On a terminal or a file: timestamped lines, coloured on a terminal.
+  if (stdout_is_journal()) {
+    spdlog::set_default_logger(std::make_shared<spdlog::logger>(
+        "calmond", std::make_shared<spdlog::sinks::systemd_sink_mt>("calmond")));
+  } else {
+    spdlog::set_default_logger(spdlog::stdout_color_mt("calmond"));
+    spdlog::set_pattern("%Y-%m-%d %H:%M:%S.%e %^%-8l%$ %v");
+  }
   spdlog::flush_on(spdlog::level::info);
 
   if (print_default) {
