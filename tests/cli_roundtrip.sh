@@ -92,4 +92,13 @@ if [ -n "$calmond" ]; then
   grep -q "warning: boresight_pitch: reference sigma 0.5 deg exceeds its tolerance 0.005 deg" "$dir/err"
   grep -q "^tolerance_deg = 0.005$" "$dir/eff.toml"
   echo "check-config warnings ok"
+  # A Cyclone file naming an interface this machine lacks: said once, exit 78 (not restarted).
+  printf '<CycloneDDS><Domain Id="any"><General><Interfaces><NetworkInterface name="calmon-nosuch1"/></Interfaces></General></Domain></CycloneDDS>' >"$dir/lan.xml"
+  set +e
+  CYCLONEDDS_URI="file://$dir/lan.xml" "$calmond" --run-for-s 1 --log-dir "$dir/dlogs" >"$dir/d.out" 2>&1
+  status=$?
+  set -e
+  [ "$status" -eq 78 ] || { echo "calmond exited $status on a missing interface, expected 78"; cat "$dir/d.out"; exit 1; }
+  grep -q "names the network interface 'calmon-nosuch1', which this machine does not have" "$dir/d.out"
+  echo "missing interface ok"
 fi

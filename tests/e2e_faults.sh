@@ -98,6 +98,7 @@ for case in "${cases[@]}"; do
     config "$dir" "$dir/logs"
     "$console" --domain "$domain" --alerts-only --plain --stale-s 1 --duration-s 2 >"$dir/console.log"
     grep -q "no calmon daemon heard on domain $domain" "$dir/console.log" || fail "the console did not say no daemon"
+    grep -q "Check: is calmond running" "$dir/console.log" || fail "the console did not say how to check"
     ;;
 
   unwritable)

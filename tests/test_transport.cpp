@@ -9,7 +9,9 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <mutex>
+#include <string>
 #include <thread>
 
 namespace calmon::transport {
@@ -140,6 +142,37 @@ TEST(Dds, HostileTimesAndOtherSensorsAreKeptOutAndCounted) {
   EXPECT_EQ(c.time_unconfirmed, 2u + 9u + 9u);  // the first pair, then the start of each stream
   EXPECT_EQ(c.other_sensor, 1u);
   EXPECT_EQ(sub.last_other_sensor(), "lidar9");
+}
+
+// A Cyclone configuration naming an interface this machine lacks (the aircraft LAN's eth1 on a
+// laptop) fails with the interface's name and the interfaces there are, not Cyclone's bare
+// "Error"; the shipped loopback configuration works.
+TEST(Dds, AMissingNetworkInterfaceIsNamed) {
+  const char* saved = std::getenv("CYCLONEDDS_URI");
+  const std::string keep = saved != nullptr ? saved : "";
+  char path[] = "/tmp/calmon-cdds-XXXXXX";
+  const int fd = mkstemp(path);
+  ASSERT_GE(fd, 0);
+  const std::string xml = R"(<CycloneDDS><Domain Id="any"><General><Interfaces>
+      <NetworkInterface name="calmon-nosuch0" priority="default"/></Interfaces></General></Domain></CycloneDDS>)";
+  ASSERT_EQ(::write(fd, xml.data(), xml.size()), static_cast<ssize_t>(xml.size()));
+  ::close(fd);
+  ::setenv("CYCLONEDDS_URI", (std::string("file://") + path).c_str(), 1);
+  std::string what;
+  try {
+    Participant p(208);
+  } catch (const TransportError& e) {
+    what = e.what();
+  }
+  if (saved != nullptr) {
+    ::setenv("CYCLONEDDS_URI", keep.c_str(), 1);
+  } else {
+    ::unsetenv("CYCLONEDDS_URI");
+  }
+  ::unlink(path);
+  EXPECT_NE(what.find("names the network interface 'calmon-nosuch0', which this machine does not have"),
+            std::string::npos) << what;
+  EXPECT_NE(what.find("lo"), std::string::npos) << what;  // the interfaces up here include loopback
 }
 
 TEST(Dds, EveryMessageNamesItsWriter) {

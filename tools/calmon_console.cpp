@@ -65,6 +65,14 @@ struct PendingAlert {
   Clock::time_point at;
 };
 
+// What to look at when no daemon is heard: it runs, on this domain and prefix, on this network.
+std::string how_to_check(std::uint32_t domain, const std::string& prefix) {
+  return "Check: is calmond running (systemctl status calmond; journalctl -u calmond), is its [dds] domain_id " +
+         std::to_string(domain) + " and topic_prefix '" + prefix +
+         "' (calmond --check-config -c /etc/calmon/calmon.toml), and do both use the same network interface "
+         "(CYCLONEDDS_URI)?";
+}
+
 class Console {
  public:
   Console(double stale_s, bool plain) : stale_s_(stale_s), plain_(plain) {}
@@ -144,8 +152,10 @@ class Console {
     std::printf("calmon console, domain %u, topics %s/*  (%zu sensor%s)\n", domain, prefix.c_str(), sensors_.size(),
                 sensors_.size() == 1 ? "" : "s");
     if (!ever_heard_ && running_s >= stale_s_) {
-      std::printf("\n%sno calmon daemon heard on domain %u (topic prefix '%s') for %.0f s: nothing is being monitored%s\n",
-                  colour(ParamState::blind, ansi), domain, prefix.c_str(), running_s, ansi ? "\033[0m" : "");
+      std::printf("\n%sno calmon daemon heard on domain %u (topic prefix '%s') for %.0f s: nothing is being monitored%s\n"
+                  "  %s\n",
+                  colour(ParamState::blind, ansi), domain, prefix.c_str(), running_s, ansi ? "\033[0m" : "",
+                  how_to_check(domain, prefix).c_str());
     }
     for (const auto& [raw_id, s] : sensors_) {
       const std::string id = transport::printable(raw_id);
@@ -223,13 +233,14 @@ class Console {
   }
 
   // For --alerts-only: a line when the domain has no daemon, or one falls silent (once each).
-  std::vector<std::string> liveness_lines(std::uint32_t domain, double running_s) {
+  std::vector<std::string> liveness_lines(std::uint32_t domain, const std::string& prefix, double running_s) {
     std::lock_guard lk(mu_);
     std::vector<std::string> out;
     if (!ever_heard_ && running_s >= stale_s_ && !said_no_daemon_) {
       said_no_daemon_ = true;
       out.push_back("no calmon daemon heard on domain " + std::to_string(domain) + " for " +
-                    std::to_string(static_cast<int>(running_s)) + " s: nothing is being monitored");
+                    std::to_string(static_cast<int>(running_s)) + " s: nothing is being monitored. " +
+                    how_to_check(domain, prefix));
     }
     for (auto& [id, s] : sensors_) {
       const bool stale = s.has_health && seconds_since(s.health_at) > stale_s_;
@@ -292,7 +303,7 @@ int main(int argc, char** argv) {
       const auto lines = console.settle_alerts();
       if (alerts_only) {
         for (const auto& l : lines) std::printf("%s\n", l.c_str());
-        for (const auto& l : console.liveness_lines(domain, seconds_since(start))) std::printf("%s\n", l.c_str());
+        for (const auto& l : console.liveness_lines(domain, prefix, seconds_since(start))) std::printf("%s\n", l.c_str());
         std::fflush(stdout);
       } else if (end || seconds_since(last_draw) >= refresh) {
         console.draw(domain, prefix, seconds_since(start));

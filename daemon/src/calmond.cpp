@@ -1,6 +1,7 @@
 // calmond: the calibration monitor daemon. `calmond --help` lists every option.
 #include "calmon/config.hpp"
 #include "calmon/service.hpp"
+#include "calmon/transport/bus.hpp"
 
 #include <CLI/CLI.hpp>
 #include <spdlog/sinks/stdout_color_sinks.h>
@@ -16,6 +17,8 @@
 #include <memory>
 
 namespace {
+constexpr int kExitDds = 78;  // EX_CONFIG (sysexits.h): a configuration error of the DDS set-up
+
 // systemd sets JOURNAL_STREAM to "device:inode" of the stream it connected stdout (or stderr) to
 // the journal with; a redirected stdout keeps the variable but not the stream.
 bool stdout_is_journal() {
@@ -80,6 +83,11 @@ int main(int argc, char** argv) {
   } catch (const calmon::ConfigError& e) {
     spdlog::error("configuration error: {}", e.what());
     return 2;
+  } catch (const calmon::transport::TransportError& e) {
+    // A DDS set-up that cannot work here (a missing interface, a bad Cyclone file): restarting
+    // cannot help, so calmond.service does not restart on this status (RestartPreventExitStatus).
+    spdlog::critical("DDS: {} calmond stops (exit {}) and is not restarted until this is fixed.", e.what(), kExitDds);
+    return kExitDds;
   } catch (const std::exception& e) {
     spdlog::error("{}", e.what());
     return 1;

@@ -7,15 +7,20 @@
 #include <ifaddrs.h>
 #include <net/if.h>
 
+#include <cctype>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <fstream>
 #include <map>
 #include <mutex>
 #include <optional>
+#include <regex>
 #include <set>
+#include <sstream>
 #include <thread>
 #include <utility>
+#include <vector>
 
 namespace calmon::transport {
 namespace {
@@ -158,14 +163,53 @@ std::string interfaces_here() {
   return out.empty() ? "none" : out;
 }
 
+// The network interfaces a Cyclone configuration names (<NetworkInterface name="..."/>), from
+// CYCLONEDDS_URI: a file (file:// or a plain path) or the XML itself; several may be separated
+// by commas. A file that cannot be read names nothing here (Cyclone reports it).
+std::vector<std::string> configured_interfaces(const char* uri) {
+  std::vector<std::string> out;
+  if (uri == nullptr) return out;
+  std::string text;
+  std::string u(uri);
+  std::size_t start = 0;
+  while (start <= u.size()) {
+    const std::size_t comma = u.find(',', start);
+    std::string part = u.substr(start, comma == std::string::npos ? std::string::npos : comma - start);
+    start = comma == std::string::npos ? u.size() + 1 : comma + 1;
+    while (!part.empty() && std::isspace(static_cast<unsigned char>(part.front())) != 0) part.erase(part.begin());
+    if (part.rfind("file://", 0) == 0) part = part.substr(7);
+    if (!part.empty() && part.front() == '<') {
+      text += part;
+    } else if (!part.empty()) {
+      std::ifstream f(part);
+      std::ostringstream ss;
+      ss << f.rdbuf();
+      text += ss.str();
+    }
+  }
+  static const std::regex kInterface(R"re(<NetworkInterface\b[^>]*\bname\s*=\s*"([^"]+)")re");
+  for (std::sregex_iterator it(text.begin(), text.end(), kInterface), end; it != end; ++it) out.push_back((*it)[1]);
+  return out;
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------------------------------------
 
 Participant::Participant(std::uint32_t domain_id) {
+  // A configuration naming an interface this machine does not have (the aircraft LAN's on a
+  // laptop) is said as such, before Cyclone's bare "Error".
+  const char* uri = std::getenv("CYCLONEDDS_URI");
+  for (const std::string& name : configured_interfaces(uri)) {
+    if (if_nametoindex(name.c_str()) == 0) {
+      throw TransportError("the Cyclone DDS configuration (CYCLONEDDS_URI=" + std::string(uri) +
+                           ") names the network interface '" + name + "', which this machine does not have; "
+                           "the interfaces up here are: " + interfaces_here() +
+                           ". Put the sensor LAN's interface in that file (ip link lists them).");
+    }
+  }
   handle_ = dds_create_participant(domain_id, nullptr, nullptr);
   if (handle_ < 0) {
-    const char* uri = std::getenv("CYCLONEDDS_URI");
     throw TransportError("cannot create a DDS participant on domain " + std::to_string(domain_id) + " (Cyclone: " +
                          dds_strretcode(handle_) + "). The Cyclone configuration" +
                          (uri != nullptr ? " (CYCLONEDDS_URI=" + std::string(uri) + ")" : std::string(" (default)")) +
