@@ -32,6 +32,8 @@ if(CALMON_SANITIZE)
   add_link_options(-fsanitize=${CALMON_SANITIZE})
 endif()
 
+add_compile_definitions(CALMON_VERSION="${PROJECT_VERSION}")  # what every program's --version says
+
 # Common warnings, applied per target (no global flags).
 add_library(calmon_warnings INTERFACE)
 target_compile_options(calmon_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow -Wconversion
@@ -64,6 +66,7 @@ install(FILES deploy/cyclonedds/aircraft-lan.xml DESTINATION /etc/calmon RENAME 
 install(FILES deploy/cyclonedds/loopback.xml deploy/cyclonedds/aircraft-lan.xml DESTINATION ${CMAKE_INSTALL_DATADIR}/calmon/cyclonedds)
 install(FILES deploy/calmond.service DESTINATION lib/systemd/system)
 install(FILES README.md DESTINATION ${CMAKE_INSTALL_DOCDIR})
+install(FILES deploy/debian/copyright DESTINATION ${CMAKE_INSTALL_DOCDIR})
 
 set(CPACK_GENERATOR DEB)
 set(CPACK_PACKAGE_NAME calmon)
@@ -71,7 +74,9 @@ set(CPACK_PACKAGE_CONTACT "calmon developers <calmon@localhost>")
 set(CPACK_PACKAGE_DESCRIPTION_SUMMARY "Real-time background calibration monitor for airborne bathymetric lidar")
 set(CPACK_DEBIAN_PACKAGE_SHLIBDEPS ON)
 set(CPACK_DEBIAN_PACKAGE_SECTION science)
-set(CPACK_DEBIAN_PACKAGE_CONTROL_EXTRA ${PROJECT_SOURCE_DIR}/deploy/debian/postinst ${PROJECT_SOURCE_DIR}/deploy/debian/conffiles)
+set(CPACK_DEBIAN_PACKAGE_DEPENDS "adduser")  # postinst creates the calmon system user with it
+set(CPACK_DEBIAN_PACKAGE_CONTROL_EXTRA ${PROJECT_SOURCE_DIR}/deploy/debian/postinst ${PROJECT_SOURCE_DIR}/deploy/debian/prerm
+                                       ${PROJECT_SOURCE_DIR}/deploy/debian/postrm ${PROJECT_SOURCE_DIR}/deploy/debian/conffiles)
 set(CPACK_DEBIAN_PACKAGE_CONTROL_STRICT_PERMISSION TRUE)
 set(CPACK_DEBIAN_FILE_NAME DEB-DEFAULT)
 set(CPACK_PACKAGING_INSTALL_PREFIX /usr)

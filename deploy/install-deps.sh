@@ -17,6 +17,7 @@ packages=(
   libgtest-dev libgmock-dev libbenchmark-dev
   clang-14 libclang-rt-14-dev   # sanitizer build and libFuzzer harnesses (tools/test-sanitizers.sh)
   openssl                       # the DDS Security test PKI (deploy/security/make-pki.sh)
+  help2man                      # the man pages of the four programs, from their --help
 )
 missing=()
 for p in "${packages[@]}"; do

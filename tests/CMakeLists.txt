@@ -41,6 +41,10 @@ gtest_discover_tests(test_transport DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit
 # A hostile DDS peer for the fault suite.
 add_executable(calmon-test-peer hostile_peer.cpp)
 target_link_libraries(calmon-test-peer PRIVATE calmon::transport CLI11::CLI11 calmon::warnings)
+if(NOT CALMON_SANITIZE)  # the package is built from the release build only
+  add_test(NAME deb_package COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/deb_package.sh ${PROJECT_BINARY_DIR})
+  set_tests_properties(deb_package PROPERTIES LABELS integration TIMEOUT 300 RUN_SERIAL TRUE)
+endif()
 add_test(NAME e2e_journal COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/e2e_journal.sh ${PROJECT_BINARY_DIR})
 set_tests_properties(e2e_journal PROPERTIES LABELS integration TIMEOUT 60 SKIP_RETURN_CODE 77 RUN_SERIAL TRUE)
 add_test(NAME e2e_faults COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/e2e_faults.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})

@@ -236,6 +236,7 @@ int simulate(const SimulateArgs& a) {
 
 int main(int argc, char** argv) {
   CLI::App app{"calmon: background boresight calibration for airborne bathymetric lidar"};
+  app.set_version_flag("--version", std::string("calmon ") + CALMON_VERSION);
   app.option_defaults()->always_capture_default();
   bool print_default = false;
   app.add_flag("--print-default-config", print_default, "Print the embedded default configuration");

@@ -269,6 +269,7 @@ class Console {
 
 int main(int argc, char** argv) {
   CLI::App app{"calmon-console: live calibration table and alerts of every sensor on the domain"};
+  app.set_version_flag("--version", std::string("calmon-console ") + CALMON_VERSION);
   app.option_defaults()->always_capture_default();
   std::uint32_t domain = 0;
   std::string prefix = "calmon";

@@ -118,6 +118,7 @@ std::pair<Param, double> param_value(const std::string& s) {
 
 int main(int argc, char** argv) {
   CLI::App app{"calmon-publish: INS and laser returns over DDS, simulated or replayed"};
+  app.set_version_flag("--version", std::string("calmon-publish ") + CALMON_VERSION);
   app.option_defaults()->always_capture_default();
   Args a;
   app.add_option("--domain", a.domain, "DDS domain id");

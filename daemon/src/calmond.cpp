@@ -33,6 +33,7 @@ bool stdout_is_journal() {
 
 int main(int argc, char** argv) {
   CLI::App app{"calmond: background calibration monitor for airborne bathymetric lidar (DDS in, drift alerts out)"};
+  app.set_version_flag("--version", std::string("calmond ") + CALMON_VERSION);
   app.option_defaults()->always_capture_default();
   std::string config_file;
   calmon::ServiceOptions opts;
