@@ -56,6 +56,50 @@ class Detector : public ::testing::Test {
   ParamState state() const { return det.status(Param::boresight_roll).state; }
 };
 
+// What an operator reads in one glance: a warning or drift only for a value beyond its tolerance,
+// saying by how many sigmas (positive); a return says "back to nominal ... within tolerance".
+// Even with a hysteresis wider than the warning threshold (configurable), the state never stays
+// raised for a value inside the tolerance, and no message shows a negative sigma count.
+TEST(DetectorMessages, RaisedOnlyBeyondTheToleranceAndReturnsReadAsSuch) {
+  DriftOptions o;
+  o.k_drift = 3.0;
+  o.k_warning = 1.0;
+  o.hysteresis = 2.5;  // wider than k_warning
+  o.persistence = 1;
+  o.clear_persistence = 1;
+  DriftDetector det{ParamVector::Zero(), ParamVector::Zero(), ParamVector::Constant(0.005 * kDeg), o};
+  const ParamVector vertical = ParamVector::Constant(140.0);
+  std::vector<Alert> all;
+  std::vector<double> ramp;
+  for (int peak : {14, 20}) {  // up to 0.007 deg (T = 2: a warning) and 0.010 (T = 5: a drift), and back
+    for (int k = 0; k <= peak; ++k) ramp.push_back(0.0005 * k);
+    for (int k = peak; k >= 0; --k) ramp.push_back(0.0005 * k);
+  }
+  for (std::size_t i = 0; i < ramp.size(); ++i) {
+    for (auto& a : det.update(roll_estimate(ramp[i], 0.001, true, static_cast<std::int64_t>(i) * 1'000'000'000), vertical)) {
+      all.push_back(a);
+      const bool raised = a.level == ParamState::warning || a.level == ParamState::drift;
+      if (raised) {
+        EXPECT_GT(std::abs(a.estimate - a.reference), a.tolerance) << a.message;
+        EXPECT_GT(a.statistic, 0.0) << a.message;
+      }
+      if (a.level == ParamState::nominal && (a.previous == ParamState::warning || a.previous == ParamState::drift)) {
+        EXPECT_NE(a.message.find("back to nominal"), std::string::npos) << a.message;
+        EXPECT_NE(a.message.find("within tolerance"), std::string::npos) << a.message;
+      }
+      EXPECT_EQ(a.message.find("(-"), std::string::npos) << a.message;
+      EXPECT_EQ(a.message.find("by -"), std::string::npos) << a.message;
+    }
+    // Inside the tolerance the state is never raised, whatever the hysteresis.
+    if (ramp[i] < 0.005) {
+      const ParamState st = det.status(Param::boresight_roll).state;
+      EXPECT_TRUE(st != ParamState::warning && st != ParamState::drift) << "at " << ramp[i] << " deg";
+    }
+  }
+  ASSERT_GE(all.size(), 3u);  // raised on the way up, back to nominal on the way down
+  EXPECT_EQ(all.back().level, ParamState::nominal);
+}
+
 TEST_F(Detector, OneBadWindowRaisesNothing) {
   for (int i = 0; i < 3; ++i) at(0.0);
   ASSERT_EQ(state(), ParamState::nominal);

@@ -164,9 +164,10 @@ std::vector<Alert> DriftDetector::update(const WindowEstimate& w, const ParamVec
     ParamState cand;
     if (!judged) {
       cand = unjudged_s > opt_.blind_after_s ? ParamState::blind : ParamState::unobservable;
-    } else if (st.state == ParamState::drift && T > opt_.k_drift - opt_.hysteresis) {
-      cand = ParamState::drift;  // hysteresis: stay until clearly back
-    } else if (st.state == ParamState::warning && T > opt_.k_warning - opt_.hysteresis && T <= opt_.k_drift) {
+    } else if (st.state == ParamState::drift && T > std::max(0.0, opt_.k_drift - opt_.hysteresis)) {
+      cand = ParamState::drift;  // hysteresis: stay until clearly back, never inside the tolerance
+    } else if (st.state == ParamState::warning && T > std::max(0.0, opt_.k_warning - opt_.hysteresis) &&
+               T <= opt_.k_drift) {
       cand = ParamState::warning;
     } else if (T > opt_.k_drift) {
       cand = ParamState::drift;
