@@ -9,6 +9,7 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <cmath>
 #include <filesystem>
 #include <numbers>
 #include <fstream>
@@ -148,6 +149,57 @@ TEST(SortieRecord, ASortieContinuedAfterKill9IsSummarisedWhole) {
   EXPECT_DOUBLE_EQ(r["end_time_s"].get<double>(), w["end_time_s"].get<double>());
   log.reset();
   fs::remove_all(dir);
+}
+
+// health.jsonl says where the window's data were taken: the mean INS position of its blocks.
+// On a straight line flown at constant speed that is the INS position at the middle of the
+// window's span horizontally (within half a block's travel, 30 m: a block's position is its first
+// return's), and its height lies within the heights flown over the span.
+TEST(SortieRecord, HealthLinesCarryTheWindowsMeanPosition) {
+  sim::Scenario sc;
+  sc.pulse_rate_hz = 500.0;
+  sc.surface_white_noise_m = 0.05;
+  sc.lines = {sim::production_line(0.0, 150.0, 0.3)};
+  AdjustmentOptions a;
+  a.estimate = mask_of({Param::boresight_roll, Param::boresight_pitch, Param::boresight_yaw});
+  a.surface_roughness_m = 0.05;
+  MonitorOptions mo = monitor_options(a, by_kind(0.001 * kDeg, 0.01, 0.0005), default_tolerance());
+  mo.aligner.return_rate_hz = sc.pulse_rate_hz;
+  mo.window.min_returns_per_block = 100;
+  mo.window.provisional_returns = 100;
+  const sim::SimulatedSortie s = sim::simulate(sc);
+  Monitor m(std::make_shared<PalmerScanner>(sc.nadir_angle_rad), mo);
+  SortieRecord rec("lidar0", "s1");
+  const Trajectory truth(s.ins, 1'000'000'000);
+  std::size_t ri = 0, checked = 0;
+  for (const auto& x : s.ins) {
+    m.push_ins(x);
+    while (ri < s.returns.size() && s.returns[ri].time_ns <= x.time_ns) m.push_return(s.returns[ri++]);
+    for (const auto& u : m.poll()) {
+      const nlohmann::json j = health_json(rec.add(u, m, {}));
+      if (!u.estimate.valid) continue;
+      ASSERT_TRUE(j.contains("position")) << j.dump();
+      const double span_ns = std::min(static_cast<double>(mo.window.window_ns), u.estimate.span_s * 1e9);
+      InterpolatedPose mid;
+      ASSERT_EQ(truth.pose_at(u.estimate.newest_used_ns - static_cast<std::int64_t>(0.5 * span_ns), mid, false),
+                PoseStatus::ok);
+      const double dn = (j["position"]["latitude_deg"].get<double>() * kDeg - mid.position.latitude_rad) * 6.37e6;
+      const double de = (j["position"]["longitude_deg"].get<double>() * kDeg - mid.position.longitude_rad) * 6.37e6 *
+                        std::cos(mid.position.latitude_rad);
+      EXPECT_LT(std::hypot(dn, de), 45.0) << j["position"].dump();  // half a block (30 m) and margin
+      // The mean height lies between the lowest and highest INS height of the window's span.
+      double lo = 1e9, hi = -1e9;
+      for (const auto& y : s.ins) {
+        if (y.time_ns < u.estimate.newest_used_ns - static_cast<std::int64_t>(span_ns) || y.time_ns > u.estimate.newest_used_ns) continue;
+        lo = std::min(lo, y.position.height_m);
+        hi = std::max(hi, y.position.height_m);
+      }
+      EXPECT_GE(j["position"]["height_m"].get<double>(), lo - 0.01);
+      EXPECT_LE(j["position"]["height_m"].get<double>(), hi + 0.01);
+      ++checked;
+    }
+  }
+  EXPECT_GT(checked, 60u);
 }
 
 TEST(SortieRecord, ADamagedPreviousRecordIsRestoredAsFarAsItCanBeRead) {

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numbers>
 #include <optional>
 
 namespace calmon {
@@ -64,6 +65,7 @@ const UpdateReport& SortieRecord::add(const MonitorUpdate& u, const Monitor& mon
   r.sortie_blocks = blocks_;
   r.data = u.data;
   r.daemon = daemon;
+  r.position = u.window_position;
   for (const auto& a : u.alerts) alerts_.push_back(alert_json(a));
   has_report_ = true;
   return r;
@@ -144,6 +146,11 @@ nlohmann::json health_json(const UpdateReport& r) {
     un.push_back({{"parameter", std::string(name(u.param))}, {"reason", u.reason}, {"advice", u.advice.empty() ? std::string(manoeuvre_advice(u.param)) : u.advice}});
   }
   j["unobservable"] = un;
+  if (r.position) {
+    j["position"] = {{"latitude_deg", r.position->latitude_rad * 180.0 / std::numbers::pi},
+                     {"longitude_deg", r.position->longitude_rad * 180.0 / std::numbers::pi},
+                     {"height_m", r.position->height_m}};
+  }
   j["tpu_horizontal_m"] = e.tpu_horizontal_m;
   j["tpu_vertical_m"] = e.tpu_vertical_m;
   j["sigma0_squared"] = e.sigma0_squared;

@@ -89,10 +89,33 @@ DataProblem Monitor::data_problem(const WindowEstimate& e, const BlockReport& re
   return d;
 }
 
+void Monitor::note_block_position(std::int64_t block) {
+  if (!block_positions_.empty() && block_positions_.back().first == block) return;
+  block_positions_.emplace_back(block, aligner_.block_origin());
+  const auto keep = opt_.window.window_ns / std::max<std::int64_t>(opt_.window.block_ns, 1) + 2;
+  while (static_cast<std::int64_t>(block_positions_.size()) > keep) block_positions_.pop_front();
+}
+
 void Monitor::on_block(const BlockReport& rep, std::vector<MonitorUpdate>& out) {
   MonitorUpdate u;
   u.block = rep;
   u.estimate = window_.solve();
+  if (u.estimate.valid && !block_positions_.empty()) {
+    // Mean of the window's block positions; longitudes about the first one (no jump at +-180).
+    const std::int64_t last = block_of(u.estimate.newest_used_ns - 1, opt_.window.block_ns);
+    const std::int64_t first = last - opt_.window.window_ns / std::max<std::int64_t>(opt_.window.block_ns, 1) + 1;
+    double lat = 0.0, dlon = 0.0, h = 0.0;
+    int n = 0;
+    const double lon0 = block_positions_.front().second.longitude_rad;
+    for (const auto& [b, p] : block_positions_) {
+      if (b < first || b > last) continue;
+      lat += p.latitude_rad;
+      dlon += wrap_pi(p.longitude_rad - lon0);
+      h += p.height_m;
+      ++n;
+    }
+    if (n > 0) u.window_position = GeodeticPoint{lat / n, wrap_pi(lon0 + dlon / n), h / n};
+  }
   u.data = data_problem(u.estimate, rep);
   at_last_block_ = aligner_.counters();
   const ParamVector vertical = vertical_sensitivity(*sensor_, u.estimate.estimate,
@@ -107,6 +130,7 @@ std::vector<MonitorUpdate> Monitor::poll() {
   std::vector<MonitorUpdate> out;
   aligner_.release([&](const Observation& o, std::int64_t block) {
     if (auto rep = window_.add(o, block)) on_block(*rep, out);
+    note_block_position(block);
   });
   // Returns older than the lag have all been decided: blocks before it are complete.
   if (newest_return_ns_ != std::numeric_limits<std::int64_t>::min()) {
@@ -124,6 +148,7 @@ std::vector<MonitorUpdate> Monitor::finish() {
   std::vector<MonitorUpdate> out;
   aligner_.flush([&](const Observation& o, std::int64_t block) {
     if (auto rep = window_.add(o, block)) on_block(*rep, out);
+    note_block_position(block);
   });
   if (auto rep = window_.close_block()) on_block(*rep, out);
   return out;

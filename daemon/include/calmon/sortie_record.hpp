@@ -40,6 +40,7 @@ struct UpdateReport {
   std::array<std::size_t, kNumBlockStatus> sortie_blocks{};  // since the sortie began
   DataProblem data;
   DaemonCounts daemon;
+  std::optional<GeodeticPoint> position;  // the window's mean INS position (MonitorUpdate)
 };
 
 class SortieRecord {

@@ -13,7 +13,9 @@
 #include "calmon/stream.hpp"
 #include "calmon/window.hpp"
 
+#include <deque>
 #include <memory>
+#include <optional>
 #include <vector>
 
 namespace calmon {
@@ -36,6 +38,9 @@ struct MonitorUpdate {
   WindowEstimate estimate;
   std::vector<Alert> alerts;     // state changes at this update
   DataProblem data;              // why the data cannot decide now (empty when they can)
+  // Where the window's data were taken: the mean INS position of its blocks' first returns,
+  // over the blocks since window_s before the newest used one (nothing before any return).
+  std::optional<GeodeticPoint> window_position;
 };
 
 class Monitor {
@@ -70,6 +75,10 @@ class Monitor {
   std::int64_t first_return_ns_ = std::numeric_limits<std::int64_t>::min();
   DataProblem last_gap_;           // the cause of the last stretch without returns
   AlignerCounters at_last_block_;  // the aligner's counters when the previous block closed
+  // The INS position at each recent block's first return (block index, position), for
+  // window_position; as long as the window at most.
+  void note_block_position(std::int64_t block);
+  std::deque<std::pair<std::int64_t, GeodeticPoint>> block_positions_;
 };
 
 /// Monitor options from the batch adjustment's noise and parameter settings; the reference is

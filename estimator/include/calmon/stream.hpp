@@ -68,6 +68,8 @@ class StreamAligner {
   std::size_t pending() const { return pending_.size(); }
   std::size_t ins_buffered() const { return trajectory_.size(); }
   std::size_t capacity() const { return capacity_; }
+  /// The current block's origin: the INS position of its first return (where the aircraft was).
+  const GeodeticPoint& block_origin() const { return frame_origin_; }
 
  private:
   void decide(const ReturnSample& r, const Sink& sink);
