@@ -121,7 +121,7 @@ int main(int argc, char** argv) {
   write_ins_csv(ins, s.ins);
   write_returns_csv(returns, s.returns);
   write_pings_csv(pings, ms.returns);
-  write_sbet(sbet, s.ins, 0.0);
+  write_sbet(sbet, s.ins, 0);
 
   std::printf("Reader rates: hot = page cache warm (median of %d runs), cold = page cache dropped first (one run);\n"
               "disk and cache = a plain read() of the same bytes, cold and hot; last column: cold reader / disk.\n\n",
@@ -133,7 +133,7 @@ int main(int argc, char** argv) {
   report("ins.csv", ins, runs, [&] { return read_ins_csv(ins, defaults).size(); });
   report("returns.csv", returns, runs, [&] { return read_returns_csv(returns).size(); });
   report("pings.csv", pings, runs, [&] { return read_pings_csv(pings).beams.size(); });
-  report("SBET", sbet, runs, [&] { return read_sbet(sbet, 0.0, defaults).size(); });
+  report("SBET", sbet, runs, [&] { return read_sbet(sbet, 0, defaults).size(); });
   std::printf("\npeak RSS %.0f MiB\n", bench::peak_rss_mib());
   std::error_code ec;
   fs::remove_all(dir, ec);

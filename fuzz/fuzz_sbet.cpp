@@ -7,7 +7,7 @@
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   calmon::fuzz::MemFile f(data, size);
   try {
-    for (const auto& s : calmon::read_sbet(f.path(), 1'400'000'000.0, {})) {
+    for (const auto& s : calmon::read_sbet(f.path(), calmon::sbet_offset_ns(1.4e9), {})) {
       if (calmon::ins_sample_problem(s) != nullptr) __builtin_trap();
     }
   } catch (const calmon::ReplayError&) {

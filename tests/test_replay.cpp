@@ -65,11 +65,37 @@ TEST(Replay, CsvRoundTripKeepsTheData) {
     EXPECT_NEAR(ret[i].range_m, s.returns[i].range_m, 5e-5);
     EXPECT_EQ(ret[i].flags, s.returns[i].flags);
   }
-  write_sbet(d / "ins.sbet", s.ins, 1'399'000'000.0);
-  const auto sb = read_sbet(d / "ins.sbet", 1'399'000'000.0, defaults);
+  const std::int64_t offset = sbet_offset_ns(1'399'000'000.0);
+  write_sbet(d / "ins.sbet", s.ins, offset);
+  const auto sb = read_sbet(d / "ins.sbet", offset, defaults);
   ASSERT_EQ(sb.size(), s.ins.size());
-  EXPECT_NEAR(static_cast<double>(sb[10].time_ns - s.ins[10].time_ns), 0.0, 1e3);  // double of ~1e6 s
+  for (std::size_t i = 0; i < sb.size(); i += 97) {
+    // A time of week below 1e6 s in a double, to the nanosecond: exact but for the double's 0.1 ns.
+    EXPECT_LE(std::abs(sb[i].time_ns - s.ins[i].time_ns), 1) << i;
+  }
   EXPECT_DOUBLE_EQ(sb[10].heading_rad, s.ins[10].heading_rad);
+  fs::remove_all(d);
+}
+
+// SBET time of week plus the GPS week and an offset near 1e9 s, exactly: the old sum in double
+// seconds rounded to 119 ns and the product in double nanoseconds to 256.
+TEST(Replay, SbetTimeWithTheGpsWeekIsExactToTheNanosecond) {
+  EXPECT_EQ(sbet_offset_ns(0.0, 2345), 2345LL * 604'800 * 1'000'000'000);
+  EXPECT_EQ(sbet_offset_ns(1'234'567'890.0), 1'234'567'890'000'000'000LL);
+  EXPECT_EQ(sbet_offset_ns(-18.0, 2345), 2345LL * 604'800 * 1'000'000'000 - 18'000'000'000LL);  // UTC-GPS leap seconds
+  EXPECT_EQ(sbet_offset_ns(0.25), 250'000'000LL);
+  const fs::path d = temp_dir();
+  std::array<double, 17> rec{};
+  rec[0] = 345'600.123456789;  // a time of week with nanoseconds
+  rec[1] = 0.3;
+  rec[2] = -1.4;
+  rec[3] = 100.0;
+  std::ofstream(d / "w.sbet", std::ios::binary).write(reinterpret_cast<const char*>(rec.data()), sizeof rec);
+  const auto sb = read_sbet(d / "w.sbet", sbet_offset_ns(0.0, 2345), {});
+  ASSERT_EQ(sb.size(), 1u);
+  const std::int64_t expected = 2345LL * 604'800'000'000'000 + 345'600'123'456'789LL;
+  EXPECT_LE(std::abs(sb[0].time_ns - expected), 1);  // the double holding 345600.123456789 s: 0.06 ns
+  EXPECT_THROW(sbet_offset_ns(0.0, -1), ReplayError);
   fs::remove_all(d);
 }
 

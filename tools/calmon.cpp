@@ -29,6 +29,7 @@ struct CalibrateArgs {
   fs::path config, ins, sbet, returns, pings, svp;
   bool json = false;
   bool fit_sound_speed = false;
+  std::optional<int> gps_week;
 };
 
 int calibrate(const CalibrateArgs& a) {
@@ -36,7 +37,7 @@ int calibrate(const CalibrateArgs& a) {
                                       : load_config(a.config);
   const InsDefaults defaults{cfg.ins_sigma_attitude_rad, cfg.ins_sigma_position_m};
   std::vector<InsSample> ins = a.sbet.empty() ? read_ins_csv(a.ins, defaults)
-                                              : read_sbet(a.sbet, cfg.sbet_time_offset_s, defaults);
+                                              : read_sbet(a.sbet, sbet_offset_ns(cfg.sbet_time_offset_s, a.gps_week), defaults);
   if (!a.pings.empty() && cfg.sensor_model != "multibeam_fan") {
     std::cerr << "calmon calibrate: --pings needs sensor.model = \"multibeam_fan\" in the configuration\n";
     return 2;
@@ -219,7 +220,7 @@ int simulate(const SimulateArgs& a) {
   } else {
     write_returns_csv(a.out / "returns.csv", returns);
   }
-  if (a.sbet) write_sbet(a.out / "ins.sbet", ins, 0.0);
+  if (a.sbet) write_sbet(a.out / "ins.sbet", ins, 0);
   std::vector<TruthRow> truth;
   for (double t = 0.0; t <= simulator.duration_s(); t += 1.0) {
     truth.push_back({sc.start_time_ns + static_cast<std::int64_t>(std::llround(t * 1e9)), simulator.truth_at(t)});
@@ -250,6 +251,9 @@ int main(int argc, char** argv) {
   cal->add_option("--returns", ca.returns, "Laser returns, returns.csv")->check(CLI::ExistingFile);
   cal->add_option("--pings", ca.pings, "Multibeam beams, pings.csv (sensor.model = multibeam_fan)")->check(CLI::ExistingFile);
   cal->add_option("--svp", ca.svp, "Sound-velocity profile, svp.csv, to refract the pings' twtt_s")->check(CLI::ExistingFile);
+  cal->add_option("--gps-week", ca.gps_week,
+                  "GPS week of the SBET's time of week (added to ins.sbet_time_offset_s, exactly)")
+      ->check(CLI::Range(0, 14000));
   cal->add_flag("--fit-sound-speed", ca.fit_sound_speed,
                 "With twtt_s pings: also estimate the error of the sound speed the sonar steered with");
   cal->add_flag("--json", ca.json, "Print one JSON object instead of a table");

@@ -13,6 +13,7 @@
 #include <chrono>
 #include <cmath>
 #include <iostream>
+#include <optional>
 #include <numbers>
 #include <random>
 #include <thread>
@@ -157,6 +158,9 @@ int main(int argc, char** argv) {
   std::string ins_file, sbet_file, ret_file, config_file;
   rep->add_option("--ins", ins_file, "ins.csv")->check(CLI::ExistingFile);
   rep->add_option("--sbet", sbet_file, "SBET trajectory instead of ins.csv")->check(CLI::ExistingFile);
+  std::optional<int> gps_week;
+  rep->add_option("--gps-week", gps_week, "GPS week of the SBET's time of week (added to ins.sbet_time_offset_s)")
+      ->check(CLI::Range(0, 14000));
   std::string pings_file;
   rep->add_option("--returns", ret_file, "returns.csv")->check(CLI::ExistingFile);
   rep->add_option("--pings", pings_file, "pings.csv (multibeam, one-way ranges) instead of returns.csv")
@@ -215,7 +219,7 @@ int main(int argc, char** argv) {
     } else {
       const Config cfg = config_file.empty() ? parse_config(default_config_text(), "<embedded default>") : load_config(config_file);
       const InsDefaults d{cfg.ins_sigma_attitude_rad, cfg.ins_sigma_position_m};
-      ins = sbet_file.empty() ? read_ins_csv(ins_file, d) : read_sbet(sbet_file, cfg.sbet_time_offset_s, d);
+      ins = sbet_file.empty() ? read_ins_csv(ins_file, d) : read_sbet(sbet_file, sbet_offset_ns(cfg.sbet_time_offset_s, gps_week), d);
       if (ret_file.empty() == pings_file.empty()) {
         std::cerr << "calmon-publish replay: give exactly one of --returns and --pings\n";
         return 2;

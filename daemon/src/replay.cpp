@@ -277,7 +277,17 @@ constexpr int kSbetFields = 17;
 static_assert(std::endian::native == std::endian::little, "SBET reading assumes a little-endian host");
 }  // namespace
 
-std::vector<InsSample> read_sbet(const std::filesystem::path& file, double offset_s,
+std::int64_t sbet_offset_ns(double offset_s, std::optional<int> gps_week) {
+  if (!std::isfinite(offset_s) || std::abs(offset_s) > 9e9) throw ReplayError("SBET time offset beyond +-9e9 s");
+  if (gps_week && (*gps_week < 0 || *gps_week > 14000)) throw ReplayError("GPS week not in [0, 14000]");
+  const double whole = std::floor(offset_s);  // exact: a double's integer part is a double
+  const double fraction = offset_s - whole;    // exact (Sterbenz): in [0, 1)
+  std::int64_t ns = static_cast<std::int64_t>(whole) * 1'000'000'000 + std::llround(fraction * 1e9);
+  if (gps_week) ns += static_cast<std::int64_t>(*gps_week) * 604'800 * 1'000'000'000;
+  return ns;
+}
+
+std::vector<InsSample> read_sbet(const std::filesystem::path& file, std::int64_t offset_ns,
                                  const InsDefaults& d) {
   std::ifstream in(file, std::ios::binary);
   if (!in) throw ReplayError(file.string() + ": cannot open");
@@ -292,11 +302,13 @@ std::vector<InsSample> read_sbet(const std::filesystem::path& file, double offse
       }
     }
     InsSample s;
-    const double t_s = rec[0] + offset_s;
-    if (!(std::abs(t_s) <= 9e9)) {
-      throw ReplayError(file.string() + ": record " + std::to_string(n) + ": time beyond +-9e9 s");
+    // The time of week in nanoseconds (below 2^53 ns for |t| < 9e6 s: the product rounds to a
+    // tenth of a nanosecond) plus the exact offset.
+    if (!(std::abs(rec[0]) <= 9e6) || std::abs(static_cast<double>(offset_ns) * 1e-9 + rec[0]) > 9e9) {
+      throw ReplayError(file.string() + ": record " + std::to_string(n) + ": time beyond +-9e9 s (time of week " +
+                        std::to_string(rec[0]) + " s)");
     }
-    s.time_ns = static_cast<std::int64_t>(std::llround(t_s * 1e9));
+    s.time_ns = std::llround(rec[0] * 1e9) + offset_ns;
     s.position = {rec[1], rec[2], rec[3]};
     s.roll_rad = rec[7];
     s.pitch_rad = rec[8];
@@ -392,11 +404,11 @@ void write_svp_csv(const std::filesystem::path& file, const SoundSpeedProfile& s
   close_out(out, file);
 }
 
-void write_sbet(const std::filesystem::path& file, const std::vector<InsSample>& ins, double offset_s) {
+void write_sbet(const std::filesystem::path& file, const std::vector<InsSample>& ins, std::int64_t offset_ns) {
   std::ofstream out = open_out(file);
   for (const auto& s : ins) {
     std::array<double, kSbetFields> rec{};
-    rec[0] = static_cast<double>(s.time_ns) * 1e-9 - offset_s;
+    rec[0] = static_cast<double>(s.time_ns - offset_ns) * 1e-9;
     rec[1] = s.position.latitude_rad;
     rec[2] = s.position.longitude_rad;
     rec[3] = s.position.height_m;

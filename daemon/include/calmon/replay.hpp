@@ -53,8 +53,13 @@ void write_svp_csv(const std::filesystem::path& file, const SoundSpeedProfile& s
 /// SBET: 17 little-endian float64 per record (time of week s, lat, lon rad, height m, 3 velocities,
 /// roll, pitch, platform heading, wander angle rad, 3 accelerations, 3 angular rates). Heading is
 /// platform heading minus wander angle. time_offset_s is added to the time of week.
-std::vector<InsSample> read_sbet(const std::filesystem::path& file, double time_offset_s,
+std::vector<InsSample> read_sbet(const std::filesystem::path& file, std::int64_t time_offset_ns,
                                  const InsDefaults& defaults);
+/// The offset from an SBET's time of week to the sensor time base, exactly in nanoseconds: the
+/// GPS week (604800 s each) plus offset_s (ins.sbet_time_offset_s). The seconds are split into
+/// whole seconds and a fraction before the product, so an offset near 1e9 s keeps its
+/// nanoseconds (a double product near 1e18 ns would round to 256 ns).
+std::int64_t sbet_offset_ns(double offset_s, std::optional<int> gps_week = std::nullopt);
 
 void write_ins_csv(const std::filesystem::path& file, const std::vector<InsSample>& ins);
 void write_returns_csv(const std::filesystem::path& file, const std::vector<ReturnSample>& returns);
@@ -62,7 +67,7 @@ void write_returns_csv(const std::filesystem::path& file, const std::vector<Retu
 void write_pings_csv(const std::filesystem::path& file, const std::vector<ReturnSample>& beams,
                      const std::vector<double>& twtt_s = {});
 void write_sbet(const std::filesystem::path& file, const std::vector<InsSample>& ins,
-                double time_offset_s);
+                std::int64_t time_offset_ns);
 
 /// truth.csv: time_s and one column per parameter in display units (boresight_roll_deg, ...).
 struct TruthRow {
