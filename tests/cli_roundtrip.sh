@@ -45,6 +45,36 @@ for k, v in truth.items():
 assert r["noise_model"]["ins_weighting"] in ("independent", "shared per INS interval")
 print("multibeam round trip ok")
 PY
+# --from-s/--to-s select a stretch as a file cut to it would: the same estimate, exactly; and
+# --keep-every 2 uses half the returns.
+python3 - "$dir" <<'PY'
+import sys
+from decimal import Decimal
+d = sys.argv[1]
+rows = open(d + "/returns.csv").read().splitlines()
+t = [Decimal(r.split(",")[0]) for r in rows[1:]]  # exact, as calmon reads them
+lo, hi = t[len(t) // 4], t[3 * len(t) // 4]  # by row: the lines have a gap between them
+open(d + "/window.txt", "w").write("%s %s\n" % (lo, hi))
+with open(d + "/cut.csv", "w") as f:
+    f.write(rows[0] + "\n")
+    for r, x in zip(rows[1:], t):
+        if lo <= x <= hi: f.write(r + "\n")
+PY
+read -r lo hi <"$dir/window.txt"
+"$calmon" calibrate --config "$dir/calmon.toml" --ins "$dir/ins.csv" --returns "$dir/returns.csv" --from-s "$lo" --to-s "$hi" --json >"$dir/win.json"
+"$calmon" calibrate --config "$dir/calmon.toml" --ins "$dir/ins.csv" --returns "$dir/cut.csv" --json >"$dir/cut.json"
+"$calmon" calibrate --config "$dir/calmon.toml" --ins "$dir/ins.csv" --returns "$dir/returns.csv" --keep-every 2 --json >"$dir/half.json"
+python3 - "$dir/win.json" "$dir/cut.json" "$dir/out.json" "$dir/half.json" <<'PY'
+import json, sys
+win, cut, full, half = (json.load(open(f)) for f in sys.argv[1:])
+assert win["returns_used"] == cut["returns_used"] and win["returns_used"] < full["returns_used"], (win["returns_used"], cut["returns_used"])
+for k, p in win["parameters"].items():
+    # The INS is cut to the window plus a margin: interpolation of the same solutions, the same numbers.
+    assert p["value"] == cut["parameters"][k]["value"] and p["sigma"] == cut["parameters"][k]["sigma"], (k, p, cut["parameters"][k])
+r = half["returns_used"] / full["returns_used"]
+assert 0.45 < r < 0.55, r
+print("time window and decimation ok")
+PY
 # Nothing observable is exit 3 with the reason, not 0: pitch alone from a fan over a flat floor.
 python3 - "$dir/mb/calmon.toml" "$dir/pitch-only.toml" <<'PY'
 import re, sys

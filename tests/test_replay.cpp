@@ -77,6 +77,47 @@ TEST(Replay, CsvRoundTripKeepsTheData) {
   fs::remove_all(d);
 }
 
+// A time window and decimation: the rows kept are exactly those in the window (inclusive), every
+// N-th of them, pings whole; rows outside are still checked (a bad one is an error).
+TEST(Replay, TimeSelectionKeepsTheWindowDecimatedAndPingsWhole) {
+  const fs::path d = temp_dir();
+  {
+    std::ofstream r(d / "r.csv");
+    r << "time_s,range_m,scan_azimuth_deg,flags\n";
+    for (int i = 0; i < 100; ++i) r << 1000 + i * 0.01 << ",500," << i << ",1\n";
+    std::ofstream p(d / "p.csv");
+    p << "time_s,ping,beam_angle_deg,range_m,flags\n";
+    for (int k = 0; k < 10; ++k) {
+      for (int b = -2; b <= 2; ++b) p << 2000 + k << ',' << k << ',' << b * 10 << ",50,1\n";
+    }
+  }
+  TimeSelection sel;
+  sel.from_ns = *parse_time_ns("1000.10");
+  sel.to_ns = *parse_time_ns("1000.49");
+  auto r = read_returns_csv(d / "r.csv", sel);
+  ASSERT_EQ(r.size(), 40u);  // 1000.10 ... 1000.49
+  EXPECT_EQ(r.front().time_ns, *parse_time_ns("1000.10"));
+  EXPECT_EQ(r.back().time_ns, *parse_time_ns("1000.49"));
+  sel.keep_every = 3;
+  r = read_returns_csv(d / "r.csv", sel);
+  ASSERT_EQ(r.size(), 14u);  // the 1st, 4th, ... of 40
+  EXPECT_EQ(r[1].time_ns, *parse_time_ns("1000.13"));
+  TimeSelection ps;
+  ps.from_ns = *parse_time_ns("2002");
+  ps.to_ns = *parse_time_ns("2007");
+  ps.keep_every = 2;
+  const PingsFile p = read_pings_csv(d / "p.csv", ps);
+  ASSERT_EQ(p.beams.size(), 3u * 5u);  // pings 2, 4, 6 with their five beams each
+  EXPECT_EQ(p.beams.front().time_ns, *parse_time_ns("2002"));
+  EXPECT_EQ(p.beams.back().time_ns, *parse_time_ns("2006"));
+  const TimeSelection w = ps.widened(500'000'000);
+  EXPECT_EQ(w.from_ns, *parse_time_ns("2001.5"));
+  EXPECT_EQ(w.keep_every, 1u);
+  std::ofstream(d / "r.csv", std::ios::app) << "5000,-1,0,1\n";  // outside the window, still refused
+  EXPECT_NE(error_of([&] { read_returns_csv(d / "r.csv", sel); }).find("column 'range_m'"), std::string::npos);
+  fs::remove_all(d);
+}
+
 // SBET time of week plus the GPS week and an offset near 1e9 s, exactly: the old sum in double
 // seconds rounded to 119 ns and the product in double nanoseconds to 256.
 TEST(Replay, SbetTimeWithTheGpsWeekIsExactToTheNanosecond) {

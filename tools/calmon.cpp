@@ -30,23 +30,45 @@ struct CalibrateArgs {
   bool json = false;
   bool fit_sound_speed = false;
   std::optional<int> gps_week;
+  std::string from_s, to_s;  // sensor time, decimal seconds (parsed exactly)
+  std::uint32_t keep_every = 1;
 };
+
+// --from-s / --to-s / --keep-every as a selection of the replay files.
+TimeSelection selection_of(const CalibrateArgs& a) {
+  TimeSelection sel;
+  auto parse = [](const std::string& text, const char* option) {
+    const auto t = parse_time_ns(text);
+    if (!t) throw CLI::ValidationError(option, "expected decimal seconds of the sensor time base, got '" + text + "'");
+    return *t;
+  };
+  if (!a.from_s.empty()) sel.from_ns = parse(a.from_s, "--from-s");
+  if (!a.to_s.empty()) sel.to_ns = parse(a.to_s, "--to-s");
+  if (sel.from_ns > sel.to_ns) throw CLI::ValidationError("--from-s", "is after --to-s");
+  sel.keep_every = std::max<std::uint32_t>(a.keep_every, 1);
+  return sel;
+}
 
 int calibrate(const CalibrateArgs& a) {
   const Config cfg = a.config.empty() ? parse_config(default_config_text(), "<embedded default>")
                                       : load_config(a.config);
   const InsDefaults defaults{cfg.ins_sigma_attitude_rad, cfg.ins_sigma_position_m};
-  std::vector<InsSample> ins = a.sbet.empty() ? read_ins_csv(a.ins, defaults)
-                                              : read_sbet(a.sbet, sbet_offset_ns(cfg.sbet_time_offset_s, a.gps_week), defaults);
+  // Only the selected stretch is kept in memory: returns or pings in the window (decimated), the
+  // INS over it and a margin for interpolation and latency.
+  const TimeSelection sel = selection_of(a);
+  const TimeSelection ins_sel = sel.widened(10'000'000'000);
+  std::vector<InsSample> ins = a.sbet.empty()
+                                   ? read_ins_csv(a.ins, defaults, ins_sel)
+                                   : read_sbet(a.sbet, sbet_offset_ns(cfg.sbet_time_offset_s, a.gps_week), defaults, ins_sel);
   if (!a.pings.empty() && cfg.sensor_model != "multibeam_fan") {
     std::cerr << "calmon calibrate: --pings needs sensor.model = \"multibeam_fan\" in the configuration\n";
     return 2;
   }
   PingsFile pings;
   if (a.pings.empty()) {
-    pings.beams = read_returns_csv(a.returns);
+    pings.beams = read_returns_csv(a.returns, sel);
   } else {
-    pings = read_pings_csv(a.pings);
+    pings = read_pings_csv(a.pings, sel);
   }
   if (!a.svp.empty() && pings.twtt_s.empty()) {
     std::cerr << "calmon calibrate: --svp refracts two-way travel times; " << a.pings.string() << " gives ranges (range_m)\n";
@@ -254,6 +276,10 @@ int main(int argc, char** argv) {
   cal->add_option("--gps-week", ca.gps_week,
                   "GPS week of the SBET's time of week (added to ins.sbet_time_offset_s, exactly)")
       ->check(CLI::Range(0, 14000));
+  cal->add_option("--from-s", ca.from_s, "Use only data from this sensor time on (decimal seconds)");
+  cal->add_option("--to-s", ca.to_s, "Use only data up to this sensor time (decimal seconds)");
+  cal->add_option("--keep-every", ca.keep_every, "Keep every N-th return (or ping) of the time window")
+      ->check(CLI::Range(1u, 1'000'000u));
   cal->add_flag("--fit-sound-speed", ca.fit_sound_speed,
                 "With twtt_s pings: also estimate the error of the sound speed the sonar steered with");
   cal->add_flag("--json", ca.json, "Print one JSON object instead of a table");

@@ -110,7 +110,15 @@ std::string format_time_s(std::int64_t t) {
   return buf;
 }
 
-std::vector<InsSample> read_ins_csv(const std::filesystem::path& file, const InsDefaults& d) {
+TimeSelection TimeSelection::widened(std::int64_t margin_ns) const {
+  TimeSelection w;
+  constexpr auto lo = std::numeric_limits<std::int64_t>::min(), hi = std::numeric_limits<std::int64_t>::max();
+  w.from_ns = from_ns < lo + margin_ns ? lo : from_ns - margin_ns;
+  w.to_ns = to_ns > hi - margin_ns ? hi : to_ns + margin_ns;
+  return w;
+}
+
+std::vector<InsSample> read_ins_csv(const std::filesystem::path& file, const InsDefaults& d, const TimeSelection& select) {
   std::vector<InsSample> out;
   try {
     Reader13 in(file.string());
@@ -155,7 +163,7 @@ std::vector<InsSample> read_ins_csv(const std::filesystem::path& file, const Ins
         if (f[static_cast<std::size_t>(7 + k)] != nullptr) s.sigma_attitude_rad[k] = num(7 + k) * kDeg;
         if (f[static_cast<std::size_t>(10 + k)] != nullptr) s.sigma_position_m[k] = num(10 + k);
       }
-      out.push_back(s);
+      if (select.contains(s.time_ns)) out.push_back(s);
     }
   } catch (const io::error::base& e) {
     rethrow_csv(file, e);
@@ -179,8 +187,9 @@ double scan_angle(const char* field, const std::filesystem::path& file, unsigned
 }
 }  // namespace
 
-std::vector<ReturnSample> read_returns_csv(const std::filesystem::path& file) {
+std::vector<ReturnSample> read_returns_csv(const std::filesystem::path& file, const TimeSelection& select) {
   std::vector<ReturnSample> out;
+  std::uint64_t inside = 0;
   try {
     io::CSVReader<4, io::trim_chars<' ', '\t'>, io::double_quote_escape<',', '"'>> in(file.string());
     in.read_header(io::ignore_extra_column, "time_s", "range_m", "scan_azimuth_deg", "flags");
@@ -196,7 +205,7 @@ std::vector<ReturnSample> read_returns_csv(const std::filesystem::path& file) {
         fail(file, line, "flags", "expected an unsigned integer");
       }
       s.flags = static_cast<std::uint32_t>(flags);
-      out.push_back(s);
+      if (select.contains(s.time_ns) && inside++ % std::max<std::uint32_t>(select.keep_every, 1) == 0) out.push_back(s);
     }
   } catch (const io::error::base& e) {
     rethrow_csv(file, e);
@@ -204,8 +213,10 @@ std::vector<ReturnSample> read_returns_csv(const std::filesystem::path& file) {
   return out;
 }
 
-PingsFile read_pings_csv(const std::filesystem::path& file) {
+PingsFile read_pings_csv(const std::filesystem::path& file, const TimeSelection& select) {
   PingsFile out;
+  std::uint64_t pings_inside = 0;
+  bool keep_ping = false;
   try {
     io::CSVReader<6, io::trim_chars<' ', '\t'>, io::double_quote_escape<',', '"'>> in(file.string());
     in.read_header(io::ignore_extra_column | io::ignore_missing_column, "time_s", "ping", "beam_angle_deg", "range_m",
@@ -227,6 +238,9 @@ PingsFile read_pings_csv(const std::filesystem::path& file) {
       if (ping == last_ping && s.time_ns != ping_time) {
         fail(file, line, "time_s", "a beam of ping " + std::string(pg) + " at another time than the ping's first beam");
       }
+      if (ping != last_ping) {  // a new ping: kept whole or not at all
+        keep_ping = select.contains(s.time_ns) && pings_inside++ % std::max<std::uint32_t>(select.keep_every, 1) == 0;
+      }
       last_ping = ping;
       ping_time = s.time_ns;
       s.scan_angle_rad = scan_angle(a, file, line, "beam_angle_deg");
@@ -235,14 +249,14 @@ PingsFile read_pings_csv(const std::filesystem::path& file) {
       } else {
         const double twtt = number(tw, file, line, "twtt_s");
         if (!(twtt > 0.0 && twtt < 100.0)) fail(file, line, "twtt_s", "expected a time in (0, 100) s");
-        out.twtt_s.push_back(twtt);
+        if (keep_ping) out.twtt_s.push_back(twtt);
       }
       const double flags = number(fl, file, line, "flags");
       if (flags < 0 || flags > 4294967295.0 || flags != std::floor(flags)) {
         fail(file, line, "flags", "expected an unsigned integer");
       }
       s.flags = static_cast<std::uint32_t>(flags);
-      out.beams.push_back(s);
+      if (keep_ping) out.beams.push_back(s);
     }
   } catch (const io::error::base& e) {
     rethrow_csv(file, e);
@@ -288,7 +302,7 @@ std::int64_t sbet_offset_ns(double offset_s, std::optional<int> gps_week) {
 }
 
 std::vector<InsSample> read_sbet(const std::filesystem::path& file, std::int64_t offset_ns,
-                                 const InsDefaults& d) {
+                                 const InsDefaults& d, const TimeSelection& select) {
   std::ifstream in(file, std::ios::binary);
   if (!in) throw ReplayError(file.string() + ": cannot open");
   std::vector<InsSample> out;
@@ -319,7 +333,7 @@ std::vector<InsSample> read_sbet(const std::filesystem::path& file, std::int64_t
       throw ReplayError(file.string() + ": record " + std::to_string(n) + " (byte " + std::to_string((n - 1) * sizeof rec) +
                         "): " + why + " (not an SBET: 17 little-endian float64 per record, angles in radians?)");
     }
-    out.push_back(s);
+    if (select.contains(s.time_ns)) out.push_back(s);
   }
   if (in.gcount() != 0) {
     throw ReplayError(file.string() + ": truncated record after record " + std::to_string(n) +

@@ -1,6 +1,7 @@
 #include "calmon/adjustment.hpp"
 
 #include "calmon/normal_equations.hpp"
+#include "calmon/stream.hpp"
 
 #include <Eigen/Eigenvalues>
 
@@ -596,7 +597,6 @@ PreparedData prepare_observations(const Trajectory& trajectory,
     out.dropped_outside_ins = returns.size();
     return out;
   }
-  const std::int64_t t0 = trajectory.start_ns();
   const auto latency_ns = static_cast<std::int64_t>(std::llround(opt.latency_s * 1e9));
   std::map<std::int64_t, std::int32_t> segment_of_bin;
   std::vector<LocalTangentFrame> frames;  // tangent frame of each segment, at its first return
@@ -620,7 +620,9 @@ PreparedData prepare_observations(const Trajectory& trajectory,
       ++out.dropped_ins_gap;
       continue;
     }
-    const std::int64_t bin = (rs.time_ns - t0) / std::max<std::int64_t>(opt.segment_ns, 1);
+    // Segments on a fixed grid of sensor time (multiples of segment_ns), not from the INS start:
+    // a stretch cut from a sortie (--from-s, --to-s, a shorter INS file) gets the same segments.
+    const std::int64_t bin = block_of(rs.time_ns, std::max<std::int64_t>(opt.segment_ns, 1));
     const auto [it, inserted] =
         segment_of_bin.try_emplace(bin, static_cast<std::int32_t>(frames.size()));
     if (inserted) frames.emplace_back(pose.position);

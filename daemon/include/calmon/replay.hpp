@@ -12,6 +12,7 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <limits>
 #include <functional>
 #include <optional>
 #include <stdexcept>
@@ -35,8 +36,22 @@ struct InsDefaults {
   Eigen::Vector3d sigma_position_m = Eigen::Vector3d::Zero();
 };
 
-std::vector<InsSample> read_ins_csv(const std::filesystem::path& file, const InsDefaults& defaults);
-std::vector<ReturnSample> read_returns_csv(const std::filesystem::path& file);
+/// What of a replay file to keep: a time window (inclusive, sensor time) and, for returns and
+/// pings, every keep_every-th of those inside it (decimation; pings whole). Rows outside are
+/// still read and checked (a bad row anywhere is an error), but not kept, so memory follows the
+/// selection, not the file.
+struct TimeSelection {
+  std::int64_t from_ns = std::numeric_limits<std::int64_t>::min();
+  std::int64_t to_ns = std::numeric_limits<std::int64_t>::max();
+  std::uint32_t keep_every = 1;
+  bool contains(std::int64_t t) const { return t >= from_ns && t <= to_ns; }
+  /// The same window widened by margin_ns each side (the INS around the returns), no decimation.
+  TimeSelection widened(std::int64_t margin_ns) const;
+};
+
+std::vector<InsSample> read_ins_csv(const std::filesystem::path& file, const InsDefaults& defaults,
+                                    const TimeSelection& select = {});
+std::vector<ReturnSample> read_returns_csv(const std::filesystem::path& file, const TimeSelection& select = {});
 /// pings.csv (multibeam), one row per beam: time_s, ping, beam_angle_deg, range_m (one-way,
 /// uniform sound speed) or twtt_s (two-way travel time, to be refracted: sound_speed.hpp), flags
 /// (bit 0: a seafloor detection); each beam becomes one ReturnSample with the beam angle as its
@@ -46,7 +61,7 @@ struct PingsFile {
   std::vector<ReturnSample> beams;
   std::vector<double> twtt_s;  // empty when the file gives ranges
 };
-PingsFile read_pings_csv(const std::filesystem::path& file);
+PingsFile read_pings_csv(const std::filesystem::path& file, const TimeSelection& select = {});
 /// svp.csv: depth_m (below the water surface, increasing), sound_speed_mps.
 SoundSpeedProfile read_svp_csv(const std::filesystem::path& file);
 void write_svp_csv(const std::filesystem::path& file, const SoundSpeedProfile& svp);
@@ -54,7 +69,7 @@ void write_svp_csv(const std::filesystem::path& file, const SoundSpeedProfile& s
 /// roll, pitch, platform heading, wander angle rad, 3 accelerations, 3 angular rates). Heading is
 /// platform heading minus wander angle. time_offset_s is added to the time of week.
 std::vector<InsSample> read_sbet(const std::filesystem::path& file, std::int64_t time_offset_ns,
-                                 const InsDefaults& defaults);
+                                 const InsDefaults& defaults, const TimeSelection& select = {});
 /// The offset from an SBET's time of week to the sensor time base, exactly in nanoseconds: the
 /// GPS week (604800 s each) plus offset_s (ins.sbet_time_offset_s). The seconds are split into
 /// whole seconds and a fraction before the product, so an offset near 1e9 s keeps its
