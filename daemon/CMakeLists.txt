@@ -8,6 +8,7 @@ add_library(calmon_app
   src/replay.cpp
   src/report.cpp
   src/sortie_log.cpp
+  src/track.cpp
   ${CMAKE_CURRENT_BINARY_DIR}/default_config.cpp
 )
 add_library(calmon::app ALIAS calmon_app)

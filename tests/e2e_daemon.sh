@@ -85,6 +85,11 @@ summary = json.load(open(d / "summary.json"))            # complete and parseabl
 health = [json.loads(l) for l in open(d / "health.jsonl")]  # every line whole
 alerts = [json.loads(l) for l in open(d / "alerts.jsonl")]
 assert not (d / "summary.json.tmp").exists()
+# The track: the drift is on the map where it happened, with its message.
+track = json.load(open(d / "track.geojson"))
+pins = [f for f in track["features"] if f["properties"]["kind"] == "alert"]
+assert any(f["properties"]["level"] == "drift" and "DRIFT" in f["properties"]["message"] for f in pins), pins
+assert any(f["properties"]["kind"] == "track" and f["properties"]["state"] == "drift" for f in track["features"])
 assert len(health) >= 290, len(health)  # one per sensor second of the 300 s sortie, outage included
 times = [h["time_s"] for h in health]
 assert all(b > a for a, b in zip(times, times[1:])), "a health line written twice or out of order"

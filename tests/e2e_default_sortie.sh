@@ -51,3 +51,33 @@ elevated = [a for a in s["alerts"]["list"] if a["level"] in ("warning", "drift",
 assert not elevated, elevated
 print(f"default sortie ok: {cov['blocks_used']}/{total} blocks used, roll/pitch judged after 40 s, sea {rough:.3f} m, no alert")
 PY
+# The track for QGIS / Google Earth, written at sortie close beside the summary and again, the
+# same, by `calmon report` from the logs: GeoJSON with [longitude, latitude, height] along the
+# positions of health.jsonl, one stretch per state.
+d="$dir/logs/lidar0/default"
+cp "$d/track.geojson" "$dir/track-daemon.geojson"
+"$build/tools/calmon" report "$d" --track "$dir/track-report.geojson" >"$dir/report.log"
+cmp "$dir/track-daemon.geojson" "$dir/track-report.geojson"
+python3 - "$d" "$dir/track-report.geojson" <<'PY'
+import json, sys, pathlib
+d = pathlib.Path(sys.argv[1])
+t = json.load(open(sys.argv[2]))
+assert t["type"] == "FeatureCollection", t["type"]
+health = [json.loads(l) for l in open(d / "health.jsonl")]
+pos = [h["position"] for h in health if "position" in h]
+assert len(pos) >= 0.9 * len(health), (len(pos), len(health))
+track = [f for f in t["features"] if f["properties"]["kind"] == "track"]
+assert track and all(f["geometry"]["type"] in ("LineString", "Point") for f in track)
+coords = [c for f in track for c in (f["geometry"]["coordinates"] if f["geometry"]["type"] == "LineString" else [f["geometry"]["coordinates"]])]
+# GeoJSON order: longitude first; every health position is on the track.
+lon = {round(p["longitude_deg"], 9) for p in pos}
+assert all(round(c[0], 9) in lon for c in coords), "coordinates are not [longitude, latitude, height]"
+assert abs(coords[0][1] - pos[0]["latitude_deg"]) < 1e-9 and abs(coords[0][2] - pos[0]["height_m"]) < 1e-6
+states = [f["properties"]["state"] for f in track]
+assert "nominal" in states, states
+# Consecutive stretches join (no gap in the line).
+for a, b in zip(track, track[1:]):
+    if a["geometry"]["type"] == "LineString" and b["geometry"]["type"] == "LineString":
+        assert a["geometry"]["coordinates"][-1] == b["geometry"]["coordinates"][0]
+print(f"track ok: {len(track)} stretches ({', '.join(sorted(set(states)))}), {len(coords)} points")
+PY

@@ -5,6 +5,7 @@
 #include "calmon/replay.hpp"
 #include "calmon/report.hpp"
 #include "calmon/simulator.hpp"
+#include "calmon/track.hpp"
 #include "sea_options.hpp"
 
 #include <CLI/CLI.hpp>
@@ -285,6 +286,12 @@ int main(int argc, char** argv) {
   cal->add_flag("--json", ca.json, "Print one JSON object instead of a table");
 
   SimulateArgs sa;
+  CLI::App* rep = app.add_subcommand("report", "What a sortie's logs show: its track as GeoJSON (track.geojson)");
+  fs::path report_dir, track_file;
+  rep->add_option("sortie_dir", report_dir, "A sortie's log directory (health.jsonl, alerts.jsonl)")
+      ->required()
+      ->check(CLI::ExistingDirectory);
+  rep->add_option("--track", track_file, "Where to write the track (default: SORTIE_DIR/track.geojson)");
   CLI::App* simc = app.add_subcommand("simulate", "Write a simulated sortie as replay files");
   simc->add_option("--scenario", sa.scenario, "seed-two-lines, seed-one-line, seed-four-lines or production")
       ->check(CLI::IsMember({"seed-two-lines", "seed-one-line", "seed-four-lines", "production", "seed-multibeam",
@@ -322,6 +329,15 @@ int main(int argc, char** argv) {
       return calibrate(ca);
     }
     if (*simc) return simulate(sa);
+    if (*rep) {
+      const fs::path out = track_file.empty() ? report_dir / "track.geojson" : track_file;
+      const TrackSummary t = write_sortie_track(report_dir, out);
+      std::cout << out.string() << ": " << t.stretches << " stretches of track over " << t.positions << " estimates, "
+                << t.alerts << " alerts";
+      if (t.unreadable_lines > 0) std::cout << " (" << t.unreadable_lines << " unreadable log lines skipped)";
+      std::cout << '\n';
+      return t.positions > 0 ? 0 : 3;
+    }
     std::cout << app.help();
     return 0;
   } catch (const ConfigError& e) {

@@ -6,6 +6,7 @@
 #include "calmon/monitor.hpp"
 #include "calmon/sortie_log.hpp"
 #include "calmon/sortie_record.hpp"
+#include "calmon/track.hpp"
 #include "calmon/transport/bus.hpp"
 #include "calmon/transport/validation.hpp"
 
@@ -503,6 +504,18 @@ struct Service::Impl {
                    record->blocks_excluded(), record->alert_count(),
                    written ? "summary in " + (log->dir() / "summary.json").string()
                            : std::string("summary NOT written: ") + (log ? log->last_error() : "no sortie files"));
+      // The track for QGIS / Google Earth beside the summary; the logs stay the source of truth
+      // (`calmon report` writes it again from them).
+      if (written) {
+        try {
+          const TrackSummary t = write_sortie_track(log->dir(), log->dir() / "track.geojson");
+          spdlog::info("sortie {}: track in {} ({} stretches, {} alerts)", sortie_id, (log->dir() / "track.geojson").string(),
+                       t.stretches, t.alerts);
+        } catch (const std::exception& e) {
+          spdlog::warn("sortie {}: track.geojson not written ({}); `calmon report {}` writes it from the logs", sortie_id,
+                       e.what(), log->dir().string());
+        }
+      }
     });
     log.reset();
     record.reset();
