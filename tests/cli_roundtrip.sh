@@ -75,6 +75,15 @@ r = half["returns_used"] / full["returns_used"]
 assert 0.45 < r < 0.55, r
 print("time window and decimation ok")
 PY
+# Progress on a terminal (a pty from script(1)), none into a pipe or a file.
+if command -v script >/dev/null; then
+  script -qec "$calmon calibrate --config $dir/calmon.toml --ins $dir/ins.csv --returns $dir/returns.csv" /dev/null >"$dir/tty.out"
+  tr '\r' '\n' <"$dir/tty.out" | grep -q "reading returns.csv: .*rows/s, 100 %" || { echo "no reading progress on a terminal"; exit 1; }
+  tr '\r' '\n' <"$dir/tty.out" | grep -q "adjusting .* returns: .* passes" || { echo "no adjustment progress on a terminal"; exit 1; }
+  "$calmon" calibrate --config "$dir/calmon.toml" --ins "$dir/ins.csv" --returns "$dir/returns.csv" >/dev/null 2>"$dir/pipe.err"
+  ! grep -q "rows/s" "$dir/pipe.err" || { echo "progress written to a pipe"; exit 1; }
+  echo "progress ok"
+fi
 # Nothing observable is exit 3 with the reason, not 0: pitch alone from a fan over a flat floor.
 python3 - "$dir/mb/calmon.toml" "$dir/pitch-only.toml" <<'PY'
 import re, sys

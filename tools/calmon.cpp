@@ -6,6 +6,7 @@
 #include "calmon/report.hpp"
 #include "calmon/simulator.hpp"
 #include "calmon/track.hpp"
+#include "progress.hpp"
 #include "sea_options.hpp"
 
 #include <CLI/CLI.hpp>
@@ -56,7 +57,7 @@ int calibrate(const CalibrateArgs& a) {
   const InsDefaults defaults{cfg.ins_sigma_attitude_rad, cfg.ins_sigma_position_m};
   // Only the selected stretch is kept in memory: returns or pings in the window (decimated), the
   // INS over it and a margin for interpolation and latency.
-  const TimeSelection sel = selection_of(a);
+  TimeSelection sel = selection_of(a);
   const TimeSelection ins_sel = sel.widened(10'000'000'000);
   std::vector<InsSample> ins = a.sbet.empty()
                                    ? read_ins_csv(a.ins, defaults, ins_sel)
@@ -66,10 +67,26 @@ int calibrate(const CalibrateArgs& a) {
     return 2;
   }
   PingsFile pings;
-  if (a.pings.empty()) {
-    pings.beams = read_returns_csv(a.returns, sel);
-  } else {
-    pings = read_pings_csv(a.pings, sel);
+  {
+    // Rows of the file, estimated from its size and its first 64 kB, for the time left.
+    const fs::path& f = a.pings.empty() ? a.returns : a.pings;
+    double rows = 0.0;
+    {
+      std::ifstream in(f, std::ios::binary);
+      std::string head(65536, '\0');
+      in.read(head.data(), static_cast<std::streamsize>(head.size()));
+      const auto got = static_cast<std::size_t>(in.gcount());
+      const auto lines = static_cast<double>(std::count(head.begin(), head.begin() + static_cast<std::ptrdiff_t>(got), '\n'));
+      if (lines > 1) rows = static_cast<double>(fs::file_size(f)) * lines / static_cast<double>(got);
+    }
+    tools::Progress progress("reading " + f.filename().string(), "rows", rows);
+    sel.on_rows = [&](std::uint64_t n) { progress.update(static_cast<double>(n)); };
+    if (a.pings.empty()) {
+      pings.beams = read_returns_csv(a.returns, sel);
+    } else {
+      pings = read_pings_csv(a.pings, sel);
+    }
+    progress.update(rows > 0 ? rows : static_cast<double>(pings.beams.size()));
   }
   if (!a.svp.empty() && pings.twtt_s.empty()) {
     std::cerr << "calmon calibrate: --svp refracts two-way travel times; " << a.pings.string() << " gives ranges (range_m)\n";
@@ -82,7 +99,9 @@ int calibrate(const CalibrateArgs& a) {
   const Trajectory traj(std::move(ins), static_cast<std::int64_t>(std::llround(cfg.ins_max_gap_s * 1e9)));
   const auto sensor = make_sensor(cfg);
   PreparedData data;
-  const AdjustmentOptions options = adjustment_options(cfg);
+  AdjustmentOptions options = adjustment_options(cfg);
+  tools::Progress passes("adjusting " + std::to_string(pings.beams.size()) + " returns", "passes");
+  options.on_pass = [&](int n) { passes.update(n); };
   AdjustmentResult r;
   std::optional<SteeringFit> steering;
   if (pings.twtt_s.empty()) {
@@ -99,6 +118,7 @@ int calibrate(const CalibrateArgs& a) {
                               preparation_options(cfg), options, cfg.steering_sound_speed_error_mps, &data);
     }
   }
+  passes.finish();
   if (a.json) {
     nlohmann::json j = to_json(r, data);
     if (steering) {
@@ -233,7 +253,14 @@ int simulate(const SimulateArgs& a) {
   std::vector<InsSample> ins;
   std::vector<ReturnSample> returns;
   std::vector<double> twtt;
-  simulator.advance(simulator.duration_s() + 1.0, ins, returns, nullptr, &twtt);
+  {
+    tools::Progress progress("simulating", "s of sortie", simulator.duration_s());
+    for (double t = 10.0;; t += 10.0) {  // ten seconds at a time (appended), for the progress line
+      const bool more = simulator.advance(std::min(t, simulator.duration_s() + 1.0), ins, returns, nullptr, &twtt);
+      progress.update(std::min(t, simulator.duration_s()));
+      if (!more || t >= simulator.duration_s() + 1.0) break;
+    }
+  }
   fs::create_directories(a.out);
   write_ins_csv(a.out / "ins.csv", ins);
   const bool sonar = sc.sonar.enabled;

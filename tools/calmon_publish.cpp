@@ -5,6 +5,7 @@
 #include "calmon/config.hpp"
 #include "calmon/replay.hpp"
 #include "calmon/simulator.hpp"
+#include "progress.hpp"
 #include "calmon/transport/bus.hpp"
 #include "sea_options.hpp"
 
@@ -39,7 +40,7 @@ class Pacer {
   Pacer(const Args& a, transport::Participant& p, const transport::TransportOptions& o)
       : a_(a), pub_(p, o, a.sensor, transport::Stream::returns), ins_pub_(p, o, a.ins_id, transport::Stream::ins) {}
   bool wait() { return pub_.wait_for_subscriber(a_.wait_s) && ins_pub_.wait_for_subscriber(a_.wait_s); }
-  void feed(const std::vector<InsSample>& ins, const std::vector<ReturnSample>& ret) {
+  void feed(const std::vector<InsSample>& ins, const std::vector<ReturnSample>& ret, tools::Progress* progress = nullptr) {
     std::size_t i = 0, r = 0;
     std::vector<ReturnSample> batch;
     while (i < ins.size() || r < ret.size()) {
@@ -62,6 +63,7 @@ class Pacer {
         }
         pub_.publish(batch.front().time_ns, batch);
         sent_ += batch.size();
+        if (progress != nullptr) progress->update(static_cast<double>(r));
       }
     }
   }
@@ -241,7 +243,9 @@ int main(int argc, char** argv) {
         std::cerr << "calmon-publish: no subscriber within " << a.wait_s << " s\n";
         return 3;
       }
-      pacer.feed(ins, ret);
+      tools::Progress progress("calmon-publish replay", "returns", static_cast<double>(ret.size()));
+      pacer.feed(ins, ret, &progress);
+      progress.update(static_cast<double>(ret.size()));
     }
     std::cout << "calmon-publish: sent " << pacer.sent() << " returns" << std::endl;
     std::this_thread::sleep_for(std::chrono::milliseconds(500));  // let reliable writers drain

@@ -196,6 +196,7 @@ std::vector<ReturnSample> read_returns_csv(const std::filesystem::path& file, co
     char *t = nullptr, *r = nullptr, *a = nullptr, *fl = nullptr;
     while (in.read_row(t, r, a, fl)) {
       const unsigned line = in.get_file_line();
+      if (select.on_rows && (line & 0xFFFFu) == 0) select.on_rows(line);
       ReturnSample s;
       s.time_ns = time_value(t, file, line);
       s.range_m = positive_range(r, file, line, "range_m");
@@ -231,6 +232,7 @@ PingsFile read_pings_csv(const std::filesystem::path& file, const TimeSelection&
     std::int64_t ping_time = 0;
     while (in.read_row(t, pg, a, r, tw, fl)) {
       const unsigned line = in.get_file_line();
+      if (select.on_rows && (line & 0xFFFFu) == 0) select.on_rows(line);
       ReturnSample s;
       s.time_ns = time_value(t, file, line);
       const double ping = number(pg, file, line, "ping");

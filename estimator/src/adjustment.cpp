@@ -107,6 +107,7 @@ double Adjuster::robust_scale(std::size_t count) {
 void Adjuster::linearise(const ParamVector& x, const std::vector<SurfaceSegment>& s, double scale,
                          Linearisation& lin) {
   ++passes_;
+  if (opt_.on_pass) opt_.on_pass(passes_ + 2);
   lin.segments.resize(static_cast<std::size_t>(num_segments_));
   for (auto& seg : lin.segments) seg.reset(n_);
   const double gate = opt_.gate_sigma * scale;

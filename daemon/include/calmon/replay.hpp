@@ -44,6 +44,8 @@ struct TimeSelection {
   std::int64_t from_ns = std::numeric_limits<std::int64_t>::min();
   std::int64_t to_ns = std::numeric_limits<std::int64_t>::max();
   std::uint32_t keep_every = 1;
+  // Called every 65,536 rows read (kept or not) with the rows read so far: progress.
+  std::function<void(std::uint64_t rows)> on_rows;
   bool contains(std::int64_t t) const { return t >= from_ns && t <= to_ns; }
   /// The same window widened by margin_ns each side (the INS around the returns), no decimation.
   TimeSelection widened(std::int64_t margin_ns) const;

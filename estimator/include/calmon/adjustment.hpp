@@ -47,6 +47,7 @@
 #include <Eigen/Core>
 
 #include <cstdint>
+#include <functional>
 #include <limits>
 #include <span>
 #include <string>
@@ -102,6 +103,9 @@ struct AdjustmentOptions {
   double gate_sigma = 4.0;
   std::size_t min_returns_per_segment = 20;
   ObservabilityOptions observability;
+  // Called after every pass over the returns with the passes made so far (progress on a
+  // terminal); nothing is done with its result.
+  std::function<void(int passes)> on_pass;
 };
 
 enum class AdjustmentStatus : std::uint8_t {
