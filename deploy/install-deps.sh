@@ -18,6 +18,7 @@ packages=(
   clang-14 libclang-rt-14-dev   # sanitizer build and libFuzzer harnesses (tools/test-sanitizers.sh)
   openssl                       # the DDS Security test PKI (deploy/security/make-pki.sh)
   help2man                      # the man pages of the four programs, from their --help
+  adduser                       # the package's postinst creates the calmon user with it (tests/deb_package.sh)
 )
 missing=()
 for p in "${packages[@]}"; do
