@@ -1,9 +1,9 @@
 #include "calmon/sound_speed.hpp"
 
+#include "calmon/normal_equations.hpp"
 #include "calmon/rotation.hpp"
 
 #include <Eigen/Cholesky>
-
 
 #include <algorithm>
 #include <cmath>
@@ -234,15 +234,19 @@ SteeringFit fit_steering_error(const SensorModel& fan, const Trajectory& traject
     return Eigen::Vector3d(N.ldlt().solve(b));
   };
   auto cost = [](const AdjustmentResult& r) { return r.weighted_cost; };
+  // Not decided: the calibration at the start value (the coarse profile's middle point when it
+  // was usable, so no adjustment is run twice).
+  std::vector<Point> coarse;
   auto nominal = [&] {
-    fit.result = run(start_mps);
+    const auto it = std::find_if(coarse.begin(), coarse.end(), [&](const Point& p) { return p.e == start_mps; });
+    fit.result = it != coarse.end() ? it->r : run(start_mps);
     return fit;
   };
   // Coarse: five points 2 m/s apart. Fine: seven points four (coarse) sigmas apart around the
   // coarse vertex, so the profile changes by tens of units of cost across them: a return that the
   // gate takes or leaves moves the cost by at most gate^2 = 16 and the least-squares parabola
   // averages that over the seven.
-  const std::vector<Point> coarse = profile(start_mps, 2.0, 2);
+  coarse = profile(start_mps, 2.0, 2);
   if (coarse.size() < 4) return nominal();
   const Eigen::Vector3d q1 = quadratic(coarse, start_mps, cost);
   if (!(q1[2] > 0.0)) return nominal();  // no minimum: these pings do not decide the steering
@@ -276,10 +280,7 @@ SteeringFit fit_steering_error(const SensorModel& fan, const Trajectory& traject
     r.sigma[i] = std::sqrt(r.covariance(j, j));
     if (formal) r.sigma_formal[i] = std::sqrt(r.covariance_formal(j, j));
   }
-  if (r.correlation.rows() == n) {
-    const Eigen::VectorXd d = r.covariance.diagonal().cwiseSqrt().cwiseMax(1e-300).cwiseInverse();
-    r.correlation = d.asDiagonal() * r.covariance * d.asDiagonal();
-  }
+  r.correlation = correlation_of(r.covariance);
   fit.result = std::move(r);
   return fit;
 }
