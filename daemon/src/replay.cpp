@@ -318,9 +318,10 @@ std::vector<InsSample> read_sbet(const std::filesystem::path& file, std::int64_t
       }
     }
     InsSample s;
-    // The time of week in nanoseconds (below 2^53 ns for |t| < 9e6 s: the product rounds to a
-    // tenth of a nanosecond) plus the exact offset.
-    if (!(std::abs(rec[0]) <= 9e6) || std::abs(static_cast<double>(offset_ns) * 1e-9 + rec[0]) > 9e9) {
+    // The record's time in nanoseconds plus the exact offset: a time of week (< 604800 s) keeps
+    // a tenth of a nanosecond in the product; a file that holds absolute GPS seconds (about 1e9)
+    // keeps what its doubles hold (about 240 ns), the offset adding nothing to that.
+    if (!(std::abs(rec[0]) <= 9e9) || std::abs(static_cast<double>(offset_ns) * 1e-9 + rec[0]) > 9e9) {
       throw ReplayError(file.string() + ": record " + std::to_string(n) + ": time beyond +-9e9 s (time of week " +
                         std::to_string(rec[0]) + " s)");
     }
