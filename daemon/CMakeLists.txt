@@ -8,6 +8,8 @@ add_library(calmon_app
   src/replay.cpp
   src/report.cpp
   src/sortie_log.cpp
+  src/sortie_report.cpp
+  src/svg_plot.cpp
   src/track.cpp
   ${CMAKE_CURRENT_BINARY_DIR}/default_config.cpp
 )

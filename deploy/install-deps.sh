@@ -19,6 +19,7 @@ packages=(
   openssl                       # the DDS Security test PKI (deploy/security/make-pki.sh)
   help2man                      # the man pages of the four programs, from their --help
   adduser                       # the package's postinst creates the calmon user with it (tests/deb_package.sh)
+  chromium fonts-dejavu-core    # renders the HTML sortie report in a real browser (tests/report_browser.sh)
 )
 missing=()
 for p in "${packages[@]}"; do

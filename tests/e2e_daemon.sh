@@ -131,3 +131,6 @@ assert summary["alerts"]["drift"] >= 1
 print(f"e2e ok: roll drift {drift_t - step:.0f} s after the step, blind during the INS outage, {cov['blocks_used']} blocks, "
       f"{t['invalid_ins'] + t['time_backwards']} bad INS and {t['invalid_returns']} bad returns dropped")
 PY
+
+# The sortie's HTML report, as an operator opens it: rendered by a real browser.
+bash "$src/tests/report_browser.sh" "$build" "$dir/logs/lidar-e2e/e2e" "$dir/report"

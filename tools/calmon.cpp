@@ -4,6 +4,7 @@
 #include "calmon/config.hpp"
 #include "calmon/replay.hpp"
 #include "calmon/report.hpp"
+#include "calmon/sortie_report.hpp"
 #include "calmon/simulator.hpp"
 #include "calmon/track.hpp"
 #include "progress.hpp"
@@ -313,12 +314,14 @@ int main(int argc, char** argv) {
   cal->add_flag("--json", ca.json, "Print one JSON object instead of a table");
 
   SimulateArgs sa;
-  CLI::App* rep = app.add_subcommand("report", "What a sortie's logs show: its track as GeoJSON (track.geojson)");
-  fs::path report_dir, track_file;
+  CLI::App* rep = app.add_subcommand(
+      "report", "What a sortie's logs show: an HTML report with plots (report.html) and the track as GeoJSON (track.geojson)");
+  fs::path report_dir, track_file, html_file;
   rep->add_option("sortie_dir", report_dir, "A sortie's log directory (health.jsonl, alerts.jsonl)")
       ->required()
       ->check(CLI::ExistingDirectory);
   rep->add_option("--track", track_file, "Where to write the track (default: SORTIE_DIR/track.geojson)");
+  rep->add_option("-o,--output", html_file, "Where to write the HTML report (default: SORTIE_DIR/report.html)");
   CLI::App* simc = app.add_subcommand("simulate", "Write a simulated sortie as replay files");
   simc->add_option("--scenario", sa.scenario, "seed-two-lines, seed-one-line, seed-four-lines or production")
       ->check(CLI::IsMember({"seed-two-lines", "seed-one-line", "seed-four-lines", "production", "seed-multibeam",
@@ -363,7 +366,11 @@ int main(int argc, char** argv) {
                 << t.alerts << " alerts";
       if (t.unreadable_lines > 0) std::cout << " (" << t.unreadable_lines << " unreadable log lines skipped)";
       std::cout << '\n';
-      return t.positions > 0 ? 0 : 3;
+      const fs::path html = html_file.empty() ? report_dir / "report.html" : html_file;
+      const SortieReportSummary r = write_sortie_report(report_dir, html);
+      std::cout << html.string() << ": " << r.parameters << " parameters over " << r.estimates << " estimates, "
+                << r.alerts << " alerts" << (r.closed ? "" : " (no summary.json: the sortie was not closed)") << '\n';
+      return t.positions > 0 && r.estimates > 0 ? 0 : 3;
     }
     std::cout << app.help();
     return 0;

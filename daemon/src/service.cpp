@@ -6,6 +6,7 @@
 #include "calmon/monitor.hpp"
 #include "calmon/sortie_log.hpp"
 #include "calmon/sortie_record.hpp"
+#include "calmon/sortie_report.hpp"
 #include "calmon/track.hpp"
 #include "calmon/transport/bus.hpp"
 #include "calmon/transport/validation.hpp"
@@ -238,6 +239,7 @@ struct Service::Impl {
       schedule_log_retry();
     }
     record = std::make_unique<SortieRecord>(cfg.sensor_id, sortie_id);
+    record->set_thresholds(cfg.detection.k_warning, cfg.detection.k_drift);
     if (log && log->continued()) {
       record->restore(log->previous().first_health, log->previous().last_health, log->previous().alerts);
     }
@@ -513,6 +515,14 @@ struct Service::Impl {
                        t.stretches, t.alerts);
         } catch (const std::exception& e) {
           spdlog::warn("sortie {}: track.geojson not written ({}); `calmon report {}` writes it from the logs", sortie_id,
+                       e.what(), log->dir().string());
+        }
+        try {
+          const SortieReportSummary r = write_sortie_report(log->dir(), log->dir() / "report.html");
+          spdlog::info("sortie {}: report in {} ({} estimates, {} parameters, {} alerts)", sortie_id,
+                       (log->dir() / "report.html").string(), r.estimates, r.parameters, r.alerts);
+        } catch (const std::exception& e) {
+          spdlog::warn("sortie {}: report.html not written ({}); `calmon report {}` writes it from the logs", sortie_id,
                        e.what(), log->dir().string());
         }
       }

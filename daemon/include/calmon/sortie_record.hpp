@@ -56,6 +56,8 @@ class SortieRecord {
   /// health line (the end of the sortie's first block).
   void restore(const nlohmann::json& first_health, const nlohmann::json& last_health,
                const std::vector<nlohmann::json>& alerts);
+  /// The detection thresholds in force (summary.json's `thresholds`, for the report's bands).
+  void set_thresholds(double k_warning, double k_drift) { k_warning_ = k_warning, k_drift_ = k_drift; }
   bool has_report() const { return has_report_; }
   const UpdateReport& latest() const { return latest_; }
   std::size_t alert_count() const { return alerts_.size(); }
@@ -75,6 +77,7 @@ class SortieRecord {
   std::int64_t first_ns_ = 0, last_ns_ = 0;
   bool have_time_ = false;
   int restarts_ = 0;
+  double k_warning_ = 0.0, k_drift_ = 0.0;
 };
 
 /// The renderings of a report.

@@ -1,0 +1,35 @@
+// The sortie report a hydrographer opens: one self-contained HTML file (inline SVG and CSS, no
+// script, nothing fetched), read from a sortie's log directory (summary.json, health.jsonl,
+// alerts.jsonl). Per monitored parameter, the estimate over sortie time with its +-1 sigma and
+// +-k_drift sigma bands against the installed value and its tolerance, the stretches in which it
+// was not judged, and the alerts with their messages; the blocks used and excluded by reason; the
+// total propagated uncertainty; the flight track coloured by state; the summary table and the
+// alert list. A sortie without summary.json (still running, or cut) is reported from its logs and
+// says so.
+#pragma once
+
+#include <cstddef>
+#include <filesystem>
+#include <string>
+
+namespace calmon {
+
+struct SortieReportSummary {
+  std::size_t estimates = 0;       // health lines drawn
+  std::size_t parameters = 0;      // parameter plots
+  std::size_t alerts = 0;          // warning, drift and blind alerts
+  std::size_t unreadable_lines = 0;
+  bool closed = false;             // summary.json was there
+};
+
+/// The report as HTML; throws std::runtime_error when health.jsonl is missing.
+std::string sortie_report_html(const std::filesystem::path& sortie_dir, SortieReportSummary* summary = nullptr);
+
+/// Writes sortie_report_html() to file atomically (a temporary file renamed).
+SortieReportSummary write_sortie_report(const std::filesystem::path& sortie_dir, const std::filesystem::path& file);
+
+/// The page's style sheet and frame, shared with calmon assess's report.
+std::string html_page_head(const std::string& title);
+std::string html_page_tail();
+
+}  // namespace calmon
