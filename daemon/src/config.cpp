@@ -566,6 +566,21 @@ MonitorOptions monitor_options(const Config& c) {
   return m;
 }
 
+InsErrorModel ins_error_model(const Config& c) {
+  InsErrorModel m;
+  for (int i = 0; i < 3; ++i) {
+    m.slow_attitude_rad[i] = c.ins_correlated_attitude_rad[i];
+    m.white_attitude_rad[i] = std::sqrt(std::max(0.0, c.ins_sigma_attitude_rad[i] * c.ins_sigma_attitude_rad[i] -
+                                                          m.slow_attitude_rad[i] * m.slow_attitude_rad[i]));
+    m.slow_position_m[i] = c.ins_correlated_position_m[i];
+    m.white_position_m[i] = std::sqrt(std::max(0.0, c.ins_sigma_position_m[i] * c.ins_sigma_position_m[i] -
+                                                        m.slow_position_m[i] * m.slow_position_m[i]));
+  }
+  m.attitude_correlation_s = c.ins_correlation_s;
+  m.position_correlation_s = c.ins_position_correlation_s;
+  return m;
+}
+
 PreparationOptions preparation_options(const Config& c) {
   PreparationOptions p;
   p.segment_ns = static_cast<std::int64_t>(std::llround(c.segment_s * 1e9));

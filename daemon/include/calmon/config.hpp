@@ -7,6 +7,7 @@
 #pragma once
 
 #include "calmon/adjustment.hpp"
+#include "calmon/assess.hpp"
 #include "calmon/drift.hpp"
 #include "calmon/monitor.hpp"
 #include "calmon/params.hpp"
@@ -132,5 +133,8 @@ std::unique_ptr<SensorModel> make_sensor(const Config& config);
 AdjustmentOptions adjustment_options(const Config& config);
 PreparationOptions preparation_options(const Config& config);
 MonitorOptions monitor_options(const Config& config);
+/// The INS errors of [ins] as calmon assess draws them: the slow part correlated_sigma_*, the
+/// white part what the total sigma_* leaves (sqrt(total^2 - slow^2)).
+InsErrorModel ins_error_model(const Config& config);
 
 }  // namespace calmon
