@@ -4,6 +4,7 @@ file(READ src/default_config.toml CALMON_DEFAULT_CONFIG)
 configure_file(src/default_config.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/default_config.cpp @ONLY)
 
 add_library(calmon_app
+  src/assess_report.cpp
   src/config.cpp
   src/replay.cpp
   src/report.cpp

@@ -125,6 +125,33 @@ printf 'time_s,range_m,scan_azimuth_deg,flags\n1,x,0,1\n' >"$dir/bad.csv"
 if "$calmon" calibrate --ins "$dir/ins.csv" --returns "$dir/bad.csv" 2>"$dir/err"; then exit 1; fi
 grep -q "bad.csv:2: column 'range_m'" "$dir/err"
 # --check-config prints the warnings start-up would log (on stderr), and still exits 0.
+# calmon assess: a production line's trajectory alone; two realizations of a 1 m sea.
+"$calmon" simulate --scenario production --duration-s 90 --pulse-rate-hz 1000 --seed 2 --out "$dir/as" >/dev/null
+"$calmon" assess --ins "$dir/as/ins.csv" --pulse-rate-hz 2000 --realizations 2 --json -o "$dir/as/assess.html" >"$dir/as.json"
+python3 - "$dir/as.json" "$dir/as/assess.html" <<'PY'
+import json, sys
+j = json.load(open(sys.argv[1]))
+html = open(sys.argv[2]).read()
+assert set(j["parameters"]) == {"boresight_roll", "boresight_pitch", "boresight_yaw"}, j["parameters"]
+for name, p in j["parameters"].items():
+    assert 0.5 < p["judged_share"] <= 1.0, (name, p)           # a dynamic production line decides all three
+    assert 0 < p["sigma_median"] < p["observability_bound"], (name, p)
+    assert 'aria-label="%s: predicted sigma' % name in html, name
+assert j["missed"] == 0 and j["assumptions"]["realizations"] == 2
+assert abs(j["pulses"] - 2 * 2000 * j["trajectory"]["duration_s"]) < 2 * 2000 * 3, (j["pulses"], j["trajectory"])
+assert len(j["windows"]) >= 85 and j["stretches"][0]["judged"] == [], j["stretches"][:1]  # the window fills first
+assert 'id="assess-track"' in html and "<script" not in html
+print("assess ok:", {k: round(v["judged_share"], 2) for k, v in j["parameters"].items()})
+PY
+# Ten seconds of trajectory cannot decide anything: exit 3, said in the table.
+t0=$(awk -F, 'NR == 2 { print $1 }' "$dir/as/ins.csv")
+set +e
+"$calmon" assess --ins "$dir/as/ins.csv" --pulse-rate-hz 2000 --realizations 1 --to-s "$(python3 -c "print($t0 + 10)")" >"$dir/as.txt"
+status=$?
+set -e
+[ "$status" -eq 3 ] || { echo "calmon assess exited $status on 10 s of trajectory, expected 3"; cat "$dir/as.txt"; exit 1; }
+grep -q "nothing judged" "$dir/as.txt"
+
 if [ -n "$calmond" ]; then
   printf '[parameters.boresight_pitch]\nsigma_deg = 0.5\ntolerance_deg = 0.005\n' >"$dir/wide.toml"
   "$calmond" --check-config -c "$dir/wide.toml" >"$dir/eff.toml" 2>"$dir/err"

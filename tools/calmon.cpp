@@ -3,8 +3,10 @@
 //   calmon simulate --scenario seed-two-lines --out DIR
 #include "calmon/config.hpp"
 #include "calmon/replay.hpp"
+#include "calmon/assess_report.hpp"
 #include "calmon/report.hpp"
 #include "calmon/sortie_report.hpp"
+#include "calmon/sea.hpp"
 #include "calmon/simulator.hpp"
 #include "calmon/track.hpp"
 #include "progress.hpp"
@@ -13,6 +15,9 @@
 #include <CLI/CLI.hpp>
 
 #include <algorithm>
+#include <atomic>
+#include <mutex>
+#include <thread>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -50,6 +55,125 @@ TimeSelection selection_of(const CalibrateArgs& a) {
   if (sel.from_ns > sel.to_ns) throw CLI::ValidationError("--from-s", "is after --to-s");
   sel.keep_every = std::max<std::uint32_t>(a.keep_every, 1);
   return sel;
+}
+
+struct AssessArgs {
+  fs::path config, ins, sbet, html;
+  std::optional<int> gps_week;
+  std::string from_s, to_s;
+  double pulse_rate_hz = 0.0;  // 0: daemon.return_rate_hz
+  double scan_rate_hz = 20.0;
+  double sea_height_m = 0.0;
+  double sea_hs_m = 1.0;
+  std::optional<double> sea_direction_deg;
+  int realizations = 4;
+  std::uint64_t seed = 1;
+  bool json = false;
+};
+
+int assess(const AssessArgs& a) {
+  const Config cfg = a.config.empty() ? parse_config(default_config_text(), "<embedded default>") : load_config(a.config);
+  if (cfg.sensor_model != "palmer") {
+    std::cerr << "calmon assess: predicts for the Palmer lidar scanner (sensor.model = \"palmer\"); the configuration names \""
+              << cfg.sensor_model << "\"\n";
+    return 2;
+  }
+  CalibrateArgs sel_args;
+  sel_args.from_s = a.from_s, sel_args.to_s = a.to_s;
+  const TimeSelection sel = selection_of(sel_args);
+  const InsDefaults defaults{cfg.ins_sigma_attitude_rad, cfg.ins_sigma_position_m};
+  std::vector<InsSample> ins = a.sbet.empty() ? read_ins_csv(a.ins, defaults, sel.widened(2'000'000'000))
+                                              : read_sbet(a.sbet, sbet_offset_ns(cfg.sbet_time_offset_s, a.gps_week), defaults,
+                                                          sel.widened(2'000'000'000));
+  if (ins.size() < 2) {
+    std::cerr << "calmon assess: fewer than two INS solutions in the trajectory (or its selected stretch)\n";
+    return 3;
+  }
+  const Trajectory traj(std::move(ins), static_cast<std::int64_t>(std::llround(cfg.ins_max_gap_s * 1e9)));
+  Config run = cfg;
+  const double rate = a.pulse_rate_hz > 0 ? a.pulse_rate_hz : cfg.return_rate_hz;
+  run.return_rate_hz = rate;
+  const MonitorOptions mo = monitor_options(run);
+  AssessInfo info;
+  info.trajectory_file = (a.sbet.empty() ? a.ins : a.sbet).string();
+  info.sensor_model = cfg.sensor_model;
+  info.sea_hs_m = a.sea_hs_m;
+  info.sea_direction_deg = a.sea_direction_deg;
+  info.realizations = a.realizations;
+  info.block_s = cfg.block_s;
+  info.window_s = cfg.window_s;
+  info.tolerance = cfg.tolerance;
+  AssessOptions& o = info.options;
+  o.pulse_rate_hz = rate;
+  o.scan_rate_hz = a.scan_rate_hz;
+  o.surface_height_m = a.sea_height_m;
+  o.sigma_range_m = cfg.sigma_range_m;
+  o.sigma_scan_angle_rad = cfg.sigma_scan_angle_rad;
+  // A wave field of the forecast height carries the sea; a flat forecast gets the configured
+  // roughness as white noise.
+  o.roughness_m = a.sea_hs_m > 0 ? 0.0 : cfg.roughness_m;
+  o.ins = ins_error_model(cfg);
+  o.from_ns = sel.from_ns, o.to_ns = sel.to_ns;
+  const std::shared_ptr<const SensorModel> sensor = make_sensor(cfg);
+  // Realizations on both cores; each its own waves (and direction, when it is not forecast) and INS errors.
+  std::vector<AssessResult> runs(static_cast<std::size_t>(a.realizations));
+  std::atomic<int> done_runs{0};
+  std::vector<double> progress_of(runs.size(), 0.0);
+  std::mutex progress_mutex;
+  tools::Progress progress("assessing " + std::to_string(a.realizations) + " realizations", "%", 100.0);
+  auto one = [&](std::size_t r) {
+    AssessOptions ro = o;
+    ro.seed = a.seed * 1000 + r;
+    std::shared_ptr<sim::SeaSurface> field;
+    if (a.sea_hs_m > 0) {
+      sim::SeaState st = sim::SeaState::wind_sea(a.sea_hs_m);
+      st.direction_rad = (a.sea_direction_deg ? *a.sea_direction_deg : 360.0 * double(r) / double(a.realizations)) / 180.0 *
+                         std::numbers::pi;
+      field = std::make_shared<sim::SeaSurface>(st, ro.seed + 77);
+      ro.sea_elevation = [field](double n, double e, double t) { return field->elevation_m(n, e, t); };
+    }
+    const Trajectory mine = traj;  // a Trajectory caches its interval: one per thread
+    runs[r] = assess_trajectory(mine, sensor, mo, ro, [&](double f) {
+      std::lock_guard<std::mutex> lock(progress_mutex);
+      progress_of[r] = f;
+      double sum = 0.0;
+      for (double x : progress_of) sum += x;
+      progress.update(100.0 * sum / double(progress_of.size()));
+    });
+    ++done_runs;
+  };
+  {
+    std::vector<std::thread> workers;
+    const std::size_t threads = std::max<std::size_t>(1, std::min<std::size_t>(runs.size(), std::thread::hardware_concurrency()));
+    std::atomic<std::size_t> next{0};
+    for (std::size_t w = 0; w < threads; ++w) {
+      workers.emplace_back([&] {
+        for (std::size_t r; (r = next++) < runs.size();) one(r);
+      });
+    }
+    for (auto& w : workers) w.join();
+  }
+  progress.finish();
+  const AssessResult result = combine_realizations(runs);
+  const nlohmann::json j = assess_json(result, info);
+  if (!a.html.empty()) {
+    const fs::path tmp = a.html.string() + ".tmp";
+    {
+      std::ofstream out(tmp, std::ios::trunc | std::ios::binary);
+      out << assess_html(j);
+      if (!out) throw std::runtime_error(tmp.string() + ": write failed");
+    }
+    fs::rename(tmp, a.html);
+  }
+  if (a.json) {
+    std::cout << j.dump(1) << '\n';
+  } else {
+    std::cout << assess_table(j);
+    if (!a.html.empty()) std::cout << "\nreport: " << a.html.string() << '\n';
+  }
+  bool any = false;
+  for (const auto& [name, p] : j["parameters"].items()) any = any || p.value("judged_share", 0.0) > 0.0;
+  return any ? 0 : 3;
 }
 
 int calibrate(const CalibrateArgs& a) {
@@ -313,6 +437,30 @@ int main(int argc, char** argv) {
                 "With twtt_s pings: also estimate the error of the sound speed the sonar steered with");
   cal->add_flag("--json", ca.json, "Print one JSON object instead of a table");
 
+  AssessArgs aa;
+  CLI::App* ass = app.add_subcommand(
+      "assess", "Before a survey: from a trajectory alone, predict each monitored parameter's sigma per window and where it is judged");
+  ass->add_option("--config,-c", aa.config, "calmon.toml (default: the embedded default)")->check(CLI::ExistingFile);
+  ass->add_option("--ins", aa.ins, "The trajectory, ins.csv")->check(CLI::ExistingFile);
+  ass->add_option("--sbet", aa.sbet, "The trajectory as an Applanix SBET")->check(CLI::ExistingFile);
+  ass->add_option("--gps-week", aa.gps_week, "GPS week of the SBET's time of week")->check(CLI::Range(0, 14000));
+  ass->add_option("--from-s", aa.from_s, "Only from this sensor time on (decimal seconds)");
+  ass->add_option("--to-s", aa.to_s, "Only up to this sensor time (decimal seconds)");
+  ass->add_option("--pulse-rate-hz", aa.pulse_rate_hz, "Laser pulse rate (0: daemon.return_rate_hz)")->check(CLI::NonNegativeNumber);
+  ass->add_option("--scan-rate-hz", aa.scan_rate_hz, "Scanner revolutions per second")->check(CLI::PositiveNumber)->capture_default_str();
+  ass->add_option("--sea-height-m", aa.sea_height_m, "Ellipsoidal height of the sea surface (geoid + tide)")->capture_default_str();
+  ass->add_option("--sea-hs-m", aa.sea_hs_m, "Forecast significant wave height of the wind sea (0: flat, white roughness)")
+      ->check(CLI::Range(0.0, 8.0))
+      ->capture_default_str();
+  ass->add_option("--sea-direction-deg", aa.sea_direction_deg,
+                  "Direction the waves travel towards, clockwise from north (unset: realizations spread over directions)");
+  ass->add_option("--realizations", aa.realizations, "Seas and INS errors drawn; the prediction is their median")
+      ->check(CLI::Range(1, 64))
+      ->capture_default_str();
+  ass->add_option("--seed", aa.seed, "Random seed")->capture_default_str();
+  ass->add_option("-o,--output", aa.html, "Also write the prediction as an HTML page");
+  ass->add_flag("--json", aa.json, "Print one JSON object instead of a table");
+
   SimulateArgs sa;
   CLI::App* rep = app.add_subcommand(
       "report", "What a sortie's logs show: an HTML report with plots (report.html) and the track as GeoJSON (track.geojson)");
@@ -359,6 +507,13 @@ int main(int argc, char** argv) {
       return calibrate(ca);
     }
     if (*simc) return simulate(sa);
+    if (*ass) {
+      if (aa.ins.empty() == aa.sbet.empty()) {
+        std::cerr << "calmon assess: give exactly one of --ins and --sbet\n";
+        return 2;
+      }
+      return assess(aa);
+    }
     if (*rep) {
       const fs::path out = track_file.empty() ? report_dir / "track.geojson" : track_file;
       const TrackSummary t = write_sortie_track(report_dir, out);
