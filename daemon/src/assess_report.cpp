@@ -29,14 +29,6 @@ std::string fmt(const char* f, double v) {
   return b;
 }
 
-std::string clock_text(double s) {
-  if (!std::isfinite(s)) return "?";
-  const long v = std::lround(s);
-  char b[32];
-  std::snprintf(b, sizeof b, "%ld:%02ld:%02ld", v / 3600, (v / 60) % 60, v % 60);
-  return b;
-}
-
 double num(const nlohmann::json& j, const char* k) {
   return j.contains(k) && j[k].is_number() ? j[k].get<double>() : kNaN;
 }

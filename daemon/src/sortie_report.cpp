@@ -24,22 +24,6 @@ namespace fs = std::filesystem;
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr std::size_t kBuckets = 900;  // points per series drawn at most (~ one per plot pixel)
 
-std::vector<nlohmann::json> read_lines(const fs::path& file, std::size_t& unreadable) {
-  std::vector<nlohmann::json> out;
-  std::ifstream in(file);
-  std::string line;
-  while (std::getline(in, line)) {
-    if (line.empty()) continue;
-    auto j = nlohmann::json::parse(line, nullptr, false);
-    if (j.is_discarded() || !j.is_object()) {
-      ++unreadable;
-      continue;
-    }
-    out.push_back(std::move(j));
-  }
-  return out;
-}
-
 double number(const nlohmann::json& j, const char* key, double fallback = kNaN) {
   if (!j.is_object() || !j.contains(key) || !j[key].is_number()) return fallback;
   return j[key].get<double>();
@@ -61,14 +45,6 @@ std::string utc_of_gps(double gps_s) {
   gmtime_r(&t, &tm);
   char buf[40];
   std::strftime(buf, sizeof buf, "%Y-%m-%d %H:%M:%S UTC", &tm);
-  return buf;
-}
-
-std::string duration_text(double s) {
-  if (!std::isfinite(s)) return "?";
-  const long v = std::lround(s);
-  char buf[40];
-  std::snprintf(buf, sizeof buf, "%ld:%02ld:%02ld", v / 3600, (v / 60) % 60, v % 60);
   return buf;
 }
 
@@ -97,7 +73,7 @@ void add_state_spans(svg::Plot& plot, const Series& s, const Axis& ax) {
       // A health line reports the window ending at its time: the state holds from the previous line.
       const double from = i > 0 ? s.t[i - 1] : s.t[i] - 1.0;
       svg::Span span{ax.x(from), ax.x(s.t[j]), "sp-" + st, ""};
-      span.title = s.name + " " + st + " from " + duration_text(from - ax.t0) + " to " + duration_text(s.t[j] - ax.t0);
+      span.title = s.name + " " + st + " from " + clock_text(from - ax.t0) + " to " + clock_text(s.t[j] - ax.t0);
       plot.add(span);
     }
     i = j + 1;
@@ -355,13 +331,21 @@ std::string html_page_head(const std::string& title) {
          "</style></head><body>\n";
 }
 
+std::string clock_text(double s) {
+  if (!std::isfinite(s)) return "?";
+  const long v = std::lround(s);
+  char buf[40];
+  std::snprintf(buf, sizeof buf, "%ld:%02ld:%02ld", v / 3600, (v / 60) % 60, v % 60);
+  return buf;
+}
+
 std::string html_page_tail() { return "</body></html>\n"; }
 
 std::string sortie_report_html(const fs::path& dir, SortieReportSummary* out) {
   SortieReportSummary sum;
   if (!fs::exists(dir / "health.jsonl")) throw std::runtime_error((dir / "health.jsonl").string() + ": no such file");
-  const auto health = read_lines(dir / "health.jsonl", sum.unreadable_lines);
-  const auto alerts = fs::exists(dir / "alerts.jsonl") ? read_lines(dir / "alerts.jsonl", sum.unreadable_lines)
+  const auto health = read_json_lines(dir / "health.jsonl", sum.unreadable_lines);
+  const auto alerts = fs::exists(dir / "alerts.jsonl") ? read_json_lines(dir / "alerts.jsonl", sum.unreadable_lines)
                                                        : std::vector<nlohmann::json>{};
   nlohmann::json summary = nlohmann::json::object();
   if (fs::exists(dir / "summary.json")) {
@@ -443,7 +427,7 @@ std::string sortie_report_html(const fs::path& dir, SortieReportSummary* out) {
 
   std::string h = html_page_head("calmon sortie " + sortie + " (" + sensor + ")");
   h += "<h1>calmon sortie report: " + esc(sortie) + ", sensor " + esc(sensor) + "</h1>\n";
-  h += "<p class=\"small\">From " + esc(utc_of_gps(t_start)) + " for " + duration_text(dur) + " (GPS time " +
+  h += "<p class=\"small\">From " + esc(utc_of_gps(t_start)) + " for " + clock_text(dur) + " (GPS time " +
        fmt("%.3f", t_start) + " s to " + fmt("%.3f", std::isfinite(t_end) ? t_end : t_start) + " s); " +
        std::to_string(sum.estimates) + " estimates. Written by calmon from " + esc(dir.string()) + ".</p>\n";
   if (!sum.closed) {
@@ -481,7 +465,7 @@ std::string sortie_report_html(const fs::path& dir, SortieReportSummary* out) {
     if (summary.contains("worst_deviation") && summary["worst_deviation"].contains(s.name)) {
       const auto& w = summary["worst_deviation"][s.name];
       const double st = number(w, "statistic");
-      worst_dev = st > 0 ? fmt("%.1f", st) + " &sigma; beyond tolerance at " + duration_text(number(w, "time_s") - t_start)
+      worst_dev = st > 0 ? fmt("%.1f", st) + " &sigma; beyond tolerance at " + clock_text(number(w, "time_s") - t_start)
                          : "within tolerance (" + fmt("%.1f", st) + " &sigma;)";
     }
     std::size_t na = 0;
@@ -535,7 +519,7 @@ std::string sortie_report_html(const fs::path& dir, SortieReportSummary* out) {
       const std::string reason = a.value("reason", ""), advice = a.value("advice", "");
       if (!reason.empty()) msg += " " + reason + ".";
       if (!advice.empty()) msg += " " + advice + ".";
-      h += "<tr><td class=\"num\">" + duration_text(number(a, "time_s") - t_start) + "</td><td class=\"lvl-" + esc(l) +
+      h += "<tr><td class=\"num\">" + clock_text(number(a, "time_s") - t_start) + "</td><td class=\"lvl-" + esc(l) +
            "\">" + esc(l) + "</td><td>" + esc(a.value("parameter", "")) + "</td><td>" + esc(msg) + "</td></tr>\n";
     }
     h += "</table>\n";

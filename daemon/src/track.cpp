@@ -16,22 +16,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::vector<nlohmann::json> read_lines(const fs::path& file, std::size_t& unreadable) {
-  std::vector<nlohmann::json> out;
-  std::ifstream in(file);
-  std::string line;
-  while (std::getline(in, line)) {
-    if (line.empty()) continue;
-    auto j = nlohmann::json::parse(line, nullptr, false);
-    if (j.is_discarded() || !j.is_object()) {
-      ++unreadable;
-      continue;
-    }
-    out.push_back(std::move(j));
-  }
-  return out;
-}
-
 // Worst first: what an operator must see on the map.
 int rank(const std::string& state) {
   static const std::map<std::string, int> r = {{"drift", 5}, {"warning", 4}, {"blind", 3},
@@ -52,11 +36,27 @@ std::optional<std::array<double, 3>> position_of(const nlohmann::json& h) {
 
 }  // namespace
 
+std::vector<nlohmann::json> read_json_lines(const std::filesystem::path& file, std::size_t& unreadable) {
+  std::vector<nlohmann::json> out;
+  std::ifstream in(file);
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.empty()) continue;
+    auto j = nlohmann::json::parse(line, nullptr, false);
+    if (j.is_discarded() || !j.is_object()) {
+      ++unreadable;
+      continue;
+    }
+    out.push_back(std::move(j));
+  }
+  return out;
+}
+
 nlohmann::json sortie_track(const fs::path& dir, TrackSummary* summary) {
   TrackSummary s;
   if (!fs::exists(dir / "health.jsonl")) throw std::runtime_error((dir / "health.jsonl").string() + ": no such file");
-  const auto health = read_lines(dir / "health.jsonl", s.unreadable_lines);
-  const auto alerts = fs::exists(dir / "alerts.jsonl") ? read_lines(dir / "alerts.jsonl", s.unreadable_lines)
+  const auto health = read_json_lines(dir / "health.jsonl", s.unreadable_lines);
+  const auto alerts = fs::exists(dir / "alerts.jsonl") ? read_json_lines(dir / "alerts.jsonl", s.unreadable_lines)
                                                        : std::vector<nlohmann::json>{};
   nlohmann::json features = nlohmann::json::array();
   // Positions by time, for the alerts.

@@ -31,5 +31,7 @@ SortieReportSummary write_sortie_report(const std::filesystem::path& sortie_dir,
 /// The page's style sheet and frame, shared with calmon assess's report.
 std::string html_page_head(const std::string& title);
 std::string html_page_tail();
+/// Seconds as h:mm:ss (the reports' sortie time).
+std::string clock_text(double seconds);
 
 }  // namespace calmon

@@ -14,6 +14,7 @@
 
 #include <cstddef>
 #include <filesystem>
+#include <vector>
 
 namespace calmon {
 
@@ -23,6 +24,10 @@ struct TrackSummary {
   std::size_t alerts = 0;         // Point features
   std::size_t unreadable_lines = 0;
 };
+
+/// The JSON objects of a .jsonl file, one per line; lines that are not one (a cut last line) are
+/// counted in `unreadable` and skipped. A missing file gives none.
+std::vector<nlohmann::json> read_json_lines(const std::filesystem::path& file, std::size_t& unreadable);
 
 /// The track of the sortie in sortie_dir; throws std::runtime_error when health.jsonl is missing.
 nlohmann::json sortie_track(const std::filesystem::path& sortie_dir, TrackSummary* summary = nullptr);
