@@ -17,6 +17,9 @@ export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1:strict_string_checks=1
 export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
 export LSAN_OPTIONS=suppressions=$here/tools/lsan.supp
 # The window's 80-seed honesty Monte Carlo takes 3-6 minutes under ASan and runs no code the other
-# window tests do not; tools/test.sh runs it in the optimised build.
-(cd build-asan && ctest --output-on-failure -j"$(nproc)" --timeout 900 -E 'ReportedSigmaMatchesTheSpreadUnderCorrelatedErrors')
+# window tests do not; so does assess's eight-sortie comparison (5.5 minutes; the same
+# assess_trajectory, realizations on two threads and Monitor run under ASan in cli_roundtrip's
+# `calmon assess`). tools/test.sh runs both in the optimised build.
+(cd build-asan && ctest --output-on-failure -j"$(nproc)" --timeout 900 \
+  -E 'ReportedSigmaMatchesTheSpreadUnderCorrelatedErrors|PredictsTheMonitorsSigmaWithinTwentyPercent')
 CALMON_FUZZ_BUILD=build-asan bash tools/fuzz.sh "${1:-15}"
