@@ -30,6 +30,7 @@ set_tests_properties(e2e_daemon PROPERTIES LABELS integration TIMEOUT 300)
 calmon_add_test(test_sortie_log calmon::app)
 calmon_add_test(test_sortie_report calmon::app)
 calmon_add_test(test_assess calmon::app calmon::sim)
+calmon_add_test(test_las calmon::app calmon::sim)
 
 add_test(NAME e2e_default_sortie COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/e2e_default_sortie.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
 set_tests_properties(e2e_default_sortie PROPERTIES LABELS integration TIMEOUT 300)

@@ -125,6 +125,21 @@ printf 'time_s,range_m,scan_azimuth_deg,flags\n1,x,0,1\n' >"$dir/bad.csv"
 if "$calmon" calibrate --ins "$dir/ins.csv" --returns "$dir/bad.csv" 2>"$dir/err"; then exit 1; fi
 grep -q "bad.csv:2: column 'range_m'" "$dir/err"
 # --check-config prints the warnings start-up would log (on stderr), and still exits 0.
+# LAS input: the returns as georeferenced points (LAS 1.4, format 6, UTM) give the estimate of
+# returns.csv; calmon's own writer (no independent LAS writer is packaged for Debian 12).
+"$calmon" simulate --scenario seed-two-lines --seed 5 --las --out "$dir/las" >/dev/null
+"$calmon" calibrate --config "$dir/las/calmon.toml" --ins "$dir/las/ins.csv" --las "$dir/las/returns.las" --json >"$dir/las.json"
+"$calmon" calibrate --config "$dir/las/calmon.toml" --ins "$dir/las/ins.csv" --returns "$dir/las/returns.csv" --json >"$dir/csv.json"
+python3 - "$dir/las.json" "$dir/csv.json" <<'PY'
+import json, sys
+a, b = (json.load(open(f)) for f in sys.argv[1:3])
+assert a["returns_used"] + a["returns_rejected"] == b["returns_used"] + b["returns_rejected"], (a["returns_used"], b["returns_used"])
+for name, p in b["parameters"].items():
+    q = a["parameters"][name]
+    # LAS keeps 0.5 mm and 60 ns: the estimate moves by far less than its sigma.
+    assert abs(q["value"] - p["value"]) < 0.02 * p["sigma"], (name, q["value"], p["value"], p["sigma"])
+print("las ok")
+PY
 # calmon assess: a production line's trajectory alone; two realizations of a 1 m sea.
 "$calmon" simulate --scenario production --duration-s 90 --pulse-rate-hz 1000 --seed 2 --out "$dir/as" >/dev/null
 "$calmon" assess --ins "$dir/as/ins.csv" --pulse-rate-hz 2000 --realizations 2 --json -o "$dir/as/assess.html" >"$dir/as.json"

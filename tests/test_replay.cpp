@@ -140,6 +140,61 @@ TEST(Replay, SbetTimeWithTheGpsWeekIsExactToTheNanosecond) {
   fs::remove_all(d);
 }
 
+// smrmsg: field order and units as NOAA's sbet.py documents them (time of week, N/E/D position
+// RMS m, N/E/D velocity RMS m/s, roll/pitch/heading RMS arc minutes). The file is written here:
+// no independent smrmsg sample is in ../shared/data/real.
+TEST(Replay, SmrmsgSigmasInArcMinutesReachTheInsSolutions) {
+  const fs::path d = temp_dir();
+  {
+    std::ofstream out(d / "s.smrmsg", std::ios::binary);
+    for (int k = 0; k < 3; ++k) {
+      const std::array<double, 10> rec = {345'600.0 + k, 0.02 + 0.01 * k, 0.03, 0.05, 0.001, 0.001, 0.002,
+                                          0.15, 0.15 + 0.01 * k, 0.3};  // arc minutes: 0.15' = 0.0025 deg
+      out.write(reinterpret_cast<const char*>(rec.data()), sizeof rec);
+    }
+  }
+  const std::int64_t week = sbet_offset_ns(0.0, 2345);
+  const auto sig = read_smrmsg(d / "s.smrmsg", week);
+  ASSERT_EQ(sig.size(), 3u);
+  EXPECT_EQ(sig[1].time_ns, week + 345'601'000'000'000LL);
+  const double arcmin = std::numbers::pi / (180.0 * 60.0);
+  EXPECT_NEAR(sig[0].sigma_attitude_rad[0] / arcmin, 0.15, 1e-12);   // roll
+  EXPECT_NEAR(sig[2].sigma_attitude_rad[1] / arcmin, 0.17, 1e-12);   // pitch
+  EXPECT_NEAR(sig[0].sigma_attitude_rad[2] * 180.0 / std::numbers::pi, 0.005, 1e-12);  // 0.3' = 0.005 deg
+  EXPECT_NEAR(sig[1].sigma_position_m[0], 0.03, 1e-12);
+  EXPECT_NEAR(sig[1].sigma_position_m[2], 0.05, 1e-12);
+  // Each INS solution takes the epoch at or before it.
+  std::vector<InsSample> ins(4);
+  for (int k = 0; k < 4; ++k) ins[static_cast<std::size_t>(k)].time_ns = week + 345'600'000'000'000LL + k * 700'000'000LL;
+  EXPECT_EQ(apply_ins_sigmas(ins, sig), 0u);
+  EXPECT_NEAR(ins[0].sigma_position_m[0], 0.02, 1e-12);  // t = 0.0 s
+  EXPECT_NEAR(ins[1].sigma_position_m[0], 0.02, 1e-12);  // 0.7 s
+  EXPECT_NEAR(ins[2].sigma_position_m[0], 0.03, 1e-12);  // 1.4 s
+  EXPECT_NEAR(ins[3].sigma_position_m[0], 0.04, 1e-12);  // 2.1 s
+  // Refused: a cut record, a negative RMS, time going back.
+  {
+    std::ofstream(d / "cut.smrmsg", std::ios::binary).write("0123456789", 10);
+  }
+  EXPECT_NE(error_of([&] { read_smrmsg(d / "cut.smrmsg", 0); }).find("truncated record"), std::string::npos);
+  {
+    std::array<double, 10> rec{};
+    rec[0] = 1.0;
+    rec[8] = -0.1;
+    std::ofstream(d / "neg.smrmsg", std::ios::binary).write(reinterpret_cast<const char*>(rec.data()), sizeof rec);
+  }
+  EXPECT_NE(error_of([&] { read_smrmsg(d / "neg.smrmsg", 0); }).find("field 8"), std::string::npos);
+  {
+    std::ofstream out(d / "back.smrmsg", std::ios::binary);
+    for (double t : {5.0, 4.0}) {
+      std::array<double, 10> rec{};
+      rec[0] = t;
+      out.write(reinterpret_cast<const char*>(rec.data()), sizeof rec);
+    }
+  }
+  EXPECT_NE(error_of([&] { read_smrmsg(d / "back.smrmsg", 0); }).find("does not increase"), std::string::npos);
+  fs::remove_all(d);
+}
+
 TEST(Replay, ColumnsAreFoundByNameExtraColumnsAllowedSigmasOptional) {
   const fs::path d = temp_dir();
   std::ofstream(d / "r.csv") << "flags,extra,scan_azimuth_deg,time_s,range_m\n1,x,90,1.5,400.25\n";

@@ -4,6 +4,7 @@
 #include "calmon/config.hpp"
 #include "calmon/replay.hpp"
 #include "calmon/assess_report.hpp"
+#include "calmon/las.hpp"
 #include "calmon/report.hpp"
 #include "calmon/sortie_report.hpp"
 #include "calmon/sea.hpp"
@@ -34,7 +35,9 @@ namespace {
 constexpr double kDeg = std::numbers::pi / 180.0;
 
 struct CalibrateArgs {
-  fs::path config, ins, sbet, returns, pings, svp;
+  fs::path config, ins, sbet, returns, pings, svp, las, smrmsg;
+  std::optional<int> las_epsg;
+  double las_height_offset_m = 0.0;
   bool json = false;
   bool fit_sound_speed = false;
   std::optional<int> gps_week;
@@ -58,7 +61,7 @@ TimeSelection selection_of(const CalibrateArgs& a) {
 }
 
 struct AssessArgs {
-  fs::path config, ins, sbet, html;
+  fs::path config, ins, sbet, html, smrmsg;
   std::optional<int> gps_week;
   std::string from_s, to_s;
   double pulse_rate_hz = 0.0;  // 0: daemon.return_rate_hz
@@ -85,6 +88,10 @@ int assess(const AssessArgs& a) {
   std::vector<InsSample> ins = a.sbet.empty() ? read_ins_csv(a.ins, defaults, sel.widened(2'000'000'000))
                                               : read_sbet(a.sbet, sbet_offset_ns(cfg.sbet_time_offset_s, a.gps_week), defaults,
                                                           sel.widened(2'000'000'000));
+  if (!a.smrmsg.empty()) {
+    const std::size_t outside = apply_ins_sigmas(ins, read_smrmsg(a.smrmsg, sbet_offset_ns(cfg.sbet_time_offset_s, a.gps_week)));
+    if (outside > 0) std::cerr << "calmon assess: " << outside << " INS solutions lie more than 10 s outside " << a.smrmsg.string() << "\n";
+  }
   if (ins.size() < 2) {
     std::cerr << "calmon assess: fewer than two INS solutions in the trajectory (or its selected stretch)\n";
     return 3;
@@ -187,6 +194,10 @@ int calibrate(const CalibrateArgs& a) {
   std::vector<InsSample> ins = a.sbet.empty()
                                    ? read_ins_csv(a.ins, defaults, ins_sel)
                                    : read_sbet(a.sbet, sbet_offset_ns(cfg.sbet_time_offset_s, a.gps_week), defaults, ins_sel);
+  if (!a.smrmsg.empty()) {
+    const std::size_t outside = apply_ins_sigmas(ins, read_smrmsg(a.smrmsg, sbet_offset_ns(cfg.sbet_time_offset_s, a.gps_week)));
+    if (outside > 0) std::cerr << "calmon calibrate: " << outside << " INS solutions lie more than 10 s outside " << a.smrmsg.string() << "\n";
+  }
   if (!a.pings.empty() && cfg.sensor_model != "multibeam_fan") {
     std::cerr << "calmon calibrate: --pings needs sensor.model = \"multibeam_fan\" in the configuration\n";
     return 2;
@@ -194,7 +205,7 @@ int calibrate(const CalibrateArgs& a) {
   PingsFile pings;
   {
     // Rows of the file, estimated from its size and its first 64 kB, for the time left.
-    const fs::path& f = a.pings.empty() ? a.returns : a.pings;
+    const fs::path& f = !a.las.empty() ? a.las : a.pings.empty() ? a.returns : a.pings;
     double rows = 0.0;
     {
       std::ifstream in(f, std::ios::binary);
@@ -202,11 +213,24 @@ int calibrate(const CalibrateArgs& a) {
       in.read(head.data(), static_cast<std::streamsize>(head.size()));
       const auto got = static_cast<std::size_t>(in.gcount());
       const auto lines = static_cast<double>(std::count(head.begin(), head.begin() + static_cast<std::ptrdiff_t>(got), '\n'));
-      if (lines > 1) rows = static_cast<double>(fs::file_size(f)) * lines / static_cast<double>(got);
+      if (lines > 1 && a.las.empty()) rows = static_cast<double>(fs::file_size(f)) * lines / static_cast<double>(got);
     }
     tools::Progress progress("reading " + f.filename().string(), "rows", rows);
     sel.on_rows = [&](std::uint64_t n) { progress.update(static_cast<double>(n)); };
-    if (a.pings.empty()) {
+    if (!a.las.empty()) {
+      LasOptions lo;
+      lo.gps_week = a.gps_week;
+      lo.epsg = a.las_epsg;
+      lo.height_offset_m = a.las_height_offset_m;
+      lo.select = sel;
+      const Trajectory las_traj(ins, static_cast<std::int64_t>(std::llround(cfg.ins_max_gap_s * 1e9)));
+      const LasConversion c = las_returns(a.las, las_traj, cfg, lo);
+      if (c.outside_trajectory + c.not_inverted > 0) {
+        std::cerr << "calmon calibrate: " << a.las.string() << ": " << c.outside_trajectory << " points outside the trajectory and "
+                  << c.not_inverted << " not reproduced by the installed calibration were left out\n";
+      }
+      pings.beams = c.returns;
+    } else if (a.pings.empty()) {
       pings.beams = read_returns_csv(a.returns, sel);
     } else {
       pings = read_pings_csv(a.pings, sel);
@@ -300,6 +324,7 @@ struct SimulateArgs {
   tools::SeaArgs sea;
   bool correlated_ins = false;
   bool sbet = false;
+  bool las = false;
   std::vector<std::string> truth, steps;
   fs::path out = "sim-out";
 };
@@ -396,6 +421,13 @@ int simulate(const SimulateArgs& a) {
     write_returns_csv(a.out / "returns.csv", returns);
   }
   if (a.sbet) write_sbet(a.out / "ins.sbet", ins, 0);
+  if (a.las && !sonar) {
+    // As the lidar's software would deliver them: georeferenced with the installed calibration
+    // (calmon.toml's reference values, zero) and the INS solution; LAS 1.4, format 6, UTM (WKT).
+    const Trajectory traj(ins, 50'000'000);
+    const auto pts = georeference_returns(returns, traj, PalmerScanner(sc.nadir_angle_rad), ParamVector::Zero(), 6);
+    if (!pts.empty()) write_las(a.out / "returns.las", pts, 4, 6, utm_epsg_of(pts.front().position), true);
+  }
   std::vector<TruthRow> truth;
   for (double t = 0.0; t <= simulator.duration_s(); t += 1.0) {
     truth.push_back({sc.start_time_ns + static_cast<std::int64_t>(std::llround(t * 1e9)), simulator.truth_at(t)});
@@ -404,7 +436,7 @@ int simulate(const SimulateArgs& a) {
   std::ofstream(a.out / "calmon.toml") << matching_config(sc);
   std::cout << "wrote " << ins.size() << " INS solutions and " << returns.size() << (sonar ? " beams" : " returns") << " to "
             << a.out.string() << " (ins.csv, " << (sonar ? "pings.csv" : "returns.csv") << ", truth.csv, calmon.toml"
-            << (a.sbet ? ", ins.sbet" : "") << ")\n";
+            << (a.sbet ? ", ins.sbet" : "") << (a.las && !sonar ? ", returns.las" : "") << ")\n";
   return 0;
 }
 
@@ -425,6 +457,14 @@ int main(int argc, char** argv) {
   cal->add_option("--sbet", ca.sbet, "INS solutions as an Applanix SBET instead of ins.csv")->check(CLI::ExistingFile);
   cal->add_option("--returns", ca.returns, "Laser returns, returns.csv")->check(CLI::ExistingFile);
   cal->add_option("--pings", ca.pings, "Multibeam beams, pings.csv (sensor.model = multibeam_fan)")->check(CLI::ExistingFile);
+  cal->add_option("--smrmsg", ca.smrmsg, "The SBET's smrmsg: per-epoch INS sigmas instead of [ins] sigma_*")
+      ->check(CLI::ExistingFile);
+  cal->add_option("--las", ca.las,
+                  "Georeferenced points, LAS 1.2-1.4 formats 1/3/6: inverted to returns with [parameters] and the trajectory")
+      ->check(CLI::ExistingFile);
+  cal->add_option("--las-epsg", ca.las_epsg, "The LAS file's CRS as an EPSG code, when it names none (4326, 4979, 326zz, 327zz)");
+  cal->add_option("--las-height-offset-m", ca.las_height_offset_m,
+                  "Added to the LAS heights to make them ellipsoidal (the geoid height for an orthometric file)");
   cal->add_option("--svp", ca.svp, "Sound-velocity profile, svp.csv, to refract the pings' twtt_s")->check(CLI::ExistingFile);
   cal->add_option("--gps-week", ca.gps_week,
                   "GPS week of the SBET's time of week (added to ins.sbet_time_offset_s, exactly)")
@@ -443,6 +483,7 @@ int main(int argc, char** argv) {
   ass->add_option("--config,-c", aa.config, "calmon.toml (default: the embedded default)")->check(CLI::ExistingFile);
   ass->add_option("--ins", aa.ins, "The trajectory, ins.csv")->check(CLI::ExistingFile);
   ass->add_option("--sbet", aa.sbet, "The trajectory as an Applanix SBET")->check(CLI::ExistingFile);
+  ass->add_option("--smrmsg", aa.smrmsg, "The SBET's smrmsg: per-epoch INS sigmas")->check(CLI::ExistingFile);
   ass->add_option("--gps-week", aa.gps_week, "GPS week of the SBET's time of week")->check(CLI::Range(0, 14000));
   ass->add_option("--from-s", aa.from_s, "Only from this sensor time on (decimal seconds)");
   ass->add_option("--to-s", aa.to_s, "Only up to this sensor time (decimal seconds)");
@@ -481,6 +522,7 @@ int main(int argc, char** argv) {
   tools::add_sea_options(*simc, sa.sea);
   simc->add_flag("--correlated-ins", sa.correlated_ins, "POS AV-class time-correlated INS errors instead of white");
   simc->add_flag("--sbet", sa.sbet, "Also write the trajectory as ins.sbet");
+  simc->add_flag("--las", sa.las, "Also write the returns as georeferenced points, returns.las (LAS 1.4, format 6, UTM)");
   simc->add_option("--truth", sa.truth, "True calibration, PARAMETER=VALUE in degrees, metres or seconds");
   simc->add_option("--step", sa.steps, "Calibration step in flight, PARAMETER=AMOUNT@TIME_S");
   simc->add_option("--out,-o", sa.out, "Output directory");
@@ -500,8 +542,8 @@ int main(int argc, char** argv) {
         std::cerr << "calmon calibrate: give exactly one of --ins and --sbet\n";
         return 2;
       }
-      if (ca.returns.empty() == ca.pings.empty()) {
-        std::cerr << "calmon calibrate: give exactly one of --returns and --pings\n";
+      if (int(!ca.returns.empty()) + int(!ca.pings.empty()) + int(!ca.las.empty()) != 1) {
+        std::cerr << "calmon calibrate: give exactly one of --returns, --pings and --las\n";
         return 2;
       }
       return calibrate(ca);

@@ -3,6 +3,7 @@
 //   calmon-publish sim --scenario production --duration-s 300 --step boresight_roll=0.05@150 --speed 5
 //   calmon-publish replay --ins ins.csv --returns returns.csv --speed 1
 #include "calmon/config.hpp"
+#include "calmon/las.hpp"
 #include "calmon/replay.hpp"
 #include "calmon/simulator.hpp"
 #include "progress.hpp"
@@ -163,8 +164,15 @@ int main(int argc, char** argv) {
   std::optional<int> gps_week;
   rep->add_option("--gps-week", gps_week, "GPS week of the SBET's time of week (added to ins.sbet_time_offset_s)")
       ->check(CLI::Range(0, 14000));
-  std::string pings_file;
+  std::string pings_file, las_file, smrmsg_file;
+  rep->add_option("--smrmsg", smrmsg_file, "The SBET's smrmsg: per-epoch INS sigmas")->check(CLI::ExistingFile);
+  std::optional<int> las_epsg;
+  double las_height_offset_m = 0.0;
   rep->add_option("--returns", ret_file, "returns.csv")->check(CLI::ExistingFile);
+  rep->add_option("--las", las_file, "Georeferenced points (LAS 1.2-1.4, formats 1/3/6) instead of returns.csv")
+      ->check(CLI::ExistingFile);
+  rep->add_option("--las-epsg", las_epsg, "The LAS file's CRS as an EPSG code, when it names none");
+  rep->add_option("--las-height-offset-m", las_height_offset_m, "Added to the LAS heights to make them ellipsoidal");
   rep->add_option("--pings", pings_file, "pings.csv (multibeam, one-way ranges) instead of returns.csv")
       ->check(CLI::ExistingFile);
   rep->add_option("--config", config_file, "calmon.toml for INS sigma defaults and the SBET time offset")
@@ -222,11 +230,24 @@ int main(int argc, char** argv) {
       const Config cfg = config_file.empty() ? parse_config(default_config_text(), "<embedded default>") : load_config(config_file);
       const InsDefaults d{cfg.ins_sigma_attitude_rad, cfg.ins_sigma_position_m};
       ins = sbet_file.empty() ? read_ins_csv(ins_file, d) : read_sbet(sbet_file, sbet_offset_ns(cfg.sbet_time_offset_s, gps_week), d);
-      if (ret_file.empty() == pings_file.empty()) {
-        std::cerr << "calmon-publish replay: give exactly one of --returns and --pings\n";
+      if (!smrmsg_file.empty()) apply_ins_sigmas(ins, read_smrmsg(smrmsg_file, sbet_offset_ns(cfg.sbet_time_offset_s, gps_week)));
+      if (int(!ret_file.empty()) + int(!pings_file.empty()) + int(!las_file.empty()) != 1) {
+        std::cerr << "calmon-publish replay: give exactly one of --returns, --pings and --las\n";
         return 2;
       }
-      if (pings_file.empty()) {
+      if (!las_file.empty()) {
+        LasOptions lo;
+        lo.gps_week = gps_week;
+        lo.epsg = las_epsg;
+        lo.height_offset_m = las_height_offset_m;
+        const Trajectory traj(ins, static_cast<std::int64_t>(std::llround(cfg.ins_max_gap_s * 1e9)));
+        LasConversion c = las_returns(las_file, traj, cfg, lo);
+        if (c.outside_trajectory + c.not_inverted > 0) {
+          std::cerr << "calmon-publish replay: " << las_file << ": " << c.outside_trajectory << " points outside the trajectory and "
+                    << c.not_inverted << " not reproduced by the installed calibration were left out\n";
+        }
+        ret = std::move(c.returns);
+      } else if (pings_file.empty()) {
         ret = read_returns_csv(ret_file);
       } else {
         PingsFile pf = read_pings_csv(pings_file);

@@ -9,6 +9,7 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <limits>
 #include <algorithm>
 #include <numbers>
 #include <string>
@@ -343,6 +344,59 @@ std::vector<InsSample> read_sbet(const std::filesystem::path& file, std::int64_t
                       " (an SBET record is 136 bytes)");
   }
   return out;
+}
+
+std::vector<InsSigmaEpoch> read_smrmsg(const std::filesystem::path& file, std::int64_t offset_ns) {
+  std::ifstream in(file, std::ios::binary);
+  if (!in) throw ReplayError(file.string() + ": cannot open");
+  constexpr double kArcMinute = 3.14159265358979323846 / (180.0 * 60.0);
+  std::vector<InsSigmaEpoch> out;
+  std::array<double, 10> rec{};
+  std::size_t n = 0;
+  std::int64_t last = std::numeric_limits<std::int64_t>::min();
+  while (in.read(reinterpret_cast<char*>(rec.data()), sizeof rec)) {
+    ++n;
+    auto bad = [&](const std::string& why) {
+      return ReplayError(file.string() + ": record " + std::to_string(n) + " (byte " + std::to_string((n - 1) * sizeof rec) +
+                         "): " + why + " (an smrmsg record is 10 little-endian float64: time, 6 RMS in m and m/s, 3 in arc minutes)");
+    };
+    // Within calmon's time range with the offset added (found by fuzz/fuzz_las.cpp: a time of
+    // 9e9 s in week 13999 overflowed int64).
+    if (!(std::abs(rec[0]) <= 9e9) || std::abs(static_cast<double>(offset_ns) * 1e-9 + rec[0]) > 3.9e9) {
+      throw bad("time " + std::to_string(rec[0]) + " s is not a time");
+    }
+    for (std::size_t k = 1; k < rec.size(); ++k) {
+      // An RMS is finite and non-negative; beyond 10 km or 600 arc minutes (10 degrees) it is not an INS's.
+      const double limit = k <= 6 ? 1e4 : 600.0;
+      if (!(rec[k] >= 0.0 && rec[k] <= limit)) throw bad("field " + std::to_string(k) + " = " + std::to_string(rec[k]));
+    }
+    InsSigmaEpoch e;
+    e.time_ns = std::llround(rec[0] * 1e9) + offset_ns;
+    if (e.time_ns <= last) throw bad("time does not increase");
+    last = e.time_ns;
+    e.sigma_position_m = {rec[1], rec[2], rec[3]};
+    e.sigma_attitude_rad = Eigen::Vector3d(rec[7], rec[8], rec[9]) * kArcMinute;
+    out.push_back(e);
+  }
+  if (in.gcount() != 0) {
+    throw ReplayError(file.string() + ": truncated record after record " + std::to_string(n) + " (an smrmsg record is 80 bytes)");
+  }
+  if (out.empty()) throw ReplayError(file.string() + ": no records");
+  return out;
+}
+
+std::size_t apply_ins_sigmas(std::vector<InsSample>& ins, const std::vector<InsSigmaEpoch>& sig) {
+  std::size_t outside = 0;
+  if (sig.empty()) return 0;
+  for (InsSample& s : ins) {
+    auto it = std::upper_bound(sig.begin(), sig.end(), s.time_ns,
+                               [](std::int64_t t, const InsSigmaEpoch& e) { return t < e.time_ns; });
+    const InsSigmaEpoch& e = it == sig.begin() ? sig.front() : *std::prev(it);
+    if (s.time_ns < sig.front().time_ns - 10'000'000'000 || s.time_ns > sig.back().time_ns + 10'000'000'000) ++outside;
+    s.sigma_attitude_rad = e.sigma_attitude_rad;
+    s.sigma_position_m = e.sigma_position_m;
+  }
+  return outside;
 }
 
 namespace {

@@ -72,6 +72,21 @@ void write_svp_csv(const std::filesystem::path& file, const SoundSpeedProfile& s
 /// platform heading minus wander angle. time_offset_s is added to the time of week.
 std::vector<InsSample> read_sbet(const std::filesystem::path& file, std::int64_t time_offset_ns,
                                  const InsDefaults& defaults, const TimeSelection& select = {});
+/// An SBET's companion smrmsg (POSPac's "smoothed RMS error messages"): 10 little-endian float64
+/// per record: time of week (s), north, east, down position RMS (m), north, east, down velocity
+/// RMS (m/s), roll, pitch, heading RMS (arc minutes). Field order and units as NOAA's sbet.py
+/// (G. Rice) documents them. Returns the per-epoch sigmas, SI (radians, metres).
+struct InsSigmaEpoch {
+  std::int64_t time_ns = 0;
+  Eigen::Vector3d sigma_attitude_rad = Eigen::Vector3d::Zero();  // roll, pitch, heading
+  Eigen::Vector3d sigma_position_m = Eigen::Vector3d::Zero();    // north, east, down
+};
+std::vector<InsSigmaEpoch> read_smrmsg(const std::filesystem::path& file, std::int64_t time_offset_ns);
+/// Gives each INS solution the sigmas of the latest smrmsg epoch at or before it (the first
+/// epoch's before it); returns how many solutions lay outside the smrmsg's span by more than 10 s
+/// (they keep the nearest epoch's sigmas).
+std::size_t apply_ins_sigmas(std::vector<InsSample>& ins, const std::vector<InsSigmaEpoch>& sigmas);
+
 /// The offset from an SBET's time of week to the sensor time base, exactly in nanoseconds: the
 /// GPS week (604800 s each) plus offset_s (ins.sbet_time_offset_s). The seconds are split into
 /// whole seconds and a fraction before the product, so an offset near 1e9 s keeps its
