@@ -5,6 +5,7 @@ configure_file(src/default_config.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/default_con
 
 add_library(calmon_app
   src/assess_report.cpp
+  src/atomic_file.cpp
   src/config.cpp
   src/las.cpp
   src/replay.cpp

@@ -4,6 +4,7 @@
 #include "calmon/config.hpp"
 #include "calmon/replay.hpp"
 #include "calmon/assess_report.hpp"
+#include "calmon/atomic_file.hpp"
 #include "calmon/las.hpp"
 #include "calmon/report.hpp"
 #include "calmon/sortie_report.hpp"
@@ -164,13 +165,7 @@ int assess(const AssessArgs& a) {
   const AssessResult result = combine_realizations(runs);
   const nlohmann::json j = assess_json(result, info);
   if (!a.html.empty()) {
-    const fs::path tmp = a.html.string() + ".tmp";
-    {
-      std::ofstream out(tmp, std::ios::trunc | std::ios::binary);
-      out << assess_html(j);
-      if (!out) throw std::runtime_error(tmp.string() + ": write failed");
-    }
-    fs::rename(tmp, a.html);
+    write_file_atomically(a.html, assess_html(j));
   }
   if (a.json) {
     std::cout << j.dump(1) << '\n';

@@ -184,9 +184,10 @@ std::string assess_table(const nlohmann::json& j) {
 
 std::string assess_html(const nlohmann::json& j) {
   const std::string file = j["trajectory"].value("file", std::string());
+  const std::string table = assess_table(j);
   std::string h = html_page_head("calmon assess: " + file);
   h += "<h1>calmon assess: can this trajectory decide the calibration?</h1>\n";
-  h += "<p class=\"small\">" + svg::escape(assess_table(j).substr(0, assess_table(j).find("\n\n"))) + "</p>\n";
+  h += "<p class=\"small\">" + svg::escape(table.substr(0, table.find("\n\n"))) + "</p>\n";
   h += "<p>The monitor calmond runs, fed with returns made along this trajectory under the noise model (no sensor data): "
        "per window the sigma each monitored parameter would have and whether it would be judged.</p>\n";
   h += "<h2>Summary</h2>\n<table><tr><th>parameter</th><th>judged</th><th>sigma when judged (median)</th><th>90 %</th>"
@@ -274,8 +275,7 @@ std::string assess_html(const nlohmann::json& j) {
          "<p class=\"legend\"><span class=\"sw st-nominal\"></span>every monitored parameter judged <span class=\"sw "
          "st-warning\"></span>some <span class=\"sw st-unobservable\"></span>none</p>\n";
   }
-  h += "<h2>Stretches</h2>\n<pre class=\"small\">" + svg::escape(assess_table(j).substr(assess_table(j).find("stretches"))) +
-       "</pre>\n";
+  h += "<h2>Stretches</h2>\n<pre class=\"small\">" + svg::escape(table.substr(table.find("\nstretches") + 1)) + "</pre>\n";
   h += html_page_tail();
   return h;
 }

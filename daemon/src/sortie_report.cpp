@@ -1,5 +1,6 @@
 #include "calmon/sortie_report.hpp"
 
+#include "calmon/atomic_file.hpp"
 #include "calmon/svg_plot.hpp"
 #include "calmon/track.hpp"
 
@@ -537,14 +538,7 @@ std::string sortie_report_html(const fs::path& dir, SortieReportSummary* out) {
 SortieReportSummary write_sortie_report(const fs::path& dir, const fs::path& file) {
   SortieReportSummary s;
   const std::string html = sortie_report_html(dir, &s);
-  const fs::path tmp = file.string() + ".tmp";
-  {
-    std::ofstream o(tmp, std::ios::trunc | std::ios::binary);
-    o << html;
-    o.flush();
-    if (!o) throw std::runtime_error(tmp.string() + ": write failed");
-  }
-  fs::rename(tmp, file);
+  write_file_atomically(file, html);
   return s;
 }
 

@@ -1,5 +1,7 @@
 #include "calmon/track.hpp"
 
+#include "calmon/atomic_file.hpp"
+
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -128,14 +130,7 @@ nlohmann::json sortie_track(const fs::path& dir, TrackSummary* summary) {
 TrackSummary write_sortie_track(const fs::path& dir, const fs::path& file) {
   TrackSummary s;
   const nlohmann::json track = sortie_track(dir, &s);
-  const fs::path tmp = file.string() + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::trunc);
-    out << track.dump(1, ' ', false, nlohmann::json::error_handler_t::replace) << '\n';
-    out.flush();
-    if (!out) throw std::runtime_error(tmp.string() + ": write failed");
-  }
-  fs::rename(tmp, file);
+  write_file_atomically(file, track.dump(1, ' ', false, nlohmann::json::error_handler_t::replace) + '\n');
   return s;
 }
 
