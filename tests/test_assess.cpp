@@ -163,14 +163,11 @@ TEST(Assess, PredictsTheMonitorsSigmaWithinTwentyPercentOverATravellingSea) {
   const Trajectory traj(s.ins, mo.aligner.max_gap_ns);
   std::vector<AssessResult> runs;
   for (std::uint64_t r = 0; r < 4; ++r) {
-    AssessOptions ao;
-    ao.pulse_rate_hz = rate;
+    AssessOptions ao = assess_options(cfg);  // pulse rate, sensor noise and INS errors of calmond's defaults
+    ASSERT_EQ(ao.pulse_rate_hz, rate);
     ao.scan_rate_hz = sc.scan_rate_hz;
     ao.surface_height_m = sc.sea_height_m;
-    ao.sigma_range_m = cfg.sigma_range_m;
-    ao.sigma_scan_angle_rad = cfg.sigma_scan_angle_rad;
-    ao.roughness_m = 0.0;
-    ao.ins = ins_error_model(cfg);
+    ao.roughness_m = 0.0;  // the wave field below carries the sea
     ao.seed = 100 + r;
     sim::SeaState forecast = sim::SeaState::wind_sea(1.0);
     forecast.direction_rad = sc.sea.direction_rad;

@@ -111,16 +111,13 @@ int assess(const AssessArgs& a) {
   info.block_s = cfg.block_s;
   info.window_s = cfg.window_s;
   info.tolerance = cfg.tolerance;
+  info.options = assess_options(run);
   AssessOptions& o = info.options;
-  o.pulse_rate_hz = rate;
   o.scan_rate_hz = a.scan_rate_hz;
   o.surface_height_m = a.sea_height_m;
-  o.sigma_range_m = cfg.sigma_range_m;
-  o.sigma_scan_angle_rad = cfg.sigma_scan_angle_rad;
-  // A wave field of the forecast height carries the sea; a flat forecast gets the configured
+  // A wave field of the forecast height carries the sea; a flat forecast keeps the configured
   // roughness as white noise.
-  o.roughness_m = a.sea_hs_m > 0 ? 0.0 : cfg.roughness_m;
-  o.ins = ins_error_model(cfg);
+  if (a.sea_hs_m > 0) o.roughness_m = 0.0;
   o.from_ns = sel.from_ns, o.to_ns = sel.to_ns;
   const std::shared_ptr<const SensorModel> sensor = make_sensor(cfg);
   // Realizations on both cores; each its own waves (and direction, when it is not forecast) and INS errors.
@@ -553,13 +550,14 @@ int main(int argc, char** argv) {
     }
     if (*rep) {
       const fs::path out = track_file.empty() ? report_dir / "track.geojson" : track_file;
-      const TrackSummary t = write_sortie_track(report_dir, out);
+      const SortieLogs logs = read_sortie_logs(report_dir);  // once, for the track and the report
+      const TrackSummary t = write_sortie_track(logs, out);
       std::cout << out.string() << ": " << t.stretches << " stretches of track over " << t.positions << " estimates, "
                 << t.alerts << " alerts";
       if (t.unreadable_lines > 0) std::cout << " (" << t.unreadable_lines << " unreadable log lines skipped)";
       std::cout << '\n';
       const fs::path html = html_file.empty() ? report_dir / "report.html" : html_file;
-      const SortieReportSummary r = write_sortie_report(report_dir, html);
+      const SortieReportSummary r = write_sortie_report(report_dir, logs, html);
       std::cout << html.string() << ": " << r.parameters << " parameters over " << r.estimates << " estimates, "
                 << r.alerts << " alerts" << (r.closed ? "" : " (no summary.json: the sortie was not closed)") << '\n';
       return t.positions > 0 && r.estimates > 0 ? 0 : 3;

@@ -581,6 +581,16 @@ InsErrorModel ins_error_model(const Config& c) {
   return m;
 }
 
+AssessOptions assess_options(const Config& c) {
+  AssessOptions o;
+  o.pulse_rate_hz = c.return_rate_hz;
+  o.sigma_range_m = c.sigma_range_m;
+  o.sigma_scan_angle_rad = c.sigma_scan_angle_rad;
+  o.roughness_m = c.roughness_m;
+  o.ins = ins_error_model(c);
+  return o;
+}
+
 PreparationOptions preparation_options(const Config& c) {
   PreparationOptions p;
   p.segment_ns = static_cast<std::int64_t>(std::llround(c.segment_s * 1e9));

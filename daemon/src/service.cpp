@@ -19,6 +19,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <optional>
 #include <cstring>
 #include <ctime>
 #include <sstream>
@@ -509,8 +510,11 @@ struct Service::Impl {
       // The track for QGIS / Google Earth beside the summary; the logs stay the source of truth
       // (`calmon report` writes it again from them).
       if (written) {
+        // The logs read once for both (a 5-hour sortie's health.jsonl is about 30 MB).
+        std::optional<SortieLogs> logs;
         try {
-          const TrackSummary t = write_sortie_track(log->dir(), log->dir() / "track.geojson");
+          logs = read_sortie_logs(log->dir());
+          const TrackSummary t = write_sortie_track(*logs, log->dir() / "track.geojson");
           spdlog::info("sortie {}: track in {} ({} stretches, {} alerts)", sortie_id, (log->dir() / "track.geojson").string(),
                        t.stretches, t.alerts);
         } catch (const std::exception& e) {
@@ -518,7 +522,8 @@ struct Service::Impl {
                        e.what(), log->dir().string());
         }
         try {
-          const SortieReportSummary r = write_sortie_report(log->dir(), log->dir() / "report.html");
+          const SortieReportSummary r = logs ? write_sortie_report(log->dir(), *logs, log->dir() / "report.html")
+                                             : write_sortie_report(log->dir(), log->dir() / "report.html");
           spdlog::info("sortie {}: report in {} ({} estimates, {} parameters, {} alerts)", sortie_id,
                        (log->dir() / "report.html").string(), r.estimates, r.parameters, r.alerts);
         } catch (const std::exception& e) {

@@ -343,11 +343,14 @@ std::string clock_text(double s) {
 std::string html_page_tail() { return "</body></html>\n"; }
 
 std::string sortie_report_html(const fs::path& dir, SortieReportSummary* out) {
+  return sortie_report_html(dir, read_sortie_logs(dir), out);
+}
+
+std::string sortie_report_html(const fs::path& dir, const SortieLogs& logs, SortieReportSummary* out) {
   SortieReportSummary sum;
-  if (!fs::exists(dir / "health.jsonl")) throw std::runtime_error((dir / "health.jsonl").string() + ": no such file");
-  const auto health = read_json_lines(dir / "health.jsonl", sum.unreadable_lines);
-  const auto alerts = fs::exists(dir / "alerts.jsonl") ? read_json_lines(dir / "alerts.jsonl", sum.unreadable_lines)
-                                                       : std::vector<nlohmann::json>{};
+  sum.unreadable_lines = logs.unreadable_lines;
+  const auto& health = logs.health;
+  const auto& alerts = logs.alerts;
   nlohmann::json summary = nlohmann::json::object();
   if (fs::exists(dir / "summary.json")) {
     std::ifstream in(dir / "summary.json");
@@ -359,8 +362,7 @@ std::string sortie_report_html(const fs::path& dir, SortieReportSummary* out) {
       sum.closed = true;
     }
   }
-  TrackSummary ts;
-  const nlohmann::json track = sortie_track(dir, &ts);
+  const nlohmann::json track = sortie_track(logs);
 
   // Parameters in the order the logs name them; their series over the health lines.
   std::vector<Series> series;
@@ -536,8 +538,12 @@ std::string sortie_report_html(const fs::path& dir, SortieReportSummary* out) {
 }
 
 SortieReportSummary write_sortie_report(const fs::path& dir, const fs::path& file) {
+  return write_sortie_report(dir, read_sortie_logs(dir), file);
+}
+
+SortieReportSummary write_sortie_report(const fs::path& dir, const SortieLogs& logs, const fs::path& file) {
   SortieReportSummary s;
-  const std::string html = sortie_report_html(dir, &s);
+  const std::string html = sortie_report_html(dir, logs, &s);
   write_file_atomically(file, html);
   return s;
 }

@@ -54,12 +54,21 @@ std::vector<nlohmann::json> read_json_lines(const std::filesystem::path& file, s
   return out;
 }
 
-nlohmann::json sortie_track(const fs::path& dir, TrackSummary* summary) {
-  TrackSummary s;
+SortieLogs read_sortie_logs(const fs::path& dir) {
   if (!fs::exists(dir / "health.jsonl")) throw std::runtime_error((dir / "health.jsonl").string() + ": no such file");
-  const auto health = read_json_lines(dir / "health.jsonl", s.unreadable_lines);
-  const auto alerts = fs::exists(dir / "alerts.jsonl") ? read_json_lines(dir / "alerts.jsonl", s.unreadable_lines)
-                                                       : std::vector<nlohmann::json>{};
+  SortieLogs logs;
+  logs.health = read_json_lines(dir / "health.jsonl", logs.unreadable_lines);
+  if (fs::exists(dir / "alerts.jsonl")) logs.alerts = read_json_lines(dir / "alerts.jsonl", logs.unreadable_lines);
+  return logs;
+}
+
+nlohmann::json sortie_track(const fs::path& dir, TrackSummary* summary) { return sortie_track(read_sortie_logs(dir), summary); }
+
+nlohmann::json sortie_track(const SortieLogs& logs, TrackSummary* summary) {
+  TrackSummary s;
+  s.unreadable_lines = logs.unreadable_lines;
+  const auto& health = logs.health;
+  const auto& alerts = logs.alerts;
   nlohmann::json features = nlohmann::json::array();
   // Positions by time, for the alerts.
   std::vector<std::pair<double, std::array<double, 3>>> where;
@@ -128,8 +137,12 @@ nlohmann::json sortie_track(const fs::path& dir, TrackSummary* summary) {
 }
 
 TrackSummary write_sortie_track(const fs::path& dir, const fs::path& file) {
+  return write_sortie_track(read_sortie_logs(dir), file);
+}
+
+TrackSummary write_sortie_track(const SortieLogs& logs, const fs::path& file) {
   TrackSummary s;
-  const nlohmann::json track = sortie_track(dir, &s);
+  const nlohmann::json track = sortie_track(logs, &s);
   write_file_atomically(file, track.dump(1, ' ', false, nlohmann::json::error_handler_t::replace) + '\n');
   return s;
 }

@@ -136,5 +136,9 @@ MonitorOptions monitor_options(const Config& config);
 /// The INS errors of [ins] as calmon assess draws them: the slow part correlated_sigma_*, the
 /// white part what the total sigma_* leaves (sqrt(total^2 - slow^2)).
 InsErrorModel ins_error_model(const Config& config);
+/// calmon assess's options from the configuration: pulse rate daemon.return_rate_hz, the
+/// sensor's noise, surface.roughness_m as white roughness, the INS errors above. The trajectory's
+/// pattern (scan rate, sea height, the sea itself) is the caller's.
+AssessOptions assess_options(const Config& config);
 
 }  // namespace calmon

@@ -8,6 +8,8 @@
 // says so.
 #pragma once
 
+#include "calmon/track.hpp"
+
 #include <cstddef>
 #include <filesystem>
 #include <string>
@@ -24,9 +26,14 @@ struct SortieReportSummary {
 
 /// The report as HTML; throws std::runtime_error when health.jsonl is missing.
 std::string sortie_report_html(const std::filesystem::path& sortie_dir, SortieReportSummary* summary = nullptr);
+/// The same from logs already read (read_sortie_logs); sortie_dir gives summary.json and the names.
+std::string sortie_report_html(const std::filesystem::path& sortie_dir, const SortieLogs& logs,
+                               SortieReportSummary* summary = nullptr);
 
 /// Writes sortie_report_html() to file atomically (a temporary file renamed).
 SortieReportSummary write_sortie_report(const std::filesystem::path& sortie_dir, const std::filesystem::path& file);
+SortieReportSummary write_sortie_report(const std::filesystem::path& sortie_dir, const SortieLogs& logs,
+                                        const std::filesystem::path& file);
 
 /// The page's style sheet and frame, shared with calmon assess's report.
 std::string html_page_head(const std::string& title);

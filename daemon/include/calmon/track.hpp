@@ -29,10 +29,21 @@ struct TrackSummary {
 /// counted in `unreadable` and skipped. A missing file gives none.
 std::vector<nlohmann::json> read_json_lines(const std::filesystem::path& file, std::size_t& unreadable);
 
+/// A sortie's logs, read once for the track and the report.
+struct SortieLogs {
+  std::vector<nlohmann::json> health, alerts;
+  std::size_t unreadable_lines = 0;
+};
+/// health.jsonl and alerts.jsonl (which may be missing); throws std::runtime_error when
+/// health.jsonl is missing.
+SortieLogs read_sortie_logs(const std::filesystem::path& sortie_dir);
+
 /// The track of the sortie in sortie_dir; throws std::runtime_error when health.jsonl is missing.
 nlohmann::json sortie_track(const std::filesystem::path& sortie_dir, TrackSummary* summary = nullptr);
+nlohmann::json sortie_track(const SortieLogs& logs, TrackSummary* summary = nullptr);
 
 /// Writes sortie_track() to file atomically (a temporary file renamed); returns its summary.
 TrackSummary write_sortie_track(const std::filesystem::path& sortie_dir, const std::filesystem::path& file);
+TrackSummary write_sortie_track(const SortieLogs& logs, const std::filesystem::path& file);
 
 }  // namespace calmon
