@@ -30,12 +30,19 @@ endif()
 find_package(spdlog REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
+pkg_check_modules(SQLITE3 REQUIRED IMPORTED_TARGET sqlite3)
+pkg_check_modules(LIBPQ REQUIRED IMPORTED_TARGET libpq)
+
+# The history store across sorties: SQLite (the default) and PostgreSQL (a fleet server).
+add_library(calmon_history src/history.cpp src/history_sqlite.cpp src/history_postgres.cpp)
+add_library(calmon::history ALIAS calmon_history)
+target_link_libraries(calmon_history PUBLIC calmon::app PRIVATE PkgConfig::SQLITE3 PkgConfig::LIBPQ calmon::warnings)
 
 # The daemon's parts that need no event loop: the ingest queue and the sortie record (they render
 # DDS messages, so they sit beside transport). Unit-tested on their own.
 add_library(calmon_daemon_core src/ingest_queue.cpp src/sortie_record.cpp)
 add_library(calmon::daemon_core ALIAS calmon_daemon_core)
-target_link_libraries(calmon_daemon_core PUBLIC calmon::app calmon::transport PRIVATE calmon::warnings)
+target_link_libraries(calmon_daemon_core PUBLIC calmon::app calmon::history calmon::transport PRIVATE calmon::warnings)
 
 add_executable(calmond src/calmond.cpp src/service.cpp)
 target_link_libraries(calmond PRIVATE calmon::daemon_core spdlog::spdlog PkgConfig::SYSTEMD CLI11::CLI11

@@ -14,6 +14,8 @@ packages=(
   libgeographiclib-dev
   cyclonedds-dev cyclonedds-tools
   libsystemd-dev
+  libsqlite3-dev libpq-dev sqlite3  # the history database (calmon history): SQLite and PostgreSQL clients
+  postgresql                    # a throwaway server for the PostgreSQL tests (tests/with_postgresql.sh)
   libgtest-dev libgmock-dev libbenchmark-dev
   clang-14 libclang-rt-14-dev   # sanitizer build and libFuzzer harnesses (tools/test-sanitizers.sh)
   openssl                       # the DDS Security test PKI (deploy/security/make-pki.sh)

@@ -31,6 +31,17 @@ calmon_add_test(test_sortie_log calmon::app)
 calmon_add_test(test_sortie_report calmon::app)
 calmon_add_test(test_assess calmon::app calmon::sim)
 calmon_add_test(test_las calmon::app calmon::sim)
+calmon_add_test(test_history calmon::history calmon::daemon_core calmon::sim)
+# The store's tests against a real PostgreSQL server that the wrapper starts in a temporary
+# directory (Debian's postgresql); skipped (77) with the reason only where its binaries are missing.
+add_executable(test_history_postgresql test_history.cpp)
+target_compile_definitions(test_history_postgresql PRIVATE CALMON_TEST_POSTGRESQL)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(TEST_LIBPQ REQUIRED IMPORTED_TARGET libpq)
+target_link_libraries(test_history_postgresql PRIVATE calmon::history PkgConfig::TEST_LIBPQ GTest::gtest_main calmon::warnings)
+add_test(NAME test_history_postgresql
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/with_postgresql.sh $<TARGET_FILE:test_history_postgresql>)
+set_tests_properties(test_history_postgresql PROPERTIES LABELS unit TIMEOUT 120 SKIP_RETURN_CODE 77)
 
 add_test(NAME e2e_default_sortie COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/e2e_default_sortie.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
 set_tests_properties(e2e_default_sortie PROPERTIES LABELS integration TIMEOUT 300)

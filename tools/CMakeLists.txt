@@ -1,5 +1,5 @@
-add_executable(calmon calmon.cpp)
-target_link_libraries(calmon PRIVATE calmon::app calmon::sim CLI11::CLI11 calmon::warnings)
+add_executable(calmon calmon.cpp history_cli.cpp)
+target_link_libraries(calmon PRIVATE calmon::app calmon::history calmon::sim CLI11::CLI11 calmon::warnings)
 install(TARGETS calmon RUNTIME DESTINATION bin)
 
 add_executable(calmon-publish calmon_publish.cpp)

@@ -3,7 +3,10 @@
 //   calmon simulate --scenario seed-two-lines --out DIR
 #include "calmon/config.hpp"
 #include "calmon/replay.hpp"
+#include "history_cli.hpp"
+
 #include "calmon/assess_report.hpp"
+#include "calmon/history.hpp"
 #include "calmon/atomic_file.hpp"
 #include "calmon/las.hpp"
 #include "calmon/report.hpp"
@@ -494,6 +497,8 @@ int main(int argc, char** argv) {
   ass->add_option("-o,--output", aa.html, "Also write the prediction as an HTML page");
   ass->add_flag("--json", aa.json, "Print one JSON object instead of a table");
 
+  const std::function<int()> history_command = add_history_command(app);
+
   SimulateArgs sa;
   CLI::App* rep = app.add_subcommand(
       "report", "What a sortie's logs show: an HTML report with plots (report.html) and the track as GeoJSON (track.geojson)");
@@ -503,6 +508,10 @@ int main(int argc, char** argv) {
       ->check(CLI::ExistingDirectory);
   rep->add_option("--track", track_file, "Where to write the track (default: SORTIE_DIR/track.geojson)");
   rep->add_option("-o,--output", html_file, "Where to write the HTML report (default: SORTIE_DIR/report.html)");
+  std::string report_db;
+  rep->add_option("--db", report_db,
+                  "History database for the report's section across sorties (default: history.sqlite of the log "
+                  "directory, two levels up, when there is one)");
   CLI::App* simc = app.add_subcommand("simulate", "Write a simulated sortie as replay files");
   simc->add_option("--scenario", sa.scenario, "seed-two-lines, seed-one-line, seed-four-lines or production")
       ->check(CLI::IsMember({"seed-two-lines", "seed-one-line", "seed-four-lines", "production", "seed-multibeam",
@@ -541,6 +550,7 @@ int main(int argc, char** argv) {
       return calibrate(ca);
     }
     if (*simc) return simulate(sa);
+    if (app.got_subcommand("history")) return history_command();
     if (*ass) {
       if (aa.ins.empty() == aa.sbet.empty()) {
         std::cerr << "calmon assess: give exactly one of --ins and --sbet\n";
@@ -557,7 +567,16 @@ int main(int argc, char** argv) {
       if (t.unreadable_lines > 0) std::cout << " (" << t.unreadable_lines << " unreadable log lines skipped)";
       std::cout << '\n';
       const fs::path html = html_file.empty() ? report_dir / "report.html" : html_file;
-      const SortieReportSummary r = write_sortie_report(report_dir, logs, html);
+      std::string db = report_db;
+      if (db.empty()) {
+        fs::path sortie = fs::absolute(report_dir).lexically_normal();
+        if (sortie.filename().empty()) sortie = sortie.parent_path();
+        const fs::path candidate = sortie.parent_path().parent_path() / "history.sqlite";
+        if (fs::exists(candidate)) db = candidate.string();
+      }
+      std::optional<HistoryView> hv;
+      if (!db.empty()) hv = history::history_for_report(db, report_dir, logs);
+      const SortieReportSummary r = write_sortie_report(report_dir, logs, html, hv ? &*hv : nullptr);
       std::cout << html.string() << ": " << r.parameters << " parameters over " << r.estimates << " estimates, "
                 << r.alerts << " alerts" << (r.closed ? "" : " (no summary.json: the sortie was not closed)") << '\n';
       return t.positions > 0 && r.estimates > 0 ? 0 : 3;

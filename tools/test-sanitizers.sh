@@ -19,7 +19,9 @@ export LSAN_OPTIONS=suppressions=$here/tools/lsan.supp
 # The window's 80-seed honesty Monte Carlo takes 3-6 minutes under ASan and runs no code the other
 # window tests do not; so does assess's eight-sortie comparison (5.5 minutes; the same
 # assess_trajectory, realizations on two threads and Monitor run under ASan in cli_roundtrip's
-# `calmon assess`). tools/test.sh runs both in the optimised build.
+# `calmon assess`); so does the history's sixteen-sortie campaign (the monitor and the history
+# store run under ASan in the other history tests and e2e_daemon). tools/test.sh runs them in the
+# optimised build.
 (cd build-asan && ctest --output-on-failure -j"$(nproc)" --timeout 900 \
-  -E 'ReportedSigmaMatchesTheSpreadUnderCorrelatedErrors|PredictsTheMonitorsSigmaWithinTwentyPercent')
+  -E 'ReportedSigmaMatchesTheSpreadUnderCorrelatedErrors|PredictsTheMonitorsSigmaWithinTwentyPercent|ACreepIsFlaggedBeforeAnySortieAlerts')
 CALMON_FUZZ_BUILD=build-asan bash tools/fuzz.sh "${1:-15}"

@@ -301,6 +301,12 @@ Config parse_table(const toml::table& root, const std::string& source) {
     r.number("stream_silence_s", c.stream_silence_s, 1.0, 0.1, 3600.0);
     r.reject_unknown();
   }
+  if (const toml::table* t = top.subtable("history")) {
+    TableReader r(*t, "history", source);
+    r.string("database", c.history_database, {}, true);  // "" = history.sqlite in log_dir
+    r.number("series_interval_s", c.history_series_interval_s, 1.0, 1.0, 3600.0);
+    r.reject_unknown();
+  }
   if (const toml::table* t = top.subtable("parameters")) read_parameters(*t, source, c);
   top.reject_unknown();
   return c;
@@ -334,6 +340,10 @@ Config load_config(const std::filesystem::path& file) {
     throw ConfigError(file.string() + ": the configuration file is empty");
   }
   return parse_config(text.str(), file.string());
+}
+
+std::string Config::history_store() const {
+  return history_database.empty() ? (std::filesystem::path(log_dir) / "history.sqlite").string() : history_database;
 }
 
 std::vector<std::string> config_warnings(const Config& c) {
@@ -499,6 +509,8 @@ std::string to_toml(const Config& c) {
                                     {"return_rate_hz", c.return_rate_hz},
                                     {"queue_returns", static_cast<std::int64_t>(c.queue_returns)},
                                     {"stream_silence_s", c.stream_silence_s}});
+  root.insert("history", toml::table{{"database", c.history_database},
+                                     {"series_interval_s", c.history_series_interval_s}});
   toml::table params;
   for (Param p : all_params()) {
     const std::string u(display_unit(p));

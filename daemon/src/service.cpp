@@ -2,6 +2,7 @@
 
 #include "calmon/service.hpp"
 
+#include "calmon/history.hpp"
 #include "calmon/ingest_queue.hpp"
 #include "calmon/monitor.hpp"
 #include "calmon/sortie_log.hpp"
@@ -158,6 +159,7 @@ struct Service::Impl {
   Notice other_sensor{"data of another sensor ignored"}, log_failing{"sortie files not written"};
   Notice time_outliers{"samples far from their stream's time rejected"};
   Notice dds_failing{"DDS write failed"}, handler_failing{"internal error, recovered"};
+  Notice history_failing{"history database not written"};
 
   std::unique_ptr<transport::Participant> participant;
   std::unique_ptr<transport::CalibrationPublisher> publisher;
@@ -241,6 +243,7 @@ struct Service::Impl {
     }
     record = std::make_unique<SortieRecord>(cfg.sensor_id, sortie_id);
     record->set_thresholds(cfg.detection.k_warning, cfg.detection.k_drift);
+    record->set_window_s(cfg.window_s, history::estimate_spacing_s(cfg));
     if (log && log->continued()) {
       record->restore(log->previous().first_health, log->previous().last_health, log->previous().alerts);
     }
@@ -413,7 +416,8 @@ struct Service::Impl {
       }
     }
     std::string problems;
-    for (const Notice* n : {&nothing_heard, &ins_silent, &lidar_silent, &other_sensor, &log_failing, &time_outliers, &dds_failing}) {
+    for (const Notice* n : {&nothing_heard, &ins_silent, &lidar_silent, &other_sensor, &log_failing, &time_outliers, &dds_failing,
+                            &history_failing}) {
       if (n->on()) problems += (problems.empty() ? "" : "; ") + n->what() + ": " + n->detail();
     }
     return problems;
@@ -521,9 +525,12 @@ struct Service::Impl {
           spdlog::warn("sortie {}: track.geojson not written ({}); `calmon report {}` writes it from the logs", sortie_id,
                        e.what(), log->dir().string());
         }
+        record_history(logs ? &*logs : nullptr);
         try {
-          const SortieReportSummary r = logs ? write_sortie_report(log->dir(), *logs, log->dir() / "report.html")
-                                             : write_sortie_report(log->dir(), log->dir() / "report.html");
+          if (!logs) logs = read_sortie_logs(log->dir());
+          // The report shows the parameters across this sensor's sorties from the database.
+          const HistoryView hv = history::history_for_report(cfg.history_store(), log->dir(), *logs);
+          const SortieReportSummary r = write_sortie_report(log->dir(), *logs, log->dir() / "report.html", &hv);
           spdlog::info("sortie {}: report in {} ({} estimates, {} parameters, {} alerts)", sortie_id,
                        (log->dir() / "report.html").string(), r.estimates, r.parameters, r.alerts);
         } catch (const std::exception& e) {
@@ -540,6 +547,49 @@ struct Service::Impl {
     // The next sortie's streams establish their time afresh (a clock that jumped back, a new
     // recording).
     if (subscriber) subscriber->reset_times();
+  }
+
+  history::ReadOptions history_read_options() const {
+    history::ReadOptions ro;
+    ro.series_interval_s = cfg.history_series_interval_s;
+    ro.estimate_spacing_s = history::estimate_spacing_s(cfg);
+    return ro;
+  }
+
+  // The closed sortie into the history database. If it cannot be written the sortie's files stay
+  // the record (the next start imports it); said once, and in the health status until it works.
+  void record_history(const SortieLogs* logs) {
+    const std::string store_name = cfg.history_store();
+    try {
+      const history::Sortie s = logs ? history::sortie_from_logs(log->dir(), *logs, history_read_options())
+                                     : history::sortie_from_dir(log->dir(), history_read_options());
+      const auto store = history::Store::open(store_name);
+      const history::PutResult r = store->put(s);
+      spdlog::info("sortie {}: {} in the history {}", sortie_id, history::to_string(r), store->name());
+      history_failing.set(false);
+    } catch (const std::exception& e) {
+      history_failing.set(true, std::string(e.what()) + "; the sortie's files stay its record and the next start imports it");
+    }
+  }
+
+  // At start: the sorties of this sensor the database missed (it was down, the disk full, or the
+  // daemon stopped between summary.json and the database).
+  void import_history() {
+    std::error_code ec;
+    if (!std::filesystem::is_directory(std::filesystem::path(cfg.log_dir) / cfg.sensor_id, ec)) return;
+    try {
+      const auto store = history::Store::open(cfg.history_store());
+      const history::ImportResult r =
+          history::import_log_dir(*store, cfg.log_dir, cfg.sensor_id, "", history_read_options());
+      if (r.stored + r.replaced > 0) {
+        spdlog::info("history {}: {} sorties imported from {}, {} updated, {} already stored", store->name(), r.stored,
+                     cfg.log_dir, r.replaced, r.already_stored);
+      }
+      for (const std::string& p : r.problems) spdlog::warn("history: sortie not imported: {}", p);
+      history_failing.set(false);
+    } catch (const std::exception& e) {
+      history_failing.set(true, std::string(e.what()) + "; the sortie files stay the record and the next start imports them");
+    }
   }
 
   void check_idle() {
@@ -615,6 +665,7 @@ struct Service::Impl {
   int run() {
     for (const std::string& w : config_warnings(cfg)) spdlog::warn("{}", w);
     lock = std::make_unique<InstanceLock>(cfg.dds_domain_id, cfg.sensor_id);
+    import_history();
     start_dds();
     wait_signal();
     health_timer.expires_after(period(cfg.health_rate_hz));

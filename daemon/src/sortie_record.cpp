@@ -265,6 +265,8 @@ nlohmann::json SortieRecord::summary(const nlohmann::json& transport) const {
   s["alerts"] = {{"count", alerts_.size()}, {"drift", drift}, {"warning", warning}, {"blind", blind}, {"list", alerts_}};
   s["changes_detected"] = has_report_ ? latest_.estimate.changes_detected : 0;
   if (k_drift_ > 0.0) s["thresholds"] = {{"k_warning", k_warning_}, {"k_drift", k_drift_}};
+  if (window_s_ > 0.0) s["window_s"] = window_s_;
+  if (spacing_s_ > 0.0) s["estimate_spacing_s"] = spacing_s_;
   s["daemon_restarts"] = restarts_;  // times the sortie was continued after the daemon restarted
   if (latest_.daemon.log_lines_lost > 0) s["log_lines_lost"] = latest_.daemon.log_lines_lost;
   return s;

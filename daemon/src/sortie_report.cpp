@@ -313,6 +313,9 @@ std::string html_page_head(const std::string& title) {
          ".zero{stroke:#888}\n"
          ".tpu{fill:none;stroke:#37474f;stroke-width:1.3}.pred{fill:none;stroke:#0d2c6b;stroke-width:1.4}"
          ".bound{fill:none;stroke:#c62828;stroke-width:1.2;stroke-dasharray:6 4}\n"
+         ".hbar{fill:none;stroke:#1e88e5;stroke-width:1.6}.hpt{fill:#0d2c6b;stroke:none}.hthis{fill:#ff6f00;stroke:#000;"
+         "stroke-width:1}.trend{fill:none;stroke:#37474f;stroke-width:1.3;stroke-dasharray:4 3}.trend.creep{stroke:"
+         "#c62828;stroke-width:2}span.sw.hthis{background:#ff6f00}\n"
          ".st-nominal{fill:none;stroke:#2e7d32;stroke-width:3}.st-warning{fill:none;stroke:#ef6c00;stroke-width:3}"
          ".st-drift{fill:none;stroke:#c62828;stroke-width:3}.st-blind{fill:none;stroke:#8e24aa;stroke-width:3}"
          ".st-unobservable{fill:none;stroke:#9e9e9e;stroke-width:3}.st-none{fill:none;stroke:#cfcfcf;stroke-width:3}\n"
@@ -346,7 +349,80 @@ std::string sortie_report_html(const fs::path& dir, SortieReportSummary* out) {
   return sortie_report_html(dir, read_sortie_logs(dir), out);
 }
 
-std::string sortie_report_html(const fs::path& dir, const SortieLogs& logs, SortieReportSummary* out) {
+// One parameter across sorties: each sortie's estimate +- 1 sigma, this sortie marked, the
+// installed value +- tolerance, and the weighted trend line with its creep test.
+std::string history_plot(const HistoryView::Parameter& p, std::size_t index) {
+  const double t_first = p.sorties.front().mid_time_s;
+  svg::Plot plot(p.name + " across sorties (" + p.unit + ")", "days since " + utc_of_gps(t_first).substr(0, 10), p.unit);
+  const auto day = [&](double t) { return (t - t_first) / 86400.0; };
+  svg::Line bars;
+  bars.css = "hbar";
+  bars.title = "sortie estimate +/- 1 sigma";
+  double ylo = p.reference - p.tolerance, yhi = p.reference + p.tolerance;
+  double x1 = 0.0;
+  for (const auto& s : p.sorties) {
+    const double x = day(s.mid_time_s);
+    x1 = std::max(x1, x);
+    bars.x.insert(bars.x.end(), {x, x, kNaN});
+    bars.y.insert(bars.y.end(), {s.value - s.sigma, s.value + s.sigma, kNaN});
+    ylo = std::min(ylo, s.value - s.sigma);
+    yhi = std::max(yhi, s.value + s.sigma);
+  }
+  const double xr = x1 > 0 ? x1 : 1.0;
+  const double pad = 0.04 * xr;
+  if (std::isfinite(p.reference) && std::isfinite(p.tolerance)) {
+    plot.add(svg::Band{{-pad, xr + pad}, {p.reference - p.tolerance, p.reference - p.tolerance},
+                       {p.reference + p.tolerance, p.reference + p.tolerance}, "tol", "installed value +/- tolerance"});
+    plot.add(svg::HLine{p.reference, "ref", "installed value"});
+  }
+  plot.add(bars);
+  if (p.has_trend) {
+    const auto at = [&](double x) { return p.trend_intercept + p.trend_slope_per_day * (x - day(p.trend_t0_s)); };
+    const std::string title = "weighted trend " + fmt("%+.3g", p.trend_slope_per_day) + " " + p.unit + "/day +/- " +
+                              fmt("%.2g", p.trend_sigma_slope_per_day) + (p.creep ? ": CREEP" : "");
+    plot.add(svg::Line{{0.0, xr}, {at(0.0), at(xr)}, p.creep ? "trend creep" : "trend", title});
+  }
+  for (const auto& s : p.sorties) {
+    plot.add(svg::Point{day(s.mid_time_s), s.value, s.this_sortie ? "hthis" : "hpt",
+                        s.sortie_id + ": " + fmt("%+.5f", s.value) + " +/- " + fmt("%.5f", s.sigma) + " " + p.unit});
+  }
+  const double m = 0.08 * (yhi - ylo);
+  plot.y_range(ylo - m, yhi + m);
+  plot.x_range(-pad, xr + pad);
+  return plot.render("hist-" + std::to_string(index), 940, 220);
+}
+
+std::string history_section(const HistoryView* history) {
+  std::string h = "<h2>Across sorties</h2>\n";
+  if (history == nullptr) return h + "<p class=\"small\">No history database was given.</p>\n";
+  if (!history->problem.empty()) return h + "<p class=\"small\">No history: " + esc(history->problem) + ".</p>\n";
+  h += "<p class=\"legend\">Each sortie's estimate (its judged windows, independent ones combined) &plusmn; 1 &sigma; "
+       "from " + esc(history->store) + "; <span class=\"sw hthis\"></span>this sortie, <span class=\"sw tol\"></span>"
+       "installed value &plusmn; tolerance; the line: the weighted trend (red when the creep test flags it).</p>\n";
+  std::size_t i = 0;
+  for (const auto& p : history->parameters) {
+    if (p.sorties.empty()) continue;
+    h += history_plot(p, i++) + "\n";
+    if (p.has_trend) {
+      h += "<p class=\"small\">" + esc(p.name) + ": " + std::to_string(p.sorties.size()) + " sorties, trend " +
+           fmt("%+.3g", p.trend_slope_per_day) + " &plusmn; " + fmt("%.2g", p.trend_sigma_slope_per_day) + " " +
+           esc(p.unit) + " per day, |" + fmt("%.2f", p.trend_statistic) + "| " +
+           (p.creep ? "&gt; " : "&le; ") + fmt("%.2f", p.trend_critical) +
+           (p.creep ? ": <span class=\"lvl-drift\">CREEP</span>; plan a calibration (calmon history trend " + esc(p.name) +
+                          ")"
+                    : ": no significant creep") +
+           ".</p>\n";
+    } else {
+      h += "<p class=\"small\">" + esc(p.name) + ": " + std::to_string(p.sorties.size()) +
+           " sorties with an estimate; a trend needs three.</p>\n";
+    }
+  }
+  if (i == 0) h += "<p class=\"small\">No sortie of this sensor had an estimate yet.</p>\n";
+  return h;
+}
+
+std::string sortie_report_html(const fs::path& dir, const SortieLogs& logs, SortieReportSummary* out,
+                               const HistoryView* history) {
   SortieReportSummary sum;
   sum.unreadable_lines = logs.unreadable_lines;
   const auto& health = logs.health;
@@ -505,6 +581,7 @@ std::string sortie_report_html(const fs::path& dir, const SortieLogs& logs, Sort
        "<span class=\"sw sp-blind\"></span>blind; triangles: alerts (hover for the message).</p>\n";
   for (std::size_t i = 0; i < series.size(); ++i) h += parameter_plot(series[i], ax, k_drift, alerts, i) + "\n";
 
+  h += history_section(history);
   h += "<h2>Data used</h2>\n" + blocks_plot(health, ax) + "\n";
   h += "<h2>Total propagated uncertainty of the soundings (the window's)</h2>\n<div style=\"display:flex;gap:16px\">" +
        tpu_plot(health, ax, "tpu_vertical_m", "TPU vertical", "tpu-v") +
@@ -541,9 +618,10 @@ SortieReportSummary write_sortie_report(const fs::path& dir, const fs::path& fil
   return write_sortie_report(dir, read_sortie_logs(dir), file);
 }
 
-SortieReportSummary write_sortie_report(const fs::path& dir, const SortieLogs& logs, const fs::path& file) {
+SortieReportSummary write_sortie_report(const fs::path& dir, const SortieLogs& logs, const fs::path& file,
+                                        const HistoryView* history) {
   SortieReportSummary s;
-  const std::string html = sortie_report_html(dir, logs, &s);
+  const std::string html = sortie_report_html(dir, logs, &s, history);
   write_file_atomically(file, html);
   return s;
 }

@@ -104,6 +104,13 @@ struct Config {
   std::size_t queue_returns = 4'000'000;  // returns waiting for the estimator (beyond: DDS flow control)
   double stream_silence_s = 2.0;           // one stream silent this long while the other flows: a warning
 
+  // [history]: the database of sorties (calmon history). "" = history.sqlite in log_dir; a path
+  // of an SQLite file; or a postgresql:// URL (a fleet server).
+  std::string history_database;
+  double history_series_interval_s = 10.0;  // the estimate series stored, thinned to this spacing
+  /// The database calmond records in: history_database, or its default.
+  std::string history_store() const;
+
   // [parameters.<name>]: reference value (start and prior mean), its sigma, the operational
   // tolerance (for drift detection), and whether it is estimated.
   ParamMask estimate = mask_of({Param::boresight_roll, Param::boresight_pitch, Param::boresight_yaw});

@@ -58,6 +58,9 @@ class SortieRecord {
                const std::vector<nlohmann::json>& alerts);
   /// The detection thresholds in force (summary.json's `thresholds`, for the report's bands).
   void set_thresholds(double k_warning, double k_drift) { k_warning_ = k_warning, k_drift_ = k_drift; }
+  /// The window length and how far apart the history takes window estimates to combine them
+  /// into the sortie's (summary.json's `window_s` and `estimate_spacing_s`).
+  void set_window_s(double window_s, double estimate_spacing_s) { window_s_ = window_s, spacing_s_ = estimate_spacing_s; }
   bool has_report() const { return has_report_; }
   const UpdateReport& latest() const { return latest_; }
   std::size_t alert_count() const { return alerts_.size(); }
@@ -77,7 +80,7 @@ class SortieRecord {
   std::int64_t first_ns_ = 0, last_ns_ = 0;
   bool have_time_ = false;
   int restarts_ = 0;
-  double k_warning_ = 0.0, k_drift_ = 0.0;
+  double k_warning_ = 0.0, k_drift_ = 0.0, window_s_ = 0.0, spacing_s_ = 0.0;
 };
 
 /// The renderings of a report.

@@ -16,6 +16,29 @@
 
 namespace calmon {
 
+/// A parameter's history across sorties, for the report's "Across sorties" section (read from
+/// the history database by history::report_history; plain data here, so that the report needs no
+/// database).
+struct HistoryView {
+  struct Sortie {
+    std::string sortie_id;
+    double mid_time_s = 0, value = 0, sigma = 0;
+    bool this_sortie = false;
+  };
+  struct Parameter {
+    std::string name, unit;
+    std::vector<Sortie> sorties;      // with an estimate, oldest first
+    double reference = 0, tolerance = 0;
+    bool has_trend = false;
+    double trend_t0_s = 0, trend_intercept = 0, trend_slope_per_day = 0, trend_sigma_slope_per_day = 0;
+    double trend_statistic = 0, trend_critical = 0;
+    bool creep = false;
+  };
+  std::string store;                  // the database's name
+  std::string problem;                // why there is no history ("" when there is)
+  std::vector<Parameter> parameters;
+};
+
 struct SortieReportSummary {
   std::size_t estimates = 0;       // health lines drawn
   std::size_t parameters = 0;      // parameter plots
@@ -28,12 +51,12 @@ struct SortieReportSummary {
 std::string sortie_report_html(const std::filesystem::path& sortie_dir, SortieReportSummary* summary = nullptr);
 /// The same from logs already read (read_sortie_logs); sortie_dir gives summary.json and the names.
 std::string sortie_report_html(const std::filesystem::path& sortie_dir, const SortieLogs& logs,
-                               SortieReportSummary* summary = nullptr);
+                               SortieReportSummary* summary = nullptr, const HistoryView* history = nullptr);
 
 /// Writes sortie_report_html() to file atomically (a temporary file renamed).
 SortieReportSummary write_sortie_report(const std::filesystem::path& sortie_dir, const std::filesystem::path& file);
 SortieReportSummary write_sortie_report(const std::filesystem::path& sortie_dir, const SortieLogs& logs,
-                                        const std::filesystem::path& file);
+                                        const std::filesystem::path& file, const HistoryView* history = nullptr);
 
 /// The page's style sheet and frame, shared with calmon assess's report.
 std::string html_page_head(const std::string& title);
