@@ -42,6 +42,9 @@ target_link_libraries(test_history_postgresql PRIVATE calmon::history PkgConfig:
 add_test(NAME test_history_postgresql
          COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/with_postgresql.sh $<TARGET_FILE:test_history_postgresql>)
 set_tests_properties(test_history_postgresql PROPERTIES LABELS unit TIMEOUT 120 SKIP_RETURN_CODE 77)
+add_test(NAME history_cli COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/with_postgresql.sh --or-without
+                                  ${CMAKE_CURRENT_SOURCE_DIR}/history_cli.sh $<TARGET_FILE:calmon>)
+set_tests_properties(history_cli PROPERTIES LABELS integration TIMEOUT 120)
 
 add_test(NAME e2e_default_sortie COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/e2e_default_sortie.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
 set_tests_properties(e2e_default_sortie PROPERTIES LABELS integration TIMEOUT 300)

@@ -56,8 +56,13 @@ PY
 # positions of health.jsonl, one stretch per state.
 d="$dir/logs/lidar0/default"
 cp "$d/track.geojson" "$dir/track-daemon.geojson"
+cp "$d/report.html" "$dir/report-daemon.html"
 "$build/tools/calmon" report "$d" --track "$dir/track-report.geojson" >"$dir/report.log"
 cmp "$dir/track-daemon.geojson" "$dir/track-report.geojson"
+# The report, history section included, is the same from the daemon and from the tool (which
+# finds the daemon's default database, history.sqlite in the log directory).
+cmp "$dir/report-daemon.html" "$d/report.html"
+grep -q '<svg[^>]*id="hist-0"' "$d/report.html"
 python3 - "$d" "$dir/track-report.geojson" <<'PY'
 import json, sys, pathlib
 d = pathlib.Path(sys.argv[1])
@@ -80,4 +85,28 @@ for a, b in zip(track, track[1:]):
     if a["geometry"]["type"] == "LineString" and b["geometry"]["type"] == "LineString":
         assert a["geometry"]["coordinates"][-1] == b["geometry"]["coordinates"][0]
 print(f"track ok: {len(track)} stretches ({', '.join(sorted(set(states)))}), {len(coords)} points")
+PY
+# The sortie is in the default history database (SQLite in WAL mode in the log directory), as
+# summary.json says it.
+grep -q "sortie default: stored in the history .*/logs/history.sqlite" "$dir/daemon.log"
+"$build/tools/calmon" history list --db "$dir/logs/history.sqlite" --json >"$dir/history.json"
+python3 - "$dir/history.json" "$d/summary.json" "$dir/logs/history.sqlite" <<'PY'
+import json, sqlite3, sys
+rows = json.load(open(sys.argv[1]))
+s = json.load(open(sys.argv[2]))
+assert len(rows) == 1 and rows[0]["sortie_id"] == "default" and rows[0]["closed"], rows
+r = rows[0]
+assert r["start_time_s"] == s["start_time_s"] and r["blocks_used"] == s["coverage"]["blocks_used"], (r, s["coverage"])
+for p in ("boresight_roll", "boresight_pitch"):
+    q = r["parameters"][p]
+    assert q["final_value"] == s["final_estimate"][p]["value"], (p, q)
+    assert q["windows_combined"] >= 1 and q["sortie_sigma"] > 0, (p, q)
+    # The default sortie's truth is the installed calibration (zero): the sortie's estimate
+    # within 4 of its sigmas.
+    assert abs(q["sortie_value"]) < 4 * q["sortie_sigma"], (p, q)
+db = sqlite3.connect(sys.argv[3])
+assert db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+assert db.execute("SELECT MAX(version) FROM calmon_schema").fetchone()[0] >= 2
+print(f"history ok: sortie default stored, roll {r['parameters']['boresight_roll']['sortie_value']:+.4f} "
+      f"+/- {r['parameters']['boresight_roll']['sortie_sigma']:.4f} deg over {r['parameters']['boresight_roll']['windows_combined']} windows")
 PY

@@ -11,13 +11,15 @@
 #   kill-9        the daemon killed mid-sortie and restarted: one sortie, summarised whole,
 #                 the console says STALE meanwhile
 #   sighup        SIGHUP with an empty file, a directory, a changed sensor.id
+#   history-down  the history database cannot be written at sortie close: said once, the sortie
+#                 files complete, and the next start imports the sortie (nothing lost)
 # Usage: e2e_faults.sh BUILD_DIR SOURCE_DIR [CASE...]
 set -euo pipefail
 build=$1
 src=$2
 shift 2
 cases=("$@")
-[ ${#cases[@]} -gt 0 ] || cases=(no-daemon unwritable disk-full hostile burst kill-9 sighup)
+[ ${#cases[@]} -gt 0 ] || cases=(no-daemon unwritable disk-full hostile burst kill-9 sighup history-down)
 export CYCLONEDDS_URI=file://$src/deploy/cyclonedds/loopback.xml
 calmond=$build/daemon/calmond
 console=$build/tools/calmon-console
@@ -289,6 +291,48 @@ PY
     grep -q "SIGHUP: sensor.id changed too; these need a restart and were NOT applied" "$dir/daemon.log" ||
       fail "the changed sensor.id was not reported"
     stop_daemon
+    ;;
+
+  history-down)
+    config "$dir" "$dir/logs"
+    # The database's directory is a file: the store cannot be opened (as a full or read-only
+    # disk, or a server that is down, would fail it).
+    : >"$dir/blocker"
+    printf '[history]\ndatabase = "%s"\n' "$dir/blocker/history.sqlite" >>"$dir/calmon.toml"
+    start_daemon
+    start_console console
+    publish
+    sleep 2
+    stop_daemon
+    stop_console
+    grep -q "boresight_roll DRIFT" "$dir/console.log" || fail "no drift alert over DDS"
+    once "history database not written: .*blocker/history.sqlite" "$dir/daemon.log"
+    grep -q "the next start imports it" "$dir/daemon.log" || fail "the daemon did not say the sortie will be imported"
+    [ -s "$(sortie_dir "$dir/logs")/summary.json" ] || fail "no summary.json"
+    [ -s "$(sortie_dir "$dir/logs")/report.html" ] || fail "no report.html without the database"
+    grep -q "No history: .*blocker/history.sqlite" "$(sortie_dir "$dir/logs")/report.html" ||
+      fail "the report does not say why it has no history"
+    # The database is back: the next start imports the sortie it missed.
+    rm "$dir/blocker"
+    mv "$dir/daemon.log" "$dir/daemon-first.log"
+    start_daemon
+    grep -q "history .*blocker/history.sqlite: 1 sorties imported" "$dir/daemon.log" || fail "the next start did not import the sortie"
+    stop_daemon
+    "$build/tools/calmon" history list --db "$dir/blocker/history.sqlite" --json >"$dir/list.json"
+    python3 - "$dir/list.json" "$(sortie_dir "$dir/logs")" <<'PY' || fail "the imported sortie"
+import json, sys, pathlib
+rows = json.load(open(sys.argv[1]))
+s = json.load(open(pathlib.Path(sys.argv[2]) / "summary.json"))
+assert len(rows) == 1, rows
+r = rows[0]
+assert r["closed"] and r["sortie_id"] == s["sortie_id"] and r["sensor_id"] == "lidar-f", r
+assert r["alerts"]["drift"] == s["alerts"]["drift"] >= 1, (r["alerts"], s["alerts"])
+assert r["blocks_used"] == s["coverage"]["blocks_used"], r
+roll = r["parameters"]["boresight_roll"]
+assert roll["final_state"] == s["final_estimate"]["boresight_roll"]["state"] == "drift", roll
+assert roll["final_value"] == s["final_estimate"]["boresight_roll"]["value"], roll
+print(f"history-down: said once, imported at the next start: sortie {r['sortie_id']}, {r['alerts']['drift']} drift alerts")
+PY
     ;;
 
   *)

@@ -25,7 +25,7 @@ mkdir -p "$HOME"
 flags=(--headless --no-sandbox --disable-gpu --hide-scrollbars --no-first-run --user-data-dir="$out/profile"
        --virtual-time-budget=5000)
 timeout 120 "$browser" "${flags[@]}" --dump-dom "file://$sortie/report.html" >"$out/dom.html" 2>"$out/chromium-dom.log"
-timeout 120 "$browser" "${flags[@]}" --window-size=1040,3600 --screenshot="$out/report.png" \
+timeout 120 "$browser" "${flags[@]}" --window-size=1040,4600 --screenshot="$out/report.png" \
   "file://$sortie/report.html" >"$out/chromium.log" 2>&1
 [ -s "$out/report.png" ]
 
@@ -33,9 +33,10 @@ python3 - "$out/dom.html" "$out/report.png" <<'PY'
 import re, struct, sys, zlib
 dom = open(sys.argv[1], encoding="utf-8").read()
 # The browser parsed the page into the plots: three parameters, blocks, two TPU plots, the track.
-for pid in ("param-0", "param-1", "param-2", "blocks", "tpu-v", "tpu-h", "track"):
+for pid in ("param-0", "param-1", "param-2", "hist-0", "blocks", "tpu-v", "tpu-h", "track"):
     assert re.search(r'<svg[^>]*id="%s"' % pid, dom), pid
 assert dom.count('class="est"') >= 3, "an estimate line per parameter"
+assert 'class="hthis"' in dom, "this sortie marked in the history across sorties"
 assert 'class="mk-drift"' in dom and 'class="mk-blind"' in dom, "drift and blind markers"
 assert 'class="st-drift"' in dom and 'class="al-drift"' in dom, "the track's drift stretch and pin"
 assert "DRIFT" in dom and "BLIND" in dom, "the alerts' messages"
@@ -85,6 +86,7 @@ colours = {
     "drift red #c62828 (marker, track, text)": ((198, 40, 40), 200),
     "nominal track green #2e7d32": ((46, 125, 50), 100),
     "blocks used #66bb6a": ((102, 187, 106), 2000),
+    "this sortie across sorties #ff6f00": ((255, 111, 0), 30),
     "tolerance band (green 18 % over white)": ((217, 239, 218), 2000),
     "blind stretch (purple 22 % over white)": ((230, 207, 236), 500),
 }

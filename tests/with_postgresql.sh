@@ -5,10 +5,17 @@
 # Debian's postgresql package provides the binaries (deploy/install-deps.sh installs it); without
 # them the test is skipped (exit 77) with the reason. PostgreSQL refuses to run as root, so as
 # root the server runs as the unprivileged user `nobody`.
-#   tests/with_postgresql.sh COMMAND [ARGS...]
+#   tests/with_postgresql.sh [--or-without] COMMAND [ARGS...]
+# --or-without: without the binaries, run COMMAND anyway (without the variable; it tests the rest).
 set -euo pipefail
+or_without=
+if [ "${1:-}" = "--or-without" ]; then or_without=1; shift; fi
 bin=$(ls -d /usr/lib/postgresql/*/bin 2>/dev/null | sort -V | tail -n 1 || true)
 if [ -z "$bin" ] || [ ! -x "$bin/initdb" ] || [ ! -x "$bin/pg_ctl" ]; then
+  if [ -n "$or_without" ]; then
+    echo "no PostgreSQL server binaries (/usr/lib/postgresql/*/bin/initdb): running without a server"
+    exec "$@"
+  fi
   echo "SKIPPED: no PostgreSQL server binaries (/usr/lib/postgresql/*/bin/initdb): install Debian's postgresql" \
        "(deploy/install-deps.sh does)"
   exit 77
