@@ -1,5 +1,5 @@
 # libFuzzer harnesses (clang, -DCALMON_FUZZ=ON); tools/fuzz.sh builds and runs them.
-foreach(name config ins_csv returns_csv pings_csv sbet las samples)
+foreach(name config ins_csv returns_csv pings_csv sbet las samples history)
   add_executable(fuzz_${name} fuzz_${name}.cpp)
   target_link_options(fuzz_${name} PRIVATE -fsanitize=fuzzer)
 endforeach()
@@ -10,3 +10,4 @@ target_link_libraries(fuzz_pings_csv PRIVATE calmon::app)
 target_link_libraries(fuzz_sbet PRIVATE calmon::app)
 target_link_libraries(fuzz_las PRIVATE calmon::app)
 target_link_libraries(fuzz_samples PRIVATE calmon::transport)
+target_link_libraries(fuzz_history PRIVATE calmon::history)

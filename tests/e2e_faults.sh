@@ -12,7 +12,8 @@
 #                 the console says STALE meanwhile
 #   sighup        SIGHUP with an empty file, a directory, a changed sensor.id
 #   history-down  the history database cannot be written at sortie close: said once, the sortie
-#                 files complete, and the next start imports the sortie (nothing lost)
+#                 files complete, and the next start imports the sortie (nothing lost); then the
+#                 daemon killed while it waits for the database's lock at sortie close, likewise
 # Usage: e2e_faults.sh BUILD_DIR SOURCE_DIR [CASE...]
 set -euo pipefail
 build=$1
@@ -333,6 +334,38 @@ assert roll["final_state"] == s["final_estimate"]["boresight_roll"]["state"] == 
 assert roll["final_value"] == s["final_estimate"]["boresight_roll"]["value"], roll
 print(f"history-down: said once, imported at the next start: sortie {r['sortie_id']}, {r['alerts']['drift']} drift alerts")
 PY
+    # A crash between summary.json and the database: another process holds the database's write
+    # lock, so the daemon waits in its write at sortie close; it is killed there (kill -9).
+    db=$dir/blocker/history.sqlite
+    python3 -c 'import sqlite3, sys, time
+c = sqlite3.connect(sys.argv[1], isolation_level=None)
+c.execute("BEGIN EXCLUSIVE")
+open(sys.argv[2], "w").close()
+time.sleep(60)' "$db" "$dir/locked" &
+locker=$!
+pids+=("$locker")
+for _ in $(seq 50); do [ -e "$dir/locked" ] && break; sleep 0.1; done
+    mv "$dir/daemon.log" "$dir/daemon-second.log"
+    start_daemon
+    start_console console2
+    publish
+    sleep 1
+    kill -TERM "$daemon_pid"
+    for _ in $(seq 100); do grep -q "track in" "$dir/daemon.log" && break; sleep 0.1; done
+    grep -q "track in" "$dir/daemon.log" || fail "the sortie did not close"
+    sleep 0.5
+    kill -9 "$daemon_pid"
+    wait "$daemon_pid" 2>/dev/null || true
+    stop_console
+    ! grep -q "in the history" "$dir/daemon.log" || fail "the database was written despite the lock"
+    kill "$locker"
+    wait "$locker" 2>/dev/null || true
+    mv "$dir/daemon.log" "$dir/daemon-killed.log"
+    start_daemon
+    grep -q "1 sorties imported" "$dir/daemon.log" || fail "the sortie of the killed daemon was not imported"
+    stop_daemon
+    [ "$("$build/tools/calmon" history list --db "$db" --json | python3 -c 'import json,sys; print(sum(r["closed"] for r in json.load(sys.stdin)))')" -eq 2 ] ||
+      fail "not both sorties in the database"
     ;;
 
   *)

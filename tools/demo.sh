@@ -49,3 +49,7 @@ print("final estimate:")
 for p, v in s["final_estimate"].items():
     print(f"  {p:16s} {v['value']:+.4f} +/- {v['sigma']:.4f} {v['unit']}  {v['state']}")
 PY
+echo
+echo "== The sortie in the history database ($out/logs/history.sqlite; calmon history trend PARAMETER"
+echo "   draws the trend once there are three sorties):"
+"$b/tools/calmon" history list --db "$out/logs/history.sqlite"

@@ -11,6 +11,7 @@
 #include <cstdio>
 #include <ctime>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <sstream>
 
@@ -132,10 +133,24 @@ double num(const json& j, const char* key, double fallback = 0.0) {
   const auto it = j.find(key);
   return it != j.end() && it->is_number() ? it->get<double>() : fallback;
 }
+// A count from a file that may be damaged or hostile: an integer, or a float that is one within
+// int64's range; anything else is 0 (a float beyond int64 must never be converted).
+std::int64_t integer_of(const json& v) {
+  if (v.is_number_unsigned()) {
+    const auto u = v.get<std::uint64_t>();
+    return u > static_cast<std::uint64_t>(std::numeric_limits<std::int64_t>::max()) ? 0 : static_cast<std::int64_t>(u);
+  }
+  if (v.is_number_integer()) return v.get<std::int64_t>();
+  if (v.is_number_float()) {
+    const double d = v.get<double>();
+    return std::isfinite(d) && std::abs(d) < 9.0e18 ? static_cast<std::int64_t>(d) : 0;
+  }
+  return 0;
+}
 std::int64_t count(const json& j, const char* key) {
   if (!j.is_object()) return 0;
   const auto it = j.find(key);
-  return it != j.end() && it->is_number() ? it->get<std::int64_t>() : 0;
+  return it != j.end() ? integer_of(*it) : 0;
 }
 std::string str(const json& j, const char* key) {
   if (!j.is_object()) return "";
@@ -245,30 +260,30 @@ std::string default_store(const fs::path& log_dir) { return (log_dir / "history.
 // ---------------------------------------------------------------------------------------------
 // Values and rows.
 
-Value::Value(double v) {
+SqlValue::SqlValue(double v) {
   if (std::isfinite(v)) kind = Kind::real, d = v;
 }
-Value::Value(const std::optional<double>& v) {
+SqlValue::SqlValue(const std::optional<double>& v) {
   if (v && std::isfinite(*v)) kind = Kind::real, d = *v;
 }
 
-std::string Store::Rows::text(std::size_t row, std::size_t col) const {
+std::string SqlRows::text(std::size_t row, std::size_t col) const {
   const Cell& c = cells[row][col];
   return c.null ? std::string() : c.text;
 }
-std::int64_t Store::Rows::integer(std::size_t row, std::size_t col) const {
+std::int64_t SqlRows::integer(std::size_t row, std::size_t col) const {
   const Cell& c = cells[row][col];
   if (c.null) return 0;
   if (c.typed) return c.i;
   return std::stoll(c.text);
 }
-double Store::Rows::real(std::size_t row, std::size_t col) const {
+double SqlRows::real(std::size_t row, std::size_t col) const {
   const Cell& c = cells[row][col];
   if (c.null) return 0.0;
   if (c.typed) return c.d;
   return std::strtod(c.text.c_str(), nullptr);
 }
-std::optional<double> Store::Rows::optional_real(std::size_t row, std::size_t col) const {
+std::optional<double> SqlRows::optional_real(std::size_t row, std::size_t col) const {
   if (cells[row][col].null) return std::nullopt;
   return real(row, col);
 }
@@ -516,7 +531,7 @@ Sortie sortie_from_logs(const fs::path& dir_given, const SortieLogs& logs, const
     s.blocks_excluded = count(cov, "blocks_excluded");
     s.returns_released = count(cov, "returns_released");
     for (const auto& [reason, n] : member(cov, "excluded_by_reason").items()) {
-      if (n.is_number()) s.excluded_by_reason.emplace_back(reason, n.get<std::int64_t>());
+      if (n.is_number()) s.excluded_by_reason.emplace_back(reason, integer_of(n));
     }
     const json& al = member(summary, "alerts");
     s.alerts_warning = count(al, "warning");
@@ -530,7 +545,7 @@ Sortie sortie_from_logs(const fs::path& dir_given, const SortieLogs& logs, const
     s.blocks_used = count(sb, "used");
     s.blocks_excluded = count(sb, "excluded");
     for (const auto& [reason, n] : member(sb, "excluded_by_reason").items()) {
-      if (n.is_number()) s.excluded_by_reason.emplace_back(reason, n.get<std::int64_t>());
+      if (n.is_number()) s.excluded_by_reason.emplace_back(reason, integer_of(n));
     }
     for (const json& a : logs.alerts) {
       const std::string level = str(a, "level");
@@ -539,10 +554,15 @@ Sortie sortie_from_logs(const fs::path& dir_given, const SortieLogs& logs, const
       s.alerts_blind += level == "blind";
     }
   }
+  // Times the schema requires: from the summary, else the logs, else 0 (never NaN or infinite).
+  const auto finite_or = [](double v, double fallback) { return std::isfinite(v) ? v : fallback; };
+  s.start_time_s = finite_or(s.start_time_s, finite_or(num(first, "time_s"), 0.0));
+  s.end_time_s = finite_or(s.end_time_s, finite_or(num(last, "time_s"), s.start_time_s));
   s.estimates = static_cast<std::int64_t>(logs.health.size());
   for (const json& a : logs.alerts) {
     Alert x;
     x.time_s = num(a, "time_s");
+    if (!std::isfinite(x.time_s)) x.time_s = 0.0;
     x.parameter = str(a, "parameter");
     x.level = str(a, "level");
     x.previous = str(a, "previous");
@@ -568,7 +588,7 @@ Sortie sortie_from_logs(const fs::path& dir_given, const SortieLogs& logs, const
     p.final_state = str(fin, "state");
     std::vector<TrendPoint> windows;
     std::size_t judged_lines = 0;
-    double next_series_t = -INFINITY, worst = 0;
+    double next_series_t = -INFINITY, last_series_t = -INFINITY, worst = 0;
     bool any_worst = false;
     for (std::size_t i = 0; i < logs.health.size(); ++i) {
       const json& h = logs.health[i];
@@ -583,9 +603,11 @@ Sortie sortie_from_logs(const fs::path& dir_given, const SortieLogs& logs, const
         const double stat = num(hp, "statistic", 0.0);
         if (!any_worst || std::abs(stat) > std::abs(worst)) worst = stat, any_worst = true;
       }
-      if (std::isfinite(t) && (t >= next_series_t || i + 1 == logs.health.size())) {
+      // Times strictly increasing (a damaged or concatenated log may repeat or reverse them).
+      if (std::isfinite(t) && t > last_series_t && (t >= next_series_t || i + 1 == logs.health.size())) {
         s.series.push_back({name, t, value, sigma, state});
         next_series_t = t + options.series_interval_s;
+        last_series_t = t;
       }
     }
     p.judged_share = static_cast<double>(judged_lines) / static_cast<double>(logs.health.size());
@@ -639,15 +661,21 @@ ImportResult import_log_dir(Store& store, const fs::path& log_dir, const std::st
     try {
       s = sortie_from_dir(d, options);
     } catch (const std::exception& e) {
-      // A sortie that cannot be read is named and skipped; a store that fails (below) stops.
+      // A sortie that cannot be read is named and skipped.
       ++r.unreadable;
       r.problems.push_back(d.string() + ": " + e.what());
       continue;
     }
-    switch (store.put(*s)) {
-      case PutResult::stored: ++r.stored; break;
-      case PutResult::replaced: ++r.replaced; break;
-      case PutResult::already_stored: ++r.already_stored; break;
+    try {
+      switch (store.put(*s)) {
+        case PutResult::stored: ++r.stored; break;
+        case PutResult::replaced: ++r.replaced; break;
+        case PutResult::already_stored: ++r.already_stored; break;
+      }
+    } catch (const HistoryError& e) {
+      // Named and skipped: one sortie the database refuses never stops the others.
+      ++r.unreadable;
+      r.problems.push_back(d.string() + ": " + e.what());
     }
   }
   return r;

@@ -44,10 +44,16 @@ std::string numbered(const std::string& sql) {
 class PostgresStore final : public Store {
  public:
   explicit PostgresStore(const std::string& url) : Store(redacted(url)) {
-    // A server that does not answer must not hold calmond for long.
+    // A server that does not answer, or a link that dies mid-statement, must not hold calmond for
+    // long: a connect timeout, TCP keepalives and a TCP user timeout (unacknowledged data), unless
+    // the URL sets its own; and a statement timeout below.
     std::string conninfo = url;
-    if (url.find("connect_timeout=") == std::string::npos) {
-      conninfo += (url.find('?') == std::string::npos ? "?" : "&") + std::string("connect_timeout=10");
+    for (const char* p : {"connect_timeout=10", "keepalives=1", "keepalives_idle=10", "keepalives_interval=5",
+                          "keepalives_count=3", "tcp_user_timeout=30000"}) {
+      const std::string key = std::string(p).substr(0, std::string(p).find('=') + 1);
+      if (url.find(key) != std::string::npos) continue;
+      conninfo += conninfo.find('?') == std::string::npos ? '?' : '&';
+      conninfo += p;
     }
     conn_ = PQconnectdb(conninfo.c_str());
     if (!conn_ || PQstatus(conn_) != CONNECTION_OK) {
@@ -58,6 +64,13 @@ class PostgresStore final : public Store {
       throw HistoryError(name() + ": cannot connect to the history database: " + why);
     }
     PQsetNoticeProcessor(conn_, [](void*, const char*) {}, nullptr);
+    try {
+      exec("SET statement_timeout = '60s'", {});
+    } catch (...) {
+      PQfinish(conn_);  // the destructor does not run for a constructor that throws
+      conn_ = nullptr;
+      throw;
+    }
   }
   ~PostgresStore() override { PQfinish(conn_); }
   PostgresStore(const PostgresStore&) = delete;

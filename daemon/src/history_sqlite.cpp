@@ -4,12 +4,15 @@
 
 #include <sqlite3.h>
 
+#include <cmath>
+
 namespace calmon::history {
 
 namespace {
 
 // The file's absolute, normal path: the same name however it was reached.
 std::string display_name(const std::string& path) {
+  if (path == ":memory:") return path;  // an in-memory database (tests, fuzzing)
   std::error_code ec;
   const std::filesystem::path p = std::filesystem::weakly_canonical(std::filesystem::absolute(path, ec), ec);
   return ec || p.empty() ? path : p.string();
@@ -111,7 +114,8 @@ class SqliteStore final : public Store {
           case SQLITE_FLOAT:
             cell.null = false, cell.typed = true;
             cell.d = sqlite3_column_double(st, c);
-            cell.i = static_cast<std::int64_t>(cell.d);
+            // Only a float within int64 is converted (1e308 in a damaged file is not).
+            cell.i = std::isfinite(cell.d) && std::abs(cell.d) < 9.0e18 ? static_cast<std::int64_t>(cell.d) : 0;
             break;
           default: {
             cell.null = false;

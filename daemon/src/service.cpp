@@ -585,7 +585,9 @@ struct Service::Impl {
         spdlog::info("history {}: {} sorties imported from {}, {} updated, {} already stored", store->name(), r.stored,
                      cfg.log_dir, r.replaced, r.already_stored);
       }
-      for (const std::string& p : r.problems) spdlog::warn("history: sortie not imported: {}", p);
+      // Each sortie named, up to a few (a database refusing them all would repeat one reason).
+      for (std::size_t i = 0; i < r.problems.size() && i < 3; ++i) spdlog::warn("history: sortie not imported: {}", r.problems[i]);
+      if (r.problems.size() > 3) spdlog::warn("history: {} more sorties not imported", r.problems.size() - 3);
       history_failing.set(false);
     } catch (const std::exception& e) {
       history_failing.set(true, std::string(e.what()) + "; the sortie files stay the record and the next start imports them");

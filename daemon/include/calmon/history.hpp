@@ -106,6 +106,41 @@ struct Filter {
   std::optional<double> until_time_s;    // sorties starting at or before
 };
 
+/// A value bound to or read from SQL.
+struct SqlValue {
+  enum class Kind { null, integer, real, text } kind = Kind::null;
+  std::int64_t i = 0;
+  double d = 0;
+  std::string s;
+  SqlValue() = default;
+  SqlValue(std::int64_t v) : kind(Kind::integer), i(v) {}
+  SqlValue(int v) : kind(Kind::integer), i(v) {}
+  SqlValue(bool v) : kind(Kind::integer), i(v ? 1 : 0) {}
+  SqlValue(double v);  // NaN and infinities are stored as NULL
+  SqlValue(std::string v) : kind(Kind::text), s(std::move(v)) {}
+  SqlValue(const char* v) : kind(Kind::text), s(v) {}
+  SqlValue(const std::optional<double>& v);
+};
+
+/// Rows of a query, values by column index; a PostgreSQL text value is converted on access.
+class SqlRows {
+ public:
+  struct Cell {
+    bool null = true;
+    std::string text;  // PostgreSQL, or SQLite text
+    bool typed = false;
+    std::int64_t i = 0;
+    double d = 0;
+  };
+  std::vector<std::vector<Cell>> cells;
+  std::size_t size() const { return cells.size(); }
+  bool null(std::size_t row, std::size_t col) const { return cells[row][col].null; }
+  std::string text(std::size_t row, std::size_t col) const;
+  std::int64_t integer(std::size_t row, std::size_t col) const;
+  double real(std::size_t row, std::size_t col) const;
+  std::optional<double> optional_real(std::size_t row, std::size_t col) const;
+};
+
 enum class PutResult { stored, replaced, already_stored };
 const char* to_string(PutResult r);
 
@@ -139,8 +174,8 @@ class Store {
   std::vector<ParameterHistory> parameter_history(const std::string& parameter, const Filter& filter = {});
 
   // The SQL layer the backends provide.
-  struct Value;
-  class Rows;
+  using Value = SqlValue;
+  using Rows = SqlRows;
   virtual void exec(const std::string& sql, const std::vector<Value>& params = {}) = 0;
   virtual Rows query(const std::string& sql, const std::vector<Value>& params = {}) = 0;
   virtual void begin() = 0;  // a write transaction
@@ -151,41 +186,6 @@ class Store {
 
  private:
   std::string name_;
-};
-
-/// A value bound to or read from SQL.
-struct Store::Value {
-  enum class Kind { null, integer, real, text } kind = Kind::null;
-  std::int64_t i = 0;
-  double d = 0;
-  std::string s;
-  Value() = default;
-  Value(std::int64_t v) : kind(Kind::integer), i(v) {}
-  Value(int v) : kind(Kind::integer), i(v) {}
-  Value(bool v) : kind(Kind::integer), i(v ? 1 : 0) {}
-  Value(double v);  // NaN and infinities are stored as NULL
-  Value(std::string v) : kind(Kind::text), s(std::move(v)) {}
-  Value(const char* v) : kind(Kind::text), s(v) {}
-  Value(const std::optional<double>& v);
-};
-
-/// Rows of a query, values by column index; a PostgreSQL text value is converted on access.
-class Store::Rows {
- public:
-  struct Cell {
-    bool null = true;
-    std::string text;  // PostgreSQL, or SQLite text
-    bool typed = false;
-    std::int64_t i = 0;
-    double d = 0;
-  };
-  std::vector<std::vector<Cell>> cells;
-  std::size_t size() const { return cells.size(); }
-  bool null(std::size_t row, std::size_t col) const { return cells[row][col].null; }
-  std::string text(std::size_t row, std::size_t col) const;
-  std::int64_t integer(std::size_t row, std::size_t col) const;
-  double real(std::size_t row, std::size_t col) const;
-  std::optional<double> optional_real(std::size_t row, std::size_t col) const;
 };
 
 /// Imports the sorties under log_dir (<sensor id>/<sortie id>/ with health.jsonl), of one sensor
