@@ -133,6 +133,17 @@ if [ -n "${CALMON_TEST_POSTGRESQL_URL:-}" ]; then
 else
   echo "history_cli: no PostgreSQL server (CALMON_TEST_POSTGRESQL_URL unset): sync not tested"
 fi
+# A database that is not there is not created by a reading command; a trend over a fleet database
+# asks which sensor.
+if "$calmon" history list --db "$dir/none.sqlite" 2>"$dir/none.txt"; then fail "listed a database that is not there"; fi
+grep -q "no history database there" "$dir/none.txt" && [ ! -e "$dir/none.sqlite" ] || fail "$(cat "$dir/none.txt")"
+cp -r "$dir/logs/lidar-h" "$dir/logs/lidar-k"  # a second aircraft's lidar with the same history
+for f in "$dir"/logs/lidar-k/*/summary.json; do sed -i 's/"lidar-h"/"lidar-k"/' "$f"; done
+"$calmon" history import "$dir/logs" --db "$db" >/dev/null
+if "$calmon" history trend boresight_roll --db "$db" 2>"$dir/two.txt"; then fail "a trend over two sensors"; fi
+grep -q "of 2 sensors (lidar-h, lidar-k): choose one with --sensor" "$dir/two.txt" || fail "$(cat "$dir/two.txt")"
+"$calmon" history trend boresight_roll --db "$db" --sensor lidar-k --json >"$dir/trend-k.json"
+python3 -c 'import json,sys; a=json.load(open(sys.argv[1])); b=json.load(open(sys.argv[2])); assert a["trend"]==b["trend"], (a["trend"], b["trend"])' "$dir/trend.json" "$dir/trend-k.json"
 # A server that is not there: a clear error, exit 2, and no password shown.
 if "$calmon" history list --db "postgresql://calmon:hunter2@127.0.0.1:1/none?connect_timeout=2" 2>"$dir/down.txt"; then
   fail "listed from a server that is not there"

@@ -11,6 +11,7 @@
 #include <iomanip>
 #include <iostream>
 #include <memory>
+#include <set>
 #include <sstream>
 
 namespace calmon {
@@ -83,7 +84,7 @@ int import_command(const Args& a) {
 }
 
 int list_command(const Args& a) {
-  const auto store = Store::open(store_spec(a));
+  const auto store = Store::open(store_spec(a), Store::Mode::existing);
   const std::vector<Sortie> sorties = store->list(filter_of(a));
   if (a.json_out) {
     json out = json::array();
@@ -134,8 +135,18 @@ int list_command(const Args& a) {
 }
 
 int trend_command(const Args& a) {
-  const auto store = Store::open(store_spec(a));
+  const auto store = Store::open(store_spec(a), Store::Mode::existing);
   const std::vector<ParameterHistory> h = store->parameter_history(a.parameter, filter_of(a));
+  // A trend is of one instrument: a fleet database holds several.
+  std::set<std::string> sensors;
+  for (const ParameterHistory& r : h) sensors.insert(r.sensor_id);
+  if (sensors.size() > 1) {
+    std::string list;
+    for (const std::string& s : sensors) list += (list.empty() ? "" : ", ") + s;
+    std::cerr << "calmon history trend: " << store->name() << " holds " << a.parameter << " of " << sensors.size()
+              << " sensors (" << list << "): choose one with --sensor\n";
+    return 2;
+  }
   TrendOptions to;
   to.alpha = a.alpha;
   const ParameterTrend pt = parameter_trend(h, to);
@@ -224,7 +235,7 @@ int trend_command(const Args& a) {
 }
 
 int sync_command(const Args& a) {
-  const auto from = Store::open(store_spec(a));
+  const auto from = Store::open(store_spec(a), Store::Mode::existing);
   const auto to = Store::open(a.to);
   const SyncResult r = sync(*from, *to, filter_of(a));
   std::cout << from->name() << " -> " << to->name() << ": " << r.stored << " sorties stored, " << r.replaced

@@ -291,8 +291,13 @@ std::optional<double> SqlRows::optional_real(std::size_t row, std::size_t col) c
 // ---------------------------------------------------------------------------------------------
 // The store.
 
-std::unique_ptr<Store> Store::open(const std::string& spec) {
+std::unique_ptr<Store> Store::open(const std::string& spec, Mode mode) {
   if (spec.empty()) throw HistoryError("history: no database given");
+  std::error_code ec;
+  if (mode == Mode::existing && !is_postgresql(spec) && spec != ":memory:" && !fs::exists(spec, ec)) {
+    throw HistoryError(spec + ": no history database there (calmond creates it when its first sortie closes; "
+                       "`calmon history import LOG_DIR --db " + spec + "` builds it from sortie files)");
+  }
   std::unique_ptr<Store> s = is_postgresql(spec) ? open_postgresql(spec) : open_sqlite(spec);
   s->migrate();
   return s;
@@ -741,7 +746,7 @@ HistoryView history_for_report(const std::string& store_spec, const fs::path& so
   HistoryView v;
   try {
     const Sortie me = sortie_from_logs(sortie_dir, logs);
-    const auto store = Store::open(store_spec);
+    const auto store = Store::open(store_spec, Store::Mode::existing);
     v.store = store->name();
     Filter f;
     f.sensor_id = me.sensor_id;

@@ -146,9 +146,11 @@ const char* to_string(PutResult r);
 
 class Store {
  public:
-  /// Opens (creating and migrating as needed) the store `spec` names: a postgresql:// URL, or a
-  /// path of an SQLite file (its directory is created). Throws HistoryError naming the store.
-  static std::unique_ptr<Store> open(const std::string& spec);
+  /// Opens (migrating as needed) the store `spec` names: a postgresql:// URL, or a path of an
+  /// SQLite file. With `create`, a missing SQLite file (and its directory) is created; without,
+  /// it is an error (reading commands). Throws HistoryError naming the store.
+  enum class Mode { create, existing };
+  static std::unique_ptr<Store> open(const std::string& spec, Mode mode = Mode::create);
   virtual ~Store() = default;
 
   /// The schema version this calmon writes, and the database's.
