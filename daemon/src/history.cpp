@@ -198,6 +198,20 @@ constexpr const char* kSortieColumns =
     "sensor_id, sortie_id, start_time_s, end_time_s, closed, blocks_used, blocks_excluded, returns_released, "
     "estimates, alerts_warning, alerts_drift, alerts_blind, daemon_restarts, origin";
 
+constexpr std::size_t kSortieColumnCount = 14;
+
+// "a, b" with a prefix: "s.a, s.b" (the columns of a join).
+std::string prefixed(const char* columns, const std::string& prefix) {
+  std::string out, name;
+  std::istringstream in(columns);
+  while (std::getline(in, name, ',')) {
+    const auto b = name.find_first_not_of(' ');
+    if (!out.empty()) out += ", ";
+    out += prefix + name.substr(b);
+  }
+  return out;
+}
+
 Sortie sortie_of_row(const Store::Rows& r, std::size_t i) {
   Sortie s;
   s.sensor_id = r.text(i, 0);
@@ -420,10 +434,8 @@ std::vector<Sortie> Store::list(const Filter& filter) {
   // The parameters and exclusions, one query each.
   std::vector<Value> p2;
   const std::string w2 = where_of(filter, p2, "s.");
-  const Rows pr = query(std::string("SELECT p.sensor_id, p.sortie_id, ") +
-                            "p.parameter, p.unit, p.final_value, p.final_sigma, p.final_state, p.reference, p.tolerance, "
-                            "p.sortie_value, p.sortie_sigma, p.windows_combined, p.judged_share, p.worst_statistic "
-                            "FROM sortie_parameter p JOIN sortie s ON s.sensor_id = p.sensor_id AND "
+  const Rows pr = query("SELECT p.sensor_id, p.sortie_id, " + prefixed(kParameterColumns, "p.") +
+                            " FROM sortie_parameter p JOIN sortie s ON s.sensor_id = p.sensor_id AND "
                             "s.sortie_id = p.sortie_id" +
                             w2 + " ORDER BY p.sensor_id, p.sortie_id, p.parameter",
                         p2);
@@ -477,25 +489,16 @@ std::vector<ParameterHistory> Store::parameter_history(const std::string& parame
   std::vector<Value> params = {parameter};
   std::string w = where_of(filter, params, "s.");
   w = w.empty() ? " WHERE p.parameter = ?" : " WHERE p.parameter = ? AND" + w.substr(6);
-  const Rows r = query("SELECT s.sensor_id, s.sortie_id, s.start_time_s, s.end_time_s, s.closed, s.alerts_drift, "
-                       "s.alerts_warning, p.parameter, p.unit, p.final_value, p.final_sigma, p.final_state, p.reference, "
-                       "p.tolerance, p.sortie_value, p.sortie_sigma, p.windows_combined, p.judged_share, "
-                       "p.worst_statistic FROM sortie_parameter p JOIN sortie s ON s.sensor_id = p.sensor_id AND "
-                       "s.sortie_id = p.sortie_id" +
+  const Rows r = query("SELECT " + prefixed(kSortieColumns, "s.") + ", " + prefixed(kParameterColumns, "p.") +
+                           " FROM sortie_parameter p JOIN sortie s ON s.sensor_id = p.sensor_id AND s.sortie_id = "
+                           "p.sortie_id" +
                            w + " ORDER BY s.start_time_s, s.sensor_id, s.sortie_id",
                        params);
   std::vector<ParameterHistory> out;
   for (std::size_t i = 0; i < r.size(); ++i) {
-    ParameterHistory h;
-    h.sensor_id = r.text(i, 0);
-    h.sortie_id = r.text(i, 1);
-    h.start_time_s = r.real(i, 2);
-    h.end_time_s = r.real(i, 3);
-    h.closed = r.integer(i, 4) != 0;
-    h.alerts_drift = r.integer(i, 5);
-    h.alerts_warning = r.integer(i, 6);
-    h.parameter = parameter_of_row(r, i, 7);
-    out.push_back(std::move(h));
+    const Sortie s = sortie_of_row(r, i);
+    out.push_back({s.sensor_id, s.sortie_id, s.start_time_s, s.end_time_s, s.closed, s.alerts_drift, s.alerts_warning,
+                   parameter_of_row(r, i, kSortieColumnCount)});
   }
   return out;
 }
