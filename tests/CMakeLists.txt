@@ -31,16 +31,13 @@ calmon_add_test(test_sortie_log calmon::app)
 calmon_add_test(test_sortie_report calmon::app)
 calmon_add_test(test_assess calmon::app calmon::sim)
 calmon_add_test(test_las calmon::app calmon::sim)
-calmon_add_test(test_history calmon::history calmon::daemon_core calmon::sim)
-# The store's tests against a real PostgreSQL server that the wrapper starts in a temporary
-# directory (Debian's postgresql); skipped (77) with the reason only where its binaries are missing.
-add_executable(test_history_postgresql test_history.cpp)
-target_compile_definitions(test_history_postgresql PRIVATE CALMON_TEST_POSTGRESQL)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(TEST_LIBPQ REQUIRED IMPORTED_TARGET libpq)
-target_link_libraries(test_history_postgresql PRIVATE calmon::history PkgConfig::TEST_LIBPQ GTest::gtest_main calmon::warnings)
+calmon_add_test(test_history calmon::history calmon::daemon_core calmon::sim PkgConfig::TEST_LIBPQ)
+# The store's tests again against a real PostgreSQL server that the wrapper starts in a temporary
+# directory (Debian's postgresql); skipped (77) with the reason only where its binaries are missing.
 add_test(NAME test_history_postgresql
-         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/with_postgresql.sh $<TARGET_FILE:test_history_postgresql>)
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/with_postgresql.sh $<TARGET_FILE:test_history> --gtest_filter=HistoryStore.*)
 set_tests_properties(test_history_postgresql PROPERTIES LABELS unit TIMEOUT 120 SKIP_RETURN_CODE 77)
 add_test(NAME history_cli COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/with_postgresql.sh --or-without
                                   ${CMAKE_CURRENT_SOURCE_DIR}/history_cli.sh $<TARGET_FILE:calmon>)
@@ -70,3 +67,9 @@ add_test(NAME e2e_security COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/e2e_security.sh $
 set_tests_properties(e2e_security PROPERTIES LABELS integration TIMEOUT 300)
 add_test(NAME e2e_multibeam COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/e2e_multibeam.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
 set_tests_properties(e2e_multibeam PROPERTIES LABELS integration TIMEOUT 300)
+
+# The long end-to-end tests wait on DDS and real time more than they compute: started first (a
+# higher COST), they overlap the unit tests on a fresh clone instead of ending the run alone.
+set_tests_properties(e2e_faults PROPERTIES COST 1000)
+set_tests_properties(e2e_daemon cli_roundtrip PROPERTIES COST 500)
+set_tests_properties(e2e_default_sortie e2e_security e2e_multibeam PROPERTIES COST 300)

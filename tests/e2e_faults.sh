@@ -12,8 +12,9 @@
 #                 the console says STALE meanwhile
 #   sighup        SIGHUP with an empty file, a directory, a changed sensor.id
 #   history-down  the history database cannot be written at sortie close: said once, the sortie
-#                 files complete, and the next start imports the sortie (nothing lost); then the
-#                 daemon killed while it waits for the database's lock at sortie close, likewise
+#                 files complete, and the sortie imported once the database is back; then the
+#                 daemon killed while it waits for the database's lock at sortie close: the next
+#                 start imports that sortie (nothing lost)
 # Usage: e2e_faults.sh BUILD_DIR SOURCE_DIR [CASE...]
 set -euo pipefail
 build=$1
@@ -296,76 +297,76 @@ PY
 
   history-down)
     config "$dir" "$dir/logs"
+    sed -i 's/^sortie_idle_s = 60.0$/sortie_idle_s = 2.0/' "$dir/calmon.toml"  # sorties close 2 s after the data
     # The database's directory is a file: the store cannot be opened (as a full or read-only
     # disk, or a server that is down, would fail it).
     : >"$dir/blocker"
-    printf '[history]\ndatabase = "%s"\n' "$dir/blocker/history.sqlite" >>"$dir/calmon.toml"
+    db=$dir/blocker/history.sqlite
+    printf '[history]\ndatabase = "%s"\n' "$db" >>"$dir/calmon.toml"
     start_daemon
     start_console console
     publish
-    sleep 2
-    stop_daemon
-    stop_console
+    for _ in $(seq 100); do grep -q "report in" "$dir/daemon.log" && break; sleep 0.1; done
+    first=$(sortie_dir "$dir/logs")
     grep -q "boresight_roll DRIFT" "$dir/console.log" || fail "no drift alert over DDS"
     once "history database not written: .*blocker/history.sqlite" "$dir/daemon.log"
     grep -q "the next start imports it" "$dir/daemon.log" || fail "the daemon did not say the sortie will be imported"
-    [ -s "$(sortie_dir "$dir/logs")/summary.json" ] || fail "no summary.json"
-    [ -s "$(sortie_dir "$dir/logs")/report.html" ] || fail "no report.html without the database"
-    grep -q "No history: .*blocker/history.sqlite" "$(sortie_dir "$dir/logs")/report.html" ||
-      fail "the report does not say why it has no history"
-    # The database is back: the next start imports the sortie it missed.
+    [ -s "$first/summary.json" ] || fail "no summary.json"
+    grep -q "No history: .*blocker/history.sqlite" "$first/report.html" || fail "the report does not say why it has no history"
+    # The database is back while the daemon runs: the next sortie written brings the missed one.
     rm "$dir/blocker"
-    mv "$dir/daemon.log" "$dir/daemon-first.log"
-    start_daemon
-    grep -q "history .*blocker/history.sqlite: 1 sorties imported" "$dir/daemon.log" || fail "the next start did not import the sortie"
+    publish
+    for _ in $(seq 100); do grep -q "sorties it had missed imported" "$dir/daemon.log" && break; sleep 0.1; done
+    grep -q "history .*blocker/history.sqlite: 1 sorties it had missed imported" "$dir/daemon.log" ||
+      fail "the missed sortie was not imported when the database came back"
+    once "history database not written: over" "$dir/daemon.log"
     stop_daemon
-    "$build/tools/calmon" history list --db "$dir/blocker/history.sqlite" --json >"$dir/list.json"
-    python3 - "$dir/list.json" "$(sortie_dir "$dir/logs")" <<'PY' || fail "the imported sortie"
+    stop_console
+    "$build/tools/calmon" history list --db "$db" --json >"$dir/list.json"
+    python3 - "$dir/list.json" "$first" <<'PY' || fail "the imported sortie"
 import json, sys, pathlib
 rows = json.load(open(sys.argv[1]))
 s = json.load(open(pathlib.Path(sys.argv[2]) / "summary.json"))
-assert len(rows) == 1, rows
-r = rows[0]
-assert r["closed"] and r["sortie_id"] == s["sortie_id"] and r["sensor_id"] == "lidar-f", r
+assert len(rows) == 2 and all(r["closed"] for r in rows), rows
+r = next(r for r in rows if r["sortie_id"] == s["sortie_id"])
+assert r["sensor_id"] == "lidar-f", r
 assert r["alerts"]["drift"] == s["alerts"]["drift"] >= 1, (r["alerts"], s["alerts"])
 assert r["blocks_used"] == s["coverage"]["blocks_used"], r
 roll = r["parameters"]["boresight_roll"]
 assert roll["final_state"] == s["final_estimate"]["boresight_roll"]["state"] == "drift", roll
 assert roll["final_value"] == s["final_estimate"]["boresight_roll"]["value"], roll
-print(f"history-down: said once, imported at the next start: sortie {r['sortie_id']}, {r['alerts']['drift']} drift alerts")
+print(f"history-down: said once; the missed sortie {r['sortie_id']} ({r['alerts']['drift']} drift alerts) imported "
+      "when the database came back")
 PY
     # A crash between summary.json and the database: another process holds the database's write
-    # lock, so the daemon waits in its write at sortie close; it is killed there (kill -9).
-    db=$dir/blocker/history.sqlite
+    # lock, so the daemon waits in its write at sortie close; it is killed there (kill -9). The
+    # next start imports the sortie.
     python3 -c 'import sqlite3, sys, time
 c = sqlite3.connect(sys.argv[1], isolation_level=None)
 c.execute("BEGIN EXCLUSIVE")
 open(sys.argv[2], "w").close()
 time.sleep(60)' "$db" "$dir/locked" &
-locker=$!
-pids+=("$locker")
-for _ in $(seq 50); do [ -e "$dir/locked" ] && break; sleep 0.1; done
-    mv "$dir/daemon.log" "$dir/daemon-second.log"
+    locker=$!
+    pids+=("$locker")
+    for _ in $(seq 50); do [ -e "$dir/locked" ] && break; sleep 0.1; done
+    mv "$dir/daemon.log" "$dir/daemon-first.log"
     start_daemon
-    start_console console2
     publish
-    sleep 1
-    kill -TERM "$daemon_pid"
     for _ in $(seq 100); do grep -q "track in" "$dir/daemon.log" && break; sleep 0.1; done
     grep -q "track in" "$dir/daemon.log" || fail "the sortie did not close"
     sleep 0.5
     kill -9 "$daemon_pid"
     wait "$daemon_pid" 2>/dev/null || true
-    stop_console
     ! grep -q "in the history" "$dir/daemon.log" || fail "the database was written despite the lock"
     kill "$locker"
     wait "$locker" 2>/dev/null || true
     mv "$dir/daemon.log" "$dir/daemon-killed.log"
     start_daemon
-    grep -q "1 sorties imported" "$dir/daemon.log" || fail "the sortie of the killed daemon was not imported"
+    grep -q "history .*blocker/history.sqlite: 1 sorties imported" "$dir/daemon.log" ||
+      fail "the sortie of the killed daemon was not imported at the next start"
     stop_daemon
-    [ "$("$build/tools/calmon" history list --db "$db" --json | python3 -c 'import json,sys; print(sum(r["closed"] for r in json.load(sys.stdin)))')" -eq 2 ] ||
-      fail "not both sorties in the database"
+    [ "$("$build/tools/calmon" history list --db "$db" --json | python3 -c 'import json,sys; print(sum(r["closed"] for r in json.load(sys.stdin)))')" -eq 3 ] ||
+      fail "not all three sorties in the database"
     ;;
 
   *)

@@ -1,25 +1,22 @@
-// The history store across sorties (SQLite here; the same tests run against a real PostgreSQL
-// server as test_history_postgresql, built from this file with CALMON_TEST_POSTGRESQL), the trend
-// and its creep test, and a campaign of sorties through the real monitor.
+// The history store across sorties (SQLite; the HistoryStore tests run again against a real
+// PostgreSQL server as test_history_postgresql: tests/with_postgresql.sh starts one and sets
+// CALMON_TEST_POSTGRESQL_URL), the trend and its creep test, and a campaign of sorties through
+// the real monitor.
 #include "calmon/history.hpp"
 #include "calmon/sortie_log.hpp"
 #include "calmon/statistics.hpp"
 #include "calmon/trend.hpp"
 
-#ifndef CALMON_TEST_POSTGRESQL
 #include "calmon/config.hpp"
 #include "calmon/monitor.hpp"
 #include "calmon/simulator.hpp"
 #include "calmon/sortie_record.hpp"
-#endif
 
 #include <Eigen/Dense>
 #include <gtest/gtest.h>
 #include <unistd.h>
 
-#ifdef CALMON_TEST_POSTGRESQL
 #include <libpq-fe.h>
-#endif
 
 #include <cmath>
 #include <cstdlib>
@@ -43,11 +40,11 @@ struct TempDir {
   ~TempDir() { fs::remove_all(path); }
 };
 
-// A store for one test: a new SQLite file, or the test server's database emptied.
+// A store for one test: the test server's database emptied when CALMON_TEST_POSTGRESQL_URL names
+// one, else a new SQLite file.
 std::string fresh_store_spec(const TempDir& d) {
-#ifdef CALMON_TEST_POSTGRESQL
   const char* url = std::getenv("CALMON_TEST_POSTGRESQL_URL");
-  if (!url) throw std::runtime_error("CALMON_TEST_POSTGRESQL_URL is not set (tests/with_postgresql.sh sets it)");
+  if (url == nullptr || *url == '\0') return (d.path / "history.sqlite").string();
   PGconn* c = PQconnectdb(url);
   if (PQstatus(c) != CONNECTION_OK) throw std::runtime_error(std::string("test server: ") + PQerrorMessage(c));
   PQclear(PQexec(c, "SET client_min_messages = warning"));
@@ -56,11 +53,7 @@ std::string fresh_store_spec(const TempDir& d) {
   PQclear(r);
   PQfinish(c);
   if (!ok) throw std::runtime_error("test server: cannot empty the database");
-  (void)d;
   return url;
-#else
-  return (d.path / "history.sqlite").string();
-#endif
 }
 
 json parameter_json(double value, double sigma, const std::string& state, double tolerance = 0.005) {
@@ -210,9 +203,11 @@ TEST(HistoryStore, ASortieRoundTripsThroughTheDatabaseExactly) {
   EXPECT_EQ(listed[0].parameters.size(), 2u);
   EXPECT_EQ(listed[0].excluded_by_reason.size(), 2u);
   EXPECT_FALSE(store->get("lidar0", "nope"));
-#ifndef CALMON_TEST_POSTGRESQL
-  EXPECT_EQ(store->query("PRAGMA journal_mode").text(0, 0), "wal");
-#endif
+  const char* server = std::getenv("CALMON_TEST_POSTGRESQL_URL");
+  EXPECT_STREQ(store->backend(), server && *server ? "postgresql" : "sqlite") << "the store the test meant";
+  if (std::string(store->backend()) == "sqlite") {
+    EXPECT_EQ(store->query("PRAGMA journal_mode").text(0, 0), "wal");
+  }
 }
 
 TEST(HistoryStore, ImportIsIdempotentAndAnUnclosedSortieIsReplacedOnceClosed) {
@@ -356,8 +351,6 @@ TEST(HistoryStore, SyncCopiesEverySortieOnceAndAFailingStoreIsNamed) {
     EXPECT_EQ(w.find("secret"), std::string::npos) << "the password is never shown: " << w;
   }
 }
-
-#ifndef CALMON_TEST_POSTGRESQL
 
 // ---------------------------------------------------------------------------------------------
 // The trend and the creep test.
@@ -609,8 +602,6 @@ TEST(HistoryCampaign, ACreepIsFlaggedBeforeAnySortieAlertsAndTheErrorsAloneShowN
               n, sig[n / 2], chi2, n, creep, detectable, first_flag, c.truth[first_flag - 1], alerts_before, alerts_all,
               per_sortie, sigma, t.statistic, t.critical, null->statistic, c.trend.crossing_sortie.value_or(NAN));
 }
-
-#endif
 
 }  // namespace
 }  // namespace calmon

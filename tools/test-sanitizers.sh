@@ -21,9 +21,10 @@ export LSAN_OPTIONS=suppressions=$here/tools/lsan.supp
 # assess_trajectory, realizations on two threads and Monitor run under ASan in cli_roundtrip's
 # `calmon assess`); so do the history's sixteen-sortie campaign (the monitor and the history
 # store run under ASan in the other history tests and e2e_daemon) and the batch adjustment's 200-
-# and 40-seed Monte Carlo checks of its sigma (3.5 minutes there; adjust() and its honest sigma
-# run under ASan in the other adjustment tests and cli_roundtrip's `calmon calibrate`).
+# and 40-seed lidar and 100-seed multibeam Monte Carlo checks of its sigma (4.5 minutes there;
+# adjust() and its honest sigma, for both sensors, run under ASan in the other adjustment tests and
+# cli_roundtrip's `calmon calibrate`).
 # tools/test.sh runs them all in the optimised build.
 (cd build-asan && ctest --output-on-failure -j"$(nproc)" --timeout 900 \
-  -E 'ReportedSigmaMatchesTheSpreadUnderCorrelatedErrors|PredictsTheMonitorsSigmaWithinTwentyPercent|ACreepIsFlaggedBeforeAnySortieAlerts|MonteCarloSpreadMatchesReportedSigma|HonestSigmaMatchesTheSpreadUnderSharedAndSlowInsErrors')
+  -E 'ReportedSigmaMatchesTheSpreadUnderCorrelatedErrors|PredictsTheMonitorsSigmaWithinTwentyPercent|ACreepIsFlaggedBeforeAnySortieAlerts|MonteCarloSpreadMatchesReportedSigma|HonestSigmaMatchesTheSpreadUnderSharedAndSlowInsErrors|MultibeamSeedRecoversTheMisalignmentWithAnHonestSigma')
 CALMON_FUZZ_BUILD=build-asan bash tools/fuzz.sh "${1:-15}"

@@ -557,7 +557,8 @@ struct Service::Impl {
   }
 
   // The closed sortie into the history database. If it cannot be written the sortie's files stay
-  // the record (the next start imports it); said once, and in the health status until it works.
+  // the record (the next start, or the next sortie written, imports it); said once, and in the
+  // health status until it works.
   void record_history(const SortieLogs* logs) {
     const std::string store_name = cfg.history_store();
     try {
@@ -566,6 +567,14 @@ struct Service::Impl {
       const auto store = history::Store::open(store_name);
       const history::PutResult r = store->put(s);
       spdlog::info("sortie {}: {} in the history {}", sortie_id, history::to_string(r), store->name());
+      if (history_failing.on()) {
+        // The database is back: the sorties it missed meanwhile, now rather than at the next start.
+        const history::ImportResult caught_up =
+            history::import_log_dir(*store, cfg.log_dir, cfg.sensor_id, "", history_read_options());
+        if (caught_up.stored + caught_up.replaced > 0) {
+          spdlog::info("history {}: {} sorties it had missed imported", store->name(), caught_up.stored + caught_up.replaced);
+        }
+      }
       history_failing.set(false);
     } catch (const std::exception& e) {
       history_failing.set(true, std::string(e.what()) + "; the sortie's files stay its record and the next start imports it");
