@@ -746,9 +746,18 @@ ParameterTrend parameter_trend(const std::vector<ParameterHistory>& history, con
 
 HistoryView history_for_report(const std::string& store_spec, const fs::path& sortie_dir, const SortieLogs& logs,
                                const TrendOptions& options) {
+  try {
+    return history_for_report(store_spec, sortie_from_logs(sortie_dir, logs), options);
+  } catch (const std::exception& e) {
+    HistoryView v;
+    v.problem = e.what();
+    return v;
+  }
+}
+
+HistoryView history_for_report(const std::string& store_spec, const Sortie& me, const TrendOptions& options) {
   HistoryView v;
   try {
-    const Sortie me = sortie_from_logs(sortie_dir, logs);
     const auto store = Store::open(store_spec, Store::Mode::existing);
     v.store = store->name();
     Filter f;

@@ -525,11 +525,13 @@ struct Service::Impl {
           spdlog::warn("sortie {}: track.geojson not written ({}); `calmon report {}` writes it from the logs", sortie_id,
                        e.what(), log->dir().string());
         }
-        record_history(logs ? &*logs : nullptr);
+        const std::optional<history::Sortie> recorded = record_history(logs ? &*logs : nullptr);
         try {
           if (!logs) logs = read_sortie_logs(log->dir());
-          // The report shows the parameters across this sensor's sorties from the database.
-          const HistoryView hv = history::history_for_report(cfg.history_store(), log->dir(), *logs);
+          // The report shows the parameters across this sensor's sorties from the database (the
+          // sortie as just read for it, not read again).
+          const HistoryView hv = recorded ? history::history_for_report(cfg.history_store(), *recorded)
+                                          : history::history_for_report(cfg.history_store(), log->dir(), *logs);
           const SortieReportSummary r = write_sortie_report(log->dir(), *logs, log->dir() / "report.html", &hv);
           spdlog::info("sortie {}: report in {} ({} estimates, {} parameters, {} alerts)", sortie_id,
                        (log->dir() / "report.html").string(), r.estimates, r.parameters, r.alerts);
@@ -559,11 +561,14 @@ struct Service::Impl {
   // The closed sortie into the history database. If it cannot be written the sortie's files stay
   // the record (the next start, or the next sortie written, imports it); said once, and in the
   // health status until it works.
-  void record_history(const SortieLogs* logs) {
+  // Returns the sortie as read from its files (nullopt when they could not be read).
+  std::optional<history::Sortie> record_history(const SortieLogs* logs) {
     const std::string store_name = cfg.history_store();
+    std::optional<history::Sortie> read;
     try {
-      const history::Sortie s = logs ? history::sortie_from_logs(log->dir(), *logs, history_read_options())
-                                     : history::sortie_from_dir(log->dir(), history_read_options());
+      read = logs ? history::sortie_from_logs(log->dir(), *logs, history_read_options())
+                  : history::sortie_from_dir(log->dir(), history_read_options());
+      const history::Sortie& s = *read;
       const auto store = history::Store::open(store_name);
       const history::PutResult r = store->put(s);
       spdlog::info("sortie {}: {} in the history {}", sortie_id, history::to_string(r), store->name());
@@ -579,6 +584,7 @@ struct Service::Impl {
     } catch (const std::exception& e) {
       history_failing.set(true, std::string(e.what()) + "; the sortie's files stay its record and the next start imports it");
     }
+    return read;
   }
 
   // At start: the sorties of this sensor the database missed (it was down, the disk full, or the

@@ -230,6 +230,8 @@ ParameterTrend parameter_trend(const std::vector<ParameterHistory>& history, con
 /// with the problem said, never an exception.
 HistoryView history_for_report(const std::string& store_spec, const std::filesystem::path& sortie_dir,
                                const SortieLogs& logs, const TrendOptions& options = {});
+/// The same for a sortie already read from its files (calmond has it from recording the sortie).
+HistoryView history_for_report(const std::string& store_spec, const Sortie& sortie, const TrendOptions& options = {});
 
 /// window_s + 2 ins.correlation_s of a configuration (see ReadOptions).
 double estimate_spacing_s(const Config& config);
