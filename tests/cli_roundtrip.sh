@@ -23,8 +23,30 @@ for key in ("sigma0_squared", "returns_used", "returns_rejected", "iterations", 
 assert r["returns_used"] > 1800
 # Work counted honestly: every linearisation pass, at least one per step plus the two initial ones.
 assert r["passes"] >= r["iterations"] + 2 and r["seconds_per_pass"] > 0, (r["passes"], r["iterations"])
+assert r["streamed"] is False  # a small file is held in memory under --streaming auto
 print("cli round trip ok")
 PY
+# Streamed (returns.csv and ins.csv read again on every pass, SBET too): the same result to the
+# last digit of the JSON, only the timing differs.
+"$calmon" simulate --scenario seed-one-line --pulse-rate-hz 2000 --sbet --out "$dir/st" >/dev/null
+for ins in "--ins $dir/st/ins.csv" "--sbet $dir/st/ins.sbet"; do
+  # shellcheck disable=SC2086
+  "$calmon" calibrate --config "$dir/st/calmon.toml" $ins --returns "$dir/st/returns.csv" --json --streaming off >"$dir/st/off.json"
+  # shellcheck disable=SC2086
+  "$calmon" calibrate --config "$dir/st/calmon.toml" $ins --returns "$dir/st/returns.csv" --json --streaming on >"$dir/st/on.json"
+  python3 - "$dir/st/off.json" "$dir/st/on.json" <<'PY'
+import json, sys
+a, b = (json.load(open(f)) for f in sys.argv[1:])
+assert a["streamed"] is False and b["streamed"] is True
+assert a["status"] == "ok", a["status"]
+for k in a:
+    if k not in ("seconds_per_pass", "streamed"):
+        assert a[k] == b[k], (k, a[k], b[k])
+print("streamed calibration equals the in-memory one")
+PY
+done
+if "$calmon" calibrate --ins "$dir/st/ins.csv" --pings "$dir/st/returns.csv" --streaming on 2>"$dir/err"; then exit 1; fi
+grep -q "streaming on reads returns.csv" "$dir/err" || { cat "$dir/err"; exit 1; }
 # The seed's multibeam proof of concept through files: pings.csv, sensor.model = multibeam_fan.
 "$calmon" simulate --scenario seed-multibeam --seed 3 --out "$dir/mb" >/dev/null
 grep -q "multibeam_fan" "$dir/mb/calmon.toml"

@@ -556,5 +556,160 @@ TEST(Adjustment, MultibeamFreeSeafloorTiltMakesRollUnobservableOnOneLine) {
   EXPECT_GT(free.sigma[index(Param::boresight_roll)], 10.0 * level.sigma[index(Param::boresight_roll)]);
 }
 
+
+// ---- The streaming batch: the same adjustment from streams read again on every pass ----
+
+// Returns and INS held in memory, handed out in small chunks: chunks split INS intervals,
+// segments and the prefetch boundaries of the real readers.
+class VectorReturns final : public ReturnStream {
+ public:
+  VectorReturns(const std::vector<ReturnSample>& v, std::size_t chunk) : v_(v), chunk_(chunk) {}
+  void rewind() override {
+    next_ = 0;
+    ++rewinds;
+  }
+  std::size_t read(std::span<ReturnSample> out) override {
+    const std::size_t n = std::min({out.size(), chunk_, v_.size() - next_});
+    std::copy_n(v_.begin() + static_cast<std::ptrdiff_t>(next_), n, out.begin());
+    next_ += n;
+    return n;
+  }
+  int rewinds = 0;
+
+ private:
+  const std::vector<ReturnSample>& v_;
+  std::size_t chunk_, next_ = 0;
+};
+class VectorIns final : public InsStream {
+ public:
+  VectorIns(const std::vector<InsSample>& v, std::size_t chunk) : v_(v), chunk_(chunk) {}
+  void rewind() override { next_ = 0; }
+  std::size_t read(std::span<InsSample> out) override {
+    const std::size_t n = std::min({out.size(), chunk_, v_.size() - next_});
+    std::copy_n(v_.begin() + static_cast<std::ptrdiff_t>(next_), n, out.begin());
+    next_ += n;
+    return n;
+  }
+
+ private:
+  const std::vector<InsSample>& v_;
+  std::size_t chunk_, next_ = 0;
+};
+
+void expect_identical(const AdjustmentResult& a, const AdjustmentResult& b) {
+  EXPECT_EQ(a.status, b.status);
+  EXPECT_EQ(a.iterations, b.iterations);
+  EXPECT_EQ(a.passes, b.passes);
+  EXPECT_EQ(a.returns_used, b.returns_used);
+  EXPECT_EQ(a.returns_rejected, b.returns_rejected);
+  EXPECT_EQ(a.segments_used, b.segments_used);
+  EXPECT_EQ(a.sigma0_squared, b.sigma0_squared);
+  for (Param p : all_params()) {
+    EXPECT_EQ(a.estimate[index(p)], b.estimate[index(p)]) << name(p);
+    EXPECT_EQ(a.sigma[index(p)], b.sigma[index(p)]) << name(p);
+    EXPECT_EQ(a.sigma_formal[index(p)], b.sigma_formal[index(p)]) << name(p);
+  }
+  ASSERT_EQ(a.covariance.rows(), b.covariance.rows());
+  EXPECT_EQ(a.covariance, b.covariance);
+  EXPECT_EQ(a.unobservable.size(), b.unobservable.size());
+}
+
+// Bit for bit, not within a tolerance: the streaming path makes the same observations (the
+// trajectory built by insertion equals the one built at once) and sums them in the same order.
+// Nine parameters with the latency, so that the latency rounds re-prepare the observations; 5 %
+// outliers, so that the gate and the robust scale decide returns; unknown INS sigmas at the
+// start of the INS and returns outside it, so that every drop count is exercised.
+TEST(StreamingBatch, EqualsTheInMemoryAdjustmentBitForBit) {
+  sim::Scenario sc = sim::seed_four_lines(400.0);
+  sc.outlier_fraction = 0.05;
+  const ParamMask nine = mask_of({Param::boresight_roll, Param::boresight_pitch, Param::boresight_yaw,
+                                  Param::lever_arm_x, Param::lever_arm_y, Param::lever_arm_z,
+                                  Param::range_bias, Param::nadir_angle_offset, Param::time_latency});
+  AdjustmentOptions o = options_for(sc, nine);
+  o.initial = sc.truth;
+  for (Param p : all_params()) {
+    if (nine[static_cast<std::size_t>(index(p))]) o.initial[index(p)] = 0.0;
+  }
+  sim::SimulatedSortie s = sim::simulate(sc);
+  // Returns before the INS begins and in a gap of it.
+  const std::int64_t gap_at = s.returns[s.returns.size() / 3].time_ns;
+  std::erase_if(s.ins, [&](const InsSample& x) { return std::abs(x.time_ns - gap_at) < 50'000'000; });
+  const std::int64_t ins_from = s.returns.front().time_ns + 1'000'000'000;
+  std::erase_if(s.ins, [&](const InsSample& x) { return x.time_ns < ins_from; });
+  const std::int64_t max_gap_ns = 20'000'000;
+  PreparationOptions prep;
+  const Trajectory traj(s.ins, max_gap_ns);
+  PreparedData d;
+  const AdjustmentResult memory = calibrate_batch(PalmerScanner(sc.nadir_angle_rad), traj, s.returns, prep, o, &d);
+  ASSERT_EQ(memory.status, AdjustmentStatus::ok);
+  ASSERT_GT(d.dropped_outside_ins, 0u);
+  ASSERT_GT(d.dropped_ins_gap, 0u);
+  ASSERT_GT(memory.returns_rejected, 100u);
+
+  for (std::size_t chunk : {std::size_t{997}, std::size_t{65'536}}) {
+    VectorReturns returns(s.returns, chunk);
+    VectorIns ins(s.ins, 61);
+    PreparationCounts c;
+    const AdjustmentResult streamed = calibrate_batch(PalmerScanner(sc.nadir_angle_rad), returns, ins, max_gap_ns, prep, o, &c);
+    SCOPED_TRACE(chunk);
+    expect_identical(memory, streamed);
+    EXPECT_EQ(c.kept, d.observations.size());
+    EXPECT_EQ(c.num_segments, d.num_segments);
+    EXPECT_EQ(c.dropped_outside_ins, d.dropped_outside_ins);
+    EXPECT_EQ(c.dropped_ins_gap, d.dropped_ins_gap);
+    EXPECT_EQ(c.dropped_not_surface, d.dropped_not_surface);
+    EXPECT_EQ(c.dropped_invalid, d.dropped_invalid);
+    // Every pass read the returns again: as many as the adjustments' passes.
+    EXPECT_EQ(returns.rewinds, streamed.passes);
+  }
+}
+
+// The prepared observations themselves, one by one, against prepare_observations.
+TEST(StreamingBatch, PreparesTheSameObservations) {
+  const sim::Scenario sc = sim::seed_one_dynamic_line(1000.0, 20.0);
+  const sim::SimulatedSortie s = sim::simulate(sc);
+  PreparationOptions prep;
+  prep.latency_s = 0.0123;
+  prep.segment_ns = 3'000'000'000;
+  const PreparedData d = prepare_observations(Trajectory(s.ins, 20'000'000), s.returns, prep);
+  VectorReturns returns(s.returns, 333);
+  VectorIns ins(s.ins, 7);
+  StreamingPreparation src(returns, ins, 20'000'000, prep, 500);
+  for (int pass = 0; pass < 2; ++pass) {
+    std::size_t i = 0, mismatched = 0;
+    src.for_each([&](std::span<const Observation> chunk) {
+      for (const Observation& o : chunk) {
+        ASSERT_LT(i, d.observations.size());
+        const Observation& e = d.observations[i++];
+        const bool same = o.time_ns == e.time_ns && o.range_m == e.range_m && o.R_n_b == e.R_n_b && o.E_n == e.E_n &&
+                          o.v_n_mps == e.v_n_mps && o.omega_b_radps == e.omega_b_radps && o.height_m == e.height_m &&
+                          o.north_m == e.north_m && o.east_m == e.east_m && o.segment == e.segment &&
+                          o.sigma_attitude_rad == e.sigma_attitude_rad && o.ins_start_ns == e.ins_start_ns &&
+                          o.ins_fraction == e.ins_fraction && o.radii.meridian_plus_h_m == e.radii.meridian_plus_h_m;
+        if (!same) ++mismatched;
+      }
+    });
+    EXPECT_EQ(i, d.observations.size()) << "pass " << pass;
+    EXPECT_EQ(mismatched, 0u) << "pass " << pass;
+  }
+  EXPECT_EQ(src.num_segments(), d.num_segments);
+  EXPECT_GT(d.num_segments, 5);
+}
+
+TEST(StreamingBatch, RefusesReturnsOutOfTimeOrder) {
+  const sim::Scenario sc = sim::seed_one_dynamic_line(100.0, 20.0);
+  sim::SimulatedSortie s = sim::simulate(sc);
+  std::swap(s.returns[700], s.returns[1500]);
+  VectorReturns returns(s.returns, 256);
+  VectorIns ins(s.ins, 4096);
+  try {
+    calibrate_batch(PalmerScanner(sc.nadir_angle_rad), returns, ins, 20'000'000, PreparationOptions{},
+                    options_for(sc, kBoresight));
+    FAIL() << "no error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("return 702 is earlier"), std::string::npos) << e.what();
+  }
+}
+
 }  // namespace
 }  // namespace calmon

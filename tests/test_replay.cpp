@@ -77,6 +77,89 @@ TEST(Replay, CsvRoundTripKeepsTheData) {
   fs::remove_all(d);
 }
 
+// The streams the streaming batch reads: each pass (after rewind) gives exactly what the readers
+// give, through the prefetching thread too, and a bad row deep in the file is reported through it
+// with the file, line and column, on every pass that reaches it.
+TEST(Replay, StreamsReadTheSameOnEveryPassAndReportErrorsThroughThePrefetch) {
+  const fs::path d = temp_dir();
+  const sim::SimulatedSortie s = sim::simulate(sim::seed_one_dynamic_line(2000.0, 20.0));
+  write_ins_csv(d / "ins.csv", s.ins);
+  write_returns_csv(d / "returns.csv", s.returns);
+  const std::int64_t offset = sbet_offset_ns(1'399'000'000.0);
+  write_sbet(d / "ins.sbet", s.ins, offset);
+  const InsDefaults defaults{{1, 1, 1}, {1, 1, 1}};
+  TimeSelection sel;
+  sel.from_ns = s.returns[1000].time_ns;
+  sel.keep_every = 3;
+  const auto ret = read_returns_csv(d / "returns.csv", sel);
+  const auto ins = read_ins_csv(d / "ins.csv", defaults, sel.widened(1'000'000'000));
+  const auto sbet = read_sbet(d / "ins.sbet", offset, defaults);
+  ASSERT_GT(ret.size(), 10'000u);
+
+  auto same_returns = [](const std::vector<ReturnSample>& a, const std::vector<ReturnSample>& b) {
+    if (a.size() != b.size()) return false;
+    for (std::size_t i = 0; i < a.size(); ++i) {
+      if (a[i].time_ns != b[i].time_ns || a[i].range_m != b[i].range_m || a[i].scan_angle_rad != b[i].scan_angle_rad ||
+          a[i].flags != b[i].flags) {
+        return false;
+      }
+    }
+    return true;
+  };
+  auto drain = [](auto& stream, auto sample, std::size_t chunk) {
+    std::vector<decltype(sample)> out, buf(chunk);
+    while (const std::size_t n = stream.read(buf)) out.insert(out.end(), buf.begin(), buf.begin() + static_cast<std::ptrdiff_t>(n));
+    return out;
+  };
+  ReturnsCsvStream file(d / "returns.csv", sel);
+  PrefetchingReturnStream prefetch(file, 4096);
+  InsCsvStream ins_stream(d / "ins.csv", defaults, sel.widened(1'000'000'000));
+  SbetStream sbet_stream(d / "ins.sbet", offset, defaults);
+  for (int pass = 0; pass < 3; ++pass) {
+    SCOPED_TRACE(pass);
+    if (pass > 0) {
+      prefetch.rewind();
+      ins_stream.rewind();
+      sbet_stream.rewind();
+    }
+    EXPECT_TRUE(same_returns(drain(prefetch, ReturnSample{}, 4096), ret));
+    EXPECT_EQ(prefetch.read(std::span<ReturnSample>()), 0u);  // stays at its end
+    const auto i2 = drain(ins_stream, InsSample{}, 333);
+    ASSERT_EQ(i2.size(), ins.size());
+    EXPECT_EQ(i2.back().time_ns, ins.back().time_ns);
+    EXPECT_EQ(i2[ins.size() / 2].position.latitude_rad, ins[ins.size() / 2].position.latitude_rad);
+    const auto s2 = drain(sbet_stream, InsSample{}, 1000);
+    ASSERT_EQ(s2.size(), sbet.size());
+    EXPECT_EQ(s2.back().heading_rad, sbet.back().heading_rad);
+  }
+  // A rewind in the middle of a pass starts again from the first row.
+  std::vector<ReturnSample> head(4096);
+  prefetch.rewind();
+  ASSERT_EQ(prefetch.read(head), 4096u);
+  prefetch.rewind();
+  EXPECT_TRUE(same_returns(drain(prefetch, ReturnSample{}, 4096), ret));
+
+  // A bad row near the end.
+  {
+    std::ifstream in(d / "returns.csv");
+    std::ofstream out(d / "bad.csv");
+    std::string line;
+    for (std::size_t n = 0; std::getline(in, line); ++n) out << (n == 30'000 ? "1.5,abc,3,1" : line) << '\n';
+  }
+  ReturnsCsvStream bad_file(d / "bad.csv");
+  PrefetchingReturnStream bad(bad_file, 1024);
+  for (int pass = 0; pass < 2; ++pass) {
+    if (pass > 0) bad.rewind();
+    try {
+      drain(bad, ReturnSample{}, 1024);
+      FAIL() << "no error";
+    } catch (const ReplayError& e) {
+      EXPECT_NE(std::string(e.what()).find("bad.csv:30001: column 'range_m'"), std::string::npos) << e.what();
+    }
+  }
+  fs::remove_all(d);
+}
+
 // A time window and decimation: the rows kept are exactly those in the window (inclusive), every
 // N-th of them, pings whole; rows outside are still checked (a bad one is an error).
 TEST(Replay, TimeSelectionKeepsTheWindowDecimatedAndPingsWhole) {

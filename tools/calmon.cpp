@@ -47,6 +47,7 @@ struct CalibrateArgs {
   std::optional<int> gps_week;
   std::string from_s, to_s;  // sensor time, decimal seconds (parsed exactly)
   std::uint32_t keep_every = 1;
+  std::string streaming = "auto";  // auto, on, off
 };
 
 // --from-s / --to-s / --keep-every as a selection of the replay files.
@@ -178,6 +179,58 @@ int assess(const AssessArgs& a) {
   return any ? 0 : 3;
 }
 
+// Estimated rows of a CSV file, from its size and its first 64 kB (0 when it cannot tell).
+double estimated_rows(const fs::path& f) {
+  std::ifstream in(f, std::ios::binary);
+  std::string head(65536, '\0');
+  in.read(head.data(), static_cast<std::streamsize>(head.size()));
+  const auto got = static_cast<std::size_t>(in.gcount());
+  const auto lines = static_cast<double>(std::count(head.begin(), head.begin() + static_cast<std::ptrdiff_t>(got), '\n'));
+  return lines > 1 ? static_cast<double>(fs::file_size(f)) * lines / static_cast<double>(got) : 0.0;
+}
+
+// Whether `calmon calibrate` streams returns.csv: "auto" streams when the selected returns would
+// take more than about 1 GB as observations (336 bytes each) in memory.
+bool streams(const CalibrateArgs& a) {
+  if (a.returns.empty()) return false;  // pings and LAS are adjusted in memory
+  if (a.streaming != "auto") return a.streaming == "on";
+  constexpr double kObservationBytes = 400.0;  // an observation and its share of the containers
+  return estimated_rows(a.returns) / std::max<std::uint32_t>(a.keep_every, 1) * kObservationBytes > 1e9;
+}
+
+int report_calibration(const CalibrateArgs& a, const Config& cfg, const AdjustmentResult& r, const PreparationCounts& data,
+                       const std::optional<SteeringFit>& steering, bool streamed);
+
+// The batch over streams: returns and INS read again on every pass, in bounded memory.
+int calibrate_streaming(const CalibrateArgs& a, const Config& cfg, const TimeSelection& sel, const TimeSelection& ins_sel) {
+  const InsDefaults defaults{cfg.ins_sigma_attitude_rad, cfg.ins_sigma_position_m};
+  std::unique_ptr<InsStream> ins_file;
+  if (a.sbet.empty()) {
+    ins_file = std::make_unique<InsCsvStream>(a.ins, defaults, ins_sel);
+  } else {
+    ins_file = std::make_unique<SbetStream>(a.sbet, sbet_offset_ns(cfg.sbet_time_offset_s, a.gps_week), defaults, ins_sel);
+  }
+  std::optional<InsSigmaStream> with_sigmas;
+  if (!a.smrmsg.empty()) with_sigmas.emplace(*ins_file, read_smrmsg(a.smrmsg, sbet_offset_ns(cfg.sbet_time_offset_s, a.gps_week)));
+  InsStream& ins = with_sigmas ? static_cast<InsStream&>(*with_sigmas) : *ins_file;
+  TimeSelection rsel = sel;
+  rsel.on_rows = nullptr;
+  ReturnsCsvStream file(a.returns, rsel);
+  PrefetchingReturnStream returns(file);
+  const auto sensor = make_sensor(cfg);
+  AdjustmentOptions options = adjustment_options(cfg);
+  tools::Progress passes("adjusting " + a.returns.filename().string() + " streamed (each pass reads it again)", "passes");
+  options.on_pass = [&](int n) { passes.update(n); };
+  PreparationCounts counts;
+  const AdjustmentResult r = calibrate_batch(*sensor, returns, ins, static_cast<std::int64_t>(std::llround(cfg.ins_max_gap_s * 1e9)),
+                                             preparation_options(cfg), options, &counts);
+  passes.finish();
+  if (with_sigmas && with_sigmas->outside() > 0) {
+    std::cerr << "calmon calibrate: " << with_sigmas->outside() << " INS solutions lie more than 10 s outside " << a.smrmsg.string() << "\n";
+  }
+  return report_calibration(a, cfg, r, counts, std::nullopt, true);
+}
+
 int calibrate(const CalibrateArgs& a) {
   const Config cfg = a.config.empty() ? parse_config(default_config_text(), "<embedded default>")
                                       : load_config(a.config);
@@ -186,6 +239,11 @@ int calibrate(const CalibrateArgs& a) {
   // INS over it and a margin for interpolation and latency.
   TimeSelection sel = selection_of(a);
   const TimeSelection ins_sel = sel.widened(10'000'000'000);
+  if (a.streaming == "on" && a.returns.empty()) {
+    std::cerr << "calmon calibrate: --streaming on reads returns.csv (--returns); pings and LAS are adjusted in memory\n";
+    return 2;
+  }
+  if (streams(a)) return calibrate_streaming(a, cfg, sel, ins_sel);
   std::vector<InsSample> ins = a.sbet.empty()
                                    ? read_ins_csv(a.ins, defaults, ins_sel)
                                    : read_sbet(a.sbet, sbet_offset_ns(cfg.sbet_time_offset_s, a.gps_week), defaults, ins_sel);
@@ -201,15 +259,7 @@ int calibrate(const CalibrateArgs& a) {
   {
     // Rows of the file, estimated from its size and its first 64 kB, for the time left.
     const fs::path& f = !a.las.empty() ? a.las : a.pings.empty() ? a.returns : a.pings;
-    double rows = 0.0;
-    {
-      std::ifstream in(f, std::ios::binary);
-      std::string head(65536, '\0');
-      in.read(head.data(), static_cast<std::streamsize>(head.size()));
-      const auto got = static_cast<std::size_t>(in.gcount());
-      const auto lines = static_cast<double>(std::count(head.begin(), head.begin() + static_cast<std::ptrdiff_t>(got), '\n'));
-      if (lines > 1 && a.las.empty()) rows = static_cast<double>(fs::file_size(f)) * lines / static_cast<double>(got);
-    }
+    const double rows = a.las.empty() ? estimated_rows(f) : 0.0;
     tools::Progress progress("reading " + f.filename().string(), "rows", rows);
     sel.on_rows = [&](std::uint64_t n) { progress.update(static_cast<double>(n)); };
     if (!a.las.empty()) {
@@ -263,8 +313,15 @@ int calibrate(const CalibrateArgs& a) {
     }
   }
   passes.finish();
+  return report_calibration(a, cfg, r, data, steering, false);
+}
+
+// Prints a batch result (table or JSON) and gives the exit status.
+int report_calibration(const CalibrateArgs& a, const Config& cfg, const AdjustmentResult& r, const PreparationCounts& data,
+                       const std::optional<SteeringFit>& steering, bool streamed) {
   if (a.json) {
     nlohmann::json j = to_json(r, data);
+    j["streamed"] = streamed;
     if (steering) {
       j["steering_sound_speed"] = {{"observable", steering->observable},
                                    {"error_mps", steering->error_mps},
@@ -274,6 +331,7 @@ int calibrate(const CalibrateArgs& a) {
     std::cout << j.dump(2) << '\n';
   } else {
     std::cout << format_table(r, data, cfg.reference);
+    if (streamed) std::cout << a.returns.string() << " was streamed: read again on each of the " << r.passes << " passes, never held in memory\n";
     if (steering) {
       char line[256];
       if (steering->observable) {
@@ -470,6 +528,10 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(1u, 1'000'000u));
   cal->add_flag("--fit-sound-speed", ca.fit_sound_speed,
                 "With twtt_s pings: also estimate the error of the sound speed the sonar steered with");
+  cal->add_option("--streaming", ca.streaming,
+                  "Read returns.csv again on every pass instead of holding it in memory: on, off, or auto (on when the "
+                  "selected returns would take over 1 GB in memory)")
+      ->check(CLI::IsMember({"auto", "on", "off"}));
   cal->add_flag("--json", ca.json, "Print one JSON object instead of a table");
 
   AssessArgs aa;

@@ -5,6 +5,11 @@
 
 #include <array>
 #include <bit>
+#include <condition_variable>
+#include <exception>
+#include <mutex>
+#include <stdexcept>
+#include <thread>
 #include <charconv>
 #include <cmath>
 #include <cstdio>
@@ -119,57 +124,102 @@ TimeSelection TimeSelection::widened(std::int64_t margin_ns) const {
   return w;
 }
 
-std::vector<InsSample> read_ins_csv(const std::filesystem::path& file, const InsDefaults& d, const TimeSelection& select) {
-  std::vector<InsSample> out;
-  try {
-    Reader13 in(file.string());
-    in.read_header(io::ignore_extra_column | io::ignore_missing_column, "time_s", "latitude_deg",
-                   "longitude_deg", "height_m", "roll_deg", "pitch_deg", "heading_deg",
-                   "sigma_roll_deg", "sigma_pitch_deg", "sigma_heading_deg", "sigma_north_m",
-                   "sigma_east_m", "sigma_down_m");
+struct InsCsvStream::Impl {
+  std::filesystem::path file;
+  InsDefaults defaults;
+  TimeSelection select;
+  std::unique_ptr<Reader13> in;
+  bool done = false;
+  void open() {
+    try {
+      in.reset();  // its 48 MB buffer freed before the next one is taken
+      in = std::make_unique<Reader13>(file.string());
+      in->read_header(io::ignore_extra_column | io::ignore_missing_column, "time_s", "latitude_deg",
+                      "longitude_deg", "height_m", "roll_deg", "pitch_deg", "heading_deg",
+                      "sigma_roll_deg", "sigma_pitch_deg", "sigma_heading_deg", "sigma_north_m",
+                      "sigma_east_m", "sigma_down_m");
+    } catch (const io::error::base& e) {
+      rethrow_csv(file, e);
+    }
     for (const char* required : {"time_s", "latitude_deg", "longitude_deg", "height_m", "roll_deg",
                                  "pitch_deg", "heading_deg"}) {
-      if (!in.has_column(required)) fail(file, 1, required, "missing from the header");
+      if (!in->has_column(required)) fail(file, 1, required, "missing from the header");
     }
-    std::array<char*, 13> f{};
-    while (in.read_row(f[0], f[1], f[2], f[3], f[4], f[5], f[6], f[7], f[8], f[9], f[10], f[11], f[12])) {
-      const unsigned line = in.get_file_line();
-      static constexpr std::array<std::string_view, 13> names = {
-          "time_s", "latitude_deg", "longitude_deg", "height_m", "roll_deg", "pitch_deg", "heading_deg",
-          "sigma_roll_deg", "sigma_pitch_deg", "sigma_heading_deg", "sigma_north_m", "sigma_east_m",
-          "sigma_down_m"};
-      // The physical bounds of ins_sample_problem (trajectory.hpp), per column, in the file's units.
-      static constexpr std::array<std::pair<double, double>, 13> bounds = {{
-          {0, 0}, {-90, 90}, {-360, 360}, {-1e4, 1e5}, {-180, 180}, {-90, 90}, {-720, 720},
-          {0, 572.9}, {0, 572.9}, {0, 572.9}, {0, 1e4}, {0, 1e4}, {0, 1e4}}};
-      auto num = [&](int k) {
-        const auto i = static_cast<std::size_t>(k);
-        const double v = number(f[i], file, line, names[i]);
-        if (v < bounds[i].first || v > bounds[i].second) {
-          char b[96];
-          std::snprintf(b, sizeof b, "%.6g outside [%g, %g]", v, bounds[i].first, bounds[i].second);
-          fail(file, line, names[i], b);
-        }
-        return v;
-      };
-      InsSample s;
-      s.time_ns = time_value(f[0], file, line);
-      s.position = {num(1) * kDeg, num(2) * kDeg, num(3)};
-      s.roll_rad = num(4) * kDeg;
-      s.pitch_rad = num(5) * kDeg;
-      s.heading_rad = num(6) * kDeg;
-      s.sigma_attitude_rad = d.sigma_attitude_rad;
-      s.sigma_position_m = d.sigma_position_m;
-      for (int k = 0; k < 3; ++k) {
-        if (f[static_cast<std::size_t>(7 + k)] != nullptr) s.sigma_attitude_rad[k] = num(7 + k) * kDeg;
-        if (f[static_cast<std::size_t>(10 + k)] != nullptr) s.sigma_position_m[k] = num(10 + k);
-      }
-      if (select.contains(s.time_ns)) out.push_back(s);
-    }
-  } catch (const io::error::base& e) {
-    rethrow_csv(file, e);
+    done = false;
   }
+  // The next selected solution, or false at the end.
+  bool next(InsSample& s) {
+    std::array<char*, 13> f{};
+    try {
+      while (!done) {
+        if (!in->read_row(f[0], f[1], f[2], f[3], f[4], f[5], f[6], f[7], f[8], f[9], f[10], f[11], f[12])) {
+          done = true;
+          break;
+        }
+        const unsigned line = in->get_file_line();
+        if (select.on_rows && (line & 0xFFFFu) == 0) select.on_rows(line);
+        static constexpr std::array<std::string_view, 13> names = {
+            "time_s", "latitude_deg", "longitude_deg", "height_m", "roll_deg", "pitch_deg", "heading_deg",
+            "sigma_roll_deg", "sigma_pitch_deg", "sigma_heading_deg", "sigma_north_m", "sigma_east_m",
+            "sigma_down_m"};
+        // The physical bounds of ins_sample_problem (trajectory.hpp), per column, in the file's units.
+        static constexpr std::array<std::pair<double, double>, 13> bounds = {{
+            {0, 0}, {-90, 90}, {-360, 360}, {-1e4, 1e5}, {-180, 180}, {-90, 90}, {-720, 720},
+            {0, 572.9}, {0, 572.9}, {0, 572.9}, {0, 1e4}, {0, 1e4}, {0, 1e4}}};
+        auto num = [&](int k) {
+          const auto i = static_cast<std::size_t>(k);
+          const double v = number(f[i], file, line, names[i]);
+          if (v < bounds[i].first || v > bounds[i].second) {
+            char b[96];
+            std::snprintf(b, sizeof b, "%.6g outside [%g, %g]", v, bounds[i].first, bounds[i].second);
+            fail(file, line, names[i], b);
+          }
+          return v;
+        };
+        s = InsSample{};
+        s.time_ns = time_value(f[0], file, line);
+        s.position = {num(1) * kDeg, num(2) * kDeg, num(3)};
+        s.roll_rad = num(4) * kDeg;
+        s.pitch_rad = num(5) * kDeg;
+        s.heading_rad = num(6) * kDeg;
+        s.sigma_attitude_rad = defaults.sigma_attitude_rad;
+        s.sigma_position_m = defaults.sigma_position_m;
+        for (int k = 0; k < 3; ++k) {
+          if (f[static_cast<std::size_t>(7 + k)] != nullptr) s.sigma_attitude_rad[k] = num(7 + k) * kDeg;
+          if (f[static_cast<std::size_t>(10 + k)] != nullptr) s.sigma_position_m[k] = num(10 + k);
+        }
+        if (select.contains(s.time_ns)) return true;
+      }
+    } catch (const io::error::base& e) {
+      rethrow_csv(file, e);
+    }
+    return false;
+  }
+};
+
+InsCsvStream::InsCsvStream(std::filesystem::path file, const InsDefaults& defaults, TimeSelection select)
+    : impl_(std::make_unique<Impl>(Impl{std::move(file), defaults, std::move(select), nullptr, false})) {
+  impl_->open();
+}
+InsCsvStream::~InsCsvStream() = default;
+void InsCsvStream::rewind() { impl_->open(); }
+std::size_t InsCsvStream::read(std::span<InsSample> out) {
+  std::size_t n = 0;
+  while (n < out.size() && impl_->next(out[n])) ++n;
+  return n;
+}
+
+template <class Stream, class Sample>
+std::vector<Sample> read_all(Stream& stream) {
+  std::vector<Sample> out;
+  std::vector<Sample> buf(4096);
+  while (const std::size_t n = stream.read(buf)) out.insert(out.end(), buf.begin(), buf.begin() + static_cast<std::ptrdiff_t>(n));
   return out;
+}
+
+std::vector<InsSample> read_ins_csv(const std::filesystem::path& file, const InsDefaults& d, const TimeSelection& select) {
+  InsCsvStream stream(file, d, select);
+  return read_all<InsCsvStream, InsSample>(stream);
 }
 
 namespace {
@@ -188,31 +238,67 @@ double scan_angle(const char* field, const std::filesystem::path& file, unsigned
 }
 }  // namespace
 
-std::vector<ReturnSample> read_returns_csv(const std::filesystem::path& file, const TimeSelection& select) {
-  std::vector<ReturnSample> out;
+using Reader4 = io::CSVReader<4, io::trim_chars<' ', '\t'>, io::double_quote_escape<',', '"'>>;
+
+struct ReturnsCsvStream::Impl {
+  std::filesystem::path file;
+  TimeSelection select;
+  std::unique_ptr<Reader4> in;
   std::uint64_t inside = 0;
-  try {
-    io::CSVReader<4, io::trim_chars<' ', '\t'>, io::double_quote_escape<',', '"'>> in(file.string());
-    in.read_header(io::ignore_extra_column, "time_s", "range_m", "scan_azimuth_deg", "flags");
-    char *t = nullptr, *r = nullptr, *a = nullptr, *fl = nullptr;
-    while (in.read_row(t, r, a, fl)) {
-      const unsigned line = in.get_file_line();
-      if (select.on_rows && (line & 0xFFFFu) == 0) select.on_rows(line);
-      ReturnSample s;
-      s.time_ns = time_value(t, file, line);
-      s.range_m = positive_range(r, file, line, "range_m");
-      s.scan_angle_rad = scan_angle(a, file, line, "scan_azimuth_deg");
-      const double flags = number(fl, file, line, "flags");
-      if (flags < 0 || flags > 4294967295.0 || flags != std::floor(flags)) {
-        fail(file, line, "flags", "expected an unsigned integer");
-      }
-      s.flags = static_cast<std::uint32_t>(flags);
-      if (select.contains(s.time_ns) && inside++ % std::max<std::uint32_t>(select.keep_every, 1) == 0) out.push_back(s);
+  bool done = false;
+  void open() {
+    try {
+      in.reset();  // its 48 MB buffer freed before the next one is taken
+      in = std::make_unique<Reader4>(file.string());
+      in->read_header(io::ignore_extra_column, "time_s", "range_m", "scan_azimuth_deg", "flags");
+    } catch (const io::error::base& e) {
+      rethrow_csv(file, e);
     }
-  } catch (const io::error::base& e) {
-    rethrow_csv(file, e);
+    inside = 0;
+    done = false;
   }
-  return out;
+  bool next(ReturnSample& s) {
+    char *t = nullptr, *r = nullptr, *a = nullptr, *fl = nullptr;
+    try {
+      while (!done) {
+        if (!in->read_row(t, r, a, fl)) {
+          done = true;
+          break;
+        }
+        const unsigned line = in->get_file_line();
+        if (select.on_rows && (line & 0xFFFFu) == 0) select.on_rows(line);
+        s.time_ns = time_value(t, file, line);
+        s.range_m = positive_range(r, file, line, "range_m");
+        s.scan_angle_rad = scan_angle(a, file, line, "scan_azimuth_deg");
+        const double flags = number(fl, file, line, "flags");
+        if (flags < 0 || flags > 4294967295.0 || flags != std::floor(flags)) {
+          fail(file, line, "flags", "expected an unsigned integer");
+        }
+        s.flags = static_cast<std::uint32_t>(flags);
+        if (select.contains(s.time_ns) && inside++ % std::max<std::uint32_t>(select.keep_every, 1) == 0) return true;
+      }
+    } catch (const io::error::base& e) {
+      rethrow_csv(file, e);
+    }
+    return false;
+  }
+};
+
+ReturnsCsvStream::ReturnsCsvStream(std::filesystem::path file, TimeSelection select)
+    : impl_(std::make_unique<Impl>(Impl{std::move(file), std::move(select), nullptr, 0, false})) {
+  impl_->open();
+}
+ReturnsCsvStream::~ReturnsCsvStream() = default;
+void ReturnsCsvStream::rewind() { impl_->open(); }
+std::size_t ReturnsCsvStream::read(std::span<ReturnSample> out) {
+  std::size_t n = 0;
+  while (n < out.size() && impl_->next(out[n])) ++n;
+  return n;
+}
+
+std::vector<ReturnSample> read_returns_csv(const std::filesystem::path& file, const TimeSelection& select) {
+  ReturnsCsvStream stream(file, select);
+  return read_all<ReturnsCsvStream, ReturnSample>(stream);
 }
 
 PingsFile read_pings_csv(const std::filesystem::path& file, const TimeSelection& select) {
@@ -304,46 +390,83 @@ std::int64_t sbet_offset_ns(double offset_s, std::optional<int> gps_week) {
   return ns;
 }
 
+struct SbetStream::Impl {
+  std::filesystem::path file;
+  std::int64_t offset_ns;
+  InsDefaults defaults;
+  TimeSelection select;
+  std::ifstream in;
+  std::size_t n = 0;
+  bool done = false;
+  void open() {
+    in = std::ifstream(file, std::ios::binary);
+    if (!in) throw ReplayError(file.string() + ": cannot open");
+    n = 0;
+    done = false;
+  }
+  bool next(InsSample& s) {
+    std::array<double, kSbetFields> rec{};
+    while (!done) {
+      if (!in.read(reinterpret_cast<char*>(rec.data()), sizeof rec)) {
+        done = true;
+        if (in.gcount() != 0) {
+          throw ReplayError(file.string() + ": truncated record after record " + std::to_string(n) +
+                            " (an SBET record is 136 bytes)");
+        }
+        break;
+      }
+      ++n;
+      for (double v : rec) {
+        if (!std::isfinite(v)) {
+          throw ReplayError(file.string() + ": record " + std::to_string(n) + ": non-finite value");
+        }
+      }
+      s = InsSample{};
+      // The record's time in nanoseconds plus the exact offset: a time of week (< 604800 s) keeps
+      // a tenth of a nanosecond in the product; a file that holds absolute GPS seconds (about 1e9)
+      // keeps what its doubles hold (about 240 ns), the offset adding nothing to that.
+      if (!(std::abs(rec[0]) <= 9e9) || std::abs(static_cast<double>(offset_ns) * 1e-9 + rec[0]) > 9e9) {
+        throw ReplayError(file.string() + ": record " + std::to_string(n) + ": time beyond +-9e9 s (time of week " +
+                          std::to_string(rec[0]) + " s)");
+      }
+      s.time_ns = std::llround(rec[0] * 1e9) + offset_ns;
+      s.position = {rec[1], rec[2], rec[3]};
+      s.roll_rad = rec[7];
+      s.pitch_rad = rec[8];
+      s.heading_rad = rec[9] - rec[10];
+      s.sigma_attitude_rad = defaults.sigma_attitude_rad;
+      s.sigma_position_m = defaults.sigma_position_m;
+      if (const char* why = ins_sample_problem(s)) {
+        throw ReplayError(file.string() + ": record " + std::to_string(n) + " (byte " + std::to_string((n - 1) * sizeof rec) +
+                          "): " + why + " (not an SBET: 17 little-endian float64 per record, angles in radians?)");
+      }
+      if (select.contains(s.time_ns)) return true;
+    }
+    return false;
+  }
+};
+
+SbetStream::SbetStream(std::filesystem::path file, std::int64_t time_offset_ns, const InsDefaults& defaults,
+                       TimeSelection select)
+    : impl_(std::make_unique<Impl>()) {
+  impl_->file = std::move(file);
+  impl_->offset_ns = time_offset_ns;
+  impl_->defaults = defaults;
+  impl_->select = std::move(select);
+  impl_->open();
+}
+SbetStream::~SbetStream() = default;
+void SbetStream::rewind() { impl_->open(); }
+std::size_t SbetStream::read(std::span<InsSample> out) {
+  std::size_t n = 0;
+  while (n < out.size() && impl_->next(out[n])) ++n;
+  return n;
+}
+
 std::vector<InsSample> read_sbet(const std::filesystem::path& file, std::int64_t offset_ns,
                                  const InsDefaults& d, const TimeSelection& select) {
-  std::ifstream in(file, std::ios::binary);
-  if (!in) throw ReplayError(file.string() + ": cannot open");
-  std::vector<InsSample> out;
-  std::array<double, kSbetFields> rec{};
-  std::size_t n = 0;
-  while (in.read(reinterpret_cast<char*>(rec.data()), sizeof rec)) {
-    ++n;
-    for (double v : rec) {
-      if (!std::isfinite(v)) {
-        throw ReplayError(file.string() + ": record " + std::to_string(n) + ": non-finite value");
-      }
-    }
-    InsSample s;
-    // The record's time in nanoseconds plus the exact offset: a time of week (< 604800 s) keeps
-    // a tenth of a nanosecond in the product; a file that holds absolute GPS seconds (about 1e9)
-    // keeps what its doubles hold (about 240 ns), the offset adding nothing to that.
-    if (!(std::abs(rec[0]) <= 9e9) || std::abs(static_cast<double>(offset_ns) * 1e-9 + rec[0]) > 9e9) {
-      throw ReplayError(file.string() + ": record " + std::to_string(n) + ": time beyond +-9e9 s (time of week " +
-                        std::to_string(rec[0]) + " s)");
-    }
-    s.time_ns = std::llround(rec[0] * 1e9) + offset_ns;
-    s.position = {rec[1], rec[2], rec[3]};
-    s.roll_rad = rec[7];
-    s.pitch_rad = rec[8];
-    s.heading_rad = rec[9] - rec[10];
-    s.sigma_attitude_rad = d.sigma_attitude_rad;
-    s.sigma_position_m = d.sigma_position_m;
-    if (const char* why = ins_sample_problem(s)) {
-      throw ReplayError(file.string() + ": record " + std::to_string(n) + " (byte " + std::to_string((n - 1) * sizeof rec) +
-                        "): " + why + " (not an SBET: 17 little-endian float64 per record, angles in radians?)");
-    }
-    if (select.contains(s.time_ns)) out.push_back(s);
-  }
-  if (in.gcount() != 0) {
-    throw ReplayError(file.string() + ": truncated record after record " + std::to_string(n) +
-                      " (an SBET record is 136 bytes)");
-  }
-  return out;
+  SbetStream stream(file, offset_ns, d, select);
+  return read_all<SbetStream, InsSample>(stream);
 }
 
 std::vector<InsSigmaEpoch> read_smrmsg(const std::filesystem::path& file, std::int64_t offset_ns) {
@@ -385,7 +508,7 @@ std::vector<InsSigmaEpoch> read_smrmsg(const std::filesystem::path& file, std::i
   return out;
 }
 
-std::size_t apply_ins_sigmas(std::vector<InsSample>& ins, const std::vector<InsSigmaEpoch>& sig) {
+std::size_t apply_ins_sigmas(std::span<InsSample> ins, const std::vector<InsSigmaEpoch>& sig) {
   std::size_t outside = 0;
   if (sig.empty()) return 0;
   for (InsSample& s : ins) {
@@ -397,6 +520,93 @@ std::size_t apply_ins_sigmas(std::vector<InsSample>& ins, const std::vector<InsS
     s.sigma_position_m = e.sigma_position_m;
   }
   return outside;
+}
+
+std::size_t InsSigmaStream::read(std::span<InsSample> out) {
+  const std::size_t n = inner_.read(out);
+  if (n == 0) {
+    outside_ = outside_pass_;  // a pass is complete
+    outside_pass_ = 0;
+    return 0;
+  }
+  outside_pass_ += apply_ins_sigmas(out.first(n), sigmas_);
+  return n;
+}
+
+struct PrefetchingReturnStream::Impl {
+  ReturnStream& inner;
+  std::size_t chunk;
+  std::mutex m;
+  std::condition_variable cv;
+  std::vector<ReturnSample> ready;  // filled by the reader thread
+  std::size_t ready_n = 0;
+  bool have = false, end = false, stop = false;
+  std::exception_ptr error;
+  std::thread reader;
+  Impl(ReturnStream& s, std::size_t c) : inner(s), chunk(std::max<std::size_t>(c, 1)) {}
+  void start() {
+    have = end = stop = false;
+    error = nullptr;
+    reader = std::thread([this] {
+      std::vector<ReturnSample> buf(chunk);
+      for (;;) {
+        std::size_t n = 0;
+        std::exception_ptr e;
+        try {
+          n = inner.read(buf);
+        } catch (...) {
+          e = std::current_exception();
+        }
+        std::unique_lock lock(m);
+        cv.wait(lock, [&] { return !have || stop; });
+        if (stop) return;
+        ready.swap(buf);
+        buf.resize(chunk);
+        ready_n = n;
+        error = e;
+        have = true;
+        cv.notify_all();
+        if (n == 0 || e) return;
+      }
+    });
+  }
+  void halt() {
+    {
+      std::lock_guard lock(m);
+      stop = true;
+    }
+    cv.notify_all();
+    if (reader.joinable()) reader.join();
+  }
+};
+
+PrefetchingReturnStream::PrefetchingReturnStream(ReturnStream& inner, std::size_t chunk)
+    : impl_(std::make_unique<Impl>(inner, chunk)) {
+  impl_->start();
+}
+PrefetchingReturnStream::~PrefetchingReturnStream() { impl_->halt(); }
+void PrefetchingReturnStream::rewind() {
+  impl_->halt();
+  impl_->inner.rewind();
+  impl_->start();
+}
+std::size_t PrefetchingReturnStream::read(std::span<ReturnSample> out) {
+  // Whole chunks are handed over: `out` must hold one (StreamingPreparation reads in chunks).
+  Impl& p = *impl_;
+  std::unique_lock lock(p.m);
+  if (p.end) return 0;
+  p.cv.wait(lock, [&] { return p.have; });
+  if (p.error) {
+    p.end = true;
+    std::rethrow_exception(p.error);
+  }
+  if (p.ready_n > out.size()) throw std::logic_error("PrefetchingReturnStream::read: buffer smaller than the chunk");
+  const std::size_t n = p.ready_n;
+  std::copy_n(p.ready.begin(), n, out.begin());
+  p.have = false;
+  if (n == 0) p.end = true;
+  p.cv.notify_all();
+  return n;
 }
 
 namespace {

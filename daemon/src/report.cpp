@@ -9,7 +9,7 @@ namespace {
 nlohmann::json finite_or_null(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); }
 }  // namespace
 
-nlohmann::json to_json(const AdjustmentResult& r, const PreparedData& d) {
+nlohmann::json to_json(const AdjustmentResult& r, const PreparationCounts& d) {
   nlohmann::json j;
   j["status"] = std::string(to_string(r.status));
   nlohmann::json params = nlohmann::json::object();
@@ -81,7 +81,7 @@ nlohmann::json to_json(const AdjustmentResult& r, const PreparedData& d) {
   return j;
 }
 
-std::string format_table(const AdjustmentResult& r, const PreparedData& d, const ParamVector& reference) {
+std::string format_table(const AdjustmentResult& r, const PreparationCounts& d, const ParamVector& reference) {
   std::ostringstream os;
   char buf[256];
   std::snprintf(buf, sizeof buf, "calibration: %s after %d iterations (%d passes over the returns, %.3f s each)\n",

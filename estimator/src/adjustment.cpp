@@ -6,7 +6,11 @@
 #include <Eigen/Eigenvalues>
 
 #include <algorithm>
+#include <bit>
 #include <chrono>
+#include <limits>
+#include <stdexcept>
+#include <string>
 #include <cmath>
 #include <map>
 #include <numbers>
@@ -30,19 +34,91 @@ struct Linearisation {
   std::size_t prior_equations = 0;
 };
 
+// The median of the returns' |normalised misclosure| in one pass, from a histogram of their
+// float bit patterns: 2^20 bins of 12 mantissa bits each (relative width 2.4e-4), linear within
+// the bin. Memory does not grow with the returns, so the in-memory and streaming adjustments
+// share it and agree exactly; the robust scale it gives moves the 4-sigma gate by at most
+// 2.4e-4 of itself.
+class MedianHistogram {
+ public:
+  MedianHistogram() : counts_(std::size_t{1} << kBits, 0) {}
+  void clear() {
+    if (n_ > 0) std::fill(counts_.begin() + lo_, counts_.begin() + hi_ + 1, std::uint64_t{0});
+    n_ = 0;
+    lo_ = counts_.size() - 1;
+    hi_ = 0;
+  }
+  void add(float z) {
+    // Non-negative floats order as their bit patterns; NaN and infinity go to the top bins.
+    const std::uint32_t bits = std::bit_cast<std::uint32_t>(std::abs(z));
+    const std::size_t b = std::min<std::size_t>(bits >> kShift, counts_.size() - 1);
+    ++counts_[b];
+    lo_ = std::min(lo_, b);
+    hi_ = std::max(hi_, b);
+    ++n_;
+  }
+  std::uint64_t size() const { return n_; }
+  // The value of rank n/2 (0-based), as nth_element's middle element of the same values.
+  double median() const {
+    const std::uint64_t k = n_ / 2;
+    std::uint64_t below = 0;
+    for (std::size_t b = lo_; b <= hi_; ++b) {
+      if (below + counts_[b] > k) {
+        const double lo = std::bit_cast<float>(static_cast<std::uint32_t>(b << kShift));
+        const double hi = std::bit_cast<float>(static_cast<std::uint32_t>((b + 1) << kShift));
+        const double frac = (static_cast<double>(k - below) + 0.5) / static_cast<double>(counts_[b]);
+        return std::isfinite(hi) ? lo + (hi - lo) * frac : lo;
+      }
+      below += counts_[b];
+    }
+    return 0.0;
+  }
+
+ private:
+  static constexpr int kShift = 11;        // of the 31 bits of a non-negative float
+  static constexpr int kBits = 31 - kShift;
+  std::vector<std::uint64_t> counts_;
+  std::uint64_t n_ = 0;
+  std::size_t lo_ = (std::size_t{1} << kBits) - 1, hi_ = 0;
+};
+
+// Observations held in memory, in time order, as one chunk.
+class SpanSource final : public ObservationSource {
+ public:
+  SpanSource(std::span<const Observation> obs, int num_segments) : obs_(obs), num_segments_(num_segments) {
+    std::vector<bool> ended(static_cast<std::size_t>(std::max(num_segments, 0)), false);
+    for (std::size_t i = 1; i < obs.size() && contiguous_; ++i) {
+      if (obs[i].segment == obs[i - 1].segment) continue;
+      if (std::max(obs[i].segment, obs[i - 1].segment) >= num_segments || std::min(obs[i].segment, obs[i - 1].segment) < 0) {
+        contiguous_ = false;  // adjust() names the observation
+        break;
+      }
+      ended[static_cast<std::size_t>(obs[i - 1].segment)] = true;
+      contiguous_ = !ended[static_cast<std::size_t>(obs[i].segment)];
+    }
+  }
+  void for_each(const std::function<void(std::span<const Observation>)>& chunk) override {
+    if (!obs_.empty()) chunk(obs_);
+  }
+  int num_segments() const override { return num_segments_; }
+  bool segments_contiguous() const override { return contiguous_; }
+
+ private:
+  std::span<const Observation> obs_;
+  int num_segments_;
+  bool contiguous_ = true;
+};
+
 class Adjuster {
  public:
-  Adjuster(const SensorModel& sensor, std::span<const Observation> obs, int num_segments,
-           const AdjustmentOptions& opt, const ParamVector& start)
+  Adjuster(const SensorModel& sensor, ObservationSource& src, const AdjustmentOptions& opt,
+           const ParamVector& start)
       : sensor_(sensor),
-        obs_(obs),
-        num_segments_(num_segments),
+        src_(src),
         opt_(opt),
         start_(start),
         sel_(select(opt.estimate, sensor)),
-        n_(sel_.n()) {
-    z_.resize(obs.size());
-  }
+        n_(sel_.n()) {}
 
   AdjustmentResult run();
 
@@ -50,7 +126,10 @@ class Adjuster {
   void initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment>& s, double& scale);
   void linearise(const ParamVector& x, const std::vector<SurfaceSegment>& s, double scale,
                  Linearisation& lin);
-  double robust_scale(std::size_t count);
+  double robust_scale() const;
+  // One pass over the observations, checking their time order.
+  template <class F>
+  void pass(F&& f);
   struct ScoreCovariance {
     MatN sensor, ins_white, ins_slow, batch;  // of the reduced gradient
     std::size_t batches = 0;
@@ -60,48 +139,88 @@ class Adjuster {
   void honest_covariance(const ScoreCovariance& sc, const Linearisation& lin, AdjustmentResult& r) const;
 
   const SensorModel& sensor_;
-  std::span<const Observation> obs_;
-  int num_segments_;
+  ObservationSource& src_;
+  int num_segments_ = 0;
   const AdjustmentOptions& opt_;
   ParamVector start_;
   Selection sel_;
   int n_ = 0;
   int passes_ = 0;
-  std::vector<float> z_;  // |normalised misclosure| of every return in the last pass
+  std::size_t count_ = 0;  // observations in a pass
+  bool growing_ = false;   // the first pass: segments are being counted
+  MedianHistogram z_;      // |normalised misclosure| of every return in the last pass
 };
+
+template <class F>
+void Adjuster::pass(F&& f) {
+  std::int64_t last = std::numeric_limits<std::int64_t>::min();
+  std::size_t count = 0;
+  src_.for_each([&](std::span<const Observation> chunk) {
+    for (const Observation& o : chunk) {
+      if (o.time_ns < last) {
+        throw std::invalid_argument("adjust: observation " + std::to_string(count) + " is earlier than the one before");
+      }
+      if (o.segment < 0 || (o.segment >= num_segments_ && !growing_)) {
+        throw std::invalid_argument("adjust: observation " + std::to_string(count) + " has segment " +
+                                    std::to_string(o.segment) + " outside [0, " + std::to_string(num_segments_) + ")");
+      }
+      last = o.time_ns;
+      ++count;
+      if (o.segment >= num_segments_) num_segments_ = o.segment + 1;
+      f(o);
+    }
+  });
+  count_ = count;
+}
 
 void Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment>& s,
                                 double& scale) {
+  // Each segment's median height; with contiguous segments, found as each ends (one segment's
+  // heights in memory at a time).
   std::vector<std::vector<double>> heights(static_cast<std::size_t>(num_segments_));
-  Condition c;
-  const Geolocator geo(sensor_, x);
-  for (const auto& o : obs_) {
-    geo.condition(o, SurfaceSegment{}, sel_.needed, c, false);
-    heights[static_cast<std::size_t>(o.segment)].push_back(c.point_height_m);
-  }
   s.assign(static_cast<std::size_t>(num_segments_), SurfaceSegment{});
-  for (std::size_t k = 0; k < heights.size(); ++k) {
+  auto median_of = [&](std::size_t k) {
     auto& h = heights[k];
-    if (h.empty()) continue;
+    if (h.empty()) return;
     std::nth_element(h.begin(), h.begin() + static_cast<std::ptrdiff_t>(h.size() / 2), h.end());
     s[k].height_m = h[h.size() / 2];
-  }
+    std::vector<double>().swap(h);
+  };
+  const bool contiguous = src_.segments_contiguous();
+  Condition c;
+  const Geolocator geo(sensor_, x);
+  std::int32_t open = -1;
+  growing_ = true;
+  pass([&](const Observation& o) {
+    if (heights.size() < static_cast<std::size_t>(num_segments_)) {
+      heights.resize(static_cast<std::size_t>(num_segments_));
+      s.resize(static_cast<std::size_t>(num_segments_));
+    }
+    if (contiguous && o.segment != open) {
+      if (open >= 0) median_of(static_cast<std::size_t>(open));
+      open = o.segment;
+    }
+    geo.condition(o, SurfaceSegment{}, sel_.needed, c, false);
+    heights[static_cast<std::size_t>(o.segment)].push_back(c.point_height_m);
+  });
+  growing_ = false;
+  num_segments_ = std::max(num_segments_, src_.num_segments());
+  heights.resize(static_cast<std::size_t>(num_segments_));
+  s.resize(static_cast<std::size_t>(num_segments_));
+  for (std::size_t k = 0; k < heights.size(); ++k) median_of(k);
   // Robust scale of the normalised misclosures about the median surfaces.
   LinearisedReturn lr;
-  std::size_t i = 0;
-  for (const auto& o : obs_) {
+  z_.clear();
+  pass([&](const Observation& o) {
     linearise_return(geo, o, s[static_cast<std::size_t>(o.segment)], sel_, opt_, lr);
-    z_[i++] = static_cast<float>(lr.z);
-  }
-  scale = robust_scale(obs_.size());
+    z_.add(static_cast<float>(lr.z));
+  });
+  scale = robust_scale();
 }
 
-double Adjuster::robust_scale(std::size_t count) {
-  if (count == 0) return 1.0;
-  std::vector<float> tmp(z_.begin(), z_.begin() + static_cast<std::ptrdiff_t>(count));
-  std::nth_element(tmp.begin(), tmp.begin() + static_cast<std::ptrdiff_t>(tmp.size() / 2),
-                   tmp.end());
-  return std::max(kMadToSigma * static_cast<double>(tmp[tmp.size() / 2]), 1e-6);
+double Adjuster::robust_scale() const {
+  if (z_.size() == 0) return 1.0;
+  return std::max(kMadToSigma * z_.median(), 1e-6);
 }
 
 void Adjuster::linearise(const ParamVector& x, const std::vector<SurfaceSegment>& s, double scale,
@@ -114,16 +233,16 @@ void Adjuster::linearise(const ParamVector& x, const std::vector<SurfaceSegment>
   lin.sum_g2 = 0.0;
   lin.sum_range = 0.0;
   LinearisedReturn lr;
-  std::size_t i = 0;
   const Geolocator geo(sensor_, x);
   InsShare share;
-  for (const auto& o : obs_) {
+  z_.clear();
+  pass([&](const Observation& o) {
     auto& seg = lin.segments[static_cast<std::size_t>(o.segment)];
     linearise_return(geo, o, s[static_cast<std::size_t>(o.segment)], sel_, opt_, lr);
-    z_[i++] = static_cast<float>(lr.z);
+    z_.add(static_cast<float>(lr.z));
     if (lr.z > gate) {
       ++seg.gated;
-      continue;
+      return;
     }
     if (opt_.ins_shared_weighting) {
       // The sensor weight here, the INS share once per group (Woodbury).
@@ -138,7 +257,7 @@ void Adjuster::linearise(const ParamVector& x, const std::vector<SurfaceSegment>
     }
     lin.sum_g2 += lr.condition.misclosure_m * lr.condition.misclosure_m;
     lin.sum_range += o.range_m;
-  }
+  });
   share.flush(lin.segments);
 
   // Eliminate every segment's surface parameters.
@@ -305,11 +424,11 @@ Adjuster::ScoreCovariance Adjuster::score_covariance(const ParamVector& x, const
   const double gate = opt_.gate_sigma * scale;
   LinearisedReturn lr;
   const Geolocator geo(sensor_, x);
-  for (const auto& o : obs_) {
+  pass([&](const Observation& o) {
     const auto k = static_cast<std::size_t>(o.segment);
-    if (!lin.segments[k].usable) continue;
+    if (!lin.segments[k].usable) return;
     linearise_return(geo, o, s[k], sel_, opt_, lr);
-    if (lr.z > gate) continue;
+    if (lr.z > gate) return;
     const bool joins = opt_.ins_shared_weighting && group.holds(o);
     if (!joins) close_group();
     Member m;
@@ -335,7 +454,7 @@ Adjuster::ScoreCovariance Adjuster::score_covariance(const ParamVector& x, const
       group.C.selfadjointView<Eigen::Lower>().rankUpdate(m.u, m.w);
     }
     members.push_back(std::move(m));
-  }
+  });
   close_group();
   for (const auto& rec : records) record_flush(rec);
   out.sensor = out.sensor.selfadjointView<Eigen::Lower>();
@@ -403,12 +522,13 @@ AdjustmentResult Adjuster::run() {
     r.status = AdjustmentStatus::nothing_to_estimate;
     return r;
   }
-  if (obs_.empty()) return r;
+  num_segments_ = src_.num_segments();  // a streaming source's grow in its first pass
 
   ParamVector x = start_;
   std::vector<SurfaceSegment> s;
   double scale = 1.0;
   initial_surfaces(x, s, scale);
+  if (count_ == 0) return r;
   Linearisation lin, trial;
   linearise(x, s, scale, lin);
 
@@ -448,7 +568,7 @@ AdjustmentResult Adjuster::run() {
       s = std::move(st);
       std::swap(lin, trial);
       lambda = lambda < 1e-9 ? 0.0 : lambda * 0.1;
-      const double new_scale = robust_scale(obs_.size());
+      const double new_scale = robust_scale();
       const bool scale_moved = std::abs(new_scale - scale) > 0.1 * scale;
       if (scale_moved) {
         scale = new_scale;
@@ -534,9 +654,16 @@ AdjustmentResult adjust(const SensorModel& sensor, std::span<const Observation> 
     // The INS groups and the slow errors' recursion walk the returns in time order.
     std::vector<Observation> sorted(observations.begin(), observations.end());
     std::stable_sort(sorted.begin(), sorted.end(), earlier);
-    return Adjuster(sensor, sorted, num_segments, options, x0).run();
+    SpanSource src(sorted, num_segments);
+    return Adjuster(sensor, src, options, x0).run();
   }
-  return Adjuster(sensor, observations, num_segments, options, x0).run();
+  SpanSource src(observations, num_segments);
+  return Adjuster(sensor, src, options, x0).run();
+}
+
+AdjustmentResult adjust(const SensorModel& sensor, ObservationSource& observations,
+                        const AdjustmentOptions& options, const ParamVector* start) {
+  return Adjuster(sensor, observations, options, start != nullptr ? *start : options.initial).run();
 }
 
 void propagate_tpu(const SensorModel& sensor, const ParamVector& x,
@@ -589,6 +716,39 @@ Observation make_observation(const ReturnSample& r, const InterpolatedPose& pose
   return o;
 }
 
+namespace {
+
+// Why a return is left out of the adjustment, or kept.
+enum class Drop : std::uint8_t { kept, invalid, not_surface, outside_ins, ins_gap };
+
+// The checks and the INS pose of one return (the segment is the caller's).
+Drop prepare_return(const Trajectory& trajectory, const ReturnSample& rs, const PreparationOptions& opt,
+                    std::int64_t latency_ns, InterpolatedPose& pose) {
+  if (!std::isfinite(rs.range_m) || !std::isfinite(rs.scan_angle_rad) || rs.range_m < opt.min_range_m ||
+      rs.range_m > opt.max_range_m) {
+    return Drop::invalid;
+  }
+  if (opt.surface_flag_required && (rs.flags & kFlagWaterSurface) == 0) return Drop::not_surface;
+  const PoseStatus st = trajectory.pose_at(rs.time_ns + latency_ns, pose, false);
+  if (st == PoseStatus::outside_coverage) return Drop::outside_ins;
+  if (st == PoseStatus::in_gap) return Drop::ins_gap;
+  return Drop::kept;
+}
+
+void count_drop(Drop d, PreparationCounts& c) {
+  switch (d) {
+    case Drop::invalid: ++c.dropped_invalid; break;
+    case Drop::not_surface: ++c.dropped_not_surface; break;
+    case Drop::outside_ins: ++c.dropped_outside_ins; break;
+    case Drop::ins_gap: ++c.dropped_ins_gap; break;
+    case Drop::kept: ++c.kept; break;
+  }
+}
+
+std::int64_t latency_ns_of(double latency_s) { return static_cast<std::int64_t>(std::llround(latency_s * 1e9)); }
+
+}  // namespace
+
 PreparedData prepare_observations(const Trajectory& trajectory,
                                   std::span<const ReturnSample> returns,
                                   const PreparationOptions& opt) {
@@ -598,29 +758,14 @@ PreparedData prepare_observations(const Trajectory& trajectory,
     out.dropped_outside_ins = returns.size();
     return out;
   }
-  const auto latency_ns = static_cast<std::int64_t>(std::llround(opt.latency_s * 1e9));
+  const std::int64_t latency_ns = latency_ns_of(opt.latency_s);
   std::map<std::int64_t, std::int32_t> segment_of_bin;
   std::vector<LocalTangentFrame> frames;  // tangent frame of each segment, at its first return
   InterpolatedPose pose;
   for (const auto& rs : returns) {
-    if (!std::isfinite(rs.range_m) || !std::isfinite(rs.scan_angle_rad) ||
-        rs.range_m < opt.min_range_m || rs.range_m > opt.max_range_m) {
-      ++out.dropped_invalid;
-      continue;
-    }
-    if (opt.surface_flag_required && (rs.flags & kFlagWaterSurface) == 0) {
-      ++out.dropped_not_surface;
-      continue;
-    }
-    const PoseStatus st = trajectory.pose_at(rs.time_ns + latency_ns, pose, false);
-    if (st == PoseStatus::outside_coverage) {
-      ++out.dropped_outside_ins;
-      continue;
-    }
-    if (st == PoseStatus::in_gap) {
-      ++out.dropped_ins_gap;
-      continue;
-    }
+    const Drop d = prepare_return(trajectory, rs, opt, latency_ns, pose);
+    count_drop(d, out);
+    if (d != Drop::kept) continue;
     // Segments on a fixed grid of sensor time (multiples of segment_ns), not from the INS start:
     // a stretch cut from a sortie (--from-s, --to-s, a shorter INS file) gets the same segments.
     const std::int64_t bin = block_of(rs.time_ns, std::max<std::int64_t>(opt.segment_ns, 1));
@@ -629,8 +774,7 @@ PreparedData prepare_observations(const Trajectory& trajectory,
     if (inserted) frames.emplace_back(pose.position);
     const std::int32_t segment = it->second;
     const Eigen::Vector3d ned = frames[static_cast<std::size_t>(segment)].ned_of(pose.position);
-    const Observation o = make_observation(rs, pose, opt.latency_s, ned.x(), ned.y(), segment);
-    out.observations.push_back(o);
+    out.observations.push_back(make_observation(rs, pose, opt.latency_s, ned.x(), ned.y(), segment));
   }
   out.num_segments = static_cast<int>(frames.size());
   // In time order (adjust() walks INS intervals in order); replay files and streams normally are.
@@ -639,6 +783,134 @@ PreparedData prepare_observations(const Trajectory& trajectory,
     std::stable_sort(out.observations.begin(), out.observations.end(), earlier);
   }
   return out;
+}
+
+StreamingPreparation::StreamingPreparation(ReturnStream& returns, InsStream& ins, std::int64_t ins_max_gap_ns,
+                                           const PreparationOptions& options, std::size_t chunk)
+    : returns_(returns), ins_(ins), max_gap_ns_(ins_max_gap_ns), opt_(options), chunk_(std::max<std::size_t>(chunk, 1)) {}
+
+void StreamingPreparation::for_each(const std::function<void(std::span<const Observation>)>& f) {
+  const bool first = passes_++ == 0;
+  if (first) {
+    counts_ = {};
+    bins_.clear();
+    frames_.clear();
+  }
+  returns_.rewind();
+  ins_.rewind();
+  const std::int64_t latency_ns = latency_ns_of(opt_.latency_s);
+  // INS solutions are taken until they reach this far past the chunk's last return (its pose,
+  // the rate baseline around it and any interval it falls in), and forgotten behind its first.
+  const std::int64_t ahead_ns = 10'000'000'000 + 2 * max_gap_ns_;
+  Trajectory traj(max_gap_ns_);
+  std::vector<InsSample> ins_buf(4096);
+  std::size_t ins_have = 0, ins_next = 0;
+  bool ins_done = false;
+  std::int64_t ins_last_ns = std::numeric_limits<std::int64_t>::min();
+  auto feed_ins_until = [&](std::int64_t t) {
+    while (!ins_done && ins_last_ns <= t) {
+      if (ins_next == ins_have) {
+        ins_have = ins_.read(ins_buf);
+        ins_next = 0;
+        if (ins_have == 0) {
+          ins_done = true;
+          break;
+        }
+      }
+      const InsSample& s = ins_buf[ins_next++];
+      traj.insert(s);
+      ins_last_ns = std::max(ins_last_ns, s.time_ns);
+    }
+  };
+
+  std::vector<ReturnSample> rbuf(chunk_);
+  std::vector<Observation> obs;
+  obs.reserve(chunk_);
+  std::int64_t last_ns = std::numeric_limits<std::int64_t>::min();
+  std::uint64_t index = 0;
+  std::size_t segment = 0;  // later passes: the segment of the last return kept
+  InterpolatedPose pose;
+  PreparationCounts counts;
+  for (;;) {
+    const std::size_t n = returns_.read(rbuf);
+    if (n == 0) break;
+    if (rbuf[0].time_ns < last_ns) {
+      throw std::runtime_error("returns out of time order: return " + std::to_string(index + 1) +
+                               " is earlier than the one before (streaming needs returns in time order)");
+    }
+    for (std::size_t i = 1; i < n; ++i) {
+      if (rbuf[i].time_ns < rbuf[i - 1].time_ns) {
+        throw std::runtime_error("returns out of time order: return " + std::to_string(index + i + 1) +
+                                 " is earlier than the one before (streaming needs returns in time order)");
+      }
+    }
+    last_ns = rbuf[n - 1].time_ns;
+    // The poses of this chunk need the INS up to its last return (plus the latency) and nothing
+    // before its first.
+    traj.discard_before(rbuf[0].time_ns + latency_ns);
+    feed_ins_until(last_ns + latency_ns + ahead_ns);
+    obs.clear();
+    for (std::size_t i = 0; i < n; ++i) {
+      const ReturnSample& rs = rbuf[i];
+      // As prepare_observations: with no INS at all, every return is outside it.
+      const Drop d = traj.empty() ? Drop::outside_ins : prepare_return(traj, rs, opt_, latency_ns, pose);
+      count_drop(d, counts);
+      if (d != Drop::kept) continue;
+      const std::int64_t bin = block_of(rs.time_ns, std::max<std::int64_t>(opt_.segment_ns, 1));
+      if (first) {
+        if (bins_.empty() || bins_.back() != bin) {
+          bins_.push_back(bin);
+          frames_.emplace_back(pose.position);
+        }
+        segment = bins_.size() - 1;
+      } else {
+        while (segment < bins_.size() && bins_[segment] < bin) ++segment;
+        if (segment >= bins_.size() || bins_[segment] != bin) {
+          throw std::runtime_error("returns changed between passes (a segment's time bin is new)");
+        }
+      }
+      const Eigen::Vector3d ned = frames_[segment].ned_of(pose.position);
+      obs.push_back(make_observation(rs, pose, opt_.latency_s, ned.x(), ned.y(), static_cast<std::int32_t>(segment)));
+    }
+    index += n;
+    if (!obs.empty()) f(obs);
+  }
+  if (first) {
+    counts_ = counts;
+    counts_.num_segments = static_cast<int>(frames_.size());
+  } else if (counts.kept != counts_.kept || counts.dropped() != counts_.dropped()) {
+    throw std::runtime_error("returns changed between passes (" + std::to_string(counts.kept) + " observations, " +
+                             std::to_string(counts_.kept) + " in the first pass)");
+  }
+}
+
+AdjustmentResult calibrate_batch(const SensorModel& sensor, ReturnStream& returns, InsStream& ins,
+                                 std::int64_t ins_max_gap_ns, const PreparationOptions& preparation,
+                                 const AdjustmentOptions& options, PreparationCounts* counts) {
+  PreparationOptions prep = preparation;
+  prep.latency_s = options.initial[index(Param::time_latency)];
+  const bool latency = options.estimate[static_cast<std::size_t>(index(Param::time_latency))];
+  ParamVector start = options.initial;
+  AdjustmentResult r;
+  int passes = 0, iterations = 0;
+  double seconds = 0.0;
+  for (int round = 0; round < 5; ++round) {
+    // As the in-memory form: re-interpolate at the new latency and go on from the estimate.
+    StreamingPreparation source(returns, ins, ins_max_gap_ns, prep);
+    r = adjust(sensor, source, options, &start);
+    passes += r.passes;
+    iterations += r.iterations;
+    seconds += r.solve_seconds;
+    if (counts != nullptr) *counts = source.counts();
+    const double tau = r.estimate[index(Param::time_latency)];
+    if (!latency || std::abs(tau - prep.latency_s) < 1e-3) break;
+    prep.latency_s = tau;
+    start = r.estimate;
+  }
+  r.passes = passes;
+  r.iterations = iterations;
+  r.solve_seconds = seconds;
+  return r;
 }
 
 AdjustmentResult calibrate_batch(const SensorModel& sensor, const Trajectory& trajectory,
@@ -651,15 +923,23 @@ AdjustmentResult calibrate_batch(const SensorModel& sensor, const Trajectory& tr
   ParamVector start = options.initial;
   PreparedData data;
   AdjustmentResult r;
+  int passes = 0, iterations = 0;  // over every round: each is a whole adjustment
+  double seconds = 0.0;
   for (int round = 0; round < 5; ++round) {
     data = prepare_observations(trajectory, returns, prep);
     r = adjust(sensor, data.observations, data.num_segments, options, &start);
+    passes += r.passes;
+    iterations += r.iterations;
+    seconds += r.solve_seconds;
     const double tau = r.estimate[index(Param::time_latency)];
     if (!latency || std::abs(tau - prep.latency_s) < 1e-3) break;
     // Re-interpolate at the new latency and go on from the estimate; the prior stays.
     prep.latency_s = tau;
     start = r.estimate;
   }
+  r.passes = passes;
+  r.iterations = iterations;
+  r.solve_seconds = seconds;
   if (prepared != nullptr) *prepared = std::move(data);
   return r;
 }

@@ -14,6 +14,8 @@
 #include <filesystem>
 #include <limits>
 #include <functional>
+#include <memory>
+#include <span>
 #include <optional>
 #include <stdexcept>
 #include <string_view>
@@ -85,7 +87,7 @@ std::vector<InsSigmaEpoch> read_smrmsg(const std::filesystem::path& file, std::i
 /// Gives each INS solution the sigmas of the latest smrmsg epoch at or before it (the first
 /// epoch's before it); returns how many solutions lay outside the smrmsg's span by more than 10 s
 /// (they keep the nearest epoch's sigmas).
-std::size_t apply_ins_sigmas(std::vector<InsSample>& ins, const std::vector<InsSigmaEpoch>& sigmas);
+std::size_t apply_ins_sigmas(std::span<InsSample> ins, const std::vector<InsSigmaEpoch>& sigmas);
 
 /// The offset from an SBET's time of week to the sensor time base, exactly in nanoseconds: the
 /// GPS week (604800 s each) plus offset_s (ins.sbet_time_offset_s). The seconds are split into
@@ -100,6 +102,76 @@ void write_pings_csv(const std::filesystem::path& file, const std::vector<Return
                      const std::vector<double>& twtt_s = {});
 void write_sbet(const std::filesystem::path& file, const std::vector<InsSample>& ins,
                 std::int64_t time_offset_ns);
+
+/// The readers above as streams read again from the start on every pass (the streaming batch,
+/// calibrate_batch over streams): the same checks, errors and selection; read_returns_csv,
+/// read_ins_csv and read_sbet are built on them. Memory: the CSV library's buffer.
+class ReturnsCsvStream final : public ReturnStream {
+ public:
+  explicit ReturnsCsvStream(std::filesystem::path file, TimeSelection select = {});
+  ~ReturnsCsvStream() override;
+  void rewind() override;
+  std::size_t read(std::span<ReturnSample> out) override;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+class InsCsvStream final : public InsStream {
+ public:
+  InsCsvStream(std::filesystem::path file, const InsDefaults& defaults, TimeSelection select = {});
+  ~InsCsvStream() override;
+  void rewind() override;
+  std::size_t read(std::span<InsSample> out) override;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+class SbetStream final : public InsStream {
+ public:
+  SbetStream(std::filesystem::path file, std::int64_t time_offset_ns, const InsDefaults& defaults,
+             TimeSelection select = {});
+  ~SbetStream() override;
+  void rewind() override;
+  std::size_t read(std::span<InsSample> out) override;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+/// An INS stream with an smrmsg's sigmas applied to each solution (apply_ins_sigmas).
+class InsSigmaStream final : public InsStream {
+ public:
+  InsSigmaStream(InsStream& inner, std::vector<InsSigmaEpoch> sigmas) : inner_(inner), sigmas_(std::move(sigmas)) {}
+  void rewind() override { inner_.rewind(); }
+  std::size_t read(std::span<InsSample> out) override;
+  /// Solutions more than 10 s outside the smrmsg's span in the last full pass.
+  std::size_t outside() const { return outside_; }
+
+ private:
+  InsStream& inner_;
+  std::vector<InsSigmaEpoch> sigmas_;
+  std::size_t outside_ = 0, outside_pass_ = 0;
+};
+
+/// Reads the inner stream ahead on a second thread, one chunk while the caller works on the
+/// last (parsing CSV costs as much as adjusting the returns). Errors of the inner stream are
+/// rethrown by read().
+class PrefetchingReturnStream final : public ReturnStream {
+ public:
+  explicit PrefetchingReturnStream(ReturnStream& inner, std::size_t chunk = 65'536);
+  ~PrefetchingReturnStream() override;
+  void rewind() override;
+  std::size_t read(std::span<ReturnSample> out) override;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
 
 /// truth.csv: time_s and one column per parameter in display units (boresight_roll_deg, ...).
 struct TruthRow {

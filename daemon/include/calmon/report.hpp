@@ -10,8 +10,8 @@
 
 namespace calmon {
 
-nlohmann::json to_json(const AdjustmentResult& result, const PreparedData& data);
-std::string format_table(const AdjustmentResult& result, const PreparedData& data,
+nlohmann::json to_json(const AdjustmentResult& result, const PreparationCounts& data);
+std::string format_table(const AdjustmentResult& result, const PreparationCounts& data,
                          const ParamVector& reference);
 
 }  // namespace calmon

@@ -175,12 +175,32 @@ struct AdjustmentResult {
   bool observable(Param p) const;
 };
 
+/// Observations that adjust() walks once per pass, in time order, in consecutive chunks. They
+/// are held in memory (a span), or made again on every pass from streams of returns and INS
+/// solutions (StreamingPreparation below), so that a whole sortie fits in bounded memory: the
+/// adjustment keeps nothing per return between passes.
+class ObservationSource {
+ public:
+  virtual ~ObservationSource() = default;
+  /// Calls `chunk` with every observation, in time order, in consecutive spans.
+  virtual void for_each(const std::function<void(std::span<const Observation>)>& chunk) = 0;
+  /// Segment indices are in [0, num_segments()); valid once a pass has been made.
+  virtual int num_segments() const = 0;
+  /// Every segment's observations follow one another (a segment never comes back once another
+  /// has begun): a segment's initial surface is then found as soon as it ends.
+  virtual bool segments_contiguous() const = 0;
+};
+
 /// Adjusts the estimated parameters to fit every observation to its segment's level surface.
 /// Iterations start from `start` (default: options.initial, which is also the prior mean and
 /// the value of every parameter that is not estimated).
 AdjustmentResult adjust(const SensorModel& sensor, std::span<const Observation> observations,
                         int num_segments, const AdjustmentOptions& options,
                         const ParamVector* start = nullptr);
+/// The same over a source of observations in time order (std::invalid_argument if they are not).
+/// On the same observations the result is the span form's, bit for bit.
+AdjustmentResult adjust(const SensorModel& sensor, ObservationSource& observations,
+                        const AdjustmentOptions& options, const ParamVector* start = nullptr);
 
 /// Maximum horizontal (semi-major axis) and vertical 1-sigma that the calibration covariance adds
 /// to a return, over a full scan at level attitude and the given range.
@@ -209,9 +229,10 @@ struct PreparationOptions {
   double max_range_m = 10'000.0;
 };
 
-struct PreparedData {
-  std::vector<Observation> observations;
+/// What preparing returns made of them: the segments, and the returns left out and why.
+struct PreparationCounts {
   int num_segments = 0;
+  std::size_t kept = 0;  // observations made
   std::size_t dropped_not_surface = 0;
   std::size_t dropped_outside_ins = 0;
   std::size_t dropped_ins_gap = 0;
@@ -219,6 +240,10 @@ struct PreparedData {
   std::size_t dropped() const {
     return dropped_not_surface + dropped_outside_ins + dropped_ins_gap + dropped_invalid;
   }
+};
+
+struct PreparedData : PreparationCounts {
+  std::vector<Observation> observations;
 };
 
 /// One return with the INS pose it was interpolated at (t + latency_lin_s), its segment and
@@ -236,5 +261,55 @@ AdjustmentResult calibrate_batch(const SensorModel& sensor, const Trajectory& tr
                                  std::span<const ReturnSample> returns,
                                  const PreparationOptions& preparation,
                                  const AdjustmentOptions& options, PreparedData* prepared = nullptr);
+
+/// Returns and INS solutions read again from their start on every pass (replay files: replay.hpp).
+/// read() fills up to out.size() items and returns how many; 0 at the end.
+class ReturnStream {
+ public:
+  virtual ~ReturnStream() = default;
+  virtual void rewind() = 0;
+  virtual std::size_t read(std::span<ReturnSample> out) = 0;
+};
+class InsStream {
+ public:
+  virtual ~InsStream() = default;
+  virtual void rewind() = 0;
+  virtual std::size_t read(std::span<InsSample> out) = 0;
+};
+
+/// prepare_observations on every pass, chunk by chunk, from streams: memory holds one chunk of
+/// returns and observations, the INS solutions the chunk needs, and per segment its tangent
+/// frame, whatever the length of the sortie. Returns must come in time order (std::runtime_error
+/// naming the return otherwise); the INS in any order Trajectory::insert accepts. The first pass
+/// assigns segments and counts what is dropped; later passes repeat it exactly. The observations
+/// equal prepare_observations' on the same data bit for bit (tested).
+class StreamingPreparation final : public ObservationSource {
+ public:
+  StreamingPreparation(ReturnStream& returns, InsStream& ins, std::int64_t ins_max_gap_ns,
+                       const PreparationOptions& options, std::size_t chunk = 65'536);
+  void for_each(const std::function<void(std::span<const Observation>)>& chunk) override;
+  int num_segments() const override { return static_cast<int>(frames_.size()); }
+  bool segments_contiguous() const override { return true; }  // time bins of returns in time order
+  /// What the first pass made (num_segments, kept, dropped).
+  const PreparationCounts& counts() const { return counts_; }
+  int passes() const { return passes_; }
+
+ private:
+  ReturnStream& returns_;
+  InsStream& ins_;
+  std::int64_t max_gap_ns_;
+  PreparationOptions opt_;
+  std::size_t chunk_;
+  int passes_ = 0;
+  PreparationCounts counts_;
+  std::vector<std::int64_t> bins_;            // segment k's time bin
+  std::vector<LocalTangentFrame> frames_;     // segment k's tangent frame, at its first return
+};
+
+/// calibrate_batch over streams, in memory bounded by the chunk, not the sortie (the same
+/// latency rounds; each round prepares anew at its latency).
+AdjustmentResult calibrate_batch(const SensorModel& sensor, ReturnStream& returns, InsStream& ins,
+                                 std::int64_t ins_max_gap_ns, const PreparationOptions& preparation,
+                                 const AdjustmentOptions& options, PreparationCounts* counts = nullptr);
 
 }  // namespace calmon

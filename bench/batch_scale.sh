@@ -1,0 +1,54 @@
+#!/usr/bin/env bash
+# Batch calibration time and peak memory against sortie length (issue 10, goal 3): a 10 kHz
+# production line of each length is simulated, written as ins.csv and returns.csv, and calibrated
+# by `calmon calibrate`, streamed (returns.csv and ins.csv read again on every pass) and, where it
+# fits in this machine's memory, held in memory. Figures: wall time, passes, seconds per pass,
+# peak RSS (GNU time), and whether both paths gave the same estimate.
+#
+#   bench/batch_scale.sh BUILD_DIR [LENGTH_S ...]     (default lengths: 60 600 3600 18000)
+#
+# Disk: about 43 bytes per return of returns.csv (7.7 GB for 5 h), in $TMPDIR, removed after
+# each length. The in-memory path needs about 400 bytes per return; it is run up to 1 h.
+set -euo pipefail
+build=$(cd "${1:?build directory}" && pwd)
+shift
+lengths=("$@")
+[ ${#lengths[@]} -eq 0 ] && lengths=(60 600 3600 18000)
+calmon="$build/tools/calmon"
+work=$(mktemp -d "${TMPDIR:-/tmp}/calmon-batch-scale.XXXXXX")
+trap 'rm -rf "$work"' EXIT
+
+echo "machine: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), $(nproc) cores, $(awk '/MemTotal/ {printf "%.0f GiB", $2/1048576}' /proc/meminfo), $(date -u +%Y-%m-%dT%H:%MZ)"
+echo "calmon: $("$calmon" --version)"
+printf '%-8s %-9s %12s %9s %7s %12s %10s %s\n' length path returns wall_s passes s_per_pass peak_MiB estimate
+for len in "${lengths[@]}"; do
+  dir="$work/$len"
+  "$calmon" simulate --scenario production --duration-s "$len" --out "$dir" >/dev/null
+  returns=$(($(wc -l <"$dir/returns.csv") - 1))
+  paths=(on)
+  [ "$len" -le 3600 ] && paths=(on off)
+  for path in "${paths[@]}"; do
+    /usr/bin/time -f '%e %M' -o "$dir/time.txt" \
+      "$calmon" calibrate --config "$dir/calmon.toml" --ins "$dir/ins.csv" --returns "$dir/returns.csv" \
+      --streaming "$path" --json >"$dir/$path.json" 2>"$dir/$path.err" || true
+    read -r wall rss <"$dir/time.txt"
+    python3 - "$dir/$path.json" "$len" "$path" "$returns" "$wall" "$rss" "$dir" <<'EOF'
+import json, sys, os
+f, length, path, returns, wall, rss, d = sys.argv[1:]
+try:
+    j = json.load(open(f))
+except Exception:
+    print(f"{length:<8} {path:<9} {int(returns):>12,} {float(wall):>9.1f}   failed: {open(os.path.join(d, path + '.err')).read()[-300:]}")
+    sys.exit(0)
+roll = j["parameters"]["boresight_roll"]
+same = ""
+other = os.path.join(d, "on.json")
+if path == "off" and os.path.exists(other):
+    o = json.load(open(other))
+    same = "same as streamed" if o["parameters"] == j["parameters"] else "DIFFERS from streamed"
+print(f"{length:<8} {'streamed' if path == 'on' else 'memory':<9} {int(returns):>12,} {float(wall):>9.1f} {j['passes']:>7} "
+      f"{j['seconds_per_pass']:>12.2f} {int(rss) / 1024:>10.0f} roll {roll['value']:+.5f} +- {roll['sigma']:.5f} deg {same}")
+EOF
+  done
+  rm -rf "$dir"
+done
