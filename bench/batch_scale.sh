@@ -5,32 +5,41 @@
 # fits in this machine's memory, held in memory. Figures: wall time, passes, seconds per pass,
 # peak RSS (GNU time), and whether both paths gave the same estimate.
 #
-#   bench/batch_scale.sh BUILD_DIR [LENGTH_S ...]     (default lengths: 60 600 3600 18000)
+#   bench/batch_scale.sh BUILD_DIR [--data DIR] [LENGTH_S ...]   (default lengths: 60 600 3600 18000)
 #
 # Disk: about 43 bytes per return of returns.csv (7.7 GB for 5 h), in $TMPDIR, removed after
-# each length. The in-memory path needs about 400 bytes per return; it is run up to 1 h.
+# each length; with --data DIR the sorties are kept in DIR/LENGTH_S and reused by later runs
+# (simulating 5 h takes about 20 minutes and 9 GB). The in-memory path needs about 400 bytes per
+# return; it is run up to 10 minutes (2.4 GB).
 set -euo pipefail
 build=$(cd "${1:?build directory}" && pwd)
 shift
+keep=""
+if [ "${1:-}" = "--data" ]; then
+  keep=$(mkdir -p "$2" && cd "$2" && pwd)
+  shift 2
+fi
 lengths=("$@")
 [ ${#lengths[@]} -eq 0 ] && lengths=(60 600 3600 18000)
 calmon="$build/tools/calmon"
-work=$(mktemp -d "${TMPDIR:-/tmp}/calmon-batch-scale.XXXXXX")
-trap 'rm -rf "$work"' EXIT
+work=${keep:-$(mktemp -d "${TMPDIR:-/tmp}/calmon-batch-scale.XXXXXX")}
+[ -n "$keep" ] || trap 'rm -rf "$work"' EXIT
 
 echo "machine: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), $(nproc) cores, $(awk '/MemTotal/ {printf "%.0f GiB", $2/1048576}' /proc/meminfo), $(date -u +%Y-%m-%dT%H:%MZ)"
 echo "calmon: $("$calmon" --version)"
 printf '%-8s %-9s %12s %9s %7s %12s %10s %s\n' length path returns wall_s passes s_per_pass peak_MiB estimate
 for len in "${lengths[@]}"; do
   dir="$work/$len"
-  "$calmon" simulate --scenario production --duration-s "$len" --out "$dir" >/dev/null
+  [ -f "$dir/done" ] || { "$calmon" simulate --scenario production --duration-s "$len" --out "$dir" >/dev/null && touch "$dir/done"; }
   returns=$(($(wc -l <"$dir/returns.csv") - 1))
   paths=(on)
-  [ "$len" -le 3600 ] && paths=(on off)
+  [ "$len" -le 600 ] && paths=(on one off)
   for path in "${paths[@]}"; do
+    opts=(--streaming "$path")
+    [ "$path" = one ] && opts=(--streaming on --threads 1)
     /usr/bin/time -f '%e %M' -o "$dir/time.txt" \
       "$calmon" calibrate --config "$dir/calmon.toml" --ins "$dir/ins.csv" --returns "$dir/returns.csv" \
-      --streaming "$path" --json >"$dir/$path.json" 2>"$dir/$path.err" || true
+      "${opts[@]}" --json >"$dir/$path.json" 2>"$dir/$path.err" || true
     read -r wall rss <"$dir/time.txt"
     python3 - "$dir/$path.json" "$len" "$path" "$returns" "$wall" "$rss" "$dir" <<'EOF'
 import json, sys, os
@@ -43,12 +52,13 @@ except Exception:
 roll = j["parameters"]["boresight_roll"]
 same = ""
 other = os.path.join(d, "on.json")
-if path == "off" and os.path.exists(other):
+if path != "on" and os.path.exists(other):
     o = json.load(open(other))
     same = "same as streamed" if o["parameters"] == j["parameters"] else "DIFFERS from streamed"
-print(f"{length:<8} {'streamed' if path == 'on' else 'memory':<9} {int(returns):>12,} {float(wall):>9.1f} {j['passes']:>7} "
+label = {"on": "streamed", "one": "stream-1t", "off": "memory"}[path]
+print(f"{length:<8} {label:<9} {int(returns):>12,} {float(wall):>9.1f} {j['passes']:>7} "
       f"{j['seconds_per_pass']:>12.2f} {int(rss) / 1024:>10.0f} roll {roll['value']:+.5f} +- {roll['sigma']:.5f} deg {same}")
 EOF
   done
-  rm -rf "$dir"
+  [ -n "$keep" ] || rm -rf "$dir"
 done

@@ -225,9 +225,10 @@ TEST_F(Detector, AJudgedParameterJustBeyondItsBoundDoesNotFlap) {
 struct SortieRun {
   std::vector<Alert> alerts;
   std::vector<MonitorUpdate> updates;
+  bool pipelined = false;
 };
 template <class Filter>
-SortieRun run_monitor(const sim::Scenario& sc, const MonitorOptions& mo, Filter&& drop_ins) {
+SortieRun run_monitor(const sim::Scenario& sc, const MonitorOptions& mo, Filter&& drop_ins, double poll_s = 0.5) {
   Monitor m(std::make_shared<PalmerScanner>(sc.nadir_angle_rad), mo);
   sim::SortieSimulator simu(sc);
   std::vector<InsSample> ins;
@@ -240,7 +241,7 @@ SortieRun run_monitor(const sim::Scenario& sc, const MonitorOptions& mo, Filter&
       r.updates.push_back(std::move(u));
     }
   };
-  for (double t = 0.5;; t += 0.5) {
+  for (double t = poll_s;; t += poll_s) {
     ins.clear();
     ret.clear();
     const bool more = simu.advance(t, ins, ret);
@@ -252,6 +253,7 @@ SortieRun run_monitor(const sim::Scenario& sc, const MonitorOptions& mo, Filter&
     if (!more) break;
   }
   take(m.finish());
+  r.pipelined = m.pipelined();
   return r;
 }
 
@@ -421,6 +423,55 @@ TEST(MonitorScenario, DetectsABoresightStepAndNothingBefore) {
   EXPECT_LT(first_roll_drift_s - 120.0, 60.0);
   EXPECT_EQ(m.detector().status(Param::boresight_roll).state, ParamState::drift);
   EXPECT_EQ(m.counters().dropped(), 0u);
+}
+
+
+// The two-thread monitor (window on a worker thread) against the one-thread one on the same
+// sortie, polled the same way: every update and alert the same, to the bit. With the latency
+// estimated the monitor keeps to one thread (a block's returns need the latency of the block
+// before), and the same holds.
+TEST(MonitorScenario, TwoThreadsGiveTheOneThreadUpdates) {
+  sim::Scenario sc;
+  sc.pulse_rate_hz = 1000.0;
+  sc.ins = sim::InsErrors::pos_av_class();
+  sc.surface_white_noise_m = 0.05;
+  sc.lines = {sim::production_line(0.0, 180.0, 0.3)};
+  sc.changes = {{Param::boresight_roll, 90.0, 0.05 * kDeg, 0.0}};
+  sc.truth[index(Param::time_latency)] = 0.004;
+  const auto none = [](double) { return false; };
+  for (bool latency : {false, true}) {
+    SCOPED_TRACE(latency ? "latency estimated" : "boresight only");
+    MonitorOptions mo = options_for(sc, 0.05);
+    if (latency) mo.window.adjustment.estimate[static_cast<std::size_t>(index(Param::time_latency))] = true;
+    const SortieRun one = run_monitor(sc, mo, none);
+    mo.threads = 2;
+    const SortieRun two = run_monitor(sc, mo, none);
+    EXPECT_FALSE(one.pipelined);
+    EXPECT_EQ(two.pipelined, !latency);
+    ASSERT_EQ(one.updates.size(), two.updates.size());
+    ASSERT_GT(one.updates.size(), 150u);
+    for (std::size_t i = 0; i < one.updates.size(); ++i) {
+      const MonitorUpdate &a = one.updates[i], &b = two.updates[i];
+      ASSERT_EQ(a.block.block, b.block.block) << i;
+      ASSERT_EQ(a.estimate.valid, b.estimate.valid) << i;
+      for (Param p : a.estimate.estimated) {
+        EXPECT_EQ(a.estimate.estimate[index(p)], b.estimate.estimate[index(p)]) << i << " " << name(p);
+        EXPECT_EQ(a.estimate.sigma[index(p)], b.estimate.sigma[index(p)]) << i << " " << name(p);
+        EXPECT_EQ(a.status[static_cast<std::size_t>(index(p))].state, b.status[static_cast<std::size_t>(index(p))].state);
+      }
+    }
+    ASSERT_EQ(one.alerts.size(), two.alerts.size());
+    for (std::size_t i = 0; i < one.alerts.size(); ++i) {
+      EXPECT_EQ(one.alerts[i].param, two.alerts[i].param);
+      EXPECT_EQ(one.alerts[i].level, two.alerts[i].level);
+      EXPECT_EQ(one.alerts[i].time_ns, two.alerts[i].time_ns);
+      EXPECT_EQ(one.alerts[i].message, two.alerts[i].message);
+    }
+    // The step is found by both.
+    EXPECT_TRUE(std::any_of(two.alerts.begin(), two.alerts.end(), [](const Alert& a) {
+      return a.param == Param::boresight_roll && a.level == ParamState::drift;
+    }));
+  }
 }
 
 }  // namespace

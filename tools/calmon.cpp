@@ -48,6 +48,7 @@ struct CalibrateArgs {
   std::string from_s, to_s;  // sensor time, decimal seconds (parsed exactly)
   std::uint32_t keep_every = 1;
   std::string streaming = "auto";  // auto, on, off
+  int threads = 2;                 // streamed: 2 parses on a second thread
 };
 
 // --from-s / --to-s / --keep-every as a selection of the replay files.
@@ -216,7 +217,9 @@ int calibrate_streaming(const CalibrateArgs& a, const Config& cfg, const TimeSel
   TimeSelection rsel = sel;
   rsel.on_rows = nullptr;
   ReturnsCsvStream file(a.returns, rsel);
-  PrefetchingReturnStream returns(file);
+  std::optional<PrefetchingReturnStream> prefetch;
+  if (a.threads > 1) prefetch.emplace(file);
+  ReturnStream& returns = prefetch ? static_cast<ReturnStream&>(*prefetch) : file;
   const auto sensor = make_sensor(cfg);
   AdjustmentOptions options = adjustment_options(cfg);
   tools::Progress passes("adjusting " + a.returns.filename().string() + " streamed (each pass reads it again)", "passes");
@@ -532,6 +535,8 @@ int main(int argc, char** argv) {
                   "Read returns.csv again on every pass instead of holding it in memory: on, off, or auto (on when the "
                   "selected returns would take over 1 GB in memory)")
       ->check(CLI::IsMember({"auto", "on", "off"}));
+  cal->add_option("--threads", ca.threads, "Streamed: 2 parses returns.csv on a second thread while the first adjusts; 1 does both in turn")
+      ->check(CLI::Range(1, 2));
   cal->add_flag("--json", ca.json, "Print one JSON object instead of a table");
 
   AssessArgs aa;

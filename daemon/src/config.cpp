@@ -298,6 +298,9 @@ Config parse_table(const toml::table& root, const std::string& source) {
     std::int64_t q = static_cast<std::int64_t>(c.queue_returns);
     r.integer("queue_returns", q, 100'000, 100'000'000);
     c.queue_returns = static_cast<std::size_t>(q);
+    std::int64_t th = c.estimator_threads;
+    r.integer("estimator_threads", th, 1, 2);
+    c.estimator_threads = static_cast<int>(th);
     r.number("stream_silence_s", c.stream_silence_s, 1.0, 0.1, 3600.0);
     r.reject_unknown();
   }
@@ -508,6 +511,7 @@ std::string to_toml(const Config& c) {
                                     {"sortie_idle_s", c.sortie_idle_s},
                                     {"return_rate_hz", c.return_rate_hz},
                                     {"queue_returns", static_cast<std::int64_t>(c.queue_returns)},
+                                    {"estimator_threads", static_cast<std::int64_t>(c.estimator_threads)},
                                     {"stream_silence_s", c.stream_silence_s}});
   root.insert("history", toml::table{{"database", c.history_database},
                                      {"series_interval_s", c.history_series_interval_s}});
@@ -575,6 +579,7 @@ MonitorOptions monitor_options(const Config& c) {
   m.window.change_alpha = c.change_alpha;
   m.window.ins_attitude_correlation_s = c.ins_correlation_s;
   m.drift = c.detection;
+  m.threads = c.estimator_threads;
   return m;
 }
 

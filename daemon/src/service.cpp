@@ -303,6 +303,9 @@ struct Service::Impl {
         // Release after every item: the aligner's buffer is sized for the lag, not for a backlog.
         handle(monitor->poll());
       }
+      // Nothing more to align: the updates of the batch the estimator's thread has come now,
+      // not with the next data.
+      handle(monitor->collect());
     }
     // Room again: what waits in the DDS reader comes in now.
     if (subscriber && subscriber->backlogged()) subscriber->resume();

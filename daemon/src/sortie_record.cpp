@@ -43,16 +43,16 @@ void SortieRecord::note_data(std::int64_t t) {
 
 const UpdateReport& SortieRecord::add(const MonitorUpdate& u, const Monitor& monitor, const DaemonCounts& daemon) {
   ++blocks_[static_cast<std::size_t>(u.block.status)];
-  const DriftDetector& d = monitor.detector();
+  // The detector as this update left it (the monitor's own may have moved on: Monitor threads).
   UpdateReport& r = latest_;
   r.sensor_id = sensor_id_;
   r.sortie_id = sortie_id_;
   r.estimate = u.estimate;
   r.parameters.clear();
   for (Param p : u.estimate.estimated) {
-    const ParamStatus& st = d.status(p);
-    r.parameters.push_back({p, u.estimate.estimate[index(p)], u.estimate.sigma[index(p)], d.reference()[index(p)],
-                            d.reference_sigma()[index(p)], d.tolerance()[index(p)], st.statistic, st.state,
+    const ParamStatus& st = u.status[static_cast<std::size_t>(index(p))];
+    r.parameters.push_back({p, u.estimate.estimate[index(p)], u.estimate.sigma[index(p)], u.reference[index(p)],
+                            u.reference_sigma[index(p)], u.tolerance[index(p)], st.statistic, st.state,
                             u.estimate.determined[static_cast<std::size_t>(index(p))]});
     const auto i = static_cast<std::size_t>(index(p));
     if (judged(st.state) && st.statistic > worst_stat_[i]) {
@@ -60,7 +60,7 @@ const UpdateReport& SortieRecord::add(const MonitorUpdate& u, const Monitor& mon
       worst_time_[i] = u.estimate.time_ns;
     }
   }
-  r.joint = d.joint();
+  r.joint = u.joint;
   r.aligner = monitor.counters();
   r.sortie_blocks = blocks_;
   r.data = u.data;

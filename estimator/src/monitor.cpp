@@ -1,7 +1,11 @@
 #include "calmon/monitor.hpp"
 
 #include <algorithm>
+#include <condition_variable>
 #include <cstdio>
+#include <exception>
+#include <mutex>
+#include <thread>
 
 namespace calmon {
 
@@ -18,7 +22,69 @@ Monitor::Monitor(std::shared_ptr<const SensorModel> sensor, MonitorOptions optio
       aligner_(opt_.aligner),
       window_(*sensor_, with_reference(opt_.window, opt_.reference)),
       detector_(opt_.reference, opt_.reference_sigma, opt_.tolerance, opt_.drift) {
-  aligner_.set_latency(window_.linearisation_point()[index(Param::time_latency)]);
+  latency_s_ = window_.linearisation_point()[index(Param::time_latency)];
+  aligner_.set_latency(latency_s_);
+  // A block's returns are interpolated at the latency the block before it left (serial order):
+  // with the latency estimated, the pipeline would interpolate some at an older one. It then runs
+  // on one thread.
+  if (opt_.threads > 1 && !opt_.window.adjustment.estimate[static_cast<std::size_t>(index(Param::time_latency))]) {
+    start_worker();
+  }
+}
+
+struct Monitor::Worker {
+  std::mutex m;
+  std::condition_variable cv;
+  Batch job;
+  bool has_job = false, busy = false, stop = false;
+  std::vector<MonitorUpdate> results;
+  std::exception_ptr error;
+  std::thread thread;
+};
+
+void Monitor::start_worker() {
+  worker_ = std::make_unique<Worker>();
+  worker_->thread = std::thread([this] {
+    Worker& w = *worker_;
+    std::vector<MonitorUpdate> out;
+    for (;;) {
+      {
+        std::unique_lock lock(w.m);
+        w.cv.wait(lock, [&] { return w.has_job || w.stop; });
+        if (w.stop) return;
+        w.has_job = false;
+        w.busy = true;
+      }
+      out.clear();
+      std::exception_ptr e;
+      try {
+        estimate(w.job, out);
+      } catch (...) {
+        e = std::current_exception();
+      }
+      std::lock_guard lock(w.m);
+      for (auto& u : out) w.results.push_back(std::move(u));
+      if (e) w.error = e;
+      w.busy = false;
+      w.cv.notify_all();
+    }
+  });
+}
+
+Monitor::~Monitor() {
+  if (!worker_) return;
+  {
+    std::lock_guard lock(worker_->m);
+    worker_->stop = true;
+  }
+  worker_->cv.notify_all();
+  worker_->thread.join();
+}
+
+void Monitor::wait() const {
+  if (!worker_) return;
+  std::unique_lock lock(worker_->m);
+  worker_->cv.wait(lock, [&] { return !worker_->has_job && !worker_->busy; });
 }
 
 void Monitor::push_return(const ReturnSample& r) {
@@ -27,9 +93,9 @@ void Monitor::push_return(const ReturnSample& r) {
   aligner_.push_return(r);
 }
 
-DataProblem Monitor::data_problem(const WindowEstimate& e, const BlockReport& rep) {
+DataProblem Monitor::data_problem(const WindowEstimate& e, const BlockReport& rep, const AlignerCounters& c) {
   DataProblem d;
-  const AlignerCounters& c = aligner_.counters(), &p = at_last_block_;
+  const AlignerCounters& p = at_last_block_;
   char buf[256] = "";
   if (rep.status == BlockStatus::no_returns) {
     const std::size_t ins = (c.dropped_outside_ins - p.dropped_outside_ins) + (c.dropped_ins_gap - p.dropped_ins_gap);
@@ -89,14 +155,14 @@ DataProblem Monitor::data_problem(const WindowEstimate& e, const BlockReport& re
   return d;
 }
 
-void Monitor::note_block_position(std::int64_t block) {
+void Monitor::note_block_position(std::int64_t block, const GeodeticPoint& origin) {
   if (!block_positions_.empty() && block_positions_.back().first == block) return;
-  block_positions_.emplace_back(block, aligner_.block_origin());
+  block_positions_.emplace_back(block, origin);
   const auto keep = opt_.window.window_ns / std::max<std::int64_t>(opt_.window.block_ns, 1) + 2;
   while (static_cast<std::int64_t>(block_positions_.size()) > keep) block_positions_.pop_front();
 }
 
-void Monitor::on_block(const BlockReport& rep, std::vector<MonitorUpdate>& out) {
+void Monitor::on_block(const BlockReport& rep, std::vector<MonitorUpdate>& out, const AlignerCounters& counters) {
   MonitorUpdate u;
   u.block = rep;
   u.estimate = window_.solve();
@@ -116,45 +182,132 @@ void Monitor::on_block(const BlockReport& rep, std::vector<MonitorUpdate>& out) 
     }
     if (n > 0) u.window_position = GeodeticPoint{lat / n, wrap_pi(lon0 + dlon / n), h / n};
   }
-  u.data = data_problem(u.estimate, rep);
-  at_last_block_ = aligner_.counters();
+  u.data = data_problem(u.estimate, rep, counters);
+  at_last_block_ = counters;
   const ParamVector vertical = vertical_sensitivity(*sensor_, u.estimate.estimate,
                                                     u.estimate.mean_range_m > 0 ? u.estimate.mean_range_m : 400.0);
   u.alerts = detector_.update(u.estimate, vertical, u.data);
-  // Later returns are interpolated at the latency the estimator now linearises at.
-  aligner_.set_latency(window_.linearisation_point()[index(Param::time_latency)]);
+  for (Param p : all_params()) u.status[static_cast<std::size_t>(index(p))] = detector_.status(p);
+  u.joint = detector_.joint();
+  u.reference = detector_.reference();
+  u.reference_sigma = detector_.reference_sigma();
+  u.tolerance = detector_.tolerance();
+  // Later returns are interpolated at the latency the estimator now linearises at: at once with
+  // one thread, from the next batch on with two (poll()).
+  latency_s_ = window_.linearisation_point()[index(Param::time_latency)];
+  if (!worker_) aligner_.set_latency(latency_s_);
   out.push_back(std::move(u));
+}
+
+std::optional<std::int64_t> Monitor::blocks_done() const {
+  // Returns older than the lag have all been decided: blocks before it are complete.
+  if (newest_return_ns_ == std::numeric_limits<std::int64_t>::min()) return std::nullopt;
+  const std::int64_t lag = opt_.aligner.max_lag_ns + opt_.aligner.rate_baseline_ns;
+  const std::int64_t done = block_of(newest_return_ns_ - lag, opt_.window.block_ns);
+  // Only blocks that returns can have reached: not those before the first return.
+  if (done > block_of(first_return_ns_, opt_.window.block_ns) + 1) return done;
+  return std::nullopt;
+}
+
+void Monitor::align(Batch& b) {
+  b.obs.clear();
+  b.block.clear();
+  b.origins.clear();
+  aligner_.release([&](const Observation& o, std::int64_t block) {
+    if (b.origins.empty() || b.origins.back().first != block) b.origins.emplace_back(block, aligner_.block_origin());
+    b.obs.push_back(o);
+    b.block.push_back(block);
+  });
+  b.advance_to = blocks_done();
+  b.counters = aligner_.counters();
+}
+
+void Monitor::estimate(const Batch& b, std::vector<MonitorUpdate>& out) {
+  std::size_t origin = 0;
+  for (std::size_t i = 0; i < b.obs.size(); ++i) {
+    if (auto rep = window_.add(b.obs[i], b.block[i])) on_block(*rep, out, b.counters);
+    if (i == 0 || b.block[i] != b.block[i - 1]) {
+      note_block_position(b.block[i], b.origins[origin].second);
+      ++origin;
+    }
+  }
+  if (b.advance_to) {
+    if (auto rep = window_.advance_to(*b.advance_to)) on_block(*rep, out, b.counters);
+  }
 }
 
 std::vector<MonitorUpdate> Monitor::poll() {
   std::vector<MonitorUpdate> out;
-  aligner_.release([&](const Observation& o, std::int64_t block) {
-    if (auto rep = window_.add(o, block)) on_block(*rep, out);
-    note_block_position(block);
-  });
-  // Returns older than the lag have all been decided: blocks before it are complete.
-  if (newest_return_ns_ != std::numeric_limits<std::int64_t>::min()) {
-    const std::int64_t lag = opt_.aligner.max_lag_ns + opt_.aligner.rate_baseline_ns;
-    const std::int64_t done = block_of(newest_return_ns_ - lag, opt_.window.block_ns);
-    // Only blocks that returns can have reached: not those before the first return.
-    if (done > block_of(first_return_ns_, opt_.window.block_ns) + 1) {
-      if (auto rep = window_.advance_to(done)) on_block(*rep, out);
+  if (!worker_) {
+    aligner_.release([&](const Observation& o, std::int64_t block) {
+      if (auto rep = window_.add(o, block)) on_block(*rep, out, aligner_.counters());
+      note_block_position(block, aligner_.block_origin());
+    });
+    if (const auto done = blocks_done()) {
+      if (auto rep = window_.advance_to(*done)) on_block(*rep, out, aligner_.counters());
     }
+    return out;
   }
+  // Align this batch while the worker estimates the last one; then collect that one's updates,
+  // take its latency for the next batch, and hand this batch over.
+  align(next_);
+  Worker& w = *worker_;
+  std::unique_lock lock(w.m);
+  w.cv.wait(lock, [&] { return !w.has_job && !w.busy; });
+  out.swap(w.results);
+  if (w.error) {
+    const std::exception_ptr e = w.error;
+    w.error = nullptr;
+    std::rethrow_exception(e);
+  }
+  aligner_.set_latency(latency_s_);
+  if (!next_.empty()) {
+    std::swap(w.job, next_);
+    w.has_job = true;
+    w.cv.notify_all();
+  }
+  return out;
+}
+
+std::vector<MonitorUpdate> Monitor::collect() {
+  std::vector<MonitorUpdate> out;
+  if (!worker_) return out;
+  Worker& w = *worker_;
+  std::unique_lock lock(w.m);
+  w.cv.wait(lock, [&] { return !w.has_job && !w.busy; });
+  out.swap(w.results);
+  if (w.error) {
+    const std::exception_ptr e = w.error;
+    w.error = nullptr;
+    std::rethrow_exception(e);
+  }
+  aligner_.set_latency(latency_s_);
   return out;
 }
 
 std::vector<MonitorUpdate> Monitor::finish() {
   std::vector<MonitorUpdate> out;
+  if (worker_) {
+    out = poll();  // aligns what is decidable and hands it over
+    std::vector<MonitorUpdate> last = poll();  // waits for it
+    for (auto& u : last) out.push_back(std::move(u));
+    aligner_.set_latency(latency_s_);
+  }
+  // The rest on this thread (the worker is idle).
+  auto direct = [&](const BlockReport& rep) {
+    on_block(rep, out, aligner_.counters());
+    aligner_.set_latency(latency_s_);
+  };
   aligner_.flush([&](const Observation& o, std::int64_t block) {
-    if (auto rep = window_.add(o, block)) on_block(*rep, out);
-    note_block_position(block);
+    if (auto rep = window_.add(o, block)) direct(*rep);
+    note_block_position(block, aligner_.block_origin());
   });
-  if (auto rep = window_.close_block()) on_block(*rep, out);
+  if (auto rep = window_.close_block()) direct(*rep);
   return out;
 }
 
 void Monitor::set_reference(const ParamVector& value, const ParamVector& sigma, const ParamVector& tolerance) {
+  wait();
   window_.set_reference(value, opt_.window.adjustment.prior_sigma);
   detector_.set_reference(value, sigma, tolerance);
   opt_.reference = value;

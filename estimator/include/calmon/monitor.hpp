@@ -13,6 +13,7 @@
 #include "calmon/stream.hpp"
 #include "calmon/window.hpp"
 
+#include <array>
 #include <deque>
 #include <memory>
 #include <optional>
@@ -31,6 +32,9 @@ struct MonitorOptions {
   ParamVector reference = ParamVector::Zero();
   ParamVector reference_sigma = by_kind(1.7453292519943296e-5, 0.01, 0.0005);  // 0.001 deg, 1 cm, 0.5 ms
   ParamVector tolerance = default_tolerance();
+  // 2: the window (linearisation, accumulation, solve, detection) runs on a second thread while
+  // the caller's thread aligns the next returns (see Monitor). 1: all on the caller's thread.
+  int threads = 1;
 };
 
 struct MonitorUpdate {
@@ -41,31 +45,73 @@ struct MonitorUpdate {
   // Where the window's data were taken: the mean INS position of its blocks' first returns,
   // over the blocks since window_s before the newest used one (nothing before any return).
   std::optional<GeodeticPoint> window_position;
+  // The detector as this update left it (its state may have moved on by the time the caller
+  // reads the update, when the window runs on its own thread).
+  std::array<ParamStatus, kNumParams> status{};
+  JointTest joint;
+  ParamVector reference = ParamVector::Zero(), reference_sigma = ParamVector::Zero(), tolerance = ParamVector::Zero();
 };
 
+/// With options.threads = 2 the monitor is a two-stage pipeline: poll() aligns the returns
+/// received so far on the caller's thread (INS interpolation, georeferencing) and hands them to a
+/// worker thread that feeds the window and solves; poll() returns the updates of the batch handed
+/// over at the previous poll() (it waits for that batch first), so updates arrive one poll later
+/// than with one thread. The updates are the one-thread monitor's, bit for bit (tested).
+/// With time_latency estimated it runs on one thread: each block's returns must be interpolated
+/// at the latency the block before it left, which the aligner cannot know ahead of the window.
+/// window(), detector() and set_reference() wait for the worker; finish() drains the pipeline.
 class Monitor {
  public:
   Monitor(std::shared_ptr<const SensorModel> sensor, MonitorOptions options);
+  ~Monitor();
+  Monitor(const Monitor&) = delete;
+  Monitor& operator=(const Monitor&) = delete;
 
   void push_ins(const InsSample& s) { aligner_.push_ins(s); }
   void push_return(const ReturnSample& r);
   /// Processes what can be decided now; returns one update per block closed.
   std::vector<MonitorUpdate> poll();
+  /// The updates of the batch the worker has (waiting for it), handing nothing new over: what a
+  /// caller with nothing else to do calls so that no update waits for the next poll(). With one
+  /// thread there is none.
+  std::vector<MonitorUpdate> collect();
   /// End of data: decides every pending return and closes the last block.
   std::vector<MonitorUpdate> finish();
   /// New reference calibration and tolerances, keeping the window (SIGHUP).
   void set_reference(const ParamVector& value, const ParamVector& sigma, const ParamVector& tolerance);
 
+  /// Whether the window runs on its own thread (options.threads = 2 and no latency estimated).
+  bool pipelined() const { return worker_ != nullptr; }
   const AlignerCounters& counters() const { return aligner_.counters(); }
   const StreamAligner& aligner() const { return aligner_; }
-  const WindowedEstimator& window() const { return window_; }
-  const DriftDetector& detector() const { return detector_; }
+  const WindowedEstimator& window() const {
+    wait();
+    return window_;
+  }
+  const DriftDetector& detector() const {
+    wait();
+    return detector_;
+  }
   const SensorModel& sensor() const { return *sensor_; }
   const MonitorOptions& options() const { return opt_; }
 
  private:
-  void on_block(const BlockReport& rep, std::vector<MonitorUpdate>& out);
-  DataProblem data_problem(const WindowEstimate& e, const BlockReport& rep);
+  // What the aligner released in one poll, for the window's stage.
+  struct Batch {
+    std::vector<Observation> obs;
+    std::vector<std::int64_t> block;
+    std::vector<std::pair<std::int64_t, GeodeticPoint>> origins;  // a block's origin, as it began
+    std::optional<std::int64_t> advance_to;
+    AlignerCounters counters;  // the aligner's, after the release
+    bool empty() const { return obs.empty() && !advance_to; }
+  };
+  void align(Batch& b);
+  void estimate(const Batch& b, std::vector<MonitorUpdate>& out);
+  std::optional<std::int64_t> blocks_done() const;
+  void wait() const;  // for the worker's batch, if any
+  void start_worker();
+  void on_block(const BlockReport& rep, std::vector<MonitorUpdate>& out, const AlignerCounters& counters);
+  DataProblem data_problem(const WindowEstimate& e, const BlockReport& rep, const AlignerCounters& counters);
   std::shared_ptr<const SensorModel> sensor_;
   MonitorOptions opt_;
   StreamAligner aligner_;
@@ -77,8 +123,13 @@ class Monitor {
   AlignerCounters at_last_block_;  // the aligner's counters when the previous block closed
   // The INS position at each recent block's first return (block index, position), for
   // window_position; as long as the window at most.
-  void note_block_position(std::int64_t block);
+  void note_block_position(std::int64_t block, const GeodeticPoint& origin);
   std::deque<std::pair<std::int64_t, GeodeticPoint>> block_positions_;
+  // The pipeline (threads = 2).
+  struct Worker;
+  std::unique_ptr<Worker> worker_;
+  Batch next_;  // reused between polls
+  double latency_s_ = 0.0;  // the window's linearisation latency after its last batch
 };
 
 /// Monitor options from the batch adjustment's noise and parameter settings; the reference is
