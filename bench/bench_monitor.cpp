@@ -108,6 +108,37 @@ void throughput(const char* label, const ParamMask& estimate) {
               "window solve (%zu blocks) %.0f us\n",
               label, count(estimate), static_cast<double>(obs.size()) / add_s / 1e6,
               static_cast<double>(obs.size()) / align_s / 1e6, w.blocks_in_window(), solve_s * 1e6);
+  // The whole monitor as calmond drives it: INS and returns pushed in 1000-return batches (a DDS
+  // sample), poll() after each; one thread, then the two-thread pipeline. Best of three each.
+  double monitor_s[2] = {1e300, 1e300};
+  std::size_t updates[2] = {0, 0};
+  bool pipelined = false;
+  for (int rep = 0; rep < 3; ++rep) {
+    for (int threads = 1; threads <= 2; ++threads) {
+      MonitorOptions m2 = mo;
+      m2.threads = threads;
+      Monitor m(std::make_shared<PalmerScanner>(sc.nadir_angle_rad), m2);
+      std::size_t i = 0, j = 0, ups = 0;
+      const auto tm = Clock::now();
+      while (j < s.returns.size()) {
+        const std::size_t end = std::min(j + 1000, s.returns.size());
+        while (i < s.ins.size() && s.ins[i].time_ns <= s.returns[end - 1].time_ns) m.push_ins(s.ins[i++]);
+        for (; j < end; ++j) m.push_return(s.returns[j]);
+        ups += m.poll().size();
+      }
+      while (i < s.ins.size()) m.push_ins(s.ins[i++]);
+      ups += m.poll().size();
+      ups += m.finish().size();
+      monitor_s[threads - 1] = std::min(monitor_s[threads - 1], seconds_since(tm));
+      updates[threads - 1] = ups;
+      if (threads == 2) pipelined = m.pipelined();
+    }
+  }
+  const double n_ret = static_cast<double>(s.returns.size());
+  std::printf("  %-26s       monitor end to end (align + window + solve + detect): 1 thread %.2f M returns/s, "
+              "2 threads%s %.2f M returns/s (x%.2f); updates %zu / %zu\n",
+              "", n_ret / monitor_s[0] / 1e6, pipelined ? "" : " (not pipelined: latency estimated)",
+              n_ret / monitor_s[1] / 1e6, monitor_s[0] / monitor_s[1], updates[0], updates[1]);
 }
 
 void memory(double rate_hz, double seconds) {

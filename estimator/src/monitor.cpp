@@ -32,11 +32,16 @@ Monitor::Monitor(std::shared_ptr<const SensorModel> sensor, MonitorOptions optio
   }
 }
 
+// The window's thread and the batches queued for it. The caller's thread waits only when
+// kMaxQueued batches are queued (memory stays bounded) and in collect(); the worker sleeps only
+// when there is nothing queued, and is woken only then.
 struct Monitor::Worker {
+  static constexpr std::size_t kMaxQueued = 64;
   std::mutex m;
-  std::condition_variable cv;
-  Batch job;
-  bool has_job = false, busy = false, stop = false;
+  std::condition_variable work, room;  // the worker waits on `work`, the caller on `room`
+  std::deque<Batch> queued;
+  std::vector<Batch> spare;  // batches handed back, reused for their capacity
+  bool busy = false, stop = false, worker_waiting = false, caller_waiting = false;
   std::vector<MonitorUpdate> results;
   std::exception_ptr error;
   std::thread thread;
@@ -47,26 +52,34 @@ void Monitor::start_worker() {
   worker_->thread = std::thread([this] {
     Worker& w = *worker_;
     std::vector<MonitorUpdate> out;
+    Batch job;
     for (;;) {
       {
         std::unique_lock lock(w.m);
-        w.cv.wait(lock, [&] { return w.has_job || w.stop; });
+        if (!job.obs.empty() || job.advance_to) {
+          w.spare.push_back(std::move(job));
+          job = Batch{};
+        }
+        w.busy = false;
+        if (w.caller_waiting) w.room.notify_all();
+        w.worker_waiting = true;
+        w.work.wait(lock, [&] { return !w.queued.empty() || w.stop; });
+        w.worker_waiting = false;
         if (w.stop) return;
-        w.has_job = false;
+        job = std::move(w.queued.front());
+        w.queued.pop_front();
         w.busy = true;
       }
       out.clear();
       std::exception_ptr e;
       try {
-        estimate(w.job, out);
+        estimate(job, out);
       } catch (...) {
         e = std::current_exception();
       }
       std::lock_guard lock(w.m);
       for (auto& u : out) w.results.push_back(std::move(u));
-      if (e) w.error = e;
-      w.busy = false;
-      w.cv.notify_all();
+      if (e && !w.error) w.error = e;
     }
   });
 }
@@ -77,14 +90,17 @@ Monitor::~Monitor() {
     std::lock_guard lock(worker_->m);
     worker_->stop = true;
   }
-  worker_->cv.notify_all();
+  worker_->work.notify_all();
   worker_->thread.join();
 }
 
 void Monitor::wait() const {
   if (!worker_) return;
-  std::unique_lock lock(worker_->m);
-  worker_->cv.wait(lock, [&] { return !worker_->has_job && !worker_->busy; });
+  Worker& w = *worker_;
+  std::unique_lock lock(w.m);
+  w.caller_waiting = true;
+  w.room.wait(lock, [&] { return w.queued.empty() && !w.busy; });
+  w.caller_waiting = false;
 }
 
 void Monitor::push_return(const ReturnSample& r) {
@@ -248,23 +264,33 @@ std::vector<MonitorUpdate> Monitor::poll() {
     }
     return out;
   }
-  // Align this batch while the worker estimates the last one; then collect that one's updates,
-  // take its latency for the next batch, and hand this batch over.
-  align(next_);
+  // Align on this thread and queue the batch for the window's thread; hand back the updates it
+  // has made so far.
   Worker& w = *worker_;
+  {
+    std::lock_guard lock(w.m);
+    if (!w.spare.empty()) {
+      next_ = std::move(w.spare.back());
+      w.spare.pop_back();
+    }
+  }
+  align(next_);
   std::unique_lock lock(w.m);
-  w.cv.wait(lock, [&] { return !w.has_job && !w.busy; });
+  if (!next_.empty()) {
+    if (w.queued.size() >= Worker::kMaxQueued) {
+      w.caller_waiting = true;
+      w.room.wait(lock, [&] { return w.queued.size() < Worker::kMaxQueued; });
+      w.caller_waiting = false;
+    }
+    w.queued.push_back(std::move(next_));
+    next_ = Batch{};
+    if (w.worker_waiting) w.work.notify_one();
+  }
   out.swap(w.results);
   if (w.error) {
     const std::exception_ptr e = w.error;
     w.error = nullptr;
     std::rethrow_exception(e);
-  }
-  aligner_.set_latency(latency_s_);
-  if (!next_.empty()) {
-    std::swap(w.job, next_);
-    w.has_job = true;
-    w.cv.notify_all();
   }
   return out;
 }
@@ -272,26 +298,23 @@ std::vector<MonitorUpdate> Monitor::poll() {
 std::vector<MonitorUpdate> Monitor::collect() {
   std::vector<MonitorUpdate> out;
   if (!worker_) return out;
+  wait();
   Worker& w = *worker_;
-  std::unique_lock lock(w.m);
-  w.cv.wait(lock, [&] { return !w.has_job && !w.busy; });
+  std::lock_guard lock(w.m);
   out.swap(w.results);
   if (w.error) {
     const std::exception_ptr e = w.error;
     w.error = nullptr;
     std::rethrow_exception(e);
   }
-  aligner_.set_latency(latency_s_);
   return out;
 }
 
 std::vector<MonitorUpdate> Monitor::finish() {
   std::vector<MonitorUpdate> out;
   if (worker_) {
-    out = poll();  // aligns what is decidable and hands it over
-    std::vector<MonitorUpdate> last = poll();  // waits for it
-    for (auto& u : last) out.push_back(std::move(u));
-    aligner_.set_latency(latency_s_);
+    out = poll();  // aligns what is decidable and queues it
+    for (auto& u : collect()) out.push_back(std::move(u));
   }
   // The rest on this thread (the worker is idle).
   auto direct = [&](const BlockReport& rep) {

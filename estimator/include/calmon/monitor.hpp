@@ -53,10 +53,10 @@ struct MonitorUpdate {
 };
 
 /// With options.threads = 2 the monitor is a two-stage pipeline: poll() aligns the returns
-/// received so far on the caller's thread (INS interpolation, georeferencing) and hands them to a
-/// worker thread that feeds the window and solves; poll() returns the updates of the batch handed
-/// over at the previous poll() (it waits for that batch first), so updates arrive one poll later
-/// than with one thread. The updates are the one-thread monitor's, bit for bit (tested).
+/// received so far on the caller's thread (INS interpolation, georeferencing) and queues them for
+/// a worker thread that feeds the window and solves; poll() returns the updates the worker has
+/// made so far, so they can come some polls later than with one thread (collect() waits for all).
+/// The updates are the one-thread monitor's, bit for bit, in the same order (tested).
 /// With time_latency estimated it runs on one thread: each block's returns must be interpolated
 /// at the latency the block before it left, which the aligner cannot know ahead of the window.
 /// window(), detector() and set_reference() wait for the worker; finish() drains the pipeline.
