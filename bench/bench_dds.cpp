@@ -84,11 +84,12 @@ double vm_hwm_mib(pid_t pid) {
 
 int main(int argc, char** argv) {
   if (argc < 2) {
-    std::fprintf(stderr, "usage: bench_dds <build dir> [seconds of data]\n");
+    std::fprintf(stderr, "usage: bench_dds <build dir> [seconds of data] [daemon.estimator_threads]\n");
     return 2;
   }
   const fs::path build = argv[1];
   const double seconds = argc > 2 ? std::atof(argv[2]) : 300.0;
+  const int threads = argc > 3 ? std::atoi(argv[3]) : 2;
   const fs::path src = fs::path(CALMON_SOURCE_DIR);
   if (!std::getenv("CYCLONEDDS_URI")) setenv("CYCLONEDDS_URI", ("file://" + (src / "deploy/cyclonedds/loopback.xml").string()).c_str(), 1);
   const std::uint32_t domain = 210 + static_cast<std::uint32_t>(getpid() % 20);  // not the tests' domains
@@ -144,7 +145,7 @@ int main(int argc, char** argv) {
   {
     std::ofstream c(dir / "calmon.toml");
     c << "[sensor]\nid = \"lidar0\"\n[dds]\ndomain_id = " << domain << "\n[daemon]\nlog_dir = \"" << (dir / "logs").string()
-      << "\"\nqueue_returns = 10000000\nhealth_rate_hz = 20.0\n[surface]\nroughness_m = 0.05\n";
+      << "\"\nqueue_returns = 10000000\nhealth_rate_hz = 20.0\nestimator_threads = " << threads << "\n[surface]\nroughness_m = 0.05\n";
     for (const char* p : {"boresight_roll", "boresight_pitch", "boresight_yaw"}) c << "[parameters." << p << "]\nsigma_deg = 0.001\n";
   }
   const pid_t daemon = fork();
@@ -196,10 +197,10 @@ int main(int argc, char** argv) {
     h = health;
   }
   // Health comes 20 times a second: the end is known to 50 ms; the publish time is exact.
-  std::printf("through calmond: %zu returns published in %.2f s (%.2f M returns/s), %llu taken and processed within %.1f s "
+  std::printf("through calmond (daemon.estimator_threads = %d): %zu returns published in %.2f s (%.2f M returns/s), %llu taken and processed within %.1f s "
               "(%.2f M returns/s at least); refused %llu, DDS samples lost %llu, invalid %llu, aligner overflow %llu, "
               "outside INS %llu\n",
-              sent, publish_s, static_cast<double>(sent) / publish_s / 1e6, static_cast<unsigned long long>(h.returns_processed),
+              threads, sent, publish_s, static_cast<double>(sent) / publish_s / 1e6, static_cast<unsigned long long>(h.returns_processed),
               done_s,
               done_s > 0 ? static_cast<double>(sent) / done_s / 1e6 : 0.0,
               static_cast<unsigned long long>(h.dropped_decimated), static_cast<unsigned long long>(h.samples_lost),

@@ -147,14 +147,9 @@ void memory(double rate_hz, double seconds) {
   const MonitorOptions mo = options_for(sc, kBoresight);
   Monitor m(std::make_shared<PalmerScanner>(sc.nadir_angle_rad), mo);
   sim::SortieSimulator simu(sc);
-  std::vector<InsSample> ins;
-  std::vector<ReturnSample> ret;
   double rss_first = 0, rss_max = 0;
   std::size_t est_max = 0, pend_max = 0, ins_max = 0, n = 0;
-  for (double t = 0.25;; t += 0.25) {
-    ins.clear();
-    ret.clear();
-    const bool more = simu.advance(t, ins, ret);
+  simu.play(0.25, [&](std::span<const InsSample> ins, std::span<const ReturnSample> ret, double t) {
     n += ret.size();
     for (const auto& x : ins) m.push_ins(x);
     for (const auto& r : ret) m.push_return(r);
@@ -165,8 +160,8 @@ void memory(double rate_hz, double seconds) {
     const double rss = bench::current_rss_mib();
     if (t >= seconds / 4 && rss_first == 0) rss_first = rss;
     rss_max = std::max(rss_max, rss);
-    if (!more) break;
-  }
+    return true;
+  });
   const double bound_bytes = static_cast<double>(est_max) + static_cast<double>(m.aligner().capacity()) * sizeof(ReturnSample) +
                              static_cast<double>(ins_max) * (sizeof(InsSample) + 96);
   std::printf("  %7.0f Hz, %4.0f s (%zu returns): window %.0f kB, return buffer peak %zu of %zu (%.1f MB at capacity), "
@@ -194,17 +189,12 @@ void honesty(double rate_hz, int seeds) {
       if (w.add(o, b)) e = w.solve();
     };
     sim::SortieSimulator simu(sc);
-    std::vector<InsSample> ins;
-    std::vector<ReturnSample> ret;
-    for (double t = 1.0;; t += 1.0) {
-      ins.clear();
-      ret.clear();
-      const bool more = simu.advance(t, ins, ret);
+    simu.play(1.0, [&](std::span<const InsSample> ins, std::span<const ReturnSample> ret, double) {
       for (const auto& x : ins) al.push_ins(x);
       for (const auto& r : ret) al.push_return(r);
       al.release(sink);
-      if (!more) break;
-    }
+      return true;
+    });
     al.flush(sink);
     if (w.close_block()) e = w.solve();
     for (int i = 0; i < 3; ++i) {

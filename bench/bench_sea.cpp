@@ -113,8 +113,6 @@ bool judged(ParamState s) { return s == ParamState::nominal || s == ParamState::
 Result run(const sim::Scenario& sc, const MonitorOptions& mo, double stop_at_s = 1e12) {
   Monitor m(std::make_shared<PalmerScanner>(sc.nadir_angle_rad), mo);
   sim::SortieSimulator simu(sc);
-  std::vector<InsSample> ins;
-  std::vector<ReturnSample> ret;
   Result r;
   auto take = [&](std::vector<MonitorUpdate> ups) {
     for (auto& u : ups) {
@@ -131,15 +129,12 @@ Result run(const sim::Scenario& sc, const MonitorOptions& mo, double stop_at_s =
       r.truth_last = simu.truth_at(sim::sortie_time_s(sc, r.last.time_ns));
     }
   };
-  for (double t = 1.0;; t += 1.0) {
-    ins.clear();
-    ret.clear();
-    const bool more = simu.advance(t, ins, ret);
+  simu.play(1.0, [&](std::span<const InsSample> ins, std::span<const ReturnSample> ret, double t) {
     for (const auto& x : ins) m.push_ins(x);
     for (const auto& x : ret) m.push_return(x);
     take(m.poll());
-    if (!more || t > stop_at_s + 2.0) break;
-  }
+    return !(t > stop_at_s + 2.0);
+  });
   take(m.finish());
   for (const auto& l : sc.lines) r.flight_s += std::min(l.duration_s, stop_at_s);
   return r;

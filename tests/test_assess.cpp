@@ -109,8 +109,6 @@ struct Actual {
 Actual run_monitor(const sim::Scenario& sc, const MonitorOptions& mo) {
   Monitor m(std::make_shared<PalmerScanner>(sc.nadir_angle_rad), mo);
   sim::SortieSimulator simu(sc);
-  std::vector<InsSample> ins;
-  std::vector<ReturnSample> ret;
   Actual a;
   auto take = [&](const std::vector<MonitorUpdate>& ups) {
     for (const auto& u : ups) {
@@ -121,15 +119,12 @@ Actual run_monitor(const sim::Scenario& sc, const MonitorOptions& mo) {
       a.judged.push_back(j);
     }
   };
-  for (double t = 1.0;; t += 1.0) {
-    ins.clear();
-    ret.clear();
-    const bool more = simu.advance(t, ins, ret);
+  simu.play(1.0, [&](std::span<const InsSample> ins, std::span<const ReturnSample> ret, double) {
     for (const auto& x : ins) m.push_ins(x);
     for (const auto& x : ret) m.push_return(x);
     take(m.poll());
-    if (!more) break;
-  }
+    return true;
+  });
   take(m.finish());
   return a;
 }

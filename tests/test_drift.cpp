@@ -231,8 +231,6 @@ template <class Filter>
 SortieRun run_monitor(const sim::Scenario& sc, const MonitorOptions& mo, Filter&& drop_ins, double poll_s = 0.5) {
   Monitor m(std::make_shared<PalmerScanner>(sc.nadir_angle_rad), mo);
   sim::SortieSimulator simu(sc);
-  std::vector<InsSample> ins;
-  std::vector<ReturnSample> ret;
   SortieRun r;
   auto take = [&](std::vector<MonitorUpdate> ups) {
     for (auto& u : ups) {
@@ -241,17 +239,14 @@ SortieRun run_monitor(const sim::Scenario& sc, const MonitorOptions& mo, Filter&
       r.updates.push_back(std::move(u));
     }
   };
-  for (double t = poll_s;; t += poll_s) {
-    ins.clear();
-    ret.clear();
-    const bool more = simu.advance(t, ins, ret);
+  simu.play(poll_s, [&](std::span<const InsSample> ins, std::span<const ReturnSample> ret, double) {
     for (const auto& x : ins) {
       if (!drop_ins(sim::sortie_time_s(sc, x.time_ns))) m.push_ins(x);
     }
     for (const auto& x : ret) m.push_return(x);
     take(m.poll());
-    if (!more) break;
-  }
+    return true;
+  });
   take(m.finish());
   r.pipelined = m.pipelined();
   return r;
@@ -390,8 +385,6 @@ TEST(MonitorScenario, DetectsABoresightStepAndNothingBefore) {
   mo.window.provisional_returns = 250;
   Monitor m(std::make_shared<PalmerScanner>(sc.nadir_angle_rad), mo);
   sim::SortieSimulator simu(sc);
-  std::vector<InsSample> ins;
-  std::vector<ReturnSample> ret;
   double first_roll_drift_s = -1.0;
   std::vector<Alert> early;
   std::size_t updates = 0;
@@ -407,15 +400,12 @@ TEST(MonitorScenario, DetectsABoresightStepAndNothingBefore) {
       }
     }
   };
-  for (double t = 0.5;; t += 0.5) {
-    ins.clear();
-    ret.clear();
-    const bool more = simu.advance(t, ins, ret);
+  simu.play(0.5, [&](std::span<const InsSample> ins, std::span<const ReturnSample> ret, double) {
     for (const auto& x : ins) m.push_ins(x);
     for (const auto& r : ret) m.push_return(r);
     take(m.poll());
-    if (!more) break;
-  }
+    return true;
+  });
   take(m.finish());
   EXPECT_GT(updates, 230u);
   EXPECT_TRUE(early.empty()) << early.front().message;

@@ -523,20 +523,15 @@ CampaignResult run_campaign(const TempDir& d, std::size_t sorties, double creep_
       }
     };
     sim::SortieSimulator simu(sc);
-    std::vector<InsSample> ins;
-    std::vector<ReturnSample> ret;
-    for (double t = 1.0;; t += 1.0) {
-      ins.clear();
-      ret.clear();
-      const bool more = simu.advance(t, ins, ret);
+    simu.play(1.0, [&](std::span<const InsSample> ins, std::span<const ReturnSample> ret, double) {
       for (const auto& x : ins) {
         rec.note_data(x.time_ns);
         m.push_ins(x);
       }
       for (const auto& x : ret) m.push_return(x);
       take(m.poll());
-      if (!more) break;
-    }
+      return true;
+    });
     take(m.finish());
     EXPECT_TRUE(log.close(rec.summary(json::object())));
   }

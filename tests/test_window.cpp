@@ -58,8 +58,6 @@ Fed feed(const sim::Scenario& sc, WindowedEstimator& w, double chunk_s = 1.0,
   StreamAligner al(ao);
   sim::SortieSimulator simu(sc);
   Fed f;
-  std::vector<InsSample> ins;
-  std::vector<ReturnSample> ret;
   auto sink = [&](const Observation& o, std::int64_t b) {
     if (auto rep = w.add(o, b)) {
       f.blocks.push_back(*rep);
@@ -69,18 +67,15 @@ Fed feed(const sim::Scenario& sc, WindowedEstimator& w, double chunk_s = 1.0,
       f.max_bytes = std::max(f.max_bytes, w.stored_bytes());
     }
   };
-  for (double t = chunk_s;; t += chunk_s) {
-    ins.clear();
-    ret.clear();
-    const bool more = simu.advance(t, ins, ret);
+  simu.play(chunk_s, [&](std::span<const InsSample> ins, std::span<const ReturnSample> ret, double) {
     for (const auto& x : ins) al.push_ins(x);
     for (auto r : ret) {
       if (corrupt) corrupt(r);
       al.push_return(r);
     }
     al.release(sink);
-    if (!more) break;
-  }
+    return true;
+  });
   al.flush(sink);
   if (auto rep = w.close_block()) {
     f.blocks.push_back(*rep);
@@ -247,17 +242,12 @@ TEST(WindowedEstimator, HoldsEveryUsableBlockOfItsSpanWhateverTheEstimatesDo) {
       max_jump = std::max(max_jump, std::abs(e.estimate[0] - previous[0]));
       previous = e.estimate;
     };
-    std::vector<InsSample> ins;
-    std::vector<ReturnSample> ret;
-    for (double t = 1.0;; t += 1.0) {
-      ins.clear();
-      ret.clear();
-      const bool more = simu.advance(t, ins, ret);
+    simu.play(1.0, [&](std::span<const InsSample> ins, std::span<const ReturnSample> ret, double) {
       for (const auto& x : ins) al.push_ins(x);
       for (const auto& r : ret) al.push_return(r);
       al.release(sink);
-      if (!more) break;
-    }
+      return true;
+    });
     EXPECT_GT(checks, 140u);
     EXPECT_GT(used.size(), 55u);          // a full window at the end
     EXPECT_GT(max_jump, 0.2 * kDeg);      // the estimates did move a lot (from a degree off)

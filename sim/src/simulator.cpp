@@ -325,6 +325,18 @@ SortieSimulator::SortieSimulator(Scenario scenario)
     : impl_(std::make_unique<Impl>(std::move(scenario))) {}
 SortieSimulator::~SortieSimulator() = default;
 
+void SortieSimulator::play(
+    double step_s, const std::function<bool(std::span<const InsSample>, std::span<const ReturnSample>, double)>& step) {
+  std::vector<InsSample> ins;
+  std::vector<ReturnSample> ret;
+  for (double t = step_s;; t += step_s) {
+    ins.clear();
+    ret.clear();
+    const bool more = advance(t, ins, ret);
+    if (!step(ins, ret, t) || !more) return;
+  }
+}
+
 bool SortieSimulator::advance(double until_s, std::vector<InsSample>& ins,
                               std::vector<ReturnSample>& returns, std::vector<bool>* outlier,
                               std::vector<double>* twtt_s) {

@@ -14,7 +14,9 @@
 #include "calmon/trajectory.hpp"
 
 #include <cstdint>
+#include <functional>
 #include <memory>
+#include <span>
 #include <random>
 #include <vector>
 
@@ -120,6 +122,11 @@ class SortieSimulator {
   /// order per stream. Returns false once the sortie has ended.
   bool advance(double until_s, std::vector<InsSample>& ins, std::vector<ReturnSample>& returns,
                std::vector<bool>* outlier = nullptr, std::vector<double>* twtt_s = nullptr);
+  /// Plays the whole sortie in steps of step_s sortie seconds: step(ins, returns, until_s) gets
+  /// each step's INS solutions and returns (those before until_s not given yet), until the
+  /// sortie has ended or step returns false. The loop tests and benchmarks drive a monitor with.
+  void play(double step_s,
+            const std::function<bool(std::span<const InsSample>, std::span<const ReturnSample>, double until_s)>& step);
   double duration_s() const;
   const Scenario& scenario() const;
   /// True calibration at sortie time t_s.
