@@ -29,7 +29,9 @@ void set_attitude(Observation& obs, double roll, double pitch, double heading) {
 }
 
 void set_attitude(Observation& obs, const Eigen::Matrix3d& R) {
-  const double cp = std::hypot(R(0, 0), R(1, 0));  // cos(pitch), > 0 short of +-90 degrees pitch
+  // cos(pitch), > 0 short of +-90 degrees pitch. Entries of a rotation: no overflow to guard
+  // against, so the plain root (std::hypot's care costs 5 % of the aligner).
+  const double cp = std::sqrt(R(0, 0) * R(0, 0) + R(1, 0) * R(1, 0));
   if (!(cp > 1e-9)) {
     const Eigen::Vector3d a = euler_zyx_angles(R);
     set_attitude(obs, a.x(), a.y(), a.z());
@@ -141,7 +143,7 @@ void Geolocator::condition(const Observation& obs, const SurfaceSegment& s,
   out.point_height_m = height_at_offset(obs.height_m, d_n, obs.radii);
   out.horizontal_offset_m = std::sqrt(d_n.x() * d_n.x() + d_n.y() * d_n.y());
   {
-    const double speed = std::hypot(obs.v_n_mps.x(), obs.v_n_mps.y());
+    const double speed = std::sqrt(obs.v_n_mps.x() * obs.v_n_mps.x() + obs.v_n_mps.y() * obs.v_n_mps.y());
     out.along_track_offset_m = speed > 0.1 ? std::abs(d_n.x() * obs.v_n_mps.x() + d_n.y() * obs.v_n_mps.y()) / speed
                                            : out.horizontal_offset_m;
   }
