@@ -34,15 +34,21 @@ for ins in "--ins $dir/st/ins.csv" "--sbet $dir/st/ins.sbet"; do
   "$calmon" calibrate --config "$dir/st/calmon.toml" $ins --returns "$dir/st/returns.csv" --json --streaming off >"$dir/st/off.json"
   # shellcheck disable=SC2086
   "$calmon" calibrate --config "$dir/st/calmon.toml" $ins --returns "$dir/st/returns.csv" --json --streaming on >"$dir/st/on.json"
-  python3 - "$dir/st/off.json" "$dir/st/on.json" <<'PY'
+  # shellcheck disable=SC2086
+  "$calmon" calibrate --config "$dir/st/calmon.toml" $ins --returns "$dir/st/returns.csv" --json --streaming on \
+    --no-scratch --threads 1 >"$dir/st/parse.json"
+  python3 - "$dir/st/off.json" "$dir/st/on.json" "$dir/st/parse.json" <<'PY'
 import json, sys
-a, b = (json.load(open(f)) for f in sys.argv[1:])
-assert a["streamed"] is False and b["streamed"] is True
+a, b, c = (json.load(open(f)) for f in sys.argv[1:])
+assert a["streamed"] is False and b["streamed"] is True and c["streamed"] is True
+assert b["streaming"]["scratch"]["used"] is True and b["streaming"]["scratch"]["bytes"] > 0, b["streaming"]
+assert c["streaming"]["scratch"]["used"] is False and c["streaming"]["threads"] == 1, c["streaming"]
 assert a["status"] == "ok", a["status"]
-for k in a:
-    if k not in ("seconds_per_pass", "streamed"):
-        assert a[k] == b[k], (k, a[k], b[k])
-print("streamed calibration equals the in-memory one")
+for other in (b, c):
+    for k in a:
+        if k not in ("seconds_per_pass", "streamed"):
+            assert a[k] == other[k], (k, a[k], other[k])
+print("streamed calibration (scratch copy, or parsing each pass on one thread) equals the in-memory one")
 PY
 done
 if "$calmon" calibrate --ins "$dir/st/ins.csv" --pings "$dir/st/returns.csv" --streaming on 2>"$dir/err"; then exit 1; fi

@@ -3,6 +3,10 @@
 
 #include <gtest/gtest.h>
 
+#include <sys/resource.h>
+
+#include <csignal>
+
 #include <array>
 #include <filesystem>
 #include <fstream>
@@ -156,6 +160,78 @@ TEST(Replay, StreamsReadTheSameOnEveryPassAndReportErrorsThroughThePrefetch) {
     } catch (const ReplayError& e) {
       EXPECT_NE(std::string(e.what()).find("bad.csv:30001: column 'range_m'"), std::string::npos) << e.what();
     }
+  }
+  fs::remove_all(d);
+}
+
+// The scratch copy of the first pass: later passes read it and give the same returns; where it
+// cannot be made (no such directory) or written (a full disk: a file-size limit makes the writes
+// fail part-way, as a full disk would), it is given up with the reason and every pass reads the
+// CSV again, the same returns all the same.
+TEST(Replay, ScratchCopyGivesTheSameReturnsAndIsGivenUpOnAFullDisk) {
+  const fs::path d = temp_dir();
+  const sim::SimulatedSortie s = sim::simulate(sim::seed_one_dynamic_line(2000.0, 20.0));
+  write_returns_csv(d / "returns.csv", s.returns);
+  const auto ret = read_returns_csv(d / "returns.csv");
+  auto drain = [](ReturnStream& stream) {
+    std::vector<ReturnSample> out, buf(5000);
+    while (const std::size_t n = stream.read(buf)) out.insert(out.end(), buf.begin(), buf.begin() + static_cast<std::ptrdiff_t>(n));
+    return out;
+  };
+  auto same = [&](const std::vector<ReturnSample>& a) {
+    if (a.size() != ret.size()) return false;
+    for (std::size_t i = 0; i < a.size(); ++i) {
+      if (a[i].time_ns != ret[i].time_ns || a[i].range_m != ret[i].range_m || a[i].scan_angle_rad != ret[i].scan_angle_rad ||
+          a[i].flags != ret[i].flags) {
+        return false;
+      }
+    }
+    return true;
+  };
+  {
+    ReturnsCsvStream file(d / "returns.csv");
+    ScratchReturnStream scratch(file, d);
+    PrefetchingReturnStream prefetch(scratch, 5000);
+    for (int pass = 0; pass < 3; ++pass) {
+      if (pass > 0) prefetch.rewind();
+      EXPECT_TRUE(same(drain(prefetch))) << pass;
+      EXPECT_TRUE(scratch.complete());
+    }
+    EXPECT_TRUE(scratch.problem().empty()) << scratch.problem();
+    EXPECT_EQ(scratch.bytes(), ret.size() * sizeof(ReturnSample));
+    // Unlinked at once: nothing in the directory but the CSV.
+    EXPECT_EQ(std::distance(fs::directory_iterator(d), fs::directory_iterator()), 1);
+  }
+  {
+    ReturnsCsvStream file(d / "returns.csv");
+    ScratchReturnStream scratch(file, d / "missing");
+    for (int pass = 0; pass < 2; ++pass) {
+      if (pass > 0) scratch.rewind();
+      EXPECT_TRUE(same(drain(scratch)));
+    }
+    EXPECT_FALSE(scratch.complete());
+    EXPECT_NE(scratch.problem().find("cannot create a scratch file in"), std::string::npos) << scratch.problem();
+  }
+  {
+    // 200 kB of room: the copy fails part-way through the first pass.
+    struct rlimit old {};
+    ASSERT_EQ(getrlimit(RLIMIT_FSIZE, &old), 0);
+    const auto previous = std::signal(SIGXFSZ, SIG_IGN);
+    struct rlimit small = old;
+    small.rlim_cur = 200'000;
+    ASSERT_EQ(setrlimit(RLIMIT_FSIZE, &small), 0);
+    ReturnsCsvStream file(d / "returns.csv");
+    ScratchReturnStream scratch(file, d);
+    std::vector<std::vector<ReturnSample>> passes;
+    for (int pass = 0; pass < 3; ++pass) {
+      if (pass > 0) scratch.rewind();
+      passes.push_back(drain(scratch));
+    }
+    ASSERT_EQ(setrlimit(RLIMIT_FSIZE, &old), 0);
+    std::signal(SIGXFSZ, previous);
+    for (const auto& p : passes) EXPECT_TRUE(same(p));
+    EXPECT_FALSE(scratch.complete());
+    EXPECT_NE(scratch.problem().find("writing the scratch file failed after"), std::string::npos) << scratch.problem();
   }
   fs::remove_all(d);
 }

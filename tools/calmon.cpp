@@ -49,6 +49,8 @@ struct CalibrateArgs {
   std::uint32_t keep_every = 1;
   std::string streaming = "auto";  // auto, on, off
   int threads = 2;                 // streamed: 2 parses on a second thread
+  fs::path scratch_dir;            // streamed: where the first pass's binary copy goes ("" = TMPDIR)
+  bool no_scratch = false;
 };
 
 // --from-s / --to-s / --keep-every as a selection of the replay files.
@@ -200,7 +202,7 @@ bool streams(const CalibrateArgs& a) {
 }
 
 int report_calibration(const CalibrateArgs& a, const Config& cfg, const AdjustmentResult& r, const PreparationCounts& data,
-                       const std::optional<SteeringFit>& steering, bool streamed);
+                       const std::optional<SteeringFit>& steering, const nlohmann::json& streamed);
 
 // The batch over streams: returns and INS read again on every pass, in bounded memory.
 int calibrate_streaming(const CalibrateArgs& a, const Config& cfg, const TimeSelection& sel, const TimeSelection& ins_sel) {
@@ -217,9 +219,13 @@ int calibrate_streaming(const CalibrateArgs& a, const Config& cfg, const TimeSel
   TimeSelection rsel = sel;
   rsel.on_rows = nullptr;
   ReturnsCsvStream file(a.returns, rsel);
+  // The first pass parses returns.csv and keeps a binary copy; the later ones read the copy.
+  std::optional<ScratchReturnStream> scratch;
+  if (!a.no_scratch) scratch.emplace(file, a.scratch_dir.empty() ? fs::temp_directory_path() : a.scratch_dir);
+  ReturnStream& source = scratch ? static_cast<ReturnStream&>(*scratch) : file;
   std::optional<PrefetchingReturnStream> prefetch;
-  if (a.threads > 1) prefetch.emplace(file);
-  ReturnStream& returns = prefetch ? static_cast<ReturnStream&>(*prefetch) : file;
+  if (a.threads > 1) prefetch.emplace(source);
+  ReturnStream& returns = prefetch ? static_cast<ReturnStream&>(*prefetch) : source;
   const auto sensor = make_sensor(cfg);
   AdjustmentOptions options = adjustment_options(cfg);
   tools::Progress passes("adjusting " + a.returns.filename().string() + " streamed (each pass reads it again)", "passes");
@@ -231,7 +237,14 @@ int calibrate_streaming(const CalibrateArgs& a, const Config& cfg, const TimeSel
   if (with_sigmas && with_sigmas->outside() > 0) {
     std::cerr << "calmon calibrate: " << with_sigmas->outside() << " INS solutions lie more than 10 s outside " << a.smrmsg.string() << "\n";
   }
-  return report_calibration(a, cfg, r, counts, std::nullopt, true);
+  nlohmann::json info = {{"threads", a.threads}};
+  if (scratch) {
+    if (!scratch->problem().empty()) std::cerr << "calmon calibrate: scratch file not used: " << scratch->problem() << "\n";
+    info["scratch"] = {{"used", scratch->complete()}, {"bytes", scratch->bytes()}, {"problem", scratch->problem()}};
+  } else {
+    info["scratch"] = {{"used", false}, {"bytes", 0}, {"problem", "--no-scratch"}};
+  }
+  return report_calibration(a, cfg, r, counts, std::nullopt, info);
 }
 
 int calibrate(const CalibrateArgs& a) {
@@ -316,15 +329,16 @@ int calibrate(const CalibrateArgs& a) {
     }
   }
   passes.finish();
-  return report_calibration(a, cfg, r, data, steering, false);
+  return report_calibration(a, cfg, r, data, steering, nullptr);
 }
 
 // Prints a batch result (table or JSON) and gives the exit status.
 int report_calibration(const CalibrateArgs& a, const Config& cfg, const AdjustmentResult& r, const PreparationCounts& data,
-                       const std::optional<SteeringFit>& steering, bool streamed) {
+                       const std::optional<SteeringFit>& steering, const nlohmann::json& streamed) {
   if (a.json) {
     nlohmann::json j = to_json(r, data);
-    j["streamed"] = streamed;
+    j["streamed"] = !streamed.is_null();
+    if (!streamed.is_null()) j["streaming"] = streamed;
     if (steering) {
       j["steering_sound_speed"] = {{"observable", steering->observable},
                                    {"error_mps", steering->error_mps},
@@ -334,7 +348,12 @@ int report_calibration(const CalibrateArgs& a, const Config& cfg, const Adjustme
     std::cout << j.dump(2) << '\n';
   } else {
     std::cout << format_table(r, data, cfg.reference);
-    if (streamed) std::cout << a.returns.string() << " was streamed: read again on each of the " << r.passes << " passes, never held in memory\n";
+    if (!streamed.is_null()) {
+      std::cout << a.returns.string() << " was streamed, never held in memory: "
+                << (streamed["scratch"]["used"].get<bool>() ? "parsed once into a binary scratch file that the other passes read ("
+                                                                : "parsed again on each pass (")
+                << r.passes << " passes)\n";
+    }
     if (steering) {
       char line[256];
       if (steering->observable) {
@@ -535,6 +554,10 @@ int main(int argc, char** argv) {
                   "Read returns.csv again on every pass instead of holding it in memory: on, off, or auto (on when the "
                   "selected returns would take over 1 GB in memory)")
       ->check(CLI::IsMember({"auto", "on", "off"}));
+  cal->add_option("--scratch-dir", ca.scratch_dir,
+                  "Streamed: directory of the first pass's binary copy of the returns (32 bytes each; default: TMPDIR or /tmp)")
+      ->check(CLI::ExistingDirectory);
+  cal->add_flag("--no-scratch", ca.no_scratch, "Streamed: no binary copy; every pass parses returns.csv again");
   cal->add_option("--threads", ca.threads, "Streamed: 2 parses returns.csv on a second thread while the first adjusts; 1 does both in turn")
       ->check(CLI::Range(1, 2));
   cal->add_flag("--json", ca.json, "Print one JSON object instead of a table");

@@ -5,6 +5,9 @@
 
 #include <array>
 #include <bit>
+#include <cerrno>
+#include <cstring>
+#include <unistd.h>
 #include <condition_variable>
 #include <exception>
 #include <mutex>
@@ -606,6 +609,91 @@ std::size_t PrefetchingReturnStream::read(std::span<ReturnSample> out) {
   p.have = false;
   if (n == 0) p.end = true;
   p.cv.notify_all();
+  return n;
+}
+
+struct ScratchReturnStream::Impl {
+  explicit Impl(ReturnStream& s) : inner(s) {}
+  ReturnStream& inner;
+  std::FILE* file = nullptr;
+  std::string problem;
+  bool complete = false;   // the first pass was written whole
+  bool replaying = false;  // this pass reads the file
+  std::uint64_t bytes = 0;
+  void give_up(const std::string& why) {
+    problem = why;
+    if (file != nullptr) std::fclose(file);  // unlinked: its space is freed with it
+    file = nullptr;
+    complete = replaying = false;
+    bytes = 0;
+  }
+};
+
+ScratchReturnStream::ScratchReturnStream(ReturnStream& inner, const std::filesystem::path& dir)
+    : impl_(std::make_unique<Impl>(inner)) {
+  std::string name = (dir / "calmon-returns-XXXXXX").string();
+  const int fd = mkstemp(name.data());
+  if (fd < 0) {
+    impl_->problem = "cannot create a scratch file in " + dir.string() + ": " + std::strerror(errno);
+    return;
+  }
+  unlink(name.c_str());  // nothing is left behind, whatever happens to this process
+  impl_->file = fdopen(fd, "w+b");
+  if (impl_->file == nullptr) {
+    close(fd);
+    impl_->problem = "cannot open a scratch file in " + dir.string() + ": " + std::strerror(errno);
+  }
+}
+ScratchReturnStream::~ScratchReturnStream() {
+  if (impl_->file != nullptr) std::fclose(impl_->file);
+}
+const std::string& ScratchReturnStream::problem() const { return impl_->problem; }
+bool ScratchReturnStream::complete() const { return impl_->complete; }
+std::uint64_t ScratchReturnStream::bytes() const { return impl_->bytes; }
+
+void ScratchReturnStream::rewind() {
+  Impl& p = *impl_;
+  if (p.complete) {
+    if (std::fseek(p.file, 0, SEEK_SET) == 0) {
+      p.replaying = true;
+      return;
+    }
+    p.give_up(std::string("cannot rewind the scratch file: ") + std::strerror(errno));
+  }
+  p.inner.rewind();
+  if (p.file != nullptr) {
+    // A first pass cut short: written again from the start.
+    if (std::fflush(p.file) != 0 || ftruncate(fileno(p.file), 0) != 0 || std::fseek(p.file, 0, SEEK_SET) != 0) {
+      p.give_up(std::string("cannot reset the scratch file: ") + std::strerror(errno));
+    }
+    p.bytes = 0;
+  }
+}
+
+std::size_t ScratchReturnStream::read(std::span<ReturnSample> out) {
+  Impl& p = *impl_;
+  if (p.replaying) {
+    const std::size_t n = std::fread(out.data(), sizeof(ReturnSample), out.size(), p.file);
+    if (n < out.size() && std::ferror(p.file)) {
+      throw ReplayError(std::string("reading the scratch file of the returns: ") + std::strerror(errno));
+    }
+    return n;
+  }
+  const std::size_t n = p.inner.read(out);
+  if (p.file == nullptr) return n;
+  if (n > 0) {
+    if (std::fwrite(out.data(), sizeof(ReturnSample), n, p.file) != n) {
+      p.give_up(std::string("writing the scratch file failed after ") + std::to_string(p.bytes) + " bytes: " +
+                std::strerror(errno) + "; every pass reads the returns again instead");
+      return n;
+    }
+    p.bytes += n * sizeof(ReturnSample);
+  } else if (std::fflush(p.file) != 0) {
+    p.give_up(std::string("writing the scratch file failed at its end: ") + std::strerror(errno) +
+              "; every pass reads the returns again instead");
+  } else {
+    p.complete = true;
+  }
   return n;
 }
 

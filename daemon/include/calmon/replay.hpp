@@ -16,6 +16,7 @@
 #include <functional>
 #include <memory>
 #include <span>
+#include <string>
 #include <optional>
 #include <stdexcept>
 #include <string_view>
@@ -167,6 +168,29 @@ class PrefetchingReturnStream final : public ReturnStream {
   ~PrefetchingReturnStream() override;
   void rewind() override;
   std::size_t read(std::span<ReturnSample> out) override;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+/// The first pass of the inner stream is also written, as packed binary records of 32 bytes,
+/// to an unlinked scratch file in `dir`; later passes read that file instead of parsing the
+/// source again (a 5-hour, 10 kHz sortie: 5.8 GB, where its returns.csv is 7.7 GB of text). If the
+/// file cannot be created or written (no such directory, a full disk), problem() says why, the
+/// file is given up (its space freed) and every pass reads the source again: slower, never
+/// different.
+class ScratchReturnStream final : public ReturnStream {
+ public:
+  ScratchReturnStream(ReturnStream& inner, const std::filesystem::path& dir);
+  ~ScratchReturnStream() override;
+  void rewind() override;
+  std::size_t read(std::span<ReturnSample> out) override;
+  /// Why the scratch file is not used; empty while it is.
+  const std::string& problem() const;
+  /// Whether the later passes read the scratch file.
+  bool complete() const;
+  std::uint64_t bytes() const;
 
  private:
   struct Impl;
