@@ -646,12 +646,13 @@ TEST(StreamingBatch, EqualsTheInMemoryAdjustmentBitForBit) {
   ASSERT_GT(d.dropped_ins_gap, 0u);
   ASSERT_GT(memory.returns_rejected, 100u);
 
-  for (std::size_t chunk : {std::size_t{997}, std::size_t{65'536}}) {
+  for (const auto& [chunk, threads] : {std::pair<std::size_t, int>{997, 1}, {65'536, 1}, {997, 2}}) {
     VectorReturns returns(s.returns, chunk);
     VectorIns ins(s.ins, 61);
     PreparationCounts c;
-    const AdjustmentResult streamed = calibrate_batch(PalmerScanner(sc.nadir_angle_rad), returns, ins, max_gap_ns, prep, o, &c);
-    SCOPED_TRACE(chunk);
+    const AdjustmentResult streamed =
+        calibrate_batch(PalmerScanner(sc.nadir_angle_rad), returns, ins, max_gap_ns, prep, o, &c, threads);
+    SCOPED_TRACE(std::to_string(chunk) + " returns a chunk, " + std::to_string(threads) + " threads");
     expect_identical(memory, streamed);
     EXPECT_EQ(c.kept, d.observations.size());
     EXPECT_EQ(c.num_segments, d.num_segments);
@@ -675,9 +676,11 @@ TEST(StreamingBatch, PreparesTheSameObservations) {
   VectorReturns returns(s.returns, 333);
   VectorIns ins(s.ins, 7);
   StreamingPreparation src(returns, ins, 20'000'000, prep, 500);
-  for (int pass = 0; pass < 2; ++pass) {
+  StreamingPreparation src2(returns, ins, 20'000'000, prep, 500, 2);  // prepared on a second thread
+  for (int pass = 0; pass < 4; ++pass) {
+    StreamingPreparation& source = pass < 2 ? src : src2;
     std::size_t i = 0, mismatched = 0;
-    src.for_each([&](std::span<const Observation> chunk) {
+    source.for_each([&](std::span<const Observation> chunk) {
       for (const Observation& o : chunk) {
         ASSERT_LT(i, d.observations.size());
         const Observation& e = d.observations[i++];
@@ -693,6 +696,7 @@ TEST(StreamingBatch, PreparesTheSameObservations) {
     EXPECT_EQ(mismatched, 0u) << "pass " << pass;
   }
   EXPECT_EQ(src.num_segments(), d.num_segments);
+  EXPECT_EQ(src2.num_segments(), d.num_segments);
   EXPECT_GT(d.num_segments, 5);
 }
 
@@ -700,14 +704,16 @@ TEST(StreamingBatch, RefusesReturnsOutOfTimeOrder) {
   const sim::Scenario sc = sim::seed_one_dynamic_line(100.0, 20.0);
   sim::SimulatedSortie s = sim::simulate(sc);
   std::swap(s.returns[700], s.returns[1500]);
-  VectorReturns returns(s.returns, 256);
-  VectorIns ins(s.ins, 4096);
-  try {
-    calibrate_batch(PalmerScanner(sc.nadir_angle_rad), returns, ins, 20'000'000, PreparationOptions{},
-                    options_for(sc, kBoresight));
-    FAIL() << "no error";
-  } catch (const std::runtime_error& e) {
-    EXPECT_NE(std::string(e.what()).find("return 702 is earlier"), std::string::npos) << e.what();
+  for (int threads : {1, 2}) {  // the error comes from the preparing thread too
+    VectorReturns returns(s.returns, 256);
+    VectorIns ins(s.ins, 4096);
+    try {
+      calibrate_batch(PalmerScanner(sc.nadir_angle_rad), returns, ins, 20'000'000, PreparationOptions{},
+                      options_for(sc, kBoresight), nullptr, threads);
+      FAIL() << "no error";
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find("return 702 is earlier"), std::string::npos) << e.what();
+    }
   }
 }
 

@@ -232,7 +232,7 @@ int calibrate_streaming(const CalibrateArgs& a, const Config& cfg, const TimeSel
   options.on_pass = [&](int n) { passes.update(n); };
   PreparationCounts counts;
   const AdjustmentResult r = calibrate_batch(*sensor, returns, ins, static_cast<std::int64_t>(std::llround(cfg.ins_max_gap_s * 1e9)),
-                                             preparation_options(cfg), options, &counts);
+                                             preparation_options(cfg), options, &counts, a.threads);
   passes.finish();
   if (with_sigmas && with_sigmas->outside() > 0) {
     std::cerr << "calmon calibrate: " << with_sigmas->outside() << " INS solutions lie more than 10 s outside " << a.smrmsg.string() << "\n";

@@ -8,6 +8,11 @@
 #include <algorithm>
 #include <bit>
 #include <chrono>
+#include <condition_variable>
+#include <deque>
+#include <exception>
+#include <mutex>
+#include <thread>
 #include <limits>
 #include <stdexcept>
 #include <string>
@@ -786,8 +791,83 @@ PreparedData prepare_observations(const Trajectory& trajectory,
 }
 
 StreamingPreparation::StreamingPreparation(ReturnStream& returns, InsStream& ins, std::int64_t ins_max_gap_ns,
-                                           const PreparationOptions& options, std::size_t chunk)
-    : returns_(returns), ins_(ins), max_gap_ns_(ins_max_gap_ns), opt_(options), chunk_(std::max<std::size_t>(chunk, 1)) {}
+                                           const PreparationOptions& options, std::size_t chunk, int threads)
+    : returns_(returns),
+      ins_(ins),
+      max_gap_ns_(ins_max_gap_ns),
+      opt_(options),
+      chunk_(std::max<std::size_t>(chunk, 1)),
+      threads_(threads) {}
+
+// Chunks are prepared on a second thread, up to three ahead of the caller's; the caller's
+// thread consumes them in order. An error of either side ends both and is rethrown here.
+void StreamingPreparation::pipelined(const std::function<bool(std::vector<Observation>&)>& produce,
+                                     const std::function<void(std::span<const Observation>)>& consume) {
+  constexpr std::size_t kAhead = 3;
+  std::mutex m;
+  std::condition_variable cv;
+  std::deque<std::vector<Observation>> ready;
+  std::vector<std::vector<Observation>> spare;
+  bool done = false, stop = false;
+  std::exception_ptr error;
+  std::thread producer([&] {
+    try {
+      for (;;) {
+        std::vector<Observation> obs;
+        {
+          std::unique_lock lock(m);
+          cv.wait(lock, [&] { return ready.size() < kAhead || stop; });
+          if (stop) return;
+          if (!spare.empty()) {
+            obs = std::move(spare.back());
+            spare.pop_back();
+          }
+        }
+        obs.reserve(chunk_);
+        const bool more = produce(obs);
+        std::lock_guard lock(m);
+        if (!more) {
+          done = true;
+          cv.notify_all();
+          return;
+        }
+        ready.push_back(std::move(obs));
+        cv.notify_all();
+      }
+    } catch (...) {
+      std::lock_guard lock(m);
+      error = std::current_exception();
+      done = true;
+      cv.notify_all();
+    }
+  });
+  try {
+    for (;;) {
+      std::vector<Observation> obs;
+      {
+        std::unique_lock lock(m);
+        cv.wait(lock, [&] { return !ready.empty() || done; });
+        if (ready.empty()) break;
+        obs = std::move(ready.front());
+        ready.pop_front();
+        cv.notify_all();
+      }
+      consume(obs);
+      std::lock_guard lock(m);
+      spare.push_back(std::move(obs));
+    }
+  } catch (...) {
+    {
+      std::lock_guard lock(m);
+      stop = true;
+    }
+    cv.notify_all();
+    producer.join();
+    throw;
+  }
+  producer.join();
+  if (error) std::rethrow_exception(error);
+}
 
 void StreamingPreparation::for_each(const std::function<void(std::span<const Observation>)>& f) {
   const bool first = passes_++ == 0;
@@ -824,16 +904,16 @@ void StreamingPreparation::for_each(const std::function<void(std::span<const Obs
   };
 
   std::vector<ReturnSample> rbuf(chunk_);
-  std::vector<Observation> obs;
-  obs.reserve(chunk_);
   std::int64_t last_ns = std::numeric_limits<std::int64_t>::min();
   std::uint64_t index = 0;
   std::size_t segment = 0;  // later passes: the segment of the last return kept
   InterpolatedPose pose;
   PreparationCounts counts;
-  for (;;) {
+  // The next chunk of observations (false at the end of the returns).
+  auto produce = [&](std::vector<Observation>& obs) -> bool {
+   for (;;) {
     const std::size_t n = returns_.read(rbuf);
-    if (n == 0) break;
+    if (n == 0) return false;
     if (rbuf[0].time_ns < last_ns) {
       throw std::runtime_error("returns out of time order: return " + std::to_string(index + 1) +
                                " is earlier than the one before (streaming needs returns in time order)");
@@ -873,7 +953,15 @@ void StreamingPreparation::for_each(const std::function<void(std::span<const Obs
       obs.push_back(make_observation(rs, pose, opt_.latency_s, ned.x(), ned.y(), static_cast<std::int32_t>(segment)));
     }
     index += n;
-    if (!obs.empty()) f(obs);
+    if (!obs.empty()) return true;
+   }
+  };
+  if (threads_ < 2) {
+    std::vector<Observation> obs;
+    obs.reserve(chunk_);
+    while (produce(obs)) f(obs);
+  } else {
+    pipelined(produce, f);
   }
   if (first) {
     counts_ = counts;
@@ -886,7 +974,7 @@ void StreamingPreparation::for_each(const std::function<void(std::span<const Obs
 
 AdjustmentResult calibrate_batch(const SensorModel& sensor, ReturnStream& returns, InsStream& ins,
                                  std::int64_t ins_max_gap_ns, const PreparationOptions& preparation,
-                                 const AdjustmentOptions& options, PreparationCounts* counts) {
+                                 const AdjustmentOptions& options, PreparationCounts* counts, int threads) {
   PreparationOptions prep = preparation;
   prep.latency_s = options.initial[index(Param::time_latency)];
   const bool latency = options.estimate[static_cast<std::size_t>(index(Param::time_latency))];
@@ -896,7 +984,7 @@ AdjustmentResult calibrate_batch(const SensorModel& sensor, ReturnStream& return
   double seconds = 0.0;
   for (int round = 0; round < 5; ++round) {
     // As the in-memory form: re-interpolate at the new latency and go on from the estimate.
-    StreamingPreparation source(returns, ins, ins_max_gap_ns, prep);
+    StreamingPreparation source(returns, ins, ins_max_gap_ns, prep, 65'536, threads);
     r = adjust(sensor, source, options, &start);
     passes += r.passes;
     iterations += r.iterations;

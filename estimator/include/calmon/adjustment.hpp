@@ -282,11 +282,13 @@ class InsStream {
 /// frame, whatever the length of the sortie. Returns must come in time order (std::runtime_error
 /// naming the return otherwise); the INS in any order Trajectory::insert accepts. The first pass
 /// assigns segments and counts what is dropped; later passes repeat it exactly. The observations
-/// equal prepare_observations' on the same data bit for bit (tested).
+/// equal prepare_observations' on the same data bit for bit (tested). With threads = 2 the
+/// chunks are prepared (streams read, INS interpolated) on a second thread while the caller's
+/// works on the last one; the same observations in the same order.
 class StreamingPreparation final : public ObservationSource {
  public:
   StreamingPreparation(ReturnStream& returns, InsStream& ins, std::int64_t ins_max_gap_ns,
-                       const PreparationOptions& options, std::size_t chunk = 65'536);
+                       const PreparationOptions& options, std::size_t chunk = 65'536, int threads = 1);
   void for_each(const std::function<void(std::span<const Observation>)>& chunk) override;
   int num_segments() const override { return static_cast<int>(frames_.size()); }
   bool segments_contiguous() const override { return true; }  // time bins of returns in time order
@@ -295,11 +297,14 @@ class StreamingPreparation final : public ObservationSource {
   int passes() const { return passes_; }
 
  private:
+  void pipelined(const std::function<bool(std::vector<Observation>&)>& produce,
+                 const std::function<void(std::span<const Observation>)>& consume);
   ReturnStream& returns_;
   InsStream& ins_;
   std::int64_t max_gap_ns_;
   PreparationOptions opt_;
   std::size_t chunk_;
+  int threads_ = 1;
   int passes_ = 0;
   PreparationCounts counts_;
   std::vector<std::int64_t> bins_;            // segment k's time bin
@@ -307,9 +312,11 @@ class StreamingPreparation final : public ObservationSource {
 };
 
 /// calibrate_batch over streams, in memory bounded by the chunk, not the sortie (the same
-/// latency rounds; each round prepares anew at its latency).
+/// latency rounds; each round prepares anew at its latency). threads = 2: StreamingPreparation's
+/// second thread.
 AdjustmentResult calibrate_batch(const SensorModel& sensor, ReturnStream& returns, InsStream& ins,
                                  std::int64_t ins_max_gap_ns, const PreparationOptions& preparation,
-                                 const AdjustmentOptions& options, PreparationCounts* counts = nullptr);
+                                 const AdjustmentOptions& options, PreparationCounts* counts = nullptr,
+                                 int threads = 1);
 
 }  // namespace calmon
