@@ -57,6 +57,20 @@ void expect_within_3_sigma(const AdjustmentResult& r, const ParamVector& truth) 
   }
 }
 
+// Boresight, lever arm, range bias, nadir angle offset and latency estimated from zero; the
+// parameters left out keep their true values (the survey's figures are right for those).
+AdjustmentOptions nine_parameter_options(const sim::Scenario& sc) {
+  const ParamMask nine = mask_of({Param::boresight_roll, Param::boresight_pitch, Param::boresight_yaw,
+                                  Param::lever_arm_x, Param::lever_arm_y, Param::lever_arm_z,
+                                  Param::range_bias, Param::nadir_angle_offset, Param::time_latency});
+  AdjustmentOptions o = options_for(sc, nine);
+  o.initial = sc.truth;
+  for (Param p : all_params()) {
+    if (nine[static_cast<std::size_t>(index(p))]) o.initial[index(p)] = 0.0;
+  }
+  return o;
+}
+
 TEST(Adjustment, SeedTwoOppositeLinesConvergeFromLargeMisalignment) {
   const sim::Scenario sc = sim::seed_two_opposite_lines(50.0);
   const SimRun r = run(sc, options_for(sc, kBoresight));
@@ -84,15 +98,7 @@ TEST(Adjustment, SeedOneDynamicLineAtLowAndHighRate) {
 // and the white-noise sigma is optimistic: bench/ measures it, the windowed estimator corrects it.)
 TEST(Adjustment, SmallMisalignmentsWithLeverArmRangeBiasAndLatency) {
   sim::Scenario sc = sim::seed_four_lines(200.0);
-  const ParamMask nine = mask_of({Param::boresight_roll, Param::boresight_pitch, Param::boresight_yaw,
-                                  Param::lever_arm_x, Param::lever_arm_y, Param::lever_arm_z,
-                                  Param::range_bias, Param::nadir_angle_offset, Param::time_latency});
-  // Parameters left out keep their true values (the survey's figures are right for those).
-  AdjustmentOptions o = options_for(sc, nine);
-  o.initial = sc.truth;
-  for (Param p : all_params()) {
-    if (nine[static_cast<std::size_t>(index(p))]) o.initial[index(p)] = 0.0;
-  }
+  const AdjustmentOptions o = nine_parameter_options(sc);
   const SimRun r = run(sc, o);
   ASSERT_EQ(r.result.status, AdjustmentStatus::ok);
   expect_within_3_sigma(r.result, sc.truth);
@@ -622,14 +628,7 @@ void expect_identical(const AdjustmentResult& a, const AdjustmentResult& b) {
 TEST(StreamingBatch, EqualsTheInMemoryAdjustmentBitForBit) {
   sim::Scenario sc = sim::seed_four_lines(400.0);
   sc.outlier_fraction = 0.05;
-  const ParamMask nine = mask_of({Param::boresight_roll, Param::boresight_pitch, Param::boresight_yaw,
-                                  Param::lever_arm_x, Param::lever_arm_y, Param::lever_arm_z,
-                                  Param::range_bias, Param::nadir_angle_offset, Param::time_latency});
-  AdjustmentOptions o = options_for(sc, nine);
-  o.initial = sc.truth;
-  for (Param p : all_params()) {
-    if (nine[static_cast<std::size_t>(index(p))]) o.initial[index(p)] = 0.0;
-  }
+  const AdjustmentOptions o = nine_parameter_options(sc);
   sim::SimulatedSortie s = sim::simulate(sc);
   // Returns before the INS begins and in a gap of it.
   const std::int64_t gap_at = s.returns[s.returns.size() / 3].time_ns;

@@ -23,8 +23,12 @@ export LSAN_OPTIONS=suppressions=$here/tools/lsan.supp
 # store run under ASan in the other history tests and e2e_daemon) and the batch adjustment's 200-
 # and 40-seed lidar and 100-seed multibeam Monte Carlo checks of its sigma (4.5 minutes there;
 # adjust() and its honest sigma, for both sensors, run under ASan in the other adjustment tests and
-# cli_roundtrip's `calmon calibrate`).
+# cli_roundtrip's `calmon calibrate`). The streamed batch's bit-identity over four adjustments and
+# the two-thread monitor's over three sorties (43 s each under ASan) also run there only: the
+# streaming preparation, its threads and the scratch copy run under ASan in
+# StreamingBatch.PreparesTheSameObservations, the Replay stream tests and cli_roundtrip, and the
+# monitor's worker thread in every calmond of the end-to-end tests (estimator_threads = 2).
 # tools/test.sh runs them all in the optimised build.
 (cd build-asan && ctest --output-on-failure -j"$(nproc)" --timeout 900 \
-  -E 'ReportedSigmaMatchesTheSpreadUnderCorrelatedErrors|PredictsTheMonitorsSigmaWithinTwentyPercent|ACreepIsFlaggedBeforeAnySortieAlerts|MonteCarloSpreadMatchesReportedSigma|HonestSigmaMatchesTheSpreadUnderSharedAndSlowInsErrors|MultibeamSeedRecoversTheMisalignmentWithAnHonestSigma')
+  -E 'ReportedSigmaMatchesTheSpreadUnderCorrelatedErrors|PredictsTheMonitorsSigmaWithinTwentyPercent|ACreepIsFlaggedBeforeAnySortieAlerts|MonteCarloSpreadMatchesReportedSigma|HonestSigmaMatchesTheSpreadUnderSharedAndSlowInsErrors|MultibeamSeedRecoversTheMisalignmentWithAnHonestSigma|EqualsTheInMemoryAdjustmentBitForBit|TwoThreadsGiveTheOneThreadUpdates')
 CALMON_FUZZ_BUILD=build-asan bash tools/fuzz.sh "${1:-15}"

@@ -972,9 +972,14 @@ void StreamingPreparation::for_each(const std::function<void(std::span<const Obs
   }
 }
 
-AdjustmentResult calibrate_batch(const SensorModel& sensor, ReturnStream& returns, InsStream& ins,
-                                 std::int64_t ins_max_gap_ns, const PreparationOptions& preparation,
-                                 const AdjustmentOptions& options, PreparationCounts* counts, int threads) {
+namespace {
+
+// The latency rounds of calibrate_batch: prepare and adjust at a latency, and while the latency
+// estimate moves by a millisecond or more, re-interpolate at the new one and go on from the
+// estimate (the prior stays). Passes, iterations and time are summed over the rounds: each is a
+// whole adjustment.
+template <class Round>
+AdjustmentResult latency_rounds(const PreparationOptions& preparation, const AdjustmentOptions& options, Round&& round) {
   PreparationOptions prep = preparation;
   prep.latency_s = options.initial[index(Param::time_latency)];
   const bool latency = options.estimate[static_cast<std::size_t>(index(Param::time_latency))];
@@ -982,14 +987,11 @@ AdjustmentResult calibrate_batch(const SensorModel& sensor, ReturnStream& return
   AdjustmentResult r;
   int passes = 0, iterations = 0;
   double seconds = 0.0;
-  for (int round = 0; round < 5; ++round) {
-    // As the in-memory form: re-interpolate at the new latency and go on from the estimate.
-    StreamingPreparation source(returns, ins, ins_max_gap_ns, prep, 65'536, threads);
-    r = adjust(sensor, source, options, &start);
+  for (int k = 0; k < 5; ++k) {
+    r = round(static_cast<const PreparationOptions&>(prep), static_cast<const ParamVector&>(start));
     passes += r.passes;
     iterations += r.iterations;
     seconds += r.solve_seconds;
-    if (counts != nullptr) *counts = source.counts();
     const double tau = r.estimate[index(Param::time_latency)];
     if (!latency || std::abs(tau - prep.latency_s) < 1e-3) break;
     prep.latency_s = tau;
@@ -1001,33 +1003,28 @@ AdjustmentResult calibrate_batch(const SensorModel& sensor, ReturnStream& return
   return r;
 }
 
+}  // namespace
+
+AdjustmentResult calibrate_batch(const SensorModel& sensor, ReturnStream& returns, InsStream& ins,
+                                 std::int64_t ins_max_gap_ns, const PreparationOptions& preparation,
+                                 const AdjustmentOptions& options, PreparationCounts* counts, int threads) {
+  return latency_rounds(preparation, options, [&](const PreparationOptions& prep, const ParamVector& start) {
+    StreamingPreparation source(returns, ins, ins_max_gap_ns, prep, 65'536, threads);
+    AdjustmentResult r = adjust(sensor, source, options, &start);
+    if (counts != nullptr) *counts = source.counts();
+    return r;
+  });
+}
+
 AdjustmentResult calibrate_batch(const SensorModel& sensor, const Trajectory& trajectory,
                                  std::span<const ReturnSample> returns,
                                  const PreparationOptions& preparation,
                                  const AdjustmentOptions& options, PreparedData* prepared) {
-  PreparationOptions prep = preparation;
-  prep.latency_s = options.initial[index(Param::time_latency)];
-  const bool latency = options.estimate[static_cast<std::size_t>(index(Param::time_latency))];
-  ParamVector start = options.initial;
   PreparedData data;
-  AdjustmentResult r;
-  int passes = 0, iterations = 0;  // over every round: each is a whole adjustment
-  double seconds = 0.0;
-  for (int round = 0; round < 5; ++round) {
+  AdjustmentResult r = latency_rounds(preparation, options, [&](const PreparationOptions& prep, const ParamVector& start) {
     data = prepare_observations(trajectory, returns, prep);
-    r = adjust(sensor, data.observations, data.num_segments, options, &start);
-    passes += r.passes;
-    iterations += r.iterations;
-    seconds += r.solve_seconds;
-    const double tau = r.estimate[index(Param::time_latency)];
-    if (!latency || std::abs(tau - prep.latency_s) < 1e-3) break;
-    // Re-interpolate at the new latency and go on from the estimate; the prior stays.
-    prep.latency_s = tau;
-    start = r.estimate;
-  }
-  r.passes = passes;
-  r.iterations = iterations;
-  r.solve_seconds = seconds;
+    return adjust(sensor, data.observations, data.num_segments, options, &start);
+  });
   if (prepared != nullptr) *prepared = std::move(data);
   return r;
 }

@@ -45,6 +45,15 @@ struct Monitor::Worker {
   std::vector<MonitorUpdate> results;
   std::exception_ptr error;
   std::thread thread;
+  // The updates made so far, or the worker's error (m held).
+  void take_results(std::vector<MonitorUpdate>& out) {
+    out.swap(results);
+    if (error) {
+      const std::exception_ptr e = error;
+      error = nullptr;
+      std::rethrow_exception(e);
+    }
+  }
 };
 
 void Monitor::start_worker() {
@@ -286,12 +295,7 @@ std::vector<MonitorUpdate> Monitor::poll() {
     next_ = Batch{};
     if (w.worker_waiting) w.work.notify_one();
   }
-  out.swap(w.results);
-  if (w.error) {
-    const std::exception_ptr e = w.error;
-    w.error = nullptr;
-    std::rethrow_exception(e);
-  }
+  w.take_results(out);
   return out;
 }
 
@@ -301,12 +305,7 @@ std::vector<MonitorUpdate> Monitor::collect() {
   wait();
   Worker& w = *worker_;
   std::lock_guard lock(w.m);
-  out.swap(w.results);
-  if (w.error) {
-    const std::exception_ptr e = w.error;
-    w.error = nullptr;
-    std::rethrow_exception(e);
-  }
+  w.take_results(out);
   return out;
 }
 
