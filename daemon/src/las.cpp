@@ -9,6 +9,7 @@
 
 #include <algorithm>
 #include <array>
+#include <charconv>
 #include <cmath>
 #include <cstring>
 #include <fstream>
@@ -39,11 +40,17 @@ std::int64_t to_ns(double t, bool adjusted, std::int64_t week_ns) {
 
 // The EPSG code of a WKT: the last AUTHORITY["EPSG","n"] (WKT1) or ID["EPSG",n] (WKT2), which
 // is the outermost (projected) CRS's.
-int epsg_of_wkt(const std::string& wkt) {
+// A code too long for an int names no EPSG CRS: an error, never an exception of another kind
+// (found by fuzz/fuzz_las.cpp: std::stoi threw out_of_range).
+int epsg_of_wkt(const std::string& wkt, const fs::path& file) {
   static const std::regex re(R"re((AUTHORITY|ID)\[\s*"EPSG"\s*,\s*"?(\d+)"?\s*\])re", std::regex::icase);
   int code = 0;
   for (auto it = std::sregex_iterator(wkt.begin(), wkt.end(), re); it != std::sregex_iterator(); ++it) {
-    code = std::stoi((*it)[2].str());
+    const std::string digits = (*it)[2].str();
+    const auto [end, ec] = std::from_chars(digits.data(), digits.data() + digits.size(), code);
+    if (ec != std::errc() || end != digits.data() + digits.size()) {
+      fail(file, "its WKT names EPSG code " + digits.substr(0, 24) + ", beyond any EPSG code");
+    }
   }
   return code;
 }
@@ -142,7 +149,7 @@ LasFile read_las(const fs::path& file, const LasOptions& opt) {
         if (id == 2048 && value != 0 && value != 32767 && geokey_epsg == 0) geokey_epsg = value;  // GeographicTypeGeoKey
       }
     } else if (user == "LASF_Projection" && record_id == 2112) {
-      wkt_epsg = epsg_of_wkt(std::string(body.begin(), body.end()));
+      wkt_epsg = epsg_of_wkt(std::string(body.begin(), body.end()), file);
     }
     pos += 54 + length;
   }
