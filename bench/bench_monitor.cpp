@@ -57,6 +57,10 @@ MonitorOptions options_for(const sim::Scenario& sc, const ParamMask& estimate) {
   return m;
 }
 
+// --profile-window: the window's update alone, repeated, for a profiler (perf record).
+int g_window_passes = 3;
+bool g_window_only = false;
+
 void throughput(const char* label, const ParamMask& estimate) {
   sim::Scenario sc = nominal(10'000.0, 3);
   sc.lines = {sim::production_line(0.0, 60.0, 0.3)};
@@ -94,7 +98,7 @@ void throughput(const char* label, const ParamMask& estimate) {
   // The window's update: best of three passes over the same observations.
   double add_s = 1e300;
   std::unique_ptr<WindowedEstimator> wp;
-  for (int rep = 0; rep < 3; ++rep) {
+  for (int rep = 0; rep < g_window_passes; ++rep) {
     wp = std::make_unique<WindowedEstimator>(palmer, mo.window);
     t0 = Clock::now();
     for (const auto& [o, b] : obs) wp->add(o, b);
@@ -108,6 +112,7 @@ void throughput(const char* label, const ParamMask& estimate) {
               "window solve (%zu blocks) %.0f us\n",
               label, count(estimate), static_cast<double>(obs.size()) / add_s / 1e6,
               static_cast<double>(obs.size()) / align_s / 1e6, w.blocks_in_window(), solve_s * 1e6);
+  if (g_window_only) return;
   // The whole monitor as calmond drives it: INS and returns pushed in 1000-return batches (a DDS
   // sample), poll() after each; one thread, then the two-thread pipeline. Best of three each.
   double monitor_s[2] = {1e300, 1e300};
@@ -225,6 +230,7 @@ int main(int argc, char** argv) {
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--quick")) quick = true;
     if (!std::strcmp(argv[i], "--throughput")) throughput_only = true;
+    if (!std::strcmp(argv[i], "--profile-window")) g_window_only = throughput_only = true, g_window_passes = 30;
   }
   std::printf("calmon monitor benchmark\nmachine: %s\n", bench::machine_description().c_str());
   std::printf("conditions: POS AV-class INS (white + Gauss-Markov 60 s attitude / 300 s position), 1 m waves,\n"
@@ -234,6 +240,7 @@ int main(int argc, char** argv) {
 
   std::printf("Throughput (one core)\n");
   throughput("boresight", kBoresight);
+  if (g_window_only) return 0;
   ParamMask all{};
   all.fill(true);
   throughput("all thirteen parameters", all);

@@ -1,5 +1,6 @@
 // Analytic partials of the geolocation and of the surface condition against central differences,
 // for every one of the 13 parameters and 8 observables, for both sensor models.
+#include "calmon/block_statistics.hpp"
 #include "calmon/observation.hpp"
 
 #include <gtest/gtest.h>
@@ -122,6 +123,75 @@ TEST_P(Jacobians, GeolocationAndConditionMatchCentralDifferences) {
       *fm -= kStep;
       expect_close(cond.d_dsurface[k], (g(c.x, c.obs, sp) - g(c.x, c.obs, sm)) / (2 * kStep),
                    "surface " + std::to_string(k));
+    }
+  }
+}
+
+// A sensor model the geolocator does not know: its beam is reached through the virtual call.
+class WrappedPalmer final : public SensorModel {
+ public:
+  explicit WrappedPalmer(double nadir) : p_(nadir) {}
+  BeamTerms terms(double a, double n) const override { return p_.terms(a, n); }
+  Beam beam(double az, const BeamTerms& t) const override { return p_.beam(az, t); }
+  using SensorModel::beam;
+  Eigen::Matrix3d offset_rotation(double a) const override { return p_.offset_rotation(a); }
+  Eigen::Matrix3d offset_rotation_derivative(double a) const override { return p_.offset_rotation_derivative(a); }
+  std::string_view name() const override { return "wrapped"; }
+  ParamMask applicable() const override { return p_.applicable(); }
+
+ private:
+  PalmerScanner p_;
+};
+
+// The window's fast per-return kernel against the plain condition() it shortcuts, for the
+// layouts of three boresight angles, of all parameters and of linear parameters only, on each
+// sensor model (and one reached only through its virtual beam), with the beam from the cached
+// cosine and sine of the scan angle against the plain path's sine and cosine of the angle plus
+// its offset. The same algebra in another order and, on an AVX2 machine, with fused multiply-adds:
+// agreement to 1e-12 of max(1, |entry|) (the entries reach some 500 m; double rounding is 1e-16
+// of that).
+TEST_P(Jacobians, WindowRowEqualsTheCondition) {
+  const PalmerScanner palmer(20 * kDeg);
+  const MultibeamFan fan;
+  const WrappedPalmer wrapped(20 * kDeg);
+  const SensorModel& sensor = GetParam() == 0 ? static_cast<const SensorModel&>(palmer) : fan;
+  std::mt19937_64 rng(200 + static_cast<unsigned>(GetParam()));
+  ParamMask boresight{}, all{}, linear{};
+  for (Param p : {Param::boresight_roll, Param::boresight_pitch, Param::boresight_yaw}) boresight[static_cast<std::size_t>(index(p))] = true;
+  all.fill(true);
+  for (Param p : {Param::lever_arm_x, Param::range_bias, Param::time_latency, Param::ins_vessel_yaw}) linear[static_cast<std::size_t>(index(p))] = true;
+  for (const SensorModel* model : {&sensor, static_cast<const SensorModel*>(&wrapped)}) {
+    for (const ParamMask& estimate : {boresight, all, linear}) {
+      const ParameterLayout layout = make_layout(estimate, *model);
+      for (int trial = 0; trial < 50; ++trial) {
+        const Case c = random_case(rng);
+        const Geolocator geo(*model, c.x);
+        Condition cond;
+        geo.condition(c.obs, c.surface, layout.needed, cond, true, layout.rotation);
+        // The kernel on the same return with its scan angle's cosine and sine cached (the
+        // aligner's observations), on odd trials with a stale cache: the angle moved after it.
+        Observation fast = c.obs;
+        set_scan_angle(fast, trial % 2 ? c.obs.scan_angle_rad - 0.3 : c.obs.scan_angle_rad);
+        fast.scan_angle_rad = c.obs.scan_angle_rad;
+        std::array<double, kMaxAccumulation> row{};
+        WindowRowExtras x;
+        const double g = geo.window_row(fast, c.surface, layout.linear, layout.rotation, row.data(), x);
+        // The row BlockAccumulator::add builds from the condition.
+        std::vector<double> want;
+        if (layout.rotation) want.insert(want.end(), cond.d_drotation.data(), cond.d_drotation.data() + 9);
+        for (Param q : layout.linear) want.push_back(cond.d_dparams[index(q)]);
+        for (int i = 0; i < 3; ++i) want.push_back(cond.d_dsurface[i]);
+        for (int i = 0; i < 3; ++i) want.push_back(cond.d_dobservables[static_cast<int>(Observable::roll) + i]);
+        want.push_back(cond.misclosure_m);
+        ASSERT_EQ(static_cast<int>(want.size()), layout.features() + 7);
+        auto near = [](double a, double b) { return std::abs(a - b) <= 1e-12 * std::max(1.0, std::abs(b)); };
+        for (std::size_t i = 0; i < want.size(); ++i) EXPECT_PRED2(near, row[i], want[i]) << model->name() << " entry " << i;
+        EXPECT_PRED2(near, g, cond.misclosure_m);
+        EXPECT_PRED2(near, x.point_height_m, cond.point_height_m);
+        EXPECT_PRED2(near, std::sqrt(x.along_track_offset_sq_m2), cond.along_track_offset_m);
+        EXPECT_PRED2(near, x.dg_drange, cond.d_dobservables[static_cast<int>(Observable::range)]);
+        EXPECT_PRED2(near, x.dg_dangle, cond.d_dobservables[static_cast<int>(Observable::scan_angle)]);
+      }
     }
   }
 }

@@ -87,22 +87,32 @@ Fed feed(const sim::Scenario& sc, WindowedEstimator& w, double chunk_s = 1.0,
 // Oracle: with every block in the window, the windowed estimate equals the batch adjustment of
 // the same returns with one segment per block.
 // The per-return kernel against the plain reference (Eigen's selfadjoint rank update) at the
-// fixed sizes and a generic one: 10,000 updates with weights over six decades agree to 1e-13 of
+// fixed sizes and a generic one, one return at a time and kRankBatch at a time: 10,000 updates with weights over six decades agree to 1e-13 of
 // the largest entry (different summation order only).
 TEST(BlockStatistics, Rank1KernelEqualsTheReference) {
   std::mt19937_64 rng(3);
   std::normal_distribution<double> n(0.0, 1.0);
   for (int m : {16, 25, 11}) {
-    Eigen::MatrixXd fast = Eigen::MatrixXd::Zero(m, m), ref = Eigen::MatrixXd::Zero(m, m);
+    Eigen::MatrixXd fast = Eigen::MatrixXd::Zero(m, m), batched = fast, ref = fast;
     Eigen::VectorXd v(m);
+    std::vector<double> V, W;  // the rank-k kernel's queue (kRankBatch, and a short last one)
     for (int k = 0; k < 10'000; ++k) {
       for (int i = 0; i < m; ++i) v[i] = n(rng);
       const double w = std::pow(10.0, 3.0 * n(rng));
       rank1_lower(fast.data(), v.data(), w, m);
+      V.insert(V.end(), v.data(), v.data() + m);
+      W.push_back(w);
+      if (W.size() == kRankBatch || k == 9'999) {
+        rankk_lower(batched.data(), V.data(), W.data(), static_cast<int>(W.size()), m);
+        V.clear();
+        W.clear();
+      }
       ref.selfadjointView<Eigen::Lower>().rankUpdate(v, w);
     }
-    const Eigen::MatrixXd f = fast.triangularView<Eigen::Lower>(), r = ref.triangularView<Eigen::Lower>();
+    const Eigen::MatrixXd f = fast.triangularView<Eigen::Lower>(), b = batched.triangularView<Eigen::Lower>(),
+                          r = ref.triangularView<Eigen::Lower>();
     EXPECT_LT((f - r).cwiseAbs().maxCoeff(), 1e-13 * r.cwiseAbs().maxCoeff()) << m;
+    EXPECT_LT((b - r).cwiseAbs().maxCoeff(), 1e-13 * r.cwiseAbs().maxCoeff()) << m;
   }
 }
 

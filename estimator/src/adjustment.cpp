@@ -703,7 +703,7 @@ Observation make_observation(const ReturnSample& r, const InterpolatedPose& pose
   Observation o;
   o.time_ns = r.time_ns;
   o.range_m = r.range_m;
-  o.scan_angle_rad = r.scan_angle_rad;
+  set_scan_angle(o, r.scan_angle_rad);
   set_attitude(o, pose.R_n_b);
   o.v_n_mps = pose.v_n_mps;
   o.omega_b_radps = pose.omega_b_radps;

@@ -1,9 +1,11 @@
 #include "calmon/block_statistics.hpp"
 
 #include "calmon/rotation.hpp"
+#include "dispatch.hpp"
 
 #include <Eigen/Cholesky>
 
+#include <algorithm>
 #include <cassert>
 #include <cmath>
 
@@ -62,6 +64,7 @@ void BlockAccumulator::reset(const ParameterLayout& layout) {
   const int m = p_ + 7;
   M_.setZero(m, m);
   v_.resize(m);
+  queued_ = 0;
   count_ = 0;
 }
 
@@ -69,9 +72,8 @@ namespace {
 
 // The lower triangle of A (column-major, leading dimension M) += w v v^T: the per-return kernel.
 // Fixed sizes for the common layouts (3 boresight angles: 16; all thirteen parameters: 25) let
-// the compiler unroll and vectorise it; target_clones adds an AVX2/FMA version chosen at run
-// time, so the package stays a generic x86-64 binary. rank1_reference is the plain version the
-// tests hold it to (Eigen's selfadjoint rank update).
+// the compiler unroll and vectorise it, with an AVX2/FMA clone chosen at run time (dispatch.hpp).
+// The tests hold it to Eigen's selfadjoint rank update.
 template <int M>
 inline void rank1_lower_fixed(double* __restrict A, const double* __restrict v, double w) {
   for (int j = 0; j < M; ++j) {
@@ -81,11 +83,24 @@ inline void rank1_lower_fixed(double* __restrict A, const double* __restrict v, 
   }
 }
 
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(__SANITIZE_ADDRESS__)
-#define CALMON_CLONES __attribute__((target_clones("arch=haswell", "default")))
-#else
-#define CALMON_CLONES
-#endif
+// The same for K returns at once: A += sum_k w_k v_k v_k^T, V holding v_k at V + k * M.
+// Each column of A is loaded and stored once per K returns instead of once per return (the
+// rank-1 update is bound by that traffic, not by its multiply-adds). Rows from the 4-aligned
+// start of the diagonal's group so that the columns vectorise without a scalar head; the few
+// entries above the diagonal it also fills are never read.
+template <int M, int K>
+inline void rankk_lower_fixed(double* __restrict A, const double* __restrict V, const double* __restrict w) {
+  for (int j = 0; j < M; ++j) {
+    double wv[K];
+    for (int k = 0; k < K; ++k) wv[k] = w[k] * V[k * M + j];
+    double* __restrict col = A + j * M;
+    for (int i = j & ~3; i < M; ++i) {
+      double s = col[i];
+      for (int k = 0; k < K; ++k) s += wv[k] * V[k * M + i];
+      col[i] = s;
+    }
+  }
+}
 
 CALMON_CLONES void rank1_lower_16(double* A, const double* v, double w) { rank1_lower_fixed<16>(A, v, w); }
 CALMON_CLONES void rank1_lower_25(double* A, const double* v, double w) { rank1_lower_fixed<25>(A, v, w); }
@@ -95,6 +110,12 @@ CALMON_CLONES void rank1_lower_any(double* __restrict A, const double* __restric
     double* __restrict col = A + j * m;
     for (int i = j; i < m; ++i) col[i] += wv * v[i];
   }
+}
+CALMON_CLONES void rankk_lower_16(double* A, const double* V, const double* w) {
+  rankk_lower_fixed<16, kRankBatch>(A, V, w);
+}
+CALMON_CLONES void rankk_lower_25(double* A, const double* V, const double* w) {
+  rankk_lower_fixed<25, kRankBatch>(A, V, w);
 }
 
 }  // namespace
@@ -112,6 +133,23 @@ void rank1_lower(double* A, const double* v, double w, int m) {
   }
 }
 
+void rankk_lower(double* A, const double* V, const double* w, int k, int m) {
+  if (k == kRankBatch && m == 16) return rankk_lower_16(A, V, w);
+  if (k == kRankBatch && m == 25) return rankk_lower_25(A, V, w);
+  for (int r = 0; r < k; ++r) rank1_lower_any(A, V + r * m, w[r], m);
+}
+
+const BlockAccumulator::Augmented& BlockAccumulator::matrix() const {
+  flush();
+  return M_;
+}
+
+void BlockAccumulator::flush() const {
+  if (queued_ == 0) return;
+  rankk_lower(M_.data(), V_.data(), w_.data(), queued_, static_cast<int>(M_.rows()));
+  queued_ = 0;
+}
+
 void BlockAccumulator::add(const Condition& c, double w) {
   int k = 0;
   if (layout_->rotation) {
@@ -122,7 +160,14 @@ void BlockAccumulator::add(const Condition& c, double w) {
   v_.segment<3>(k) = c.d_dsurface;
   v_.segment<3>(k + 3) = c.d_dobservables.segment<3>(static_cast<int>(Observable::roll)).transpose();
   v_[k + 6] = c.misclosure_m;
-  rank1_lower(M_.data(), v_.data(), w, static_cast<int>(M_.rows()));
+  add_row(v_.data(), w);
+}
+
+void BlockAccumulator::add_row(const double* v, double w) {
+  const int m = static_cast<int>(M_.rows());
+  std::copy(v, v + m, V_.data() + queued_ * m);
+  w_[static_cast<std::size_t>(queued_)] = w;
+  if (++queued_ == kRankBatch) flush();
   ++count_;
 }
 

@@ -45,14 +45,6 @@ LocalRadii local_radii(double lat, double h) {
   return {m, n, 1.0 / m, 1.0 / n};
 }
 
-double height_at_offset(double h_ref_m, const Eigen::Vector3d& d, const LocalRadii& r) {
-  return h_ref_m - d.z() + 0.5 * (d.x() * d.x() * r.inv_meridian_plus_h + d.y() * d.y() * r.inv_prime_vertical_plus_h);
-}
-
-Eigen::Vector3d height_gradient(const Eigen::Vector3d& d, const LocalRadii& r) {
-  return {d.x() * r.inv_meridian_plus_h, d.y() * r.inv_prime_vertical_plus_h, -1.0};
-}
-
 LocalTangentFrame::LocalTangentFrame(const GeodeticPoint& origin)
     : origin_(origin),
       frame_(origin.latitude_rad * kDegPerRad, origin.longitude_rad * kDegPerRad, origin.height_m,

@@ -1,9 +1,11 @@
 #include "calmon/observation.hpp"
 
 #include "calmon/rotation.hpp"
+#include "dispatch.hpp"
 
 #include <Eigen/Geometry>
 
+#include <array>
 #include <cmath>
 
 namespace calmon {
@@ -55,6 +57,8 @@ Geolocator::Geolocator(const SensorModel& sensor, const ParamVector& x)
       lever_arm_v_(at(x, Param::lever_arm_x), at(x, Param::lever_arm_y), at(x, Param::lever_arm_z)),
       lever_b_(vessel_.R * lever_arm_v_),
       beam_terms_(sensor.terms(at(x, Param::scan_azimuth_offset), at(x, Param::nadir_angle_offset))) {
+  if (dynamic_cast<const PalmerScanner*>(&sensor) != nullptr) kind_ = Kind::palmer;
+  if (dynamic_cast<const MultibeamFan*>(&sensor) != nullptr) kind_ = Kind::fan;
   R_off_ = sensor.offset_rotation(at(x, Param::scan_azimuth_offset));
   R_s_ = boresight_.R * R_off_;
   d_lever_b_.col(0) = vessel_.dR_droll * lever_arm_v_;
@@ -66,10 +70,25 @@ Eigen::Vector3d Geolocator::offset(const Observation& obs, GeolocationJacobians*
   return offset_impl(obs, all_params_mask(), jac);
 }
 
+Beam Geolocator::beam_at(const Observation& obs) const {
+  const bool trig = obs.scan_trig_of_rad == obs.scan_angle_rad;
+  switch (kind_) {
+    case Kind::palmer:
+      return trig ? PalmerScanner::cone_beam_trig(obs.scan_cos, obs.scan_sin, beam_terms_)
+                  : PalmerScanner::cone_beam(obs.scan_angle_rad, beam_terms_);
+    case Kind::fan:
+      return trig ? MultibeamFan::fan_beam_trig(obs.scan_cos, obs.scan_sin, beam_terms_)
+                  : MultibeamFan::fan_beam(obs.scan_angle_rad, beam_terms_);
+    case Kind::other:
+      break;
+  }
+  return sensor_.beam(obs.scan_angle_rad, beam_terms_);
+}
+
 Geolocator::Ray Geolocator::ray(const Observation& obs) const {
   Ray r;
   r.dt = at(x_, Param::time_latency) - obs.latency_lin_s;
-  r.beam = sensor_.beam(obs.scan_angle_rad, beam_terms_);
+  r.beam = beam_at(obs);
   r.range = obs.range_m + at(x_, Param::range_bias);
   r.beam_b = boresight_.R * r.beam.u_s;
   r.q_b = lever_b_ + r.range * r.beam_b;
@@ -199,6 +218,131 @@ void Geolocator::condition(const Observation& obs, const SurfaceSegment& s,
   D[static_cast<int>(Observable::east)] = -s.tilt_east_rad;
   D[static_cast<int>(Observable::down)] = -1.0;
   out.d_dsurface = {-1.0, -north, -east};
+}
+
+// The same algebra as ray() and condition(), in the same order, for the entries the window
+// reads, written out in scalars: with Eigen's 3-vectors here g++ packs pairs of scalars through
+// the stack and stalls on the store forwarding (seen in a profile, a third of the kernel).
+CALMON_CLONES double Geolocator::window_row(const Observation& obs, const SurfaceSegment& s, std::span<const Param> linear,
+                                            bool with_rotation, double* row, WindowRowExtras& extras) const {
+  using V3 = std::array<double, 3>;
+  // M v and M^T v for a column-major 3x3.
+  auto mul = [](const Eigen::Matrix3d& M, const V3& v) -> V3 {
+    const double* m = M.data();
+    return {m[0] * v[0] + m[3] * v[1] + m[6] * v[2], m[1] * v[0] + m[4] * v[1] + m[7] * v[2],
+            m[2] * v[0] + m[5] * v[1] + m[8] * v[2]};
+  };
+  auto mul_t = [](const Eigen::Matrix3d& M, const V3& v) -> V3 {
+    const double* m = M.data();
+    return {m[0] * v[0] + m[1] * v[1] + m[2] * v[2], m[3] * v[0] + m[4] * v[1] + m[5] * v[2],
+            m[6] * v[0] + m[7] * v[1] + m[8] * v[2]};
+  };
+  auto cross = [](const V3& a, const V3& b) -> V3 {
+    return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
+  };
+  auto dot = [](const V3& a, const V3& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; };
+  auto v3 = [](const Eigen::Vector3d& e) -> V3 { return {e.x(), e.y(), e.z()}; };
+
+  // ray()
+  const double dt = at(x_, Param::time_latency) - obs.latency_lin_s;
+  const Beam beam = beam_at(obs);
+  const V3 u = v3(beam.u_s);
+  const double range = obs.range_m + at(x_, Param::range_bias);
+  const V3 beam_b = mul(boresight_.R, u);
+  const V3 q_b = {lever_b_.x() + range * beam_b[0], lever_b_.y() + range * beam_b[1], lever_b_.z() + range * beam_b[2]};
+  const V3 omega = v3(obs.omega_b_radps);
+  const V3 rate_q_b = cross(omega, q_b);
+  const V3 body_n = mul(obs.R_n_b, V3{q_b[0] + dt * rate_q_b[0], q_b[1] + dt * rate_q_b[1], q_b[2] + dt * rate_q_b[2]});
+  const V3 vel = v3(obs.v_n_mps);
+  const V3 d_n = {vel[0] * dt + body_n[0], vel[1] * dt + body_n[1], vel[2] * dt + body_n[2]};
+
+  // condition()
+  const double north = obs.north_m + d_n[0];
+  const double east = obs.east_m + d_n[1];
+  const LocalRadii& radii = obs.radii;
+  extras.point_height_m = obs.height_m - d_n[2] +
+                          0.5 * (d_n[0] * d_n[0] * radii.inv_meridian_plus_h + d_n[1] * d_n[1] * radii.inv_prime_vertical_plus_h);
+  {
+    const double speed_sq = vel[0] * vel[0] + vel[1] * vel[1];
+    const double along = d_n[0] * vel[0] + d_n[1] * vel[1];
+    extras.along_track_offset_sq_m2 = speed_sq > 0.01 ? along * along / speed_sq : d_n[0] * d_n[0] + d_n[1] * d_n[1];
+  }
+  const double misclosure = extras.point_height_m - (s.height_m + s.tilt_north_rad * north + s.tilt_east_rad * east);
+
+  const V3 G = {d_n[0] * radii.inv_meridian_plus_h - s.tilt_north_rad,
+                d_n[1] * radii.inv_prime_vertical_plus_h - s.tilt_east_rad, -1.0};
+  const V3 g_plain = mul_t(obs.R_n_b, G);
+  const V3 wxg = cross(omega, g_plain);
+  const V3 g_b = {g_plain[0] - dt * wxg[0], g_plain[1] - dt * wxg[1], g_plain[2] - dt * wxg[2]};
+  const V3 g_s = mul_t(boresight_.R, g_b);
+  extras.dg_drange = dot(g_b, beam_b);
+  extras.dg_dangle = range * dot(g_s, v3(beam.du_dangle));
+  int k = 0;
+  if (with_rotation) {
+    const V3 u_reported = mul_t(R_off_, u);
+    for (int b = 0; b < 3; ++b) {
+      const double f = range * u_reported[static_cast<std::size_t>(b)];
+      row[k++] = f * g_b[0];
+      row[k++] = f * g_b[1];
+      row[k++] = f * g_b[2];
+    }
+  }
+  const V3 ru = {range * u[0], range * u[1], range * u[2]};
+  for (const Param p : linear) {
+    double v = 0.0;
+    switch (p) {
+      case Param::lever_arm_x:
+        v = dot(v3(vessel_.R.col(0)), g_b);
+        break;
+      case Param::lever_arm_y:
+        v = dot(v3(vessel_.R.col(1)), g_b);
+        break;
+      case Param::lever_arm_z:
+        v = dot(v3(vessel_.R.col(2)), g_b);
+        break;
+      case Param::range_bias:
+        v = extras.dg_drange;
+        break;
+      case Param::scan_azimuth_offset:
+        v = extras.dg_dangle;
+        break;
+      case Param::nadir_angle_offset:
+        v = range * dot(g_s, v3(beam.du_dnadir));
+        break;
+      case Param::ins_vessel_roll:
+        v = dot(g_b, v3(d_lever_b_.col(0)));
+        break;
+      case Param::ins_vessel_pitch:
+        v = dot(g_b, v3(d_lever_b_.col(1)));
+        break;
+      case Param::ins_vessel_yaw:
+        v = dot(g_b, v3(d_lever_b_.col(2)));
+        break;
+      case Param::time_latency:
+        v = dot(G, vel) + dot(g_plain, rate_q_b);
+        break;
+      case Param::boresight_roll:
+        v = dot(g_b, mul(boresight_.dR_droll, ru));
+        break;
+      case Param::boresight_pitch:
+        v = dot(g_b, mul(boresight_.dR_dpitch, ru));
+        break;
+      case Param::boresight_yaw:
+        v = dot(g_b, mul(boresight_.dR_dyaw, ru));
+        break;
+    }
+    row[k++] = v;
+  }
+  row[k++] = -1.0;
+  row[k++] = -north;
+  row[k++] = -east;
+  // d(R_n_b q) = -[R_n_b q]x E_n d(angles), so G^T of it is (body_n x G)^T E_n.
+  const V3 bxg = cross(body_n, G);
+  row[k++] = dot(bxg, v3(obs.E_n.col(0)));
+  row[k++] = dot(bxg, v3(obs.E_n.col(1)));
+  row[k++] = dot(bxg, v3(obs.E_n.col(2)));
+  row[k] = misclosure;
+  return misclosure;
 }
 
 Eigen::Vector3d geolocate(const SensorModel& sensor, const ParamVector& x, const Observation& obs,

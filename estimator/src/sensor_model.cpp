@@ -8,13 +8,7 @@ namespace calmon {
 
 BeamTerms PalmerScanner::terms(double az_offset, double nadir_offset) const {
   const double nu = nadir_angle_rad_ + nadir_offset;
-  return {az_offset, std::cos(nu), std::sin(nu)};
-}
-
-Beam PalmerScanner::beam(double az, const BeamTerms& t) const {
-  const double a = az + t.angle_offset_rad;
-  const double ca = std::cos(a), sa = std::sin(a), cn = t.cos_nadir, sn = t.sin_nadir;
-  return {{sn * ca, sn * sa, cn}, {-sn * sa, sn * ca, 0.0}, {cn * ca, cn * sa, -sn}};
+  return {az_offset, std::cos(nu), std::sin(nu), std::cos(az_offset), std::sin(az_offset)};
 }
 
 Eigen::Matrix3d PalmerScanner::offset_rotation(double a) const { return rot_z(a); }
@@ -29,13 +23,7 @@ ParamMask PalmerScanner::applicable() const {
 }
 
 BeamTerms MultibeamFan::terms(double beta_offset, double /*nadir_offset*/) const {
-  return {beta_offset, 1.0, 0.0};
-}
-
-Beam MultibeamFan::beam(double beta, const BeamTerms& t) const {
-  const double b = beta + t.angle_offset_rad;
-  const double cb = std::cos(b), sb = std::sin(b);
-  return {{0.0, sb, cb}, {0.0, cb, -sb}, Eigen::Vector3d::Zero()};
+  return {beta_offset, 1.0, 0.0, std::cos(beta_offset), std::sin(beta_offset)};
 }
 
 Eigen::Matrix3d MultibeamFan::offset_rotation(double a) const { return rot_x(-a); }

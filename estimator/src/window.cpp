@@ -136,25 +136,31 @@ std::size_t WindowedEstimator::stored_bytes() const {
 // ---------------------------------------------------------------------------------------------
 // Returns into blocks
 
-double WindowedEstimator::weight_variance(const Condition& c, const Observation& obs) {
+double WindowedEstimator::weight_variance(const WindowRowExtras& x, const double* attitude_row, const Observation& obs) {
   const AdjustmentOptions& a = opt_.adjustment;
   // As linearise_return: a pose interpolated between two solutions has part of their variance.
-  const double k = std::sqrt(ins_interpolation_variance_factor(obs));
-  if (a.ins_correlated_attitude_sigma_rad.isZero() && a.ins_correlated_position_sigma_m.isZero()) {
-    return condition_variance(c, k * obs.sigma_attitude_rad, k * obs.sigma_position_m, a.sigma_range_m,
-                              a.sigma_scan_angle_rad);
+  const double f = ins_interpolation_variance_factor(obs);
+  const Eigen::Vector3d* att = &obs.sigma_attitude_rad;
+  const Eigen::Vector3d* pos = &obs.sigma_position_m;
+  if (!a.ins_correlated_attitude_sigma_rad.isZero() || !a.ins_correlated_position_sigma_m.isZero()) {
+    // The white part of the reported INS sigmas, never below a tenth of them.
+    if (obs.sigma_attitude_rad != sigma_in_att_ || obs.sigma_position_m != sigma_in_pos_) {
+      auto part = [](const Eigen::Vector3d& total, const Eigen::Vector3d& slow) {
+        return (total.array().square() - slow.array().square()).max(0.01 * total.array().square()).sqrt().matrix().eval();
+      };
+      sigma_in_att_ = obs.sigma_attitude_rad;
+      sigma_in_pos_ = obs.sigma_position_m;
+      sigma_white_att_ = part(obs.sigma_attitude_rad, a.ins_correlated_attitude_sigma_rad);
+      sigma_white_pos_ = part(obs.sigma_position_m, a.ins_correlated_position_sigma_m);
+    }
+    att = &sigma_white_att_;
+    pos = &sigma_white_pos_;
   }
-  // The white part of the reported INS sigmas, never below a tenth of them.
-  if (obs.sigma_attitude_rad != sigma_in_att_ || obs.sigma_position_m != sigma_in_pos_) {
-    auto part = [](const Eigen::Vector3d& total, const Eigen::Vector3d& slow) {
-      return (total.array().square() - slow.array().square()).max(0.01 * total.array().square()).sqrt().matrix().eval();
-    };
-    sigma_in_att_ = obs.sigma_attitude_rad;
-    sigma_in_pos_ = obs.sigma_position_m;
-    sigma_white_att_ = part(obs.sigma_attitude_rad, a.ins_correlated_attitude_sigma_rad);
-    sigma_white_pos_ = part(obs.sigma_position_m, a.ins_correlated_position_sigma_m);
-  }
-  return condition_variance(c, k * sigma_white_att_, k * sigma_white_pos_, a.sigma_range_m, a.sigma_scan_angle_rad);
+  // D C_l D^T (condition_variance), the D row's position part being (-tilt_n, -tilt_e, -1).
+  auto sq = [](double v) { return v * v; };
+  const double ins = sq(attitude_row[0] * att->x()) + sq(attitude_row[1] * att->y()) + sq(attitude_row[2] * att->z()) +
+                     sq(cur_.surface.tilt_north_rad * pos->x()) + sq(cur_.surface.tilt_east_rad * pos->y()) + sq(pos->z());
+  return sq(x.dg_drange * a.sigma_range_m) + sq(x.dg_dangle * a.sigma_scan_angle_rad) + f * ins;
 }
 
 void WindowedEstimator::open_block(const Observation& first, std::int64_t block) {
@@ -164,7 +170,7 @@ void WindowedEstimator::open_block(const Observation& first, std::int64_t block)
   cur_.provisional.clear();
   cur_.acc.reset(layout_);
   cur_.gated = 0;
-  cur_.sum_range = cur_.sum_variance = cur_.footprint_m = 0.0;
+  cur_.sum_range = cur_.sum_variance = cur_.footprint_sq_m2 = 0.0;
   cur_.speed_mps = std::hypot(first.v_n_mps.x(), first.v_n_mps.y());
   cur_.start_ns = first.time_ns;
   cur_.x_lin = x_lin_;
@@ -243,21 +249,23 @@ void WindowedEstimator::set_provisional_surface() {
 }
 
 void WindowedEstimator::accumulate(const Observation& o) {
-  cur_.geo->condition(o, cur_.surface, layout_.needed, c_, true, layout_.rotation);
-  const double g = std::abs(c_.misclosure_m);
+  WindowRowExtras x;
+  const int p = layout_.features();
+  const double misclosure = cur_.geo->window_row(o, cur_.surface, layout_.linear, layout_.rotation, row_.data(), x);
+  const double g = std::abs(misclosure);
   const double bin = g * (static_cast<double>(cur_.histogram.size()) / cur_.gate_m);
   if (!(g <= cur_.gate_m)) {
     ++cur_.gated;
     return;
   }
   ++cur_.histogram[std::min(cur_.histogram.size() - 1, static_cast<std::size_t>(bin))];
-  const double var = weight_variance(c_, o);
-  cur_.acc.add(c_, 1.0 / (var + cur_.roughness_m * cur_.roughness_m));
+  const double var = weight_variance(x, row_.data() + p + 3, o);
+  cur_.acc.add_row(row_.data(), 1.0 / (var + cur_.roughness_m * cur_.roughness_m));
   cur_.sum_variance += var;
   cur_.sum_range += o.range_m;
   // Blocks overlap along the track: a scan circle by its radius, a multibeam fan by its small
-  // along-track extent (not its swath).
-  cur_.footprint_m = std::max(cur_.footprint_m, c_.along_track_offset_m);
+  // along-track extent (not its swath). Squared here, its root taken as the block closes.
+  cur_.footprint_sq_m2 = std::max(cur_.footprint_sq_m2, x.along_track_offset_sq_m2);
 }
 
 std::optional<BlockReport> WindowedEstimator::close_block() {
@@ -337,7 +345,7 @@ BlockReport WindowedEstimator::finish_block() {
     sb.report = rep;
     sb.tilt_equations = wt > 0 ? 2 : 0;
     sb.sum_range = cur_.sum_range;
-    sb.footprint_m = cur_.footprint_m;
+    sb.footprint_m = std::sqrt(cur_.footprint_sq_m2);
     sb.speed_mps = cur_.speed_mps;
     blocks_.push_back(std::move(sb));
   } else {

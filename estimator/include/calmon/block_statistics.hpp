@@ -59,6 +59,10 @@ SensorRotation sensor_rotation(const SensorModel& sensor, const ParamVector& x);
 /// The per-return kernel: the lower triangle of the m x m column-major A += w v v^T (fixed-size
 /// and AVX2 versions for the common sizes; equal to Eigen's selfadjoint rank update, tested).
 void rank1_lower(double* A, const double* v, double w, int m);
+/// The same for k returns at once: A += sum_r w[r] v_r v_r^T with v_r at V + r * m (the
+/// accumulator queues kRankBatch returns and adds them together).
+inline constexpr int kRankBatch = 8;
+void rankk_lower(double* A, const double* V, const double* w, int k, int m);
 
 class BlockAccumulator {
  public:
@@ -66,15 +70,24 @@ class BlockAccumulator {
   void reset(const ParameterLayout& layout);
   /// One return's linearised condition (with d_drotation when the layout has the rotation).
   void add(const Condition& c, double weight);
-  const Augmented& matrix() const { return M_; }
+  /// The same from the row itself: [d_drotation (with the rotation) | linear partials | d_dsurface |
+  /// attitude observables | misclosure], features() + 7 entries.
+  void add_row(const double* v, double weight);
+  /// The accumulated lower triangle (the returns still queued are added first).
+  const Augmented& matrix() const;
   int features() const { return p_; }
   std::size_t count() const { return count_; }
 
  private:
+  void flush() const;
   const ParameterLayout* layout_ = nullptr;
   int p_ = 0;
-  Augmented M_;
+  mutable Augmented M_;
   Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxAccumulation, 1> v_;
+  // Returns queued for the next rank-kRankBatch update: rows at V_ + r * m, weights w_.
+  mutable int queued_ = 0;
+  std::array<double, kRankBatch * kMaxAccumulation> V_{};
+  std::array<double, kRankBatch> w_{};
   std::size_t count_ = 0;
 };
 

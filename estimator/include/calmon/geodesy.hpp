@@ -38,10 +38,14 @@ struct LocalRadii {
 LocalRadii local_radii(double latitude_rad, double height_m);
 
 /// Ellipsoidal height of the point at NED offset d_n from a reference point of height h_ref_m.
-double height_at_offset(double h_ref_m, const Eigen::Vector3d& d_n, const LocalRadii& radii);
+inline double height_at_offset(double h_ref_m, const Eigen::Vector3d& d, const LocalRadii& r) {
+  return h_ref_m - d.z() + 0.5 * (d.x() * d.x() * r.inv_meridian_plus_h + d.y() * d.y() * r.inv_prime_vertical_plus_h);
+}
 
 /// Gradient of height_at_offset with respect to d_n.
-Eigen::Vector3d height_gradient(const Eigen::Vector3d& d_n, const LocalRadii& radii);
+inline Eigen::Vector3d height_gradient(const Eigen::Vector3d& d, const LocalRadii& r) {
+  return {d.x() * r.inv_meridian_plus_h, d.y() * r.inv_prime_vertical_plus_h, -1.0};
+}
 
 /// North/east/down coordinates in the tangent frame of a fixed origin (GeographicLib's
 /// LocalCartesian, which is exact; it reports ENU and this class converts to NED).

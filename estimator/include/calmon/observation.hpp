@@ -20,7 +20,10 @@
 
 #include <Eigen/Core>
 
+#include <cmath>
 #include <cstdint>
+#include <limits>
+#include <span>
 
 namespace calmon {
 
@@ -32,6 +35,11 @@ struct Observation {
   std::int64_t time_ns = 0;        // laser time, sensor time base (GPS), before latency
   double range_m = 0.0;            // reported range
   double scan_angle_rad = 0.0;     // scan azimuth (Palmer) or beam angle (fan), reported
+  // Its cosine and sine, valid while scan_trig_of_rad == scan_angle_rad (set_scan_angle): the
+  // geolocator then forms the beam without trigonometry. A scan angle changed in place is seen
+  // by that comparison, never by a stale cosine.
+  double scan_cos = 1.0, scan_sin = 0.0;
+  double scan_trig_of_rad = std::numeric_limits<double>::quiet_NaN();
   Eigen::Matrix3d R_n_b = Eigen::Matrix3d::Identity();  // INS attitude at t + latency_lin_s
   // Columns map small changes of (roll, pitch, heading) to a rotation vector in n:
   // d R_n_b = [E_n * d(roll, pitch, heading)]x R_n_b.
@@ -52,6 +60,14 @@ struct Observation {
   std::int64_t ins_start_ns = 0, ins_end_ns = 0;
   double ins_fraction = 0.0;
 };
+
+/// Sets the scan angle with its cosine and sine.
+inline void set_scan_angle(Observation& obs, double angle_rad) {
+  obs.scan_angle_rad = angle_rad;
+  obs.scan_cos = std::cos(angle_rad);
+  obs.scan_sin = std::sin(angle_rad);
+  obs.scan_trig_of_rad = angle_rad;
+}
 
 /// Fills R_n_b and E_n from INS angles (R_n_b = Rz(heading) Ry(pitch) Rx(roll)).
 void set_attitude(Observation& obs, double roll_rad, double pitch_rad, double heading_rad);
@@ -87,6 +103,14 @@ struct Condition {
   double along_track_offset_m = 0.0;                      // its part along the INS velocity (all of it when still)
 };
 
+/// What the sliding window needs of a return besides its accumulation row (Geolocator::window_row).
+struct WindowRowExtras {
+  double point_height_m = 0.0;
+  double along_track_offset_sq_m2 = 0.0;  // Condition::along_track_offset_m squared
+  double dg_drange = 0.0;                 // the D row's range and scan-angle entries
+  double dg_dangle = 0.0;
+};
+
 /// Geolocation at one parameter vector. The mounting rotations and their derivatives are
 /// computed once here, not per return.
 class Geolocator {
@@ -101,6 +125,14 @@ class Geolocator {
   /// With `with_rotation`, also d_drotation.
   void condition(const Observation& obs, const SurfaceSegment& surface, const ParamMask& needed,
                  Condition& out, bool with_partials = true, bool with_rotation = false) const;
+  /// The sliding window's per-return kernel, condition()'s fast path (the tests hold it to
+  /// condition()): returns the misclosure and writes the block accumulation's row
+  ///   [d_drotation (with_rotation) | d_dparams of `linear`, in order | d_dsurface |
+  ///    d_dobservables' roll, pitch, heading | misclosure]
+  /// with what the window weights and bounds the block with in `extras`. Nothing else of the
+  /// condition is formed: no zeroed 13-wide row, no per-parameter test, no square roots.
+  double window_row(const Observation& obs, const SurfaceSegment& surface, std::span<const Param> linear,
+                    bool with_rotation, double* row, WindowRowExtras& extras) const;
   /// R_s = R_b_s * offset_rotation(scan_azimuth_offset) at this parameter vector.
   const Eigen::Matrix3d& sensor_rotation() const { return R_s_; }
 
@@ -116,7 +148,12 @@ class Geolocator {
     Eigen::Vector3d body_n;   // R_eff q_b, R_eff = R_n_b (I + dt [omega_b]x)
     Eigen::Vector3d d_n;      // v_n dt + body_n
   };
-  Ray ray(const Observation& obs) const;
+  [[gnu::always_inline]] inline Ray ray(const Observation& obs) const;
+  // The beam of the return: inline for the known sensors, from the cached cosine and sine when
+  // they are the scan angle's.
+  [[gnu::always_inline]] inline Beam beam_at(const Observation& obs) const;
+  enum class Kind : std::uint8_t { palmer, fan, other };  // the sensor, for an inline beam
+  Kind kind_ = Kind::other;
   Eigen::Vector3d offset_impl(const Observation& obs, const ParamMask& needed,
                               GeolocationJacobians* jac) const;
   const SensorModel& sensor_;

@@ -9,6 +9,8 @@
 
 #include <Eigen/Core>
 
+#include <cmath>
+
 #include <memory>
 #include <string_view>
 
@@ -25,6 +27,8 @@ struct BeamTerms {
   double angle_offset_rad = 0.0;
   double cos_nadir = 1.0;
   double sin_nadir = 0.0;
+  double cos_offset = 1.0;   // of angle_offset_rad (the beam from the reported angle's cosine and sine)
+  double sin_offset = 0.0;
 };
 
 class SensorModel {
@@ -56,8 +60,17 @@ class PalmerScanner final : public SensorModel {
  public:
   explicit PalmerScanner(double nadir_angle_rad) : nadir_angle_rad_(nadir_angle_rad) {}
   BeamTerms terms(double azimuth_offset_rad, double nadir_offset_rad) const override;
-  Beam beam(double scan_azimuth_rad, const BeamTerms& terms) const override;
+  Beam beam(double scan_azimuth_rad, const BeamTerms& terms) const override { return cone_beam(scan_azimuth_rad, terms); }
   using SensorModel::beam;
+  /// The same, inline: what the per-return kernels call once they know the sensor.
+  static Beam cone_beam(double az, const BeamTerms& t) {
+    const double a = az + t.angle_offset_rad;
+    return cone_beam_of(std::cos(a), std::sin(a), t);
+  }
+  /// From the cosine and sine of the reported azimuth (no trigonometry per return).
+  static Beam cone_beam_trig(double cos_az, double sin_az, const BeamTerms& t) {
+    return cone_beam_of(cos_az * t.cos_offset - sin_az * t.sin_offset, sin_az * t.cos_offset + cos_az * t.sin_offset, t);
+  }
   Eigen::Matrix3d offset_rotation(double azimuth_offset_rad) const override;             // Rz(offset)
   Eigen::Matrix3d offset_rotation_derivative(double azimuth_offset_rad) const override;
   std::string_view name() const override { return "palmer"; }
@@ -65,6 +78,11 @@ class PalmerScanner final : public SensorModel {
   double nadir_angle_rad() const { return nadir_angle_rad_; }
 
  private:
+  // ca, sa: cosine and sine of the azimuth plus its offset.
+  static Beam cone_beam_of(double ca, double sa, const BeamTerms& t) {
+    const double cn = t.cos_nadir, sn = t.sin_nadir;
+    return {{sn * ca, sn * sa, cn}, {-sn * sa, sn * ca, 0.0}, {cn * ca, cn * sa, -sn}};
+  }
   double nadir_angle_rad_;
 };
 
@@ -73,12 +91,23 @@ class PalmerScanner final : public SensorModel {
 class MultibeamFan final : public SensorModel {
  public:
   BeamTerms terms(double angle_offset_rad, double nadir_offset_rad) const override;
-  Beam beam(double beam_angle_rad, const BeamTerms& terms) const override;
+  Beam beam(double beam_angle_rad, const BeamTerms& terms) const override { return fan_beam(beam_angle_rad, terms); }
   using SensorModel::beam;
+  /// The same, inline.
+  static Beam fan_beam(double beta, const BeamTerms& t) {
+    const double b = beta + t.angle_offset_rad;
+    return fan_beam_of(std::cos(b), std::sin(b));
+  }
+  static Beam fan_beam_trig(double cos_beta, double sin_beta, const BeamTerms& t) {
+    return fan_beam_of(cos_beta * t.cos_offset - sin_beta * t.sin_offset, sin_beta * t.cos_offset + cos_beta * t.sin_offset);
+  }
   Eigen::Matrix3d offset_rotation(double angle_offset_rad) const override;             // Rx(-offset)
   Eigen::Matrix3d offset_rotation_derivative(double angle_offset_rad) const override;
   std::string_view name() const override { return "multibeam_fan"; }
   ParamMask applicable() const override;
+
+ private:
+  static Beam fan_beam_of(double cb, double sb) { return {{0.0, sb, cb}, {0.0, cb, -sb}, Eigen::Vector3d::Zero()}; }
 };
 
 }  // namespace calmon

@@ -186,7 +186,7 @@ class WindowedEstimator {
     double gate_m = 0.0;         // returns with |misclosure| beyond are gated
     BlockAccumulator acc;
     std::size_t gated = 0;
-    double sum_range = 0.0, sum_variance = 0.0, footprint_m = 0.0, speed_mps = 0.0;
+    double sum_range = 0.0, sum_variance = 0.0, footprint_sq_m2 = 0.0, speed_mps = 0.0;
     std::int64_t start_ns = 0, end_ns = 0;
     ParamVector x_lin;
     double roughness_m = 0.0;    // weighting this block
@@ -204,7 +204,8 @@ class WindowedEstimator {
   void open_block(const Observation& first, std::int64_t block);
   void set_provisional_surface();
   void accumulate(const Observation& o);
-  double weight_variance(const Condition& c, const Observation& o);
+  // The return's variance from its observables (condition_variance, with the white INS parts).
+  double weight_variance(const WindowRowExtras& x, const double* attitude_row, const Observation& o);
   BlockReport finish_block();
   void slide(std::int64_t newest_ns);
   WindowEstimate estimate_window(bool detect);
@@ -243,7 +244,7 @@ class WindowedEstimator {
   // White parts of the last INS sigmas seen (they rarely change from return to return).
   Eigen::Vector3d sigma_in_att_ = Eigen::Vector3d::Constant(-1.0), sigma_in_pos_ = Eigen::Vector3d::Constant(-1.0);
   Eigen::Vector3d sigma_white_att_, sigma_white_pos_;
-  Condition c_;
+  std::array<double, kMaxAccumulation> row_{};  // the return being accumulated
 };
 
 }  // namespace calmon

@@ -1,0 +1,14 @@
+// Run-time dispatch of the per-return kernels (private to the estimator).
+//
+// CALMON_CLONES compiles a function twice, for generic x86-64 and for x86-64-v3 (AVX2, FMA), and
+// picks one as the program loads by the CPU's feature bits, so the package stays a generic
+// x86-64 binary. "arch=x86-64-v3" is chosen by features; "arch=haswell" would be by CPU model and
+// is never taken on an AMD processor (it was not on this project's EPYC until a profile showed
+// it). Not under the sanitizers (their runtimes and clones do not mix) nor with clang.
+#pragma once
+
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(__SANITIZE_ADDRESS__)
+#define CALMON_CLONES __attribute__((target_clones("arch=x86-64-v3", "default")))
+#else
+#define CALMON_CLONES
+#endif
