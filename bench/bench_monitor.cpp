@@ -9,6 +9,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <memory>
 #include <numbers>
@@ -60,6 +61,7 @@ MonitorOptions options_for(const sim::Scenario& sc, const ParamMask& estimate) {
 // --profile-window: the window's update alone, repeated, for a profiler (perf record).
 int g_window_passes = 3;
 bool g_window_only = false;
+int g_monitor_threads_only = 0;  // --profile-monitor T: the monitor on T threads alone, repeated
 
 void throughput(const char* label, const ParamMask& estimate) {
   sim::Scenario sc = nominal(10'000.0, 3);
@@ -118,8 +120,9 @@ void throughput(const char* label, const ParamMask& estimate) {
   double monitor_s[2] = {1e300, 1e300};
   std::size_t updates[2] = {0, 0};
   bool pipelined = false;
-  for (int rep = 0; rep < 3; ++rep) {
+  for (int rep = 0; rep < (g_monitor_threads_only ? 10 : 3); ++rep) {
     for (int threads = 1; threads <= 2; ++threads) {
+      if (g_monitor_threads_only && threads != g_monitor_threads_only) continue;
       MonitorOptions m2 = mo;
       m2.threads = threads;
       Monitor m(std::make_shared<PalmerScanner>(sc.nadir_angle_rad), m2);
@@ -231,6 +234,11 @@ int main(int argc, char** argv) {
     if (!std::strcmp(argv[i], "--quick")) quick = true;
     if (!std::strcmp(argv[i], "--throughput")) throughput_only = true;
     if (!std::strcmp(argv[i], "--profile-window")) g_window_only = throughput_only = true, g_window_passes = 30;
+    if (!std::strcmp(argv[i], "--profile-monitor") && i + 1 < argc) {
+      g_monitor_threads_only = std::atoi(argv[++i]);
+      throughput_only = true;
+      g_window_passes = 1;
+    }
   }
   std::printf("calmon monitor benchmark\nmachine: %s\n", bench::machine_description().c_str());
   std::printf("conditions: POS AV-class INS (white + Gauss-Markov 60 s attitude / 300 s position), 1 m waves,\n"
@@ -240,7 +248,7 @@ int main(int argc, char** argv) {
 
   std::printf("Throughput (one core)\n");
   throughput("boresight", kBoresight);
-  if (g_window_only) return 0;
+  if (g_window_only || g_monitor_threads_only) return 0;
   ParamMask all{};
   all.fill(true);
   throughput("all thirteen parameters", all);

@@ -29,6 +29,7 @@ log_dir = "$dir/logs"
 return_rate_hz = 2000.0
 sortie_idle_s = 60.0
 stream_silence_s = 1.0  # the 50 s INS outage lasts 2.5 s of wall time at 20x
+estimator_threads = 2  # the monitor's worker thread, under the sanitizers too
 [parameters.boresight_roll]
 sigma_deg = 0.001
 TOML

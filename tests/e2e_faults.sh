@@ -55,6 +55,7 @@ domain_id = $domain
 log_dir = "$2"
 return_rate_hz = 2000.0
 sortie_idle_s = 60.0
+estimator_threads = 2  # the monitor's worker thread, under the sanitizers too
 [parameters.boresight_roll]
 sigma_deg = 0.001
 TOML

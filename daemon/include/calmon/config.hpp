@@ -102,7 +102,7 @@ struct Config {
   double sortie_idle_s = 120.0;
   double return_rate_hz = 10'000.0;  // sizes the buffers
   std::size_t queue_returns = 4'000'000;  // returns waiting for the estimator (beyond: DDS flow control)
-  int estimator_threads = 2;  // 2: the window on a thread of its own (Monitor), 1: with the aligner
+  int estimator_threads = 1;  // 2: the window on a thread of its own (Monitor), 1: with the aligner
   double stream_silence_s = 2.0;           // one stream silent this long while the other flows: a warning
 
   // [history]: the database of sorties (calmon history). "" = history.sqlite in log_dir; a path
