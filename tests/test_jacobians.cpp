@@ -176,7 +176,7 @@ TEST_P(Jacobians, WindowRowEqualsTheCondition) {
         std::array<double, kMaxAccumulation> row{};
         WindowRowExtras x;
         const double g = geo.window_row(fast, c.surface, layout.linear, layout.rotation, row.data(), x);
-        // The row BlockAccumulator::add builds from the condition.
+        // The condition's entries in the row's layout (BlockAccumulator::add_row).
         std::vector<double> want;
         if (layout.rotation) want.insert(want.end(), cond.d_drotation.data(), cond.d_drotation.data() + 9);
         for (Param q : layout.linear) want.push_back(cond.d_dparams[index(q)]);

@@ -63,7 +63,6 @@ void BlockAccumulator::reset(const ParameterLayout& layout) {
   p_ = layout.features();
   const int m = p_ + 7;
   M_.setZero(m, m);
-  v_.resize(m);
   queued_ = 0;
   count_ = 0;
 }
@@ -136,7 +135,7 @@ void rank1_lower(double* A, const double* v, double w, int m) {
 void rankk_lower(double* A, const double* V, const double* w, int k, int m) {
   if (k == kRankBatch && m == 16) return rankk_lower_16(A, V, w);
   if (k == kRankBatch && m == 25) return rankk_lower_25(A, V, w);
-  for (int r = 0; r < k; ++r) rank1_lower_any(A, V + r * m, w[r], m);
+  for (int r = 0; r < k; ++r) rank1_lower(A, V + r * m, w[r], m);
 }
 
 const BlockAccumulator::Augmented& BlockAccumulator::matrix() const {
@@ -148,19 +147,6 @@ void BlockAccumulator::flush() const {
   if (queued_ == 0) return;
   rankk_lower(M_.data(), V_.data(), w_.data(), queued_, static_cast<int>(M_.rows()));
   queued_ = 0;
-}
-
-void BlockAccumulator::add(const Condition& c, double w) {
-  int k = 0;
-  if (layout_->rotation) {
-    v_.head<9>() = c.d_drotation;
-    k = 9;
-  }
-  for (Param q : layout_->linear) v_[k++] = c.d_dparams[index(q)];
-  v_.segment<3>(k) = c.d_dsurface;
-  v_.segment<3>(k + 3) = c.d_dobservables.segment<3>(static_cast<int>(Observable::roll)).transpose();
-  v_[k + 6] = c.misclosure_m;
-  add_row(v_.data(), w);
 }
 
 void BlockAccumulator::add_row(const double* v, double w) {

@@ -68,10 +68,8 @@ class BlockAccumulator {
  public:
   using Augmented = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxAccumulation, kMaxAccumulation>;
   void reset(const ParameterLayout& layout);
-  /// One return's linearised condition (with d_drotation when the layout has the rotation).
-  void add(const Condition& c, double weight);
-  /// The same from the row itself: [d_drotation (with the rotation) | linear partials | d_dsurface |
-  /// attitude observables | misclosure], features() + 7 entries.
+  /// One return's row (Geolocator::window_row): [d_drotation (with the rotation) | linear
+  /// partials | d_dsurface | attitude observables | misclosure], features() + 7 entries.
   void add_row(const double* v, double weight);
   /// The accumulated lower triangle (the returns still queued are added first).
   const Augmented& matrix() const;
@@ -83,7 +81,6 @@ class BlockAccumulator {
   const ParameterLayout* layout_ = nullptr;
   int p_ = 0;
   mutable Augmented M_;
-  Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxAccumulation, 1> v_;
   // Returns queued for the next rank-kRankBatch update: rows at V_ + r * m, weights w_.
   mutable int queued_ = 0;
   std::array<double, kRankBatch * kMaxAccumulation> V_{};

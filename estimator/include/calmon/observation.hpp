@@ -148,7 +148,7 @@ class Geolocator {
     Eigen::Vector3d body_n;   // R_eff q_b, R_eff = R_n_b (I + dt [omega_b]x)
     Eigen::Vector3d d_n;      // v_n dt + body_n
   };
-  [[gnu::always_inline]] inline Ray ray(const Observation& obs) const;
+  Ray ray(const Observation& obs) const;
   // The beam of the return: inline for the known sensors, from the cached cosine and sine when
   // they are the scan angle's.
   [[gnu::always_inline]] inline Beam beam_at(const Observation& obs) const;
