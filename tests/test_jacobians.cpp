@@ -1,6 +1,7 @@
 // Analytic partials of the geolocation and of the surface condition against central differences,
 // for every one of the 13 parameters and 8 observables, for both sensor models.
 #include "calmon/block_statistics.hpp"
+#include "calmon/normal_equations.hpp"
 #include "calmon/observation.hpp"
 
 #include <gtest/gtest.h>
@@ -149,7 +150,7 @@ class WrappedPalmer final : public SensorModel {
 // cosine and sine of the scan angle against the plain path's sine and cosine of the angle plus
 // its offset. The same algebra in another order and, on an AVX2 machine, with fused multiply-adds:
 // agreement to 1e-12 of max(1, |entry|) (the entries reach some 500 m; double rounding is 1e-16
-// of that).
+// of that). The weight's variance from the row against the batch's from the Condition: 1e-12 of it.
 TEST_P(Jacobians, WindowRowEqualsTheCondition) {
   const PalmerScanner palmer(20 * kDeg);
   const MultibeamFan fan;
@@ -191,6 +192,35 @@ TEST_P(Jacobians, WindowRowEqualsTheCondition) {
         EXPECT_PRED2(near, std::sqrt(x.along_track_offset_sq_m2), cond.along_track_offset_m);
         EXPECT_PRED2(near, x.dg_drange, cond.d_dobservables[static_cast<int>(Observable::range)]);
         EXPECT_PRED2(near, x.dg_dangle, cond.d_dobservables[static_cast<int>(Observable::scan_angle)]);
+
+        // The variance the window weights the return with, from its row, against the batch's
+        // (linearise_return, from the Condition): INS sigmas of an interpolated pose, with
+        // the slow INS part modelled on odd trials. No roughness, so the batch's weight is the
+        // inverse variance itself.
+        AdjustmentOptions opt;
+        opt.estimate = estimate;
+        opt.sigma_range_m = 0.02;
+        opt.sigma_scan_angle_rad = 1e-4;
+        opt.surface_roughness_m = 0.0;
+        if (trial % 2) {
+          opt.ins_correlated_attitude_sigma_rad = {0.003 * kDeg, 0.003 * kDeg, 0.008 * kDeg};
+          opt.ins_correlated_position_sigma_m = {0.05, 0.05, 0.08};
+        }
+        Observation o = fast;
+        o.sigma_attitude_rad = {0.005 * kDeg * (1.0 + 0.5 * (trial % 3)), 0.005 * kDeg, 0.02 * kDeg};
+        o.sigma_position_m = {0.1, 0.12, 0.2 + 0.01 * trial};
+        o.ins_start_ns = 1'000'000'000;
+        o.ins_end_ns = 1'005'000'000;
+        o.ins_fraction = (trial % 7) / 6.0;
+        LinearisedReturn lr;
+        linearise_return(geo, o, c.surface, select(estimate, *model), opt, lr);
+        const bool slow = trial % 2;
+        const double var = window_row_variance(
+            x, row.data() + layout.features() + 3, c.surface,
+            slow ? white_ins_sigma(o.sigma_attitude_rad, opt.ins_correlated_attitude_sigma_rad) : o.sigma_attitude_rad,
+            slow ? white_ins_sigma(o.sigma_position_m, opt.ins_correlated_position_sigma_m) : o.sigma_position_m,
+            opt.sigma_range_m, opt.sigma_scan_angle_rad, ins_interpolation_variance_factor(o));
+        EXPECT_NEAR(var, 1.0 / lr.weight, 1e-12 * var) << model->name() << " trial " << trial;
       }
     }
   }

@@ -5,6 +5,7 @@
 #include "calmon/monitor.hpp"
 #include "calmon/simulator.hpp"
 
+#include <Eigen/Cholesky>
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -113,6 +114,52 @@ TEST(BlockStatistics, Rank1KernelEqualsTheReference) {
                           r = ref.triangularView<Eigen::Lower>();
     EXPECT_LT((f - r).cwiseAbs().maxCoeff(), 1e-13 * r.cwiseAbs().maxCoeff()) << m;
     EXPECT_LT((b - r).cwiseAbs().maxCoeff(), 1e-13 * r.cwiseAbs().maxCoeff()) << m;
+  }
+}
+
+// The honest covariance's slow-INS kernel sum, computed with each block's pair sums first,
+// against the pair-by-pair derivation. Random couplings of realistic spread (A and N over six
+// orders of magnitude between blocks, as blocks of few and many returns), block numbers with
+// gaps (excluded blocks), lags from one block to the whole window. The two differ only in the
+// order of about K * lag * n additions: 1e-12 of the largest entry is a thousand times their
+// rounding, and a dropped or mis-weighted term (the factor 2 of the off-diagonal pairs, the sign
+// of a cross term) moves entries by order one of it.
+TEST(BlockStatistics, SlowAttitudeKernelSumEqualsThePairByPairReference) {
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> nd(0.0, 1.0);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  for (int n : {3, 7, 13}) {
+    for (int lag : {1, 6, 60}) {
+      KernelBlocks b;
+      std::int64_t index = 1000;
+      double t = 5000.0;
+      for (int k = 0; k < 59; ++k) {
+        const double scale = std::pow(10.0, 3.0 * (u(rng) - 0.5));
+        MatN3 A(n, 3);
+        for (int i = 0; i < n; ++i)
+          for (int j = 0; j < 3; ++j) A(i, j) = scale * nd(rng);
+        MatN M(n, n);
+        for (int i = 0; i < n; ++i)
+          for (int j = 0; j < n; ++j) M(i, j) = nd(rng);
+        b.A.push_back(A);
+        b.N.push_back(scale * M * M.transpose());
+        index += u(rng) < 0.15 ? 3 : 1;
+        t += static_cast<double>(index - (b.index.empty() ? index - 1 : b.index.back())) * (0.9 + 0.2 * u(rng));
+        b.index.push_back(index);
+        b.t.push_back(t);
+      }
+      MatN R(n, n);
+      for (int i = 0; i < n; ++i)
+        for (int j = 0; j < n; ++j) R(i, j) = nd(rng);
+      const MatN SPD = R * R.transpose() + MatN::Identity(n, n);
+      const MatN G = SPD.ldlt().solve(MatN::Identity(n, n));
+      const Eigen::Vector3d variance(1e-8, 2e-8, 5e-8);
+      const MatN fast = slow_attitude_kernel_sum(b, variance, 60.0, G, lag);
+      const MatN ref = slow_attitude_kernel_sum_reference(b, variance, 60.0, G, lag);
+      ASSERT_GT(ref.cwiseAbs().maxCoeff(), 0.0);
+      EXPECT_LT((fast - ref).cwiseAbs().maxCoeff(), 1e-12 * ref.cwiseAbs().maxCoeff()) << "n " << n << " lag " << lag;
+      EXPECT_EQ((fast - fast.transpose()).cwiseAbs().maxCoeff(), 0.0) << "symmetric";
+    }
   }
 }
 

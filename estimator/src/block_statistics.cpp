@@ -331,4 +331,83 @@ QuadraticSolution solve(const QuadraticProblem& problem, const ParamVector& star
   return sol;
 }
 
+namespace {
+double bartlett(std::int64_t d, int lag) { return 1.0 - static_cast<double>(d) / (lag + 1.0); }
+}  // namespace
+
+MatN slow_attitude_kernel_sum_reference(const KernelBlocks& b, const Eigen::Vector3d& attitude_variance,
+                                        double tau_s, const MatN& G, int lag) {
+  const std::size_t K = b.size();
+  const Eigen::Index n = G.rows();
+  const Eigen::Matrix3d Ca0 = attitude_variance.asDiagonal();
+  auto C = [&](std::size_t k, std::size_t l) { return (Ca0 * std::exp(-std::abs(b.t[k] - b.t[l]) / tau_s)).eval(); };
+  std::vector<MatN3> U(K, MatN3::Zero(n, 3));
+  MatN W = MatN::Zero(n, n);
+  for (std::size_t k = 0; k < K; ++k) {
+    for (std::size_t m = 0; m < K; ++m) U[k] += b.A[m] * C(m, k);
+    W += U[k] * b.A[k].transpose();
+  }
+  MatN sum = MatN::Zero(n, n);
+  for (std::size_t k = 0; k < K; ++k) {
+    for (std::size_t l = k; l < K; ++l) {
+      const std::int64_t d = b.index[l] - b.index[k];
+      if (d > lag) break;
+      const double kw = bartlett(d, lag) * (l == k ? 1.0 : 2.0);
+      const MatN E = b.A[k] * C(k, l) * b.A[l].transpose() - b.A[k] * U[k].transpose() * G * b.N[l] -
+                     b.N[k] * G * U[l] * b.A[l].transpose() + b.N[k] * G * W * G * b.N[l];
+      sum += 0.5 * kw * (E + E.transpose());
+    }
+  }
+  return sum;
+}
+
+MatN slow_attitude_kernel_sum(const KernelBlocks& b, const Eigen::Vector3d& attitude_variance, double tau_s,
+                              const MatN& G, int lag) {
+  const std::size_t K = b.size();
+  const Eigen::Index n = G.rows();
+  MatN sum = MatN::Zero(n, n);
+  if (K == 0) return sum;
+  // The correlation of every two blocks, exp(-|t_k - t_l| / tau), once (symmetric).
+  Eigen::MatrixXd w(K, K);
+  for (std::size_t k = 0; k < K; ++k) {
+    w(k, k) = 1.0;
+    for (std::size_t l = k + 1; l < K; ++l) w(k, l) = w(l, k) = std::exp(-std::abs(b.t[k] - b.t[l]) / tau_s);
+  }
+  // U_k = sum_m A_m Ca w(m, k) = (sum_m w(m, k) A_m) Ca, W = sum_k U_k A_k^T.
+  std::vector<MatN3> U(K);
+  std::vector<MatN> UA(K);
+  MatN W = MatN::Zero(n, n);
+  // All K sums at once: the A_k as the columns vec(A_k) of one matrix, times w.
+  Eigen::MatrixXd A_cols(3 * n, K);
+  for (std::size_t k = 0; k < K; ++k) A_cols.col(static_cast<Eigen::Index>(k)) = b.A[k].reshaped();
+  const Eigen::MatrixXd sums = A_cols * w;
+  for (std::size_t k = 0; k < K; ++k) {
+    U[k] = sums.col(static_cast<Eigen::Index>(k)).reshaped(n, 3) * attitude_variance.asDiagonal();
+    UA[k] = U[k] * b.A[k].transpose();
+    W += UA[k];
+  }
+  const MatN GWG = G * W * G;
+  // E_kl = w_kl A_k Ca A_l^T - A_k U_k^T G N_l - N_k G U_l A_l^T + N_k G W G N_l: with the pair
+  // sums over l taken first,
+  //   sum_l kw E_kl = A_k Ca (sum_l kw w_kl A_l)^T - (A_k U_k^T G - N_k G W G) (sum_l kw N_l)
+  //                   - N_k G (sum_l kw U_l A_l^T).
+  for (std::size_t k = 0; k < K; ++k) {
+    MatN3 SA = MatN3::Zero(n, 3);
+    MatN SN = MatN::Zero(n, n), SUA = MatN::Zero(n, n);
+    for (std::size_t l = k; l < K; ++l) {
+      const std::int64_t d = b.index[l] - b.index[k];
+      if (d > lag) break;
+      const double kw = bartlett(d, lag) * (l == k ? 1.0 : 2.0);
+      SA += (kw * w(k, l)) * b.A[l];
+      SN += kw * b.N[l];
+      SUA += kw * UA[l];
+    }
+    const MatN NG = b.N[k] * G;
+    const MatN E = b.A[k] * attitude_variance.asDiagonal() * SA.transpose() -
+                   (b.A[k] * U[k].transpose() * G - b.N[k] * GWG) * SN - NG * SUA;
+    sum += E;
+  }
+  return 0.5 * (sum + sum.transpose());
+}
+
 }  // namespace calmon

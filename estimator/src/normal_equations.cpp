@@ -47,13 +47,10 @@ void linearise_return(const Geolocator& geo, const Observation& obs, const Surfa
   } else {
     // The white part of the reported INS sigmas, never below a tenth of them.
     if (obs.sigma_attitude_rad != out.sigma_in_att || obs.sigma_position_m != out.sigma_in_pos) {
-      auto part = [](const Eigen::Vector3d& total, const Eigen::Vector3d& slow) {
-        return (total.array().square() - slow.array().square()).max(0.01 * total.array().square()).sqrt().matrix().eval();
-      };
       out.sigma_in_att = obs.sigma_attitude_rad;
       out.sigma_in_pos = obs.sigma_position_m;
-      out.sigma_white_att = part(obs.sigma_attitude_rad, opt.ins_correlated_attitude_sigma_rad);
-      out.sigma_white_pos = part(obs.sigma_position_m, opt.ins_correlated_position_sigma_m);
+      out.sigma_white_att = white_ins_sigma(obs.sigma_attitude_rad, opt.ins_correlated_attitude_sigma_rad);
+      out.sigma_white_pos = white_ins_sigma(obs.sigma_position_m, opt.ins_correlated_position_sigma_m);
     }
     out.sigma_ins << out.sigma_white_att, out.sigma_white_pos;
   }

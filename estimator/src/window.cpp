@@ -138,29 +138,22 @@ std::size_t WindowedEstimator::stored_bytes() const {
 
 double WindowedEstimator::weight_variance(const WindowRowExtras& x, const double* attitude_row, const Observation& obs) {
   const AdjustmentOptions& a = opt_.adjustment;
-  // As linearise_return: a pose interpolated between two solutions has part of their variance.
-  const double f = ins_interpolation_variance_factor(obs);
   const Eigen::Vector3d* att = &obs.sigma_attitude_rad;
   const Eigen::Vector3d* pos = &obs.sigma_position_m;
   if (!a.ins_correlated_attitude_sigma_rad.isZero() || !a.ins_correlated_position_sigma_m.isZero()) {
-    // The white part of the reported INS sigmas, never below a tenth of them.
+    // The white part of the reported INS sigmas (kept while the INS reports the same sigmas).
     if (obs.sigma_attitude_rad != sigma_in_att_ || obs.sigma_position_m != sigma_in_pos_) {
-      auto part = [](const Eigen::Vector3d& total, const Eigen::Vector3d& slow) {
-        return (total.array().square() - slow.array().square()).max(0.01 * total.array().square()).sqrt().matrix().eval();
-      };
       sigma_in_att_ = obs.sigma_attitude_rad;
       sigma_in_pos_ = obs.sigma_position_m;
-      sigma_white_att_ = part(obs.sigma_attitude_rad, a.ins_correlated_attitude_sigma_rad);
-      sigma_white_pos_ = part(obs.sigma_position_m, a.ins_correlated_position_sigma_m);
+      sigma_white_att_ = white_ins_sigma(obs.sigma_attitude_rad, a.ins_correlated_attitude_sigma_rad);
+      sigma_white_pos_ = white_ins_sigma(obs.sigma_position_m, a.ins_correlated_position_sigma_m);
     }
     att = &sigma_white_att_;
     pos = &sigma_white_pos_;
   }
-  // D C_l D^T (condition_variance), the D row's position part being (-tilt_n, -tilt_e, -1).
-  auto sq = [](double v) { return v * v; };
-  const double ins = sq(attitude_row[0] * att->x()) + sq(attitude_row[1] * att->y()) + sq(attitude_row[2] * att->z()) +
-                     sq(cur_.surface.tilt_north_rad * pos->x()) + sq(cur_.surface.tilt_east_rad * pos->y()) + sq(pos->z());
-  return sq(x.dg_drange * a.sigma_range_m) + sq(x.dg_dangle * a.sigma_scan_angle_rad) + f * ins;
+  // As linearise_return: a pose interpolated between two solutions has part of their variance.
+  return window_row_variance(x, attitude_row, cur_.surface, *att, *pos, a.sigma_range_m, a.sigma_scan_angle_rad,
+                             ins_interpolation_variance_factor(obs));
 }
 
 void WindowedEstimator::open_block(const Observation& first, std::int64_t block) {
@@ -458,50 +451,38 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
     for (std::size_t k = 0; k < K; ++k) {
       score[k] = J.transpose() * (framed[k].Q.topLeftCorner(pf, pf) * z + framed[k].Q.block(0, g, pf, 1));
     }
+    // sum over pairs k <= l within the lag of kw (s_k s_l^T + s_l s_k^T) / 2, each block's pair
+    // sum over l taken first.
     MatN B = MatN::Zero(n, n);
     for (std::size_t k = 0; k < K; ++k) {
+      VecN pair_sum = VecN::Zero(n);
       for (std::size_t l = k; l < K; ++l) {
         const std::int64_t d = blocks_[l].report.block - blocks_[k].report.block;
         if (d > lag) break;
-        const double kw = kernel(d) * (l == k ? 1.0 : 2.0);
-        B += 0.5 * kw * (score[k] * score[l].transpose() + score[l] * score[k].transpose());
+        pair_sum += (kernel(d) * (l == k ? 1.0 : 2.0)) * score[l];
       }
+      B.noalias() += score[k] * pair_sum.transpose();
     }
+    B = (0.5 * (B + B.transpose())).eval();
     const MatN G = determined_inverse(det);
     {
       // The slow INS attitude error's expected share of the kernel sum: its variation inside the
       // window shows in the scores, though the estimate moves only with its mean, which the
       // consider covariance carries. With the block couplings H_k and the demeaning by the
       // solution, s_k = H_k e_k - N_k G sum_m H_m e_m, Cov(e_k, e_l) = C_a exp(-|t_k - t_l| / tau).
-      const Eigen::Matrix3d Ca0 = a.ins_correlated_attitude_sigma_rad.cwiseAbs2().asDiagonal();
-      std::vector<MatN3> A(K);
-      std::vector<MatN> Nk(K);
-      std::vector<double> tk(K);
+      KernelBlocks kb;
+      kb.A.resize(K);
+      kb.N.resize(K);
+      kb.t.resize(K);
+      kb.index.resize(K);
       for (std::size_t k = 0; k < K; ++k) {
-        A[k] = J.transpose() * framed[k].Q.block(0, pf, pf, 3);
-        Nk[k] = J.transpose() * framed[k].Q.topLeftCorner(pf, pf) * J;
-        tk[k] = 0.5e-9 * static_cast<double>(blocks_[k].report.start_ns + blocks_[k].report.end_ns);
+        kb.A[k] = J.transpose() * framed[k].Q.block(0, pf, pf, 3);
+        kb.N[k] = J.transpose() * framed[k].Q.topLeftCorner(pf, pf) * J;
+        kb.t[k] = 0.5e-9 * static_cast<double>(blocks_[k].report.start_ns + blocks_[k].report.end_ns);
+        kb.index[k] = blocks_[k].report.block;
       }
-      auto Ckl = [&](std::size_t k, std::size_t l) {
-        return (Ca0 * std::exp(-std::abs(tk[k] - tk[l]) / opt_.ins_attitude_correlation_s)).eval();
-      };
-      std::vector<MatN3> U(K, MatN3::Zero(n, 3));
-      MatN W = MatN::Zero(n, n);
-      for (std::size_t k = 0; k < K; ++k) {
-        for (std::size_t m = 0; m < K; ++m) U[k] += A[m] * Ckl(m, k);
-        W += U[k] * A[k].transpose();
-      }
-      MatN Bgm = MatN::Zero(n, n);
-      for (std::size_t k = 0; k < K; ++k) {
-        for (std::size_t l = k; l < K; ++l) {
-          const std::int64_t d = blocks_[l].report.block - blocks_[k].report.block;
-          if (d > lag) break;
-          const double kw = kernel(d) * (l == k ? 1.0 : 2.0);
-          const MatN E = A[k] * Ckl(k, l) * A[l].transpose() - A[k] * U[k].transpose() * G * Nk[l] -
-                         Nk[k] * G * U[l] * A[l].transpose() + Nk[k] * G * W * G * Nk[l];
-          Bgm += 0.5 * kw * (E + E.transpose());
-        }
-      }
+      const MatN Bgm = slow_attitude_kernel_sum(kb, a.ins_correlated_attitude_sigma_rad.cwiseAbs2(),
+                                                opt_.ins_attitude_correlation_s, G, lag);
       B -= Bgm;
     }
     // Demeaned scores (they sum to the prior's gradient, about zero) make a kernel estimate low
@@ -651,37 +632,37 @@ std::optional<std::size_t> WindowedEstimator::detect_change(const std::vector<Bl
   frame.features_at(xh, z, J);
   const int p = layout_.features(), g = p + 3;
   // In the window's determined directions, scaled: y = V^T D^-1 x.
-  const Eigen::MatrixXd DV = det.scale.asDiagonal() * det.V;  // n x nd
-  std::vector<Eigen::VectorXd> pre_b(K + 1, Eigen::VectorXd::Zero(nd));
-  std::vector<Eigen::MatrixXd> pre_N(K + 1, Eigen::MatrixXd::Zero(nd, nd));
+  const MatN DV = det.scale.asDiagonal() * det.V;  // n x nd
+  std::vector<VecN> pre_b(K + 1, VecN::Zero(nd));
+  std::vector<MatN> pre_N(K + 1, MatN::Zero(nd, nd));
   for (std::size_t k = 0; k < K; ++k) {
     const VecN b = J.transpose() * (framed[k].Q.topLeftCorner(p, p) * z + framed[k].Q.block(0, g, p, 1));
     const MatN N = J.transpose() * framed[k].Q.topLeftCorner(p, p) * J;
     pre_b[k + 1] = pre_b[k] + DV.transpose() * b;
     pre_N[k + 1] = pre_N[k] + DV.transpose() * N * DV;
   }
-  const Eigen::MatrixXd Fv = det.V.transpose() * f.asDiagonal() * det.V;  // f in the determined basis
-  const Eigen::MatrixXd Sv = DV.transpose() * det.scale.cwiseInverse().cwiseAbs2().asDiagonal() * consider_full *
+  const MatN Fv = det.V.transpose() * f.asDiagonal() * det.V;  // f in the determined basis
+  const MatN Sv = DV.transpose() * det.scale.cwiseInverse().cwiseAbs2().asDiagonal() * consider_full *
                              det.scale.cwiseInverse().cwiseAbs2().asDiagonal() * DV;
-  const Eigen::MatrixXd eps = 1e-6 * Eigen::MatrixXd::Identity(nd, nd);
+  const MatN eps = 1e-6 * MatN::Identity(nd, nd);
   // The change is located by the likelihood ratio (the split that most reduces the misfit,
   // formal covariances), and tested with the honest ones including the slow INS floor, which
   // does not depend on where the split is and would bias the location.
   double best_lr = 0.0, best = 0.0;
   std::size_t best_m = 0;
   for (std::size_t m = m_min; m + m_min <= K; ++m) {
-    const Eigen::MatrixXd Npre = pre_N[m] + eps, Npost = pre_N[K] - pre_N[m] + eps;
-    const Eigen::LDLT<Eigen::MatrixXd> lpre(Npre), lpost(Npost);
-    const Eigen::VectorXd ypre = -lpre.solve(pre_b[m]);
-    const Eigen::VectorXd ypost = -lpost.solve(pre_b[K] - pre_b[m]);
-    const Eigen::VectorXd d = ypost - ypre;
-    const Eigen::MatrixXd Cf =
-        lpre.solve(Eigen::MatrixXd::Identity(nd, nd)) + lpost.solve(Eigen::MatrixXd::Identity(nd, nd));
+    const MatN Npre = pre_N[m] + eps, Npost = pre_N[K] - pre_N[m] + eps;
+    const Eigen::LDLT<MatN> lpre(Npre), lpost(Npost);
+    const VecN ypre = -lpre.solve(pre_b[m]);
+    const VecN ypost = -lpost.solve(pre_b[K] - pre_b[m]);
+    const VecN d = ypost - ypre;
+    const MatN Cf =
+        lpre.solve(MatN::Identity(nd, nd)) + lpost.solve(MatN::Identity(nd, nd));
     const double lr = d.dot(Cf.ldlt().solve(d));
     if (lr > best_lr) {
       best_lr = lr;
       best_m = m;
-      const Eigen::MatrixXd Cd = variance_factor * Fv * Cf * Fv.transpose() + 2.0 * Sv;
+      const MatN Cd = variance_factor * Fv * Cf * Fv.transpose() + 2.0 * Sv;
       best = d.dot(Cd.ldlt().solve(d));
     }
   }

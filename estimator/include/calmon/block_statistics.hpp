@@ -25,6 +25,7 @@
 #include <Eigen/Core>
 
 #include <array>
+#include <cstdint>
 #include <vector>
 
 namespace calmon {
@@ -155,5 +156,30 @@ QuadraticSolution solve(const QuadraticProblem& problem, const ParamVector& star
 
 /// The estimated parameters of a full vector, in layout order.
 VecN gather(const ParameterLayout& layout, const ParamVector& x);
+
+/// The window's blocks as the honest covariance's kernel sums see them: block k couples to a
+/// constant INS attitude error through A[k] = J^T Q_k[z, e] and to the parameters through
+/// N[k] = J^T Q_k[z, z] J; t[k] is its mid-time (seconds) and index[k] its block number, both
+/// ascending.
+struct KernelBlocks {
+  std::vector<MatN3> A;
+  std::vector<MatN> N;
+  std::vector<double> t;
+  std::vector<std::int64_t> index;
+  std::size_t size() const { return t.size(); }
+};
+
+/// The slow INS attitude error's expected share of the Bartlett kernel sum of the blocks'
+/// demeaned scores s_k = H_k e_k - N_k G sum_m H_m e_m, with
+/// Cov(e_k, e_l) = diag(attitude_variance) exp(-|t_k - t_l| / tau) and G the determined inverse:
+///   sum over pairs k <= l with index[l] - index[k] <= lag of kw (E_kl + E_kl^T) / 2,
+///   kw = (1 - d / (lag + 1)) (2 when l != k), E_kl = Cov(s_k, s_l).
+/// Computed with each block's pair sums taken first (scaled additions), so that its products
+/// are O(K n^3), not O(K lag n^3) (window.cpp's solve spent three quarters of its time here).
+MatN slow_attitude_kernel_sum(const KernelBlocks& b, const Eigen::Vector3d& attitude_variance, double tau_s,
+                              const MatN& G, int lag);
+/// The same, pair by pair as derived: the reference the tests hold the fast one to.
+MatN slow_attitude_kernel_sum_reference(const KernelBlocks& b, const Eigen::Vector3d& attitude_variance,
+                                        double tau_s, const MatN& G, int lag);
 
 }  // namespace calmon

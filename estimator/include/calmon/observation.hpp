@@ -180,6 +180,29 @@ void surface_condition(const SensorModel& sensor, const ParamVector& x, const Ob
 /// unknown). The weights and the honest covariance assume the same.
 double ins_interpolation_variance_factor(const Observation& obs);
 
+/// The white part of reported INS sigmas whose slow (correlated) part is modelled separately:
+/// sqrt(total^2 - slow^2), never below a tenth of the total. The batch and the window weight
+/// with it.
+inline Eigen::Vector3d white_ins_sigma(const Eigen::Vector3d& total, const Eigen::Vector3d& slow) {
+  return (total.array().square() - slow.array().square()).max(0.01 * total.array().square()).sqrt().matrix();
+}
+
+/// The variance a return is weighted with, from its window row (Geolocator::window_row) instead
+/// of a Condition: D C_l D^T with the D row's attitude entries `attitude_row` (the row's three
+/// after d_dsurface), its position part (-tilt_n, -tilt_e, -1), and the INS part scaled by
+/// `ins_factor` (ins_interpolation_variance_factor), as linearise_return weights the batch's
+/// returns (tested equal). The INS sigmas are those the weight uses (white_ins_sigma when the
+/// slow part is modelled).
+inline double window_row_variance(const WindowRowExtras& x, const double* attitude_row, const SurfaceSegment& s,
+                                  const Eigen::Vector3d& sigma_attitude_rad, const Eigen::Vector3d& sigma_position_m,
+                                  double sigma_range_m, double sigma_scan_angle_rad, double ins_factor) {
+  auto sq = [](double v) { return v * v; };
+  const double ins = sq(attitude_row[0] * sigma_attitude_rad.x()) + sq(attitude_row[1] * sigma_attitude_rad.y()) +
+                     sq(attitude_row[2] * sigma_attitude_rad.z()) + sq(s.tilt_north_rad * sigma_position_m.x()) +
+                     sq(s.tilt_east_rad * sigma_position_m.y()) + sq(sigma_position_m.z());
+  return sq(x.dg_drange * sigma_range_m) + sq(x.dg_dangle * sigma_scan_angle_rad) + ins_factor * ins;
+}
+
 /// Variance of g from the observables: D C_l D^T, C_l diagonal, from obs sigmas and the sensor's.
 double condition_variance(const Condition& c, const Observation& obs, double sigma_range_m,
                           double sigma_scan_angle_rad);
