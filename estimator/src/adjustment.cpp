@@ -1,5 +1,6 @@
 #include "calmon/adjustment.hpp"
 
+#include "calmon/block_statistics.hpp"
 #include "calmon/normal_equations.hpp"
 #include "calmon/stream.hpp"
 
@@ -386,15 +387,19 @@ Adjuster::ScoreCovariance Adjuster::score_covariance(const ParamVector& x, const
     const MatNQ BQ = B_red * Q;
     MatN6 U = MatN6::Zero(n, 6), Ta = MatN6::Zero(n, 6), Tb = MatN6::Zero(n, 6);
     VecN& score = seg_score[static_cast<std::size_t>(group.segment)];
+    // Per member h d^T split between the interval's two solutions, (1 - f) and f of it; their
+    // sum U is the group's. Written as column updates and the fixed-size rank-1 kernel: Eigen's
+    // dynamic outer products and rank update were a sixth of the batch's time.
     for (const auto& m : members) {
       const VecN h = m.w * (m.a_red - BQ * m.u);
-      out.sensor.selfadjointView<Eigen::Lower>().rankUpdate(h, 1.0 / m.w_sensor);
-      const MatN6 hd = h * m.d.transpose();
-      U += hd;
-      Ta += (1.0 - m.f) * hd;
-      Tb += m.f * hd;
-      score += h * m.g;
+      rank1_lower(out.sensor.data(), h.data(), 1.0 / m.w_sensor, n);
+      for (int c = 0; c < 6; ++c) {
+        Ta.col(c).noalias() += ((1.0 - m.f) * m.d[c]) * h;
+        Tb.col(c).noalias() += (m.f * m.d[c]) * h;
+      }
+      score.noalias() += m.g * h;
     }
+    U = Ta + Tb;
     if (group.start_ns == 0 && group.end_ns == 0) {
       // An unknown interval: the return's INS errors are its own.
       record_flush({0, U, group.sigma.head<6>()});

@@ -1,5 +1,7 @@
 #include "calmon/normal_equations.hpp"
 
+#include "calmon/block_statistics.hpp"
+
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 
@@ -86,7 +88,7 @@ void SegmentNormals::add(const LinearisedReturn& r) {
     v.segment<3>(n + 3) = r.condition.d_dobservables.segment<3>(static_cast<int>(Observable::roll)).transpose();
   }
   v[v.size() - 1] = r.condition.misclosure_m;
-  M.selfadjointView<Eigen::Lower>().rankUpdate(v, r.weight);
+  rank1_lower(M.data(), v.data(), r.weight, static_cast<int>(M.rows()));
   ++used;
 }
 
