@@ -22,3 +22,14 @@ target_link_libraries(bench_multibeam PRIVATE calmon::sim calmon_bench_common ca
 
 add_executable(bench_readers bench_readers.cpp)
 target_link_libraries(bench_readers PRIVATE calmon::app calmon::sim calmon_bench_common calmon::warnings)
+
+# calmon's batch against Ceres Solver on the same observations: built when Ceres is installed
+# (apt-get install libceres-dev; not needed by anything else).
+find_package(Ceres QUIET)
+if(Ceres_FOUND)
+  add_executable(bench_ceres bench_ceres.cpp)
+  target_link_libraries(bench_ceres PRIVATE calmon::sim calmon_bench_common Ceres::ceres calmon::warnings)
+  message(STATUS "Ceres ${Ceres_VERSION}: bench_ceres is built")
+else()
+  message(STATUS "Ceres not found: bench_ceres is not built (apt-get install libceres-dev)")
+endif()
