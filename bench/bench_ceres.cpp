@@ -116,7 +116,7 @@ class TiltPrior final : public ceres::SizedCostFunction<2, 3> {
 
 struct CeresRun {
   double build_s = 0.0, solve_s = 0.0;
-  int iterations = 0;
+  int iterations = 0, residual_evaluations = 0, jacobian_evaluations = 0;
   ParamVector estimate = ParamVector::Zero();
   bool converged = false;
 };
@@ -168,6 +168,8 @@ CeresRun run_ceres(const PalmerScanner& sensor, const std::vector<Observation>& 
   ceres::Solve(so, &problem, &summary);
   out.solve_s = seconds_since(t1);
   out.iterations = static_cast<int>(summary.iterations.size()) - 1;
+  out.residual_evaluations = summary.num_residual_evaluations;
+  out.jacobian_evaluations = summary.num_jacobian_evaluations;
   out.converged = summary.termination_type == ceres::CONVERGENCE;
   for (int j = 0; j < 3; ++j) out.estimate[j] = boresight[j];
   return out;
@@ -189,8 +191,8 @@ int main(int argc, char** argv) {
   std::printf("10 kHz production line, 1 m sea, POS AV-class INS; boresight roll, pitch and yaw, one surface per 10 s "
               "segment; same weights, tilt prior, outlier gate off; one thread; three runs each, in turn, medians.\n\n");
   std::printf("| returns | segments | calmon adjust s | passes | iterations | Ceres 1/block s | iterations | Ceres 64/block s "
-              "| iterations | calmon / Ceres | calmon / Ceres 64 | max diff / sigma |\n");
-  std::printf("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n");
+              "| iterations | evaluations (residuals, Jacobians) | calmon / Ceres | calmon / Ceres 64 | max diff / sigma |\n");
+  std::printf("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n");
   for (const double len : lengths) {
     sim::Scenario sc;
     sc.lines = {sim::production_line(0.0, len, 0.3)};
@@ -249,10 +251,11 @@ int main(int argc, char** argv) {
                        std::abs(c64.estimate[j] - r.estimate[j]) / r.sigma_formal[j]});
     }
     const double tc = median(t_calmon), t1 = median(t_c1), t64 = median(t_c64);
-    std::printf("| %.2f M | %d | %.2f | %d | %d | %.2f | %d%s | %.2f | %d%s | %.2f | %.2f | %.1e |\n",
+    std::printf("| %.2f M | %d | %.2f | %d | %d | %.2f | %d%s | %.2f | %d%s | %d, %d | %.2f | %.2f | %.1e |\n",
                 static_cast<double>(prep.observations.size()) / 1e6, prep.num_segments, tc, r.passes, r.iterations, t1,
                 c1.iterations, c1.converged ? "" : " (not converged)", t64, c64.iterations,
-                c64.converged ? "" : " (not converged)", tc / t1, tc / t64, diff);
+                c64.converged ? "" : " (not converged)", c64.residual_evaluations, c64.jacobian_evaluations, tc / t1,
+                tc / t64, diff);
     std::fflush(stdout);
   }
   std::printf("\n(\"max diff / sigma\": the largest difference of the Ceres estimates from calmon's in calmon's formal sigma;\n"
