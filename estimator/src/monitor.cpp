@@ -16,11 +16,12 @@ namespace {
 // Drops the cache lines of [p, p + bytes) from every core's caches. The worker does this to a
 // batch it has read before the batch goes back to the aligner for reuse: otherwise the aligner's
 // writes into the recycled buffer must first take each line back from the worker's cache, which
-// measured (bench_monitor --throughput) made the two-thread monitor slower than one thread; with
-// the lines evicted, the writes go to memory and the pipeline gains x1.4-1.5 on this machine.
+// measured (bench_monitor --throughput) made the two-thread monitor slower than one thread
+// (x0.8); with the lines evicted, the aligner's writes go to memory and the pipeline gained
+// x1.4-1.5 over one thread on the 2-core test machine (README, Speed of the monitor).
 void evict_from_cache(const void* p, std::size_t bytes) {
 #if defined(__x86_64__) || defined(__i386__)
-  constexpr std::size_t kLine = 64;  // a smaller line than the CPU's only flushes some twice
+  constexpr std::size_t kLine = 64;  // x86-64's line; a CPU with longer lines flushes some twice
   const auto* c = static_cast<const char*>(p);
   for (std::size_t i = 0; i < bytes; i += kLine) _mm_clflush(c + i);
   if (bytes > 0) _mm_clflush(c + bytes - 1);

@@ -643,7 +643,7 @@ std::optional<std::size_t> WindowedEstimator::detect_change(const std::vector<Bl
   }
   const MatN Fv = det.V.transpose() * f.asDiagonal() * det.V;  // f in the determined basis
   const MatN Sv = DV.transpose() * det.scale.cwiseInverse().cwiseAbs2().asDiagonal() * consider_full *
-                             det.scale.cwiseInverse().cwiseAbs2().asDiagonal() * DV;
+                  det.scale.cwiseInverse().cwiseAbs2().asDiagonal() * DV;
   const MatN eps = 1e-6 * MatN::Identity(nd, nd);
   // The change is located by the likelihood ratio (the split that most reduces the misfit,
   // formal covariances), and tested with the honest ones including the slow INS floor, which
