@@ -36,8 +36,6 @@ using namespace calmon;
 
 namespace {
 
-constexpr double kDeg = std::numbers::pi / 180.0;
-
 struct CalibrateArgs {
   fs::path config, ins, sbet, returns, pings, svp, las, smrmsg;
   std::optional<int> las_epsg;
