@@ -331,10 +331,6 @@ QuadraticSolution solve(const QuadraticProblem& problem, const ParamVector& star
   return sol;
 }
 
-namespace {
-double bartlett(std::int64_t d, int lag) { return 1.0 - static_cast<double>(d) / (lag + 1.0); }
-}  // namespace
-
 MatN slow_attitude_kernel_sum_reference(const KernelBlocks& b, const Eigen::Vector3d& attitude_variance,
                                         double tau_s, const MatN& G, int lag) {
   const std::size_t K = b.size();
@@ -352,7 +348,7 @@ MatN slow_attitude_kernel_sum_reference(const KernelBlocks& b, const Eigen::Vect
     for (std::size_t l = k; l < K; ++l) {
       const std::int64_t d = b.index[l] - b.index[k];
       if (d > lag) break;
-      const double kw = bartlett(d, lag) * (l == k ? 1.0 : 2.0);
+      const double kw = bartlett_weight(d, lag) * (l == k ? 1.0 : 2.0);
       const MatN E = b.A[k] * C(k, l) * b.A[l].transpose() - b.A[k] * U[k].transpose() * G * b.N[l] -
                      b.N[k] * G * U[l] * b.A[l].transpose() + b.N[k] * G * W * G * b.N[l];
       sum += 0.5 * kw * (E + E.transpose());
@@ -397,7 +393,7 @@ MatN slow_attitude_kernel_sum(const KernelBlocks& b, const Eigen::Vector3d& atti
     for (std::size_t l = k; l < K; ++l) {
       const std::int64_t d = b.index[l] - b.index[k];
       if (d > lag) break;
-      const double kw = bartlett(d, lag) * (l == k ? 1.0 : 2.0);
+      const double kw = bartlett_weight(d, lag) * (l == k ? 1.0 : 2.0);
       SA += (kw * w(k, l)) * b.A[l];
       SN += kw * b.N[l];
       SUA += kw * UA[l];

@@ -440,7 +440,6 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
   const double overlap = std::ceil(2.0 * footprint / std::max(speed * static_cast<double>(opt_.block_ns) * 1e-9, 1e-3));
   const double third = std::max(1.0, std::round(static_cast<double>(K) / 3.0));
   const int lag = static_cast<int>(std::clamp(std::max(overlap, third), 1.0, third));
-  auto kernel = [&](std::int64_t d) { return 1.0 - static_cast<double>(d) / (lag + 1.0); };
   est.correlation_lag_blocks = lag;
   if (opt_.honest_covariance && det.V.cols() > 0) {
     VecF z;
@@ -459,7 +458,7 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
       for (std::size_t l = k; l < K; ++l) {
         const std::int64_t d = blocks_[l].report.block - blocks_[k].report.block;
         if (d > lag) break;
-        pair_sum += (kernel(d) * (l == k ? 1.0 : 2.0)) * score[l];
+        pair_sum += (bartlett_weight(d, lag) * (l == k ? 1.0 : 2.0)) * score[l];
       }
       B.noalias() += score[k] * pair_sum.transpose();
     }

@@ -157,6 +157,10 @@ QuadraticSolution solve(const QuadraticProblem& problem, const ParamVector& star
 /// The estimated parameters of a full vector, in layout order.
 VecN gather(const ParameterLayout& layout, const ParamVector& x);
 
+/// The Bartlett kernel's weight of two blocks d apart, for kernel sums over pairs within `lag`
+/// blocks: 1 - d / (lag + 1).
+inline double bartlett_weight(std::int64_t d, int lag) { return 1.0 - static_cast<double>(d) / (lag + 1.0); }
+
 /// The window's blocks as the honest covariance's kernel sums see them: block k couples to a
 /// constant INS attitude error through A[k] = J^T Q_k[z, e] and to the parameters through
 /// N[k] = J^T Q_k[z, z] J; t[k] is its mid-time (seconds) and index[k] its block number, both
@@ -173,7 +177,7 @@ struct KernelBlocks {
 /// demeaned scores s_k = H_k e_k - N_k G sum_m H_m e_m, with
 /// Cov(e_k, e_l) = diag(attitude_variance) exp(-|t_k - t_l| / tau) and G the determined inverse:
 ///   sum over pairs k <= l with index[l] - index[k] <= lag of kw (E_kl + E_kl^T) / 2,
-///   kw = (1 - d / (lag + 1)) (2 when l != k), E_kl = Cov(s_k, s_l).
+///   kw = bartlett_weight(d, lag) (twice that when l != k), E_kl = Cov(s_k, s_l).
 /// Computed with each block's pair sums taken first (scaled additions), so that its products
 /// are O(K n^3), not O(K lag n^3) (window.cpp's solve spent three quarters of its time here).
 MatN slow_attitude_kernel_sum(const KernelBlocks& b, const Eigen::Vector3d& attitude_variance, double tau_s,
