@@ -62,7 +62,7 @@ nlohmann::json to_json(const AdjustmentResult& r, const PreparationCounts& d) {
                           {"invalid", d.dropped_invalid}};
   j["segments_used"] = r.segments_used;
   j["iterations"] = r.iterations;  // accepted or rejected steps
-  j["passes"] = r.passes;          // linearisations over every return, the initial surfaces' two included
+  j["passes"] = r.passes;          // passes over every return: the initial surfaces', each linearisation and the honest covariance's
   j["seconds_per_pass"] = r.passes > 0 ? r.solve_seconds / r.passes : 0.0;
   nlohmann::json names = nlohmann::json::array();
   for (Param p : r.estimated) names.push_back(std::string(name(p)));

@@ -181,46 +181,58 @@ void Adjuster::pass(F&& f) {
 
 void Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment>& s,
                                 double& scale) {
-  // Each segment's median height; with contiguous segments, found as each ends (one segment's
-  // heights in memory at a time).
-  std::vector<std::vector<double>> heights(static_cast<std::size_t>(num_segments_));
+  // Each segment's median height and the robust scale of the normalised misclosures about those
+  // level surfaces, in one pass. A return's weight does not depend on the height of a level
+  // surface (only on its slope), and its misclosure about one at height h is its point's height
+  // less h: so linearise_return at the level surface of height 0 gives, bit for bit, the weight
+  // and the point height that it would give at the median surface, and |point - median|
+  // sqrt(weight) is its z there. With contiguous segments, each is finished as it ends (one
+  // segment's heights in memory at a time).
+  struct Open {
+    std::vector<double> height, root_weight;
+  };
+  std::vector<Open> open_seg(static_cast<std::size_t>(num_segments_));
+  std::vector<double> scratch;
   s.assign(static_cast<std::size_t>(num_segments_), SurfaceSegment{});
-  auto median_of = [&](std::size_t k) {
-    auto& h = heights[k];
-    if (h.empty()) return;
-    std::nth_element(h.begin(), h.begin() + static_cast<std::ptrdiff_t>(h.size() / 2), h.end());
-    s[k].height_m = h[h.size() / 2];
-    std::vector<double>().swap(h);
+  z_.clear();
+  auto finish = [&](std::size_t k) {
+    auto& h = open_seg[k];
+    if (h.height.empty()) return;
+    scratch.assign(h.height.begin(), h.height.end());
+    std::nth_element(scratch.begin(), scratch.begin() + static_cast<std::ptrdiff_t>(scratch.size() / 2), scratch.end());
+    const double median = scratch[scratch.size() / 2];
+    s[k].height_m = median;
+    for (std::size_t i = 0; i < h.height.size(); ++i) {
+      z_.add(static_cast<float>(std::abs(h.height[i] - median) * h.root_weight[i]));
+    }
+    std::vector<double>().swap(h.height);
+    std::vector<double>().swap(h.root_weight);
   };
   const bool contiguous = src_.segments_contiguous();
-  Condition c;
   const Geolocator geo(sensor_, x);
-  std::int32_t open = -1;
+  const SurfaceSegment level{};
+  LinearisedReturn lr;
+  std::int32_t last = -1;
   growing_ = true;
   pass([&](const Observation& o) {
-    if (heights.size() < static_cast<std::size_t>(num_segments_)) {
-      heights.resize(static_cast<std::size_t>(num_segments_));
+    if (open_seg.size() < static_cast<std::size_t>(num_segments_)) {
+      open_seg.resize(static_cast<std::size_t>(num_segments_));
       s.resize(static_cast<std::size_t>(num_segments_));
     }
-    if (contiguous && o.segment != open) {
-      if (open >= 0) median_of(static_cast<std::size_t>(open));
-      open = o.segment;
+    if (contiguous && o.segment != last) {
+      if (last >= 0) finish(static_cast<std::size_t>(last));
+      last = o.segment;
     }
-    geo.condition(o, SurfaceSegment{}, sel_.needed, c, false);
-    heights[static_cast<std::size_t>(o.segment)].push_back(c.point_height_m);
+    linearise_return(geo, o, level, sel_, opt_, lr);
+    auto& h = open_seg[static_cast<std::size_t>(o.segment)];
+    h.height.push_back(lr.condition.point_height_m);
+    h.root_weight.push_back(std::sqrt(lr.weight));
   });
   growing_ = false;
   num_segments_ = std::max(num_segments_, src_.num_segments());
-  heights.resize(static_cast<std::size_t>(num_segments_));
+  open_seg.resize(static_cast<std::size_t>(num_segments_));
   s.resize(static_cast<std::size_t>(num_segments_));
-  for (std::size_t k = 0; k < heights.size(); ++k) median_of(k);
-  // Robust scale of the normalised misclosures about the median surfaces.
-  LinearisedReturn lr;
-  z_.clear();
-  pass([&](const Observation& o) {
-    linearise_return(geo, o, s[static_cast<std::size_t>(o.segment)], sel_, opt_, lr);
-    z_.add(static_cast<float>(lr.z));
-  });
+  for (std::size_t k = 0; k < open_seg.size(); ++k) finish(k);
   scale = robust_scale();
 }
 
@@ -232,7 +244,7 @@ double Adjuster::robust_scale() const {
 void Adjuster::linearise(const ParamVector& x, const std::vector<SurfaceSegment>& s, double scale,
                          Linearisation& lin) {
   ++passes_;
-  if (opt_.on_pass) opt_.on_pass(passes_ + 2);
+  if (opt_.on_pass) opt_.on_pass(passes_ + 1);
   lin.segments.resize(static_cast<std::size_t>(num_segments_));
   for (auto& seg : lin.segments) seg.reset(n_);
   const double gate = opt_.gate_sigma * scale;
@@ -595,7 +607,7 @@ AdjustmentResult Adjuster::run() {
   }
 
   r.iterations = it;
-  r.passes = passes_ + 2;  // plus the two passes of initial_surfaces
+  r.passes = passes_ + 1;  // plus initial_surfaces' pass
   r.solve_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
   r.returns_used = lin.used;
   r.returns_rejected = lin.rejected;
@@ -613,7 +625,7 @@ AdjustmentResult Adjuster::run() {
   r.sigma0_squared = lin.omega / static_cast<double>(equations - unknowns);
   r.residual_rms_m = std::sqrt(lin.sum_g2 / static_cast<double>(lin.used));
   honest_covariance(score_covariance(x, s, scale, lin), lin, r);
-  r.passes = passes_ + 2;
+  r.passes = passes_ + 1;
   r.solve_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
   r.correlation = correlation_of(r.covariance);
   r.unobservable = analyse_observability(lin.N_data, r.correlation, r.sigma, sel_.params,
