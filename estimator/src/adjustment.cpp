@@ -115,6 +115,18 @@ class SpanSource final : public ObservationSource {
   bool contiguous_ = true;
 };
 
+// A += v (u f^T + f u^T - u u^T) in the lower triangle of the column-major n x n A: one slow
+// INS component's share of a group in the honest covariance, sum_GG' rho U_G U_G'^T written
+// with the recursion F_G = rho F_G-1 + U_G (u f^T + f u^T - u u^T = u (f - u)^T + f u^T).
+inline void slow_share_lower(double* __restrict A, const double* __restrict u, const double* __restrict f, double v,
+                             int n) {
+  for (int j = 0; j < n; ++j) {
+    const double p = v * (f[j] - u[j]), q = v * u[j];
+    double* __restrict col = A + j * n;
+    for (int i = j; i < n; ++i) col[i] += u[i] * p + f[i] * q;
+  }
+}
+
 class Adjuster {
  public:
   Adjuster(const SensorModel& sensor, ObservationSource& src, const AdjustmentOptions& opt,
@@ -321,7 +333,6 @@ Adjuster::ScoreCovariance Adjuster::score_covariance(const ParamVector& x, const
   ++passes_;
   using Vec6 = Eigen::Matrix<double, 6, 1>;
   using VecQ = InsShare::VecQ;
-  using MatQ = InsShare::MatQ;
   using MatN6 = Eigen::Matrix<double, Eigen::Dynamic, 6, 0, kNumParams, 6>;
   using MatNQ = Eigen::Matrix<double, Eigen::Dynamic, InsShare::kDim, 0, kNumParams, InsShare::kDim>;
   const int n = n_;
@@ -395,15 +406,18 @@ Adjuster::ScoreCovariance Adjuster::score_covariance(const ParamVector& x, const
 
   auto close_group = [&]() {
     if (members.empty()) return;
-    const MatQ Q = opt_.ins_shared_weighting ? group.q() : MatQ::Zero();
-    const MatNQ BQ = B_red * Q;
+    // Weighted as independent, nothing of the INS share is eliminated (Q = 0): every return is
+    // a group of its own, and its h is w a_red.
+    const bool shared = opt_.ins_shared_weighting;
+    MatNQ BQ;
+    if (shared) BQ.noalias() = B_red * group.q();
     MatN6 U = MatN6::Zero(n, 6), Ta = MatN6::Zero(n, 6), Tb = MatN6::Zero(n, 6);
     VecN& score = seg_score[static_cast<std::size_t>(group.segment)];
     // Per member h d^T split between the interval's two solutions, (1 - f) and f of it; their
     // sum U is the group's. Written as column updates and the fixed-size rank-1 kernel: Eigen's
     // dynamic outer products and rank update were a sixth of the batch's time.
     for (const auto& m : members) {
-      const VecN h = m.w * (m.a_red - BQ * m.u);
+      const VecN h = shared ? VecN(m.w * (m.a_red - BQ * m.u)) : VecN(m.w * m.a_red);
       rank1_lower(out.sensor.data(), h.data(), 1.0 / m.w_sensor, n);
       for (int c = 0; c < 6; ++c) {
         Ta.col(c).noalias() += ((1.0 - m.f) * m.d[c]) * h;
@@ -428,13 +442,16 @@ Adjuster::ScoreCovariance Adjuster::score_covariance(const ParamVector& x, const
     if (slow) {
       // F_G = rho(t_G - t_G-1) F_G-1 + U_G = sum over earlier groups of rho U; then
       // sum_GG' rho U_G U_G'^T = sum_G (U_G F_G^T + F_G U_G^T - U_G U_G^T), per component.
+      // The lower triangle only, as a fixed loop (Eigen's dynamic outer products, three per
+      // component and group, were the honest covariance's slowest step); attitude and position
+      // each have one correlation time.
       const double dt = have_previous ? std::abs(static_cast<double>(group_time_ns - previous_ns)) * 1e-9 : 0.0;
+      const double rho_att = std::exp(-dt * inv_tau[0]), rho_pos = std::exp(-dt * inv_tau[3]);
       for (int c = 0; c < 6; ++c) {
-        F.col(c) = std::exp(-dt * inv_tau[c]) * F.col(c) + U.col(c);
+        F.col(c) = (c < 3 ? rho_att : rho_pos) * F.col(c) + U.col(c);
         const double v = slow_sigma[c] * slow_sigma[c];
         if (v == 0.0) continue;
-        out.ins_slow.noalias() += v * (U.col(c) * F.col(c).transpose() + F.col(c) * U.col(c).transpose() -
-                                       U.col(c) * U.col(c).transpose());
+        slow_share_lower(out.ins_slow.data(), U.col(c).data(), F.col(c).data(), v, n);
       }
       have_previous = true;
       previous_ns = group_time_ns;
@@ -480,6 +497,7 @@ Adjuster::ScoreCovariance Adjuster::score_covariance(const ParamVector& x, const
   close_group();
   for (const auto& rec : records) record_flush(rec);
   out.sensor = out.sensor.selfadjointView<Eigen::Lower>();
+  out.ins_slow = out.ins_slow.selfadjointView<Eigen::Lower>();
 
   // Batch means: the scatter of the usable segments' scores.
   std::vector<const VecN*> used;
