@@ -699,6 +699,51 @@ TEST(StreamingBatch, PreparesTheSameObservations) {
   EXPECT_GT(d.num_segments, 5);
 }
 
+// North and east of every prepared return are interpolated between GeographicLib's at the INS
+// interval's two solutions: held to GeographicLib's at the return's own pose, in the tangent
+// frame of its segment's first return, to 1 um (the curvature of the frame over a 5 ms interval
+// makes nanometres; a fraction 0.1 % short moves returns by 0.5 mm, the wrong solution or
+// segment's frame by centimetres to kilometres). Through turns, climbs and
+// a crossing of the antimeridian, where longitude wraps.
+// (Line at course east, the second time 535 m short of 180 degrees.)
+TEST(StreamingBatch, PreparationNorthEastAreTheTangentFrames) {
+  for (double lon_deg : {7.0, 179.995}) {
+    sim::Scenario sc = sim::seed_one_dynamic_line(1000.0, 20.0);
+    sc.origin.longitude_rad = lon_deg * std::numbers::pi / 180.0;
+    sc.lines[0].course_rad = 0.5 * std::numbers::pi;  // east, 1.2 km: over 180 degrees from 179.995
+    const sim::SimulatedSortie s = sim::simulate(sc);
+    PreparationOptions prep;
+    prep.latency_s = 0.0123;
+    prep.segment_ns = 3'000'000'000;
+    const Trajectory traj(s.ins, 20'000'000);
+    const PreparedData d = prepare_observations(traj, s.returns, prep);
+    ASSERT_GT(d.num_segments, 5);
+    std::vector<LocalTangentFrame> frames;
+    double worst = 0.0, nearest_neighbour = 1e300;
+    bool crossed = false;
+    InterpolatedPose pose;
+    for (std::size_t i = 0; i < d.observations.size(); ++i) {
+      const Observation& o = d.observations[i];
+      ASSERT_EQ(traj.pose_at(o.time_ns + 12'300'000, pose, false), PoseStatus::ok);
+      if (static_cast<std::size_t>(o.segment) == frames.size()) frames.emplace_back(pose.position);
+      ASSERT_LT(static_cast<std::size_t>(o.segment), frames.size());
+      const Eigen::Vector3d ned = frames[static_cast<std::size_t>(o.segment)].ned_of(pose.position);
+      worst = std::max({worst, std::abs(o.north_m - ned.x()), std::abs(o.east_m - ned.y())});
+      if (i > 0 && d.observations[i - 1].segment == o.segment) {
+        // The check's power: the previous return's pose is at least a centimetre away.
+        const Observation& p = d.observations[i - 1];
+        nearest_neighbour = std::min(nearest_neighbour, std::hypot(p.north_m - ned.x(), p.east_m - ned.y()));
+      }
+      crossed = crossed || pose.position.longitude_rad < 0.0;
+    }
+    EXPECT_LT(worst, 1e-6) << "longitude " << lon_deg;
+    EXPECT_GT(nearest_neighbour, 1e-3);
+    if (lon_deg > 179.0) {
+      EXPECT_TRUE(crossed);
+    }
+  }
+}
+
 TEST(StreamingBatch, RefusesReturnsOutOfTimeOrder) {
   const sim::Scenario sc = sim::seed_one_dynamic_line(100.0, 20.0);
   sim::SimulatedSortie s = sim::simulate(sc);

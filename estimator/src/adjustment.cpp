@@ -787,6 +787,44 @@ void count_drop(Drop d, PreparationCounts& c) {
 
 std::int64_t latency_ns_of(double latency_s) { return static_cast<std::int64_t>(std::llround(latency_s * 1e9)); }
 
+// North and east of interpolated poses in a segment's tangent frame. The pose's latitude,
+// longitude and height are linear in time between the interval's two INS solutions; their
+// north and east are GeographicLib's at the two solutions and linear between them. Over an
+// interval (5 ms at 200 Hz, 0.3 m at 60 m/s) the frame's curvature makes that differ from
+// GeographicLib's at the pose by nanometres (8 nm at most in the test
+// PreparationNorthEastAreTheTangentFrames). GeographicLib's conversion at every return was a
+// tenth of the preparation's time.
+class TangentOfPose {
+ public:
+  Eigen::Vector2d at(const Trajectory& trajectory, const LocalTangentFrame& frame, std::size_t segment,
+                     const InterpolatedPose& pose) {
+    if (pose.interval_end_ns <= pose.interval_start_ns) return frame.ned_of(pose.position).head<2>();
+    if (segment != segment_ || pose.interval_start_ns != start_ns_ || pose.interval_end_ns != end_ns_) {
+      // The pose at the interval's ends: the same interval (pose_at's cache holds it), f = 0 and 1.
+      InterpolatedPose end;
+      if (trajectory.pose_at(pose.interval_start_ns, end, false) != PoseStatus::ok ||
+          end.interval_start_ns != pose.interval_start_ns || end.interval_end_ns != pose.interval_end_ns) {
+        return frame.ned_of(pose.position).head<2>();
+      }
+      a_ = frame.ned_of(end.position).head<2>();
+      if (trajectory.pose_at(pose.interval_end_ns, end, false) != PoseStatus::ok ||
+          end.interval_start_ns != pose.interval_start_ns || end.interval_end_ns != pose.interval_end_ns) {
+        return frame.ned_of(pose.position).head<2>();
+      }
+      d_ = frame.ned_of(end.position).head<2>() - a_;
+      segment_ = segment;
+      start_ns_ = pose.interval_start_ns;
+      end_ns_ = pose.interval_end_ns;
+    }
+    return a_ + pose.fraction * d_;
+  }
+
+ private:
+  std::size_t segment_ = std::numeric_limits<std::size_t>::max();
+  std::int64_t start_ns_ = 0, end_ns_ = 0;
+  Eigen::Vector2d a_ = Eigen::Vector2d::Zero(), d_ = Eigen::Vector2d::Zero();
+};
+
 }  // namespace
 
 PreparedData prepare_observations(const Trajectory& trajectory,
@@ -802,6 +840,7 @@ PreparedData prepare_observations(const Trajectory& trajectory,
   std::map<std::int64_t, std::int32_t> segment_of_bin;
   std::vector<LocalTangentFrame> frames;  // tangent frame of each segment, at its first return
   InterpolatedPose pose;
+  TangentOfPose tangent;
   for (const auto& rs : returns) {
     const Drop d = prepare_return(trajectory, rs, opt, latency_ns, pose);
     count_drop(d, out);
@@ -813,8 +852,9 @@ PreparedData prepare_observations(const Trajectory& trajectory,
         segment_of_bin.try_emplace(bin, static_cast<std::int32_t>(frames.size()));
     if (inserted) frames.emplace_back(pose.position);
     const std::int32_t segment = it->second;
-    const Eigen::Vector3d ned = frames[static_cast<std::size_t>(segment)].ned_of(pose.position);
-    out.observations.push_back(make_observation(rs, pose, opt.latency_s, ned.x(), ned.y(), segment));
+    const Eigen::Vector2d ne = tangent.at(trajectory, frames[static_cast<std::size_t>(segment)],
+                                          static_cast<std::size_t>(segment), pose);
+    out.observations.push_back(make_observation(rs, pose, opt.latency_s, ne.x(), ne.y(), segment));
   }
   out.num_segments = static_cast<int>(frames.size());
   // In time order (adjust() walks INS intervals in order); replay files and streams normally are.
@@ -943,6 +983,7 @@ void StreamingPreparation::for_each(const std::function<void(std::span<const Obs
   std::uint64_t index = 0;
   std::size_t segment = 0;  // later passes: the segment of the last return kept
   InterpolatedPose pose;
+  TangentOfPose tangent;
   PreparationCounts counts;
   // The next chunk of observations (false at the end of the returns).
   auto produce = [&](std::vector<Observation>& obs) -> bool {
@@ -984,8 +1025,8 @@ void StreamingPreparation::for_each(const std::function<void(std::span<const Obs
           throw std::runtime_error("returns changed between passes (a segment's time bin is new)");
         }
       }
-      const Eigen::Vector3d ned = frames_[segment].ned_of(pose.position);
-      obs.push_back(make_observation(rs, pose, opt_.latency_s, ned.x(), ned.y(), static_cast<std::int32_t>(segment)));
+      const Eigen::Vector2d ne = tangent.at(traj, frames_[segment], segment, pose);
+      obs.push_back(make_observation(rs, pose, opt_.latency_s, ne.x(), ne.y(), static_cast<std::int32_t>(segment)));
     }
     index += n;
     if (!obs.empty()) return true;
