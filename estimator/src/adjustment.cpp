@@ -882,7 +882,7 @@ void StreamingPreparation::pipelined(const std::function<bool(std::vector<Observ
   std::mutex m;
   std::condition_variable cv;
   std::deque<std::vector<Observation>> ready;
-  std::vector<std::vector<Observation>> spare;
+  std::vector<std::vector<Observation>>& spare = spare_;
   bool done = false, stop = false;
   std::exception_ptr error;
   std::thread producer([&] {
@@ -902,6 +902,7 @@ void StreamingPreparation::pipelined(const std::function<bool(std::vector<Observ
         const bool more = produce(obs);
         std::lock_guard lock(m);
         if (!more) {
+          spare.push_back(std::move(obs));
           done = true;
           cv.notify_all();
           return;
@@ -1034,8 +1035,13 @@ void StreamingPreparation::for_each(const std::function<void(std::span<const Obs
   };
   if (threads_ < 2) {
     std::vector<Observation> obs;
+    if (!spare_.empty()) {
+      obs = std::move(spare_.back());
+      spare_.pop_back();
+    }
     obs.reserve(chunk_);
     while (produce(obs)) f(obs);
+    spare_.push_back(std::move(obs));
   } else {
     pipelined(produce, f);
   }

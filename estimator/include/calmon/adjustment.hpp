@@ -309,6 +309,9 @@ class StreamingPreparation final : public ObservationSource {
   PreparationCounts counts_;
   std::vector<std::int64_t> bins_;            // segment k's time bin
   std::vector<LocalTangentFrame> frames_;     // segment k's tangent frame, at its first return
+  // Chunk buffers, kept from pass to pass: a new pass reuses their memory instead of mapping
+  // and zeroing 25 MB a chunk again.
+  std::vector<std::vector<Observation>> spare_;
 };
 
 /// calibrate_batch over streams, in memory bounded by the chunk, not the sortie (the same
