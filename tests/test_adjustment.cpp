@@ -703,9 +703,9 @@ TEST(StreamingBatch, PreparesTheSameObservations) {
 // interval's two solutions: held to GeographicLib's at the return's own pose, in the tangent
 // frame of its segment's first return, to 1 um (the curvature of the frame over a 5 ms interval
 // makes nanometres; a fraction 0.1 % short moves returns by 0.5 mm, the wrong solution or
-// segment's frame by centimetres to kilometres). Through turns, climbs and
-// a crossing of the antimeridian, where longitude wraps.
-// (Line at course east, the second time 535 m short of 180 degrees.)
+// segment's frame by centimetres to kilometres). Over the seed's dynamic line (5 degree roll and
+// heading swings), flown east from 7 degrees and from 535 m short of 180 degrees, so that the
+// second crosses the antimeridian, where longitude wraps.
 TEST(StreamingBatch, PreparationNorthEastAreTheTangentFrames) {
   for (double lon_deg : {7.0, 179.995}) {
     sim::Scenario sc = sim::seed_one_dynamic_line(1000.0, 20.0);
