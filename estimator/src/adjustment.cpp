@@ -798,20 +798,19 @@ class TangentOfPose {
  public:
   Eigen::Vector2d at(const Trajectory& trajectory, const LocalTangentFrame& frame, std::size_t segment,
                      const InterpolatedPose& pose) {
-    if (pose.interval_end_ns <= pose.interval_start_ns) return frame.ned_of(pose.position).head<2>();
     if (segment != segment_ || pose.interval_start_ns != start_ns_ || pose.interval_end_ns != end_ns_) {
       // The pose at the interval's ends: the same interval (pose_at's cache holds it), f = 0 and 1.
-      InterpolatedPose end;
-      if (trajectory.pose_at(pose.interval_start_ns, end, false) != PoseStatus::ok ||
-          end.interval_start_ns != pose.interval_start_ns || end.interval_end_ns != pose.interval_end_ns) {
+      auto at_end = [&](std::int64_t t, InterpolatedPose& end) {
+        return trajectory.pose_at(t, end, false) == PoseStatus::ok && end.interval_start_ns == pose.interval_start_ns &&
+               end.interval_end_ns == pose.interval_end_ns;
+      };
+      InterpolatedPose a, b;
+      if (pose.interval_end_ns <= pose.interval_start_ns || !at_end(pose.interval_start_ns, a) ||
+          !at_end(pose.interval_end_ns, b)) {
         return frame.ned_of(pose.position).head<2>();
       }
-      a_ = frame.ned_of(end.position).head<2>();
-      if (trajectory.pose_at(pose.interval_end_ns, end, false) != PoseStatus::ok ||
-          end.interval_start_ns != pose.interval_start_ns || end.interval_end_ns != pose.interval_end_ns) {
-        return frame.ned_of(pose.position).head<2>();
-      }
-      d_ = frame.ned_of(end.position).head<2>() - a_;
+      a_ = frame.ned_of(a.position).head<2>();
+      d_ = frame.ned_of(b.position).head<2>() - a_;
       segment_ = segment;
       start_ns_ = pose.interval_start_ns;
       end_ns_ = pose.interval_end_ns;
