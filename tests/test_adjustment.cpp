@@ -335,8 +335,8 @@ TEST(InsShare, WoodburyReductionEqualsTheDenseWeightedNormalMatrix) {
     LinearisedReturn lr;
     lr.a.resize(kParams);
     for (int j = 0; j < kParams; ++j) lr.a[j] = 100.0 * n01(rng);
-    lr.condition.d_dsurface << 1.0, 50.0 * n01(rng), 50.0 * n01(rng);
-    lr.condition.misclosure_m = 0.05 * n01(rng);
+    lr.d_dsurface << 1.0, 50.0 * n01(rng), 50.0 * n01(rng);
+    lr.misclosure_m = 0.05 * n01(rng);
     for (int j = 0; j < 3; ++j) lr.d_ins[j] = 400.0 * n01(rng);
     for (int j = 3; j < 6; ++j) lr.d_ins[j] = n01(rng);
     lr.sigma_ins = sigma;

@@ -8,6 +8,7 @@
 
 #include <numbers>
 #include <random>
+#include <string>
 
 namespace calmon {
 namespace {
@@ -221,6 +222,62 @@ TEST_P(Jacobians, WindowRowEqualsTheCondition) {
             slow ? white_ins_sigma(o.sigma_position_m, opt.ins_correlated_position_sigma_m) : o.sigma_position_m,
             opt.sigma_range_m, opt.sigma_scan_angle_rad, ins_interpolation_variance_factor(o));
         EXPECT_NEAR(var, 1.0 / lr.weight, 1e-12 * var) << model->name() << " trial " << trial;
+      }
+    }
+  }
+}
+
+// The batch's linearisation (linearise_return, on Geolocator::window_row) against its plain
+// reference (linearise_return_reference, on Geolocator::condition) on the same return: every
+// entry to 1e-12 of max(1, |entry|), for the reason WindowRowEqualsTheCondition gives (the same
+// algebra, in another order and with fused multiply-adds on an AVX2 machine). A row entry
+// swapped with another, a sign or a tilt left out of the INS columns fails it by orders of
+// magnitude more.
+TEST_P(Jacobians, BatchLinearisationEqualsItsReference) {
+  const PalmerScanner palmer(20 * kDeg);
+  const MultibeamFan fan;
+  const WrappedPalmer wrapped(20 * kDeg);
+  const SensorModel& sensor = GetParam() == 0 ? static_cast<const SensorModel&>(palmer) : fan;
+  std::mt19937_64 rng(300 + static_cast<unsigned>(GetParam()));
+  ParamMask boresight{}, all{};
+  for (Param p : {Param::boresight_roll, Param::boresight_pitch, Param::boresight_yaw}) boresight[static_cast<std::size_t>(index(p))] = true;
+  all.fill(true);
+  auto near = [](double a, double b) { return std::abs(a - b) <= 1e-12 * std::max(1.0, std::abs(b)); };
+  for (const SensorModel* model : {&sensor, static_cast<const SensorModel*>(&wrapped)}) {
+    for (const ParamMask& estimate : {boresight, all}) {
+      const Selection sel = select(estimate, *model);
+      ASSERT_GT(sel.n(), 0);
+      for (int trial = 0; trial < 50; ++trial) {
+        const Case c = random_case(rng);
+        const Geolocator geo(*model, c.x);
+        AdjustmentOptions opt;
+        opt.sigma_range_m = 0.02;
+        opt.sigma_scan_angle_rad = 1e-4;
+        opt.surface_roughness_m = trial % 3 ? 0.25 : 0.0;
+        if (trial % 2) {
+          opt.ins_correlated_attitude_sigma_rad = {0.003 * kDeg, 0.003 * kDeg, 0.008 * kDeg};
+          opt.ins_correlated_position_sigma_m = {0.05, 0.05, 0.08};
+        }
+        Observation o = c.obs;
+        o.sigma_attitude_rad = {0.005 * kDeg, 0.006 * kDeg, 0.02 * kDeg};
+        o.sigma_position_m = {0.1, 0.12, 0.2};
+        o.ins_start_ns = 1'000'000'000;
+        o.ins_end_ns = 1'005'000'000;
+        o.ins_fraction = (trial % 7) / 6.0;
+        LinearisedReturn fast, plain;
+        linearise_return(geo, o, c.surface, sel, opt, fast);
+        linearise_return_reference(geo, o, c.surface, sel, opt, plain);
+        const std::string what = std::string(model->name()) + " trial " + std::to_string(trial);
+        ASSERT_EQ(fast.a.size(), sel.n());
+        for (int j = 0; j < sel.n(); ++j) EXPECT_PRED2(near, fast.a[j], plain.a[j]) << what << " A entry " << j;
+        for (int j = 0; j < 3; ++j) EXPECT_PRED2(near, fast.d_dsurface[j], plain.d_dsurface[j]) << what;
+        for (int j = 0; j < 6; ++j) EXPECT_PRED2(near, fast.d_ins[j], plain.d_ins[j]) << what << " INS column " << j;
+        for (int j = 0; j < 6; ++j) EXPECT_EQ(fast.sigma_ins[j], plain.sigma_ins[j]) << what;
+        EXPECT_PRED2(near, fast.misclosure_m, plain.misclosure_m) << what;
+        EXPECT_PRED2(near, fast.point_height_m, plain.point_height_m) << what;
+        EXPECT_NEAR(fast.weight, plain.weight, 1e-12 * plain.weight) << what;
+        EXPECT_NEAR(fast.weight_sensor, plain.weight_sensor, 1e-12 * plain.weight_sensor) << what;
+        EXPECT_PRED2(near, fast.z, plain.z) << what;
       }
     }
   }

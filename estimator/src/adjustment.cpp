@@ -237,7 +237,7 @@ void Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment
     }
     linearise_return(geo, o, level, sel_, opt_, lr);
     auto& h = open_seg[static_cast<std::size_t>(o.segment)];
-    h.height.push_back(lr.condition.point_height_m);
+    h.height.push_back(lr.point_height_m);
     h.root_weight.push_back(std::sqrt(lr.weight));
   });
   growing_ = false;
@@ -285,7 +285,7 @@ void Adjuster::linearise(const ParamVector& x, const std::vector<SurfaceSegment>
     } else {
       seg.add(lr);
     }
-    lin.sum_g2 += lr.condition.misclosure_m * lr.condition.misclosure_m;
+    lin.sum_g2 += lr.misclosure_m * lr.misclosure_m;
     lin.sum_range += o.range_m;
   });
   share.flush(lin.segments);
@@ -471,10 +471,10 @@ Adjuster::ScoreCovariance Adjuster::score_covariance(const ParamVector& x, const
     const bool joins = opt_.ins_shared_weighting && group.holds(o);
     if (!joins) close_group();
     Member m;
-    m.a_red = lr.a - K[k] * lr.condition.d_dsurface;
+    m.a_red = lr.a - K[k] * lr.d_dsurface;
     m.d = lr.d_ins;
     m.u = InsShare::columns(o, lr);
-    m.g = lr.condition.misclosure_m;
+    m.g = lr.misclosure_m;
     m.f = o.ins_fraction;
     m.w_sensor = lr.weight_sensor;
     if (opt_.ins_shared_weighting) {

@@ -6,6 +6,7 @@
 #include <Eigen/Eigenvalues>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <string>
@@ -37,13 +38,13 @@ Selection select(const ParamMask& estimate, const SensorModel& sensor) {
   return s;
 }
 
-void linearise_return(const Geolocator& geo, const Observation& obs, const SurfaceSegment& surface,
-                      const Selection& sel, const AdjustmentOptions& opt, LinearisedReturn& out) {
-  geo.condition(obs, surface, sel.needed, out.condition, true);
-  const auto& D = out.condition.d_dobservables;
-  const double var_sensor = D[static_cast<int>(Observable::range)] * D[static_cast<int>(Observable::range)] * opt.sigma_range_m * opt.sigma_range_m +
-                            D[static_cast<int>(Observable::scan_angle)] * D[static_cast<int>(Observable::scan_angle)] * opt.sigma_scan_angle_rad *
-                                opt.sigma_scan_angle_rad;
+namespace {
+
+// The weight and the INS columns of a linearised return from its D row's entries.
+void weigh(const Observation& obs, double dg_drange, double dg_dangle, const AdjustmentOptions& opt,
+           LinearisedReturn& out) {
+  const double var_sensor = dg_drange * dg_drange * opt.sigma_range_m * opt.sigma_range_m +
+                            dg_dangle * dg_dangle * opt.sigma_scan_angle_rad * opt.sigma_scan_angle_rad;
   if (opt.ins_correlated_attitude_sigma_rad.isZero() && opt.ins_correlated_position_sigma_m.isZero()) {
     out.sigma_ins << obs.sigma_attitude_rad, obs.sigma_position_m;
   } else {
@@ -56,18 +57,47 @@ void linearise_return(const Geolocator& geo, const Observation& obs, const Surfa
     }
     out.sigma_ins << out.sigma_white_att, out.sigma_white_pos;
   }
-  out.d_ins = D.segment<6>(static_cast<int>(Observable::roll)).transpose();
   // The INS errors of a pose interpolated between two solutions with independent white errors:
   // (1 - f) e_a + f e_b (the sandwich assumes the same).
   const double var_ins = ins_interpolation_variance_factor(obs) * out.d_ins.cwiseProduct(out.sigma_ins).squaredNorm();
   const double rough2 = opt.surface_roughness_m * opt.surface_roughness_m;
   out.weight = 1.0 / (var_sensor + var_ins + rough2);
   out.weight_sensor = 1.0 / (var_sensor + rough2);
-  out.z = std::abs(out.condition.misclosure_m) * std::sqrt(out.weight);
+  out.z = std::abs(out.misclosure_m) * std::sqrt(out.weight);
+}
+
+}  // namespace
+
+void linearise_return(const Geolocator& geo, const Observation& obs, const SurfaceSegment& surface,
+                      const Selection& sel, const AdjustmentOptions& opt, LinearisedReturn& out) {
+  // The row is [A of the estimated parameters, c_s, d g / d(roll, pitch, heading), g].
+  std::array<double, kNumParams + 7> row;
+  WindowRowExtras extras;
+  const int n = sel.n();
+  out.misclosure_m = geo.window_row(obs, surface, sel.params, false, row.data(), extras);
+  out.point_height_m = extras.point_height_m;
+  out.a = Eigen::Map<const VecN>(row.data(), n);
+  out.d_dsurface = {row[static_cast<std::size_t>(n)], row[static_cast<std::size_t>(n + 1)], row[static_cast<std::size_t>(n + 2)]};
+  // Moving the INS reference point moves the footprint over the tilted surface and the height.
+  out.d_ins << row[static_cast<std::size_t>(n + 3)], row[static_cast<std::size_t>(n + 4)], row[static_cast<std::size_t>(n + 5)],
+      -surface.tilt_north_rad, -surface.tilt_east_rad, -1.0;
+  weigh(obs, extras.dg_drange, extras.dg_dangle, opt, out);
+}
+
+void linearise_return_reference(const Geolocator& geo, const Observation& obs, const SurfaceSegment& surface,
+                                const Selection& sel, const AdjustmentOptions& opt, LinearisedReturn& out) {
+  Condition c;
+  geo.condition(obs, surface, sel.needed, c, true);
+  const auto& D = c.d_dobservables;
+  out.misclosure_m = c.misclosure_m;
+  out.point_height_m = c.point_height_m;
+  out.d_dsurface = c.d_dsurface;
+  out.d_ins = D.segment<6>(static_cast<int>(Observable::roll)).transpose();
   out.a.resize(sel.n());
   for (int j = 0; j < sel.n(); ++j) {
-    out.a[j] = out.condition.d_dparams[index(sel.params[static_cast<std::size_t>(j)])];
+    out.a[j] = c.d_dparams[index(sel.params[static_cast<std::size_t>(j)])];
   }
+  weigh(obs, D[static_cast<int>(Observable::range)], D[static_cast<int>(Observable::scan_angle)], opt, out);
 }
 
 void SegmentNormals::reset(int n_params, bool consider) {
@@ -83,11 +113,9 @@ void SegmentNormals::reset(int n_params, bool consider) {
 
 void SegmentNormals::add(const LinearisedReturn& r) {
   v.head(n) = r.a;
-  v.segment<3>(n) = r.condition.d_dsurface;
-  if (with_consider) {
-    v.segment<3>(n + 3) = r.condition.d_dobservables.segment<3>(static_cast<int>(Observable::roll)).transpose();
-  }
-  v[v.size() - 1] = r.condition.misclosure_m;
+  v.segment<3>(n) = r.d_dsurface;
+  if (with_consider) v.segment<3>(n + 3) = r.d_ins.head<3>();
+  v[v.size() - 1] = r.misclosure_m;
   rank1_lower(M.data(), v.data(), r.weight, static_cast<int>(M.rows()));
   ++used;
 }

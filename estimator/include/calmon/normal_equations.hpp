@@ -35,10 +35,13 @@ struct Selection {
 };
 Selection select(const ParamMask& estimate, const SensorModel& sensor);
 
-/// One return, linearised: the condition, its equivalent weight and its gathered A row.
+/// One return, linearised: what the batch needs of its condition, its equivalent weight and its
+/// gathered A row.
 struct LinearisedReturn {
   using Vec6 = Eigen::Matrix<double, 6, 1>;
-  Condition condition;
+  double misclosure_m = 0.0;   // g
+  double point_height_m = 0.0; // h(p)
+  Eigen::Vector3d d_dsurface;  // d g / d(height, tilt_n, tilt_e)
   double weight = 0.0;   // 1 / (D C_l D^T + roughness^2)
   double weight_sensor = 0.0;  // 1 / (range and scan-angle part of D C_l D^T + roughness^2)
   Vec6 d_ins;            // partials by the INS observables: roll, pitch, heading, north, east, down
@@ -49,8 +52,14 @@ struct LinearisedReturn {
   Eigen::Vector3d sigma_in_att = Eigen::Vector3d::Constant(-1.0), sigma_in_pos = Eigen::Vector3d::Constant(-1.0);
   Eigen::Vector3d sigma_white_att, sigma_white_pos;
 };
+/// The batch's linearisation of one return, from Geolocator::window_row (the condition's algebra
+/// written out in scalars, with fused multiply-adds where the CPU has them).
 void linearise_return(const Geolocator& geo, const Observation& obs, const SurfaceSegment& surface,
                       const Selection& sel, const AdjustmentOptions& opt, LinearisedReturn& out);
+/// The same from Geolocator::condition (Eigen's vectors, the plain reference the tests hold the
+/// fast form to: 1e-12 relative).
+void linearise_return_reference(const Geolocator& geo, const Observation& obs, const SurfaceSegment& surface,
+                                const Selection& sel, const AdjustmentOptions& opt, LinearisedReturn& out);
 
 /// Normal equations of one segment before its surface parameters are eliminated. Returns are
 /// accumulated as one rank-1 update of the augmented matrix of [a, c_s, (d_att,) g]; finalize()
