@@ -3,8 +3,9 @@
 // Both adjust boresight roll, pitch and yaw with one surface (height, north and east tilt) per
 // 10 s segment, from the same prepared observations (calmon's georeferencing), with the same
 // weights (linearise_return's at the start), the same tilt prior and the outlier gate off, on one
-// thread. Ceres is given analytic Jacobians (Geolocator::condition, the partials calmon uses,
-// held to numeric differentiation by the tests), the surfaces eliminated by a dense Schur
+// thread. Ceres is given analytic Jacobians from the kernel calmon's batch linearises with
+// (Geolocator::window_row, held to Geolocator::condition and so to numeric differentiation by
+// the tests; residuals alone from condition without partials), the surfaces eliminated by a dense Schur
 // complement (DENSE_SCHUR, surfaces in the first elimination group), Levenberg-Marquardt, and
 // either one residual block per return or 64 returns of a segment per block.
 //
@@ -22,6 +23,7 @@
 #include <ceres/ceres.h>
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -72,17 +74,28 @@ class ReturnsCost final : public ceres::CostFunction {
     const Geolocator& geo = cache_->at(parameters[0]);
     const SurfaceSegment s{parameters[1][0], parameters[1][1], parameters[1][2]};
     const bool partials = jacobians != nullptr;
-    Condition c;
+    if (!partials) {
+      Condition c;
+      for (int i = 0; i < count_; ++i) {
+        geo.condition(obs_[i], s, *needed_, c, false);
+        residuals[i] = sqrt_w_[i] * c.misclosure_m;
+      }
+      return true;
+    }
+    // With partials, the kernel calmon's batch linearises with (window_row): the row is
+    // [d g / d(roll, pitch, yaw), d g / d(surface), d g / d(INS attitude), g].
+    static constexpr std::array<Param, 3> kBoresight = {Param::boresight_roll, Param::boresight_pitch, Param::boresight_yaw};
+    std::array<double, 10> row;
+    WindowRowExtras extras;
     for (int i = 0; i < count_; ++i) {
-      geo.condition(obs_[i], s, *needed_, c, partials);
+      geo.window_row(obs_[i], s, kBoresight, false, row.data(), extras);
       const double sw = sqrt_w_[i];
-      residuals[i] = sw * c.misclosure_m;
-      if (!partials) continue;
+      residuals[i] = sw * row[9];
       if (jacobians[0] != nullptr) {
-        for (int j = 0; j < 3; ++j) jacobians[0][3 * i + j] = sw * c.d_dparams[j];
+        for (int j = 0; j < 3; ++j) jacobians[0][3 * i + j] = sw * row[static_cast<std::size_t>(j)];
       }
       if (jacobians[1] != nullptr) {
-        for (int j = 0; j < 3; ++j) jacobians[1][3 * i + j] = sw * c.d_dsurface[j];
+        for (int j = 0; j < 3; ++j) jacobians[1][3 * i + j] = sw * row[static_cast<std::size_t>(3 + j)];
       }
     }
     return true;

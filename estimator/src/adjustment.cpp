@@ -401,6 +401,7 @@ Adjuster::ScoreCovariance Adjuster::score_covariance(const ParamVector& x, const
   };
 
   MatN6 F = MatN6::Zero(n, 6);  // the slow errors' forward recursion
+  double rho_dt = 0.0, rho_att = 1.0, rho_pos = 1.0;  // the correlation factors over rho_dt
   bool have_previous = false;
   std::int64_t previous_ns = 0;
 
@@ -411,21 +412,43 @@ Adjuster::ScoreCovariance Adjuster::score_covariance(const ParamVector& x, const
     const bool shared = opt_.ins_shared_weighting;
     MatNQ BQ;
     if (shared) BQ.noalias() = B_red * group.q();
-    MatN6 U = MatN6::Zero(n, 6), Ta = MatN6::Zero(n, 6), Tb = MatN6::Zero(n, 6);
+    MatN6 U(n, 6), Ta(n, 6), Tb(n, 6);
     VecN& score = seg_score[static_cast<std::size_t>(group.segment)];
     // Per member h d^T split between the interval's two solutions, (1 - f) and f of it; their
     // sum U is the group's. Written as column updates and the fixed-size rank-1 kernel: Eigen's
     // dynamic outer products and rank update were a sixth of the batch's time.
-    for (const auto& m : members) {
-      const VecN h = shared ? VecN(m.w * (m.a_red - BQ * m.u)) : VecN(m.w * m.a_red);
+    if (!shared) {
+      // A group of one return (its h is w a_red): the same sums, in scalars, without zeroing.
+      const Member& m = members.front();
+      std::array<double, kNumParams> h;
+      for (int i = 0; i < n; ++i) h[static_cast<std::size_t>(i)] = m.w * m.a_red[i];
       rank1_lower(out.sensor.data(), h.data(), 1.0 / m.w_sensor, n);
       for (int c = 0; c < 6; ++c) {
-        Ta.col(c).noalias() += ((1.0 - m.f) * m.d[c]) * h;
-        Tb.col(c).noalias() += (m.f * m.d[c]) * h;
+        const double fa = (1.0 - m.f) * m.d[c], fb = m.f * m.d[c];
+        double* ta = Ta.col(c).data();
+        double* tb = Tb.col(c).data();
+        double* u = U.col(c).data();
+        for (int i = 0; i < n; ++i) {
+          ta[i] = fa * h[static_cast<std::size_t>(i)];
+          tb[i] = fb * h[static_cast<std::size_t>(i)];
+          u[i] = ta[i] + tb[i];
+        }
       }
-      score.noalias() += m.g * h;
+      for (int i = 0; i < n; ++i) score[i] += m.g * h[static_cast<std::size_t>(i)];
+    } else {
+      Ta.setZero();
+      Tb.setZero();
+      for (const auto& m : members) {
+        const VecN h = m.w * (m.a_red - BQ * m.u);
+        rank1_lower(out.sensor.data(), h.data(), 1.0 / m.w_sensor, n);
+        for (int c = 0; c < 6; ++c) {
+          Ta.col(c).noalias() += ((1.0 - m.f) * m.d[c]) * h;
+          Tb.col(c).noalias() += (m.f * m.d[c]) * h;
+        }
+        score.noalias() += m.g * h;
+      }
+      U = Ta + Tb;
     }
-    U = Ta + Tb;
     if (group.start_ns == 0 && group.end_ns == 0) {
       // An unknown interval: the return's INS errors are its own.
       record_flush({0, U, group.sigma.head<6>()});
@@ -446,7 +469,11 @@ Adjuster::ScoreCovariance Adjuster::score_covariance(const ParamVector& x, const
       // component and group, were the honest covariance's slowest step); attitude and position
       // each have one correlation time.
       const double dt = have_previous ? std::abs(static_cast<double>(group_time_ns - previous_ns)) * 1e-9 : 0.0;
-      const double rho_att = std::exp(-dt * inv_tau[0]), rho_pos = std::exp(-dt * inv_tau[3]);
+      if (dt != rho_dt) {  // returns at a fixed rate repeat their spacing
+        rho_dt = dt;
+        rho_att = std::exp(-dt * inv_tau[0]);
+        rho_pos = std::exp(-dt * inv_tau[3]);
+      }
       for (int c = 0; c < 6; ++c) {
         F.col(c) = (c < 3 ? rho_att : rho_pos) * F.col(c) + U.col(c);
         const double v = slow_sigma[c] * slow_sigma[c];
