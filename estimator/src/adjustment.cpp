@@ -418,7 +418,8 @@ Adjuster::ScoreCovariance Adjuster::score_covariance(const ParamVector& x, const
     // sum U is the group's. Written as column updates and the fixed-size rank-1 kernel: Eigen's
     // dynamic outer products and rank update were a sixth of the batch's time.
     if (!shared) {
-      // A group of one return (its h is w a_red): the same sums, in scalars, without zeroing.
+      // Weighted as independent, every group is one return (close_group runs before each is
+      // added), its h is w a_red: the same sums, in scalars, without zeroing.
       const Member& m = members.front();
       std::array<double, kNumParams> h;
       for (int i = 0; i < n; ++i) h[static_cast<std::size_t>(i)] = m.w * m.a_red[i];

@@ -40,7 +40,8 @@ Selection select(const ParamMask& estimate, const SensorModel& sensor) {
 
 namespace {
 
-// The weight and the INS columns of a linearised return from its D row's entries.
+// A linearised return's INS sigmas, weights and z, from its D row's range and scan-angle
+// entries (its misclosure and INS columns already set).
 void weigh(const Observation& obs, double dg_drange, double dg_dangle, const AdjustmentOptions& opt,
            LinearisedReturn& out) {
   const double var_sensor = dg_drange * dg_drange * opt.sigma_range_m * opt.sigma_range_m +
