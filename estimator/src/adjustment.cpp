@@ -415,41 +415,33 @@ Adjuster::ScoreCovariance Adjuster::score_covariance(const ParamVector& x, const
     MatN6 U(n, 6), Ta(n, 6), Tb(n, 6);
     VecN& score = seg_score[static_cast<std::size_t>(group.segment)];
     // Per member h d^T split between the interval's two solutions, (1 - f) and f of it; their
-    // sum U is the group's. Written as column updates and the fixed-size rank-1 kernel: Eigen's
-    // dynamic outer products and rank update were a sixth of the batch's time.
-    if (!shared) {
-      // Weighted as independent, every group is one return (close_group runs before each is
-      // added), its h is w a_red: the same sums, in scalars, without zeroing.
-      const Member& m = members.front();
+    // sum U is the group's. Written as scalar column updates and the fixed-size rank-1 kernel:
+    // Eigen's dynamic outer products and rank update were a sixth of the batch's time. The first
+    // member's products are assigned, the others' added, so nothing is zeroed (weighted as
+    // independent, every group is one return).
+    for (std::size_t k = 0; k < members.size(); ++k) {
+      const Member& m = members[k];
       std::array<double, kNumParams> h;
-      for (int i = 0; i < n; ++i) h[static_cast<std::size_t>(i)] = m.w * m.a_red[i];
+      if (shared) {
+        const VecN hs = m.w * (m.a_red - BQ * m.u);
+        for (int i = 0; i < n; ++i) h[static_cast<std::size_t>(i)] = hs[i];
+      } else {
+        for (int i = 0; i < n; ++i) h[static_cast<std::size_t>(i)] = m.w * m.a_red[i];
+      }
       rank1_lower(out.sensor.data(), h.data(), 1.0 / m.w_sensor, n);
       for (int c = 0; c < 6; ++c) {
         const double fa = (1.0 - m.f) * m.d[c], fb = m.f * m.d[c];
         double* ta = Ta.col(c).data();
         double* tb = Tb.col(c).data();
-        double* u = U.col(c).data();
         for (int i = 0; i < n; ++i) {
-          ta[i] = fa * h[static_cast<std::size_t>(i)];
-          tb[i] = fb * h[static_cast<std::size_t>(i)];
-          u[i] = ta[i] + tb[i];
+          const double hi = h[static_cast<std::size_t>(i)];
+          ta[i] = k == 0 ? fa * hi : ta[i] + fa * hi;
+          tb[i] = k == 0 ? fb * hi : tb[i] + fb * hi;
         }
       }
       for (int i = 0; i < n; ++i) score[i] += m.g * h[static_cast<std::size_t>(i)];
-    } else {
-      Ta.setZero();
-      Tb.setZero();
-      for (const auto& m : members) {
-        const VecN h = m.w * (m.a_red - BQ * m.u);
-        rank1_lower(out.sensor.data(), h.data(), 1.0 / m.w_sensor, n);
-        for (int c = 0; c < 6; ++c) {
-          Ta.col(c).noalias() += ((1.0 - m.f) * m.d[c]) * h;
-          Tb.col(c).noalias() += (m.f * m.d[c]) * h;
-        }
-        score.noalias() += m.g * h;
-      }
-      U = Ta + Tb;
     }
+    U = Ta + Tb;
     if (group.start_ns == 0 && group.end_ns == 0) {
       // An unknown interval: the return's INS errors are its own.
       record_flush({0, U, group.sigma.head<6>()});
