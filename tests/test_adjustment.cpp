@@ -303,6 +303,71 @@ TEST(Adjustment, HonestSigmaMatchesTheSpreadUnderSharedAndSlowInsErrors) {
   }
 }
 
+
+// The honest covariance's sums made in the pass that linearises the solution (with the gains of
+// the linearisation one step before) against the same sums in a pass of their own at the
+// solution. The estimates and everything else are the same to the bit (the sums do not feed
+// back). The covariance may differ by what the last step (less than 0.1 sigma) and the returns
+// it moved across the gate change in the surface elimination gains: 1e-9 to 2e-6 of a sigma on
+// the simulated sorties of bench/batch_scale.sh; 1e-4 here, far below the sigma's own
+// uncertainty (10 % over 40 seeds above). Both INS weightings, slow INS errors, 3 and 9
+// parameters.
+TEST(Adjustment, FusedScorePassAgreesWithTheSeparatePass) {
+  sim::Scenario sc;
+  sc.pulse_rate_hz = 1000.0;
+  sc.lines = {sim::production_line(0.0, 30.0, 0.3)};
+  sc.truth[index(Param::boresight_roll)] = 0.02 * kDeg;
+  sc.truth[index(Param::boresight_pitch)] = -0.01 * kDeg;
+  sc.truth[index(Param::boresight_yaw)] = 0.03 * kDeg;
+  sc.surface_white_noise_m = 0.05;
+  sc.ins = sim::InsErrors::pos_av_class();
+  sc.seed = 77;
+  for (const bool nine : {false, true}) {
+    for (const bool shared : {false, true}) {
+      AdjustmentOptions o = nine ? nine_parameter_options(sc) : options_for(sc, kBoresight);
+      o.ins_correlated_attitude_sigma_rad = sc.ins.markov_attitude_rad;
+      o.ins_correlated_position_sigma_m = sc.ins.markov_position_m;
+      o.ins_attitude_correlation_s = sc.ins.markov_attitude_tau_s;
+      o.ins_position_correlation_s = sc.ins.markov_position_tau_s;
+      o.ins_shared_weighting = shared;
+      const SimRun fused = run(sc, o, 5.0);
+      o.fuse_score_pass = false;
+      const SimRun separate = run(sc, o, 5.0);
+      const std::string what = std::string(nine ? "9 parameters" : "boresight") + (shared ? ", shared INS" : "");
+      ASSERT_EQ(fused.result.status, AdjustmentStatus::ok) << what;
+      ASSERT_EQ(separate.result.status, AdjustmentStatus::ok) << what;
+      // The fused sums were used: one pass fewer. With 9 parameters weighted as independent the
+      // last step tried (0.0009 sigma) is refused, its cost higher by the gate's rounding, so the
+      // solution is the point before, whose sums are made in a pass of their own again.
+      if (nine && !shared) {
+        EXPECT_EQ(fused.result.passes, separate.result.passes) << what;
+      } else {
+        EXPECT_EQ(fused.result.passes + 1, separate.result.passes) << what;
+      }
+      EXPECT_EQ(fused.result.iterations, separate.result.iterations) << what;
+      EXPECT_EQ(fused.result.returns_used, separate.result.returns_used) << what;
+      EXPECT_EQ(fused.result.sigma0_squared, separate.result.sigma0_squared) << what;
+      const MatN& a = fused.result.covariance;
+      const MatN& b = separate.result.covariance;
+      ASSERT_EQ(a.rows(), b.rows()) << what;
+      for (Param p : all_params()) {
+        EXPECT_EQ(fused.result.estimate[index(p)], separate.result.estimate[index(p)]) << what << " " << name(p);
+        EXPECT_EQ(fused.result.sigma_formal[index(p)], separate.result.sigma_formal[index(p)]) << what << " " << name(p);
+        EXPECT_NEAR(fused.result.sigma[index(p)], separate.result.sigma[index(p)], 1e-4 * separate.result.sigma[index(p)])
+            << what << " " << name(p);
+        EXPECT_NEAR(fused.result.sigma_ins_slow[index(p)], separate.result.sigma_ins_slow[index(p)],
+                    1e-4 * separate.result.sigma[index(p)])
+            << what << " " << name(p);
+      }
+      for (int i = 0; i < a.rows(); ++i) {
+        for (int j = 0; j < a.cols(); ++j) {
+          EXPECT_NEAR(a(i, j), b(i, j), 1e-4 * std::sqrt(b(i, i) * b(j, j))) << what << " " << i << "," << j;
+        }
+      }
+    }
+  }
+}
+
 }  // namespace
 }  // namespace calmon
 

@@ -20,6 +20,7 @@
 #include <cmath>
 #include <map>
 #include <numbers>
+#include <optional>
 
 namespace calmon {
 namespace {
@@ -127,6 +128,168 @@ inline void slow_share_lower(double* __restrict A, const double* __restrict u, c
   }
 }
 
+// The honest covariance's sums: the covariance of the reduced gradient's score under the noise
+// model, return by return with each segment's surface elimination gain K = Nxs Nss^-1 of a
+// linearisation. Made in a pass of its own at the solution (score_covariance) or, when the step
+// about to be tried is small enough to be expected to be the last, in the pass that linearises
+// its point, with the gains of the linearisation before (run(): one pass fewer).
+struct ScoreCovariance {
+  MatN sensor, ins_white, ins_slow, batch;  // of the reduced gradient
+  std::size_t batches = 0;
+};
+
+class ScoreSums {
+ public:
+  using Vec6 = Eigen::Matrix<double, 6, 1>;
+  using VecQ = InsShare::VecQ;
+  using MatN6 = Eigen::Matrix<double, Eigen::Dynamic, 6, 0, kNumParams, 6>;
+  using MatNQ = Eigen::Matrix<double, Eigen::Dynamic, InsShare::kDim, 0, kNumParams, InsShare::kDim>;
+
+  // The gains and the usable segments are copied from `gains`.
+  ScoreSums(int n, const AdjustmentOptions& opt, const Linearisation& gains) : n_(n), opt_(opt) {
+    out_.sensor.setZero(n, n);
+    out_.ins_white.setZero(n, n);
+    out_.ins_slow.setZero(n, n);
+    out_.batch.setZero(n, n);
+    K_.resize(gains.segments.size());
+    usable_.resize(gains.segments.size());
+    for (std::size_t k = 0; k < gains.segments.size(); ++k) {
+      usable_[k] = gains.segments[k].usable;
+      if (usable_[k]) K_[k] = gains.segments[k].Nxs * gains.segments[k].Nss_inv;
+    }
+    seg_score_.assign(gains.segments.size(), VecN::Zero(n));
+    slow_sigma_ << opt_.ins_correlated_attitude_sigma_rad, opt_.ins_correlated_position_sigma_m;
+    inv_tau_.head<3>().setConstant(1.0 / std::max(opt_.ins_attitude_correlation_s, 1e-9));
+    inv_tau_.tail<3>().setConstant(1.0 / std::max(opt_.ins_position_correlation_s, 1e-9));
+    slow_ = !slow_sigma_.isZero();
+    F_.setZero(n, 6);
+  }
+
+  // Whether the returns of segment k count (it was usable in the gains' linearisation).
+  bool takes(std::int32_t k) const { return usable_[static_cast<std::size_t>(k)]; }
+  // Whether lin used the same segments as the gains' linearisation.
+  bool same_segments(const Linearisation& lin) const {
+    if (lin.segments.size() != usable_.size()) return false;
+    for (std::size_t k = 0; k < usable_.size(); ++k) {
+      if (lin.segments[k].usable != usable_[k]) return false;
+    }
+    return true;
+  }
+
+  // One return that passed the gate, in time order.
+  void add(const Observation& o, const LinearisedReturn& lr) {
+    const auto k = static_cast<std::size_t>(o.segment);
+    const bool joins = opt_.ins_shared_weighting && group_.holds(o);
+    if (!joins) close_group();
+    Member m;
+    m.a_red = lr.a - K_[k] * lr.d_dsurface;
+    m.d = lr.d_ins;
+    m.u = InsShare::columns(o, lr);
+    m.g = lr.misclosure_m;
+    m.f = o.ins_fraction;
+    m.w_sensor = lr.weight_sensor;
+    if (opt_.ins_shared_weighting) {
+      m.w = lr.weight_sensor;
+    } else {
+      // Weighted as independent: the INS share is in the weight, none is eliminated.
+      m.w = lr.weight;
+    }
+    if (!group_.open) {
+      group_.open_for(o, lr, 1);
+      B_red_.setZero(n_, InsShare::kDim);
+      group_time_ns_ = o.time_ns;
+    }
+    if (opt_.ins_shared_weighting) {
+      B_red_.noalias() += (m.w * m.a_red) * m.u.transpose();
+      group_.C.selfadjointView<Eigen::Lower>().rankUpdate(m.u, m.w);
+    }
+    members_.push_back(std::move(m));
+  }
+
+  // The sums, with the tilt prior's share from lin's gains (the solution's).
+  ScoreCovariance finish(const Linearisation& lin) {
+    close_group();
+    for (const auto& rec : records_) record_flush(rec);
+    records_.clear();
+    out_.sensor = out_.sensor.selfadjointView<Eigen::Lower>();
+    out_.ins_slow = out_.ins_slow.selfadjointView<Eigen::Lower>();
+    // The tilt prior is an observation of each segment's tilt (the geoid's slope is not known to
+    // better): its share of the score, K T K^T, as the parameters' priors' share is added later.
+    const double wt = finite_inverse_square(opt_.tilt_prior_sigma_rad);
+    for (std::size_t k = 0; k < lin.segments.size(); ++k) {
+      if (!lin.segments[k].usable || wt == 0.0) continue;
+      const MatN3 K = lin.segments[k].Nxs * lin.segments[k].Nss_inv;
+      const Eigen::Matrix<double, Eigen::Dynamic, 2, 0, kNumParams, 2> Kt = K.rightCols<2>() * std::sqrt(wt);
+      out_.sensor.noalias() += Kt * Kt.transpose();
+    }
+
+    // Batch means: the scatter of the usable segments' scores.
+    std::vector<const VecN*> used;
+    for (std::size_t k = 0; k < usable_.size(); ++k) {
+      if (usable_[k]) used.push_back(&seg_score_[k]);
+    }
+    out_.batches = used.size();
+    if (used.size() >= 2) {
+      VecN mean = VecN::Zero(n_);
+      for (const VecN* b : used) mean += *b;
+      mean /= static_cast<double>(used.size());
+      for (const VecN* b : used) out_.batch.noalias() += (*b - mean) * (*b - mean).transpose();
+      out_.batch *= static_cast<double>(used.size()) / static_cast<double>(used.size() - 1);
+    }
+    return out_;
+  }
+
+ private:
+  struct Member {
+    VecN a_red;  // a - K c
+    double w;         // the weight the estimate gave it
+    double w_sensor;  // 1 / its sensor and sea variance (the INS part is summed per solution)
+    Vec6 d;
+    VecQ u;      // [(1 - f) d, f d]
+    double g;
+    double f;
+  };
+  // White errors of each INS solution: accumulated per solution until no later group uses it.
+  struct Record {
+    std::int64_t time_ns;
+    MatN6 T;
+    Vec6 sigma;
+  };
+
+  void record_flush(const Record& rec) {
+    const MatN6 TS = rec.T * rec.sigma.asDiagonal();
+    out_.ins_white.noalias() += TS * TS.transpose();
+  }
+  void record_add(std::int64_t t, const MatN6& T, const Vec6& sigma) {
+    for (auto& rec : records_) {
+      if (rec.time_ns == t) {
+        rec.T += T;
+        return;
+      }
+    }
+    records_.push_back({t, T, sigma});
+  }
+  void close_group();
+
+  int n_;
+  const AdjustmentOptions& opt_;
+  ScoreCovariance out_;
+  std::vector<MatN3> K_;         // each usable segment's surface elimination gain
+  std::vector<bool> usable_;
+  std::vector<VecN> seg_score_;
+  Vec6 slow_sigma_, inv_tau_;    // the slow INS errors' sigmas and correlation factors per unit time
+  bool slow_ = false;
+  std::vector<Member> members_;
+  InsShare group_;  // its C and sigma; B_red_ below is the reduced form of its B
+  MatNQ B_red_;
+  std::int64_t group_time_ns_ = 0;
+  std::vector<Record> records_;
+  MatN6 F_;  // the slow errors' forward recursion
+  double rho_dt_ = 0.0, rho_att_ = 1.0, rho_pos_ = 1.0;  // the correlation factors over rho_dt_
+  bool have_previous_ = false;
+  std::int64_t previous_ns_ = 0;
+};
+
 class Adjuster {
  public:
   Adjuster(const SensorModel& sensor, ObservationSource& src, const AdjustmentOptions& opt,
@@ -142,16 +305,14 @@ class Adjuster {
 
  private:
   void initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment>& s, double& scale);
+  // With `score`, its sums are made in the same pass (of the returns that pass the gate in the
+  // segments it takes).
   void linearise(const ParamVector& x, const std::vector<SurfaceSegment>& s, double scale,
-                 Linearisation& lin);
+                 Linearisation& lin, ScoreSums* score = nullptr);
   double robust_scale() const;
   // One pass over the observations, checking their time order.
   template <class F>
   void pass(F&& f);
-  struct ScoreCovariance {
-    MatN sensor, ins_white, ins_slow, batch;  // of the reduced gradient
-    std::size_t batches = 0;
-  };
   ScoreCovariance score_covariance(const ParamVector& x, const std::vector<SurfaceSegment>& s,
                                    double scale, const Linearisation& lin);
   void honest_covariance(const ScoreCovariance& sc, const Linearisation& lin, AdjustmentResult& r) const;
@@ -254,7 +415,7 @@ double Adjuster::robust_scale() const {
 }
 
 void Adjuster::linearise(const ParamVector& x, const std::vector<SurfaceSegment>& s, double scale,
-                         Linearisation& lin) {
+                         Linearisation& lin, ScoreSums* score) {
   ++passes_;
   if (opt_.on_pass) opt_.on_pass(passes_ + 1);
   lin.segments.resize(static_cast<std::size_t>(num_segments_));
@@ -274,6 +435,7 @@ void Adjuster::linearise(const ParamVector& x, const std::vector<SurfaceSegment>
       ++seg.gated;
       return;
     }
+    if (score != nullptr && score->takes(o.segment)) score->add(o, lr);
     if (opt_.ins_shared_weighting) {
       // The sensor weight here, the INS share once per group (Woodbury).
       if (!share.holds(o)) share.flush(lin.segments);
@@ -328,211 +490,96 @@ void Adjuster::linearise(const ParamVector& x, const std::vector<SurfaceSegment>
   }
 }
 
-Adjuster::ScoreCovariance Adjuster::score_covariance(const ParamVector& x, const std::vector<SurfaceSegment>& s,
-                                                     double scale, const Linearisation& lin) {
-  ++passes_;
-  using Vec6 = Eigen::Matrix<double, 6, 1>;
-  using VecQ = InsShare::VecQ;
-  using MatN6 = Eigen::Matrix<double, Eigen::Dynamic, 6, 0, kNumParams, 6>;
-  using MatNQ = Eigen::Matrix<double, Eigen::Dynamic, InsShare::kDim, 0, kNumParams, InsShare::kDim>;
-  const int n = n_;
-  ScoreCovariance out;
-  out.sensor.setZero(n, n);
-  out.ins_white.setZero(n, n);
-  out.ins_slow.setZero(n, n);
-  out.batch.setZero(n, n);
-
-  // Each usable segment's surface elimination gain.
-  std::vector<MatN3> K(lin.segments.size());
-  for (std::size_t k = 0; k < lin.segments.size(); ++k) {
-    if (lin.segments[k].usable) K[k] = lin.segments[k].Nxs * lin.segments[k].Nss_inv;
-  }
-  std::vector<VecN> seg_score(lin.segments.size(), VecN::Zero(n));
-  // The tilt prior is an observation of each segment's tilt (the geoid's slope is not known to
-  // better): its share of the score, K T K^T, as the parameters' priors' share is added later.
-  const double wt = finite_inverse_square(opt_.tilt_prior_sigma_rad);
-  for (std::size_t k = 0; k < lin.segments.size(); ++k) {
-    if (!lin.segments[k].usable || wt == 0.0) continue;
-    const Eigen::Matrix<double, Eigen::Dynamic, 2, 0, kNumParams, 2> Kt = K[k].rightCols<2>() * std::sqrt(wt);
-    out.sensor.noalias() += Kt * Kt.transpose();
-  }
-
-  // The slow INS errors' sigmas and correlation factors per unit time.
-  Vec6 slow_sigma;
-  slow_sigma << opt_.ins_correlated_attitude_sigma_rad, opt_.ins_correlated_position_sigma_m;
-  Vec6 inv_tau;
-  inv_tau.head<3>().setConstant(1.0 / std::max(opt_.ins_attitude_correlation_s, 1e-9));
-  inv_tau.tail<3>().setConstant(1.0 / std::max(opt_.ins_position_correlation_s, 1e-9));
-  const bool slow = !slow_sigma.isZero();
-
-  struct Member {
-    VecN a_red;  // a - K c
-    double w;         // the weight the estimate gave it
-    double w_sensor;  // 1 / its sensor and sea variance (the INS part is summed per solution)
-    Vec6 d;
-    VecQ u;      // [(1 - f) d, f d]
-    double g;
-    double f;
-  };
-  std::vector<Member> members;
-  InsShare group;  // its C and sigma; B_red below is the reduced form of its B
-  MatNQ B_red;
-  std::int64_t group_time_ns = 0;
-
-  // White errors of each INS solution: accumulated per solution until no later group uses it.
-  struct Record {
-    std::int64_t time_ns;
-    MatN6 T;
-    Vec6 sigma;
-  };
-  std::vector<Record> records;
-  auto record_flush = [&](const Record& rec) {
-    const MatN6 TS = rec.T * rec.sigma.asDiagonal();
-    out.ins_white.noalias() += TS * TS.transpose();
-  };
-  auto record_add = [&](std::int64_t t, const MatN6& T, const Vec6& sigma) {
-    for (auto& rec : records) {
-      if (rec.time_ns == t) {
-        rec.T += T;
-        return;
-      }
-    }
-    records.push_back({t, T, sigma});
-  };
-
-  MatN6 F = MatN6::Zero(n, 6);  // the slow errors' forward recursion
-  double rho_dt = 0.0, rho_att = 1.0, rho_pos = 1.0;  // the correlation factors over rho_dt
-  bool have_previous = false;
-  std::int64_t previous_ns = 0;
-
-  auto close_group = [&]() {
-    if (members.empty()) return;
-    // Weighted as independent, nothing of the INS share is eliminated (Q = 0): every return is
-    // a group of its own, and its h is w a_red.
-    const bool shared = opt_.ins_shared_weighting;
-    MatNQ BQ;
-    if (shared) BQ.noalias() = B_red * group.q();
-    MatN6 U(n, 6), Ta(n, 6), Tb(n, 6);
-    VecN& score = seg_score[static_cast<std::size_t>(group.segment)];
-    // Per member h d^T split between the interval's two solutions, (1 - f) and f of it; their
-    // sum U is the group's. Written as scalar column updates and the fixed-size rank-1 kernel:
-    // Eigen's dynamic outer products and rank update were a sixth of the batch's time. The first
-    // member's products are assigned, the others' added, so nothing is zeroed (weighted as
-    // independent, every group is one return).
-    for (std::size_t k = 0; k < members.size(); ++k) {
-      const Member& m = members[k];
-      std::array<double, kNumParams> h;
-      if (shared) {
-        const VecN hs = m.w * (m.a_red - BQ * m.u);
-        for (int i = 0; i < n; ++i) h[static_cast<std::size_t>(i)] = hs[i];
-      } else {
-        for (int i = 0; i < n; ++i) h[static_cast<std::size_t>(i)] = m.w * m.a_red[i];
-      }
-      rank1_lower(out.sensor.data(), h.data(), 1.0 / m.w_sensor, n);
-      for (int c = 0; c < 6; ++c) {
-        const double fa = (1.0 - m.f) * m.d[c], fb = m.f * m.d[c];
-        double* ta = Ta.col(c).data();
-        double* tb = Tb.col(c).data();
-        for (int i = 0; i < n; ++i) {
-          const double hi = h[static_cast<std::size_t>(i)];
-          ta[i] = k == 0 ? fa * hi : ta[i] + fa * hi;
-          tb[i] = k == 0 ? fb * hi : tb[i] + fb * hi;
-        }
-      }
-      for (int i = 0; i < n; ++i) score[i] += m.g * h[static_cast<std::size_t>(i)];
-    }
-    U = Ta + Tb;
-    if (group.start_ns == 0 && group.end_ns == 0) {
-      // An unknown interval: the return's INS errors are its own.
-      record_flush({0, U, group.sigma.head<6>()});
+void ScoreSums::close_group() {
+  if (members_.empty()) return;
+  // Weighted as independent, nothing of the INS share is eliminated (Q = 0): every return is
+  // a group of its own, and its h is w a_red.
+  const bool shared = opt_.ins_shared_weighting;
+  MatNQ BQ;
+  if (shared) BQ.noalias() = B_red_ * group_.q();
+  MatN6 U(n_, 6), Ta(n_, 6), Tb(n_, 6);
+  VecN& score = seg_score_[static_cast<std::size_t>(group_.segment)];
+  // Per member h d^T split between the interval's two solutions, (1 - f) and f of it; their
+  // sum U is the group's. Written as scalar column updates and the fixed-size rank-1 kernel:
+  // Eigen's dynamic outer products and rank update were a sixth of the batch's time. The first
+  // member's products are assigned, the others' added, so nothing is zeroed (weighted as
+  // independent, every group is one return).
+  for (std::size_t k = 0; k < members_.size(); ++k) {
+    const Member& m = members_[k];
+    std::array<double, kNumParams> h;
+    if (shared) {
+      const VecN hs = m.w * (m.a_red - BQ * m.u);
+      for (int i = 0; i < n_; ++i) h[static_cast<std::size_t>(i)] = hs[i];
     } else {
-      // Solutions before this interval are complete (observations are in time order).
-      std::erase_if(records, [&](const Record& rec) {
-        if (rec.time_ns >= group.start_ns) return false;
-        record_flush(rec);
-        return true;
-      });
-      record_add(group.start_ns, Ta, group.sigma.head<6>());
-      record_add(group.end_ns, Tb, group.sigma.tail<6>());
+      for (int i = 0; i < n_; ++i) h[static_cast<std::size_t>(i)] = m.w * m.a_red[i];
     }
-    if (slow) {
-      // F_G = rho(t_G - t_G-1) F_G-1 + U_G = sum over earlier groups of rho U; then
-      // sum_GG' rho U_G U_G'^T = sum_G (U_G F_G^T + F_G U_G^T - U_G U_G^T), per component.
-      // The lower triangle only, as a fixed loop (Eigen's dynamic outer products, three per
-      // component and group, were the honest covariance's slowest step); attitude and position
-      // each have one correlation time.
-      const double dt = have_previous ? std::abs(static_cast<double>(group_time_ns - previous_ns)) * 1e-9 : 0.0;
-      if (dt != rho_dt) {  // returns at a fixed rate repeat their spacing
-        rho_dt = dt;
-        rho_att = std::exp(-dt * inv_tau[0]);
-        rho_pos = std::exp(-dt * inv_tau[3]);
+    rank1_lower(out_.sensor.data(), h.data(), 1.0 / m.w_sensor, n_);
+    for (int c = 0; c < 6; ++c) {
+      const double fa = (1.0 - m.f) * m.d[c], fb = m.f * m.d[c];
+      double* ta = Ta.col(c).data();
+      double* tb = Tb.col(c).data();
+      for (int i = 0; i < n_; ++i) {
+        const double hi = h[static_cast<std::size_t>(i)];
+        ta[i] = k == 0 ? fa * hi : ta[i] + fa * hi;
+        tb[i] = k == 0 ? fb * hi : tb[i] + fb * hi;
       }
-      for (int c = 0; c < 6; ++c) {
-        F.col(c) = (c < 3 ? rho_att : rho_pos) * F.col(c) + U.col(c);
-        const double v = slow_sigma[c] * slow_sigma[c];
-        if (v == 0.0) continue;
-        slow_share_lower(out.ins_slow.data(), U.col(c).data(), F.col(c).data(), v, n);
-      }
-      have_previous = true;
-      previous_ns = group_time_ns;
     }
-    members.clear();
-    group.open = false;
-  };
+    for (int i = 0; i < n_; ++i) score[i] += m.g * h[static_cast<std::size_t>(i)];
+  }
+  U = Ta + Tb;
+  if (group_.start_ns == 0 && group_.end_ns == 0) {
+    // An unknown interval: the return's INS errors are its own.
+    record_flush({0, U, group_.sigma.head<6>()});
+  } else {
+    // Solutions before this interval are complete (observations are in time order).
+    std::erase_if(records_, [&](const Record& rec) {
+      if (rec.time_ns >= group_.start_ns) return false;
+      record_flush(rec);
+      return true;
+    });
+    record_add(group_.start_ns, Ta, group_.sigma.head<6>());
+    record_add(group_.end_ns, Tb, group_.sigma.tail<6>());
+  }
+  if (slow_) {
+    // F_G = rho(t_G - t_G-1) F_G-1 + U_G = sum over earlier groups of rho U; then
+    // sum_GG' rho U_G U_G'^T = sum_G (U_G F_G^T + F_G U_G^T - U_G U_G^T), per component.
+    // The lower triangle only, as a fixed loop (Eigen's dynamic outer products, three per
+    // component and group, were the honest covariance's slowest step); attitude and position
+    // each have one correlation time.
+    const double dt = have_previous_ ? std::abs(static_cast<double>(group_time_ns_ - previous_ns_)) * 1e-9 : 0.0;
+    if (dt != rho_dt_) {  // returns at a fixed rate repeat their spacing
+      rho_dt_ = dt;
+      rho_att_ = std::exp(-dt * inv_tau_[0]);
+      rho_pos_ = std::exp(-dt * inv_tau_[3]);
+    }
+    for (int c = 0; c < 6; ++c) {
+      F_.col(c) = (c < 3 ? rho_att_ : rho_pos_) * F_.col(c) + U.col(c);
+      const double v = slow_sigma_[c] * slow_sigma_[c];
+      if (v == 0.0) continue;
+      slow_share_lower(out_.ins_slow.data(), U.col(c).data(), F_.col(c).data(), v, n_);
+    }
+    have_previous_ = true;
+    previous_ns_ = group_time_ns_;
+  }
+  members_.clear();
+  group_.open = false;
+}
 
+ScoreCovariance Adjuster::score_covariance(const ParamVector& x, const std::vector<SurfaceSegment>& s,
+                                           double scale, const Linearisation& lin) {
+  ++passes_;
+  if (opt_.on_pass) opt_.on_pass(passes_ + 1);
+  ScoreSums sums(n_, opt_, lin);
   const double gate = opt_.gate_sigma * scale;
   LinearisedReturn lr;
   const Geolocator geo(sensor_, x);
   pass([&](const Observation& o) {
-    const auto k = static_cast<std::size_t>(o.segment);
-    if (!lin.segments[k].usable) return;
-    linearise_return(geo, o, s[k], sel_, opt_, lr);
+    if (!sums.takes(o.segment)) return;
+    linearise_return(geo, o, s[static_cast<std::size_t>(o.segment)], sel_, opt_, lr);
     if (lr.z > gate) return;
-    const bool joins = opt_.ins_shared_weighting && group.holds(o);
-    if (!joins) close_group();
-    Member m;
-    m.a_red = lr.a - K[k] * lr.d_dsurface;
-    m.d = lr.d_ins;
-    m.u = InsShare::columns(o, lr);
-    m.g = lr.misclosure_m;
-    m.f = o.ins_fraction;
-    m.w_sensor = lr.weight_sensor;
-    if (opt_.ins_shared_weighting) {
-      m.w = lr.weight_sensor;
-    } else {
-      // Weighted as independent: the INS share is in the weight, none is eliminated.
-      m.w = lr.weight;
-    }
-    if (!group.open) {
-      group.open_for(o, lr, 1);
-      B_red.setZero(n, InsShare::kDim);
-      group_time_ns = o.time_ns;
-    }
-    if (opt_.ins_shared_weighting) {
-      B_red.noalias() += (m.w * m.a_red) * m.u.transpose();
-      group.C.selfadjointView<Eigen::Lower>().rankUpdate(m.u, m.w);
-    }
-    members.push_back(std::move(m));
+    sums.add(o, lr);
   });
-  close_group();
-  for (const auto& rec : records) record_flush(rec);
-  out.sensor = out.sensor.selfadjointView<Eigen::Lower>();
-  out.ins_slow = out.ins_slow.selfadjointView<Eigen::Lower>();
-
-  // Batch means: the scatter of the usable segments' scores.
-  std::vector<const VecN*> used;
-  for (std::size_t k = 0; k < lin.segments.size(); ++k) {
-    if (lin.segments[k].usable) used.push_back(&seg_score[k]);
-  }
-  out.batches = used.size();
-  if (used.size() >= 2) {
-    VecN mean = VecN::Zero(n);
-    for (const VecN* b : used) mean += *b;
-    mean /= static_cast<double>(used.size());
-    for (const VecN* b : used) out.batch.noalias() += (*b - mean) * (*b - mean).transpose();
-    out.batch *= static_cast<double>(used.size()) / static_cast<double>(used.size() - 1);
-  }
-  return out;
+  return sums.finish(lin);
 }
 
 void Adjuster::honest_covariance(const ScoreCovariance& sc, const Linearisation& lin, AdjustmentResult& r) const {
@@ -591,6 +638,8 @@ AdjustmentResult Adjuster::run() {
   if (count_ == 0) return r;
   Linearisation lin, trial;
   linearise(x, s, scale, lin);
+  // The honest covariance's sums at lin's point, when the pass that made lin made them too.
+  std::optional<ScoreCovariance> score_at_lin;
 
   double lambda = 0.0;
   bool converged = false;
@@ -622,17 +671,28 @@ AdjustmentResult Adjuster::run() {
       st[k].tilt_north_rad += ds[1];
       st[k].tilt_east_rad += ds[2];
     }
-    linearise(xt, st, scale, trial);
+    // A step this small is expected to be the last but one (Gauss-Newton's steps here shrink by
+    // a factor of 100-1000 each), so the point it tries is expected to be the solution: the
+    // honest covariance's sums are made in the same pass, with lin's gains (by default the step
+    // moves the geometry they depend on by less than a tenth of a sigma; the test
+    // Adjustment.FusedScorePassAgreesWithTheSeparatePass holds the result to the separate
+    // pass's). If it is not the solution they are dropped and a pass after convergence makes them.
+    std::optional<ScoreSums> sums;
+    if (opt_.fuse_score_pass && step_ratio < 1000.0 * opt_.convergence_sigma_ratio) sums.emplace(n_, opt_, lin);
+    linearise(xt, st, scale, trial, sums ? &*sums : nullptr);
     if (trial.cost <= lin.cost * (1.0 + 1e-12)) {
       x = xt;
       s = std::move(st);
       std::swap(lin, trial);
+      score_at_lin.reset();
+      if (sums && sums->same_segments(lin)) score_at_lin = sums->finish(lin);
       lambda = lambda < 1e-9 ? 0.0 : lambda * 0.1;
       const double new_scale = robust_scale();
       const bool scale_moved = std::abs(new_scale - scale) > 0.1 * scale;
       if (scale_moved) {
         scale = new_scale;
         linearise(x, s, scale, lin);
+        score_at_lin.reset();
       }
       converged = step_ratio < opt_.convergence_sigma_ratio && !scale_moved;
     } else if (lambda == 0.0 && -lin.b.dot(dx) <= 1e-9 * lin.cost) {
@@ -662,7 +722,7 @@ AdjustmentResult Adjuster::run() {
   r.weighted_cost = lin.omega;
   r.sigma0_squared = lin.omega / static_cast<double>(equations - unknowns);
   r.residual_rms_m = std::sqrt(lin.sum_g2 / static_cast<double>(lin.used));
-  honest_covariance(score_covariance(x, s, scale, lin), lin, r);
+  honest_covariance(score_at_lin ? *score_at_lin : score_covariance(x, s, scale, lin), lin, r);
   r.passes = passes_ + 1;
   r.solve_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
   r.correlation = correlation_of(r.covariance);
