@@ -304,15 +304,17 @@ TEST(Adjustment, HonestSigmaMatchesTheSpreadUnderSharedAndSlowInsErrors) {
 }
 
 
-// The honest covariance's sums made in the pass that linearises the solution (with the gains of
-// the linearisation one step before) against the same sums in a pass of their own at the
-// solution. The estimates and everything else are the same to the bit (the sums do not feed
-// back). The covariance may differ by what the last step (less than 0.1 sigma) and the returns
-// it moved across the gate change in the surface elimination gains: 1e-9 to 2e-6 of a sigma on
-// the simulated sorties of bench/batch_scale.sh; 1e-4 here, far below the sigma's own
-// uncertainty (10 % over 40 seeds above). Both INS weightings, slow INS errors, 3 and 9
-// parameters.
-TEST(Adjustment, FusedScorePassAgreesWithTheSeparatePass) {
+// Passes made together against the same work in passes of their own (AdjustmentOptions::
+// fuse_passes). (1) The first linearisation in the pass that finds the start surfaces: the same
+// rows, added to the segments' sums in another order where a return's z was near the gate, so
+// the same to rounding: estimates within 1e-6 sigma (measured 1e-14 of the value on the sortie
+// simulations). (2) The honest covariance's sums in the pass that linearises the solution, with
+// the gains of the linearisation one step before: the covariance may differ by what that step
+// (less than 0.1 sigma) and the returns it moved across the gate change in the surface
+// elimination gains: 1e-9 to 2e-6 of a sigma on the sortie simulations of bench/batch_scale.sh;
+// 1e-4 here, far below the sigma's own uncertainty (10 % over 40 seeds above). With gains two
+// steps old it fails. Both INS weightings, slow INS errors, 3 and 9 parameters.
+TEST(Adjustment, FusedPassesAgreeWithSeparatePasses) {
   sim::Scenario sc;
   sc.pulse_rate_hz = 1000.0;
   sc.lines = {sim::production_line(0.0, 30.0, 0.3)};
@@ -331,34 +333,48 @@ TEST(Adjustment, FusedScorePassAgreesWithTheSeparatePass) {
       o.ins_position_correlation_s = sc.ins.markov_position_tau_s;
       o.ins_shared_weighting = shared;
       const SimRun fused = run(sc, o, 5.0);
-      o.fuse_score_pass = false;
+      o.fuse_passes = false;
       const SimRun separate = run(sc, o, 5.0);
       const std::string what = std::string(nine ? "9 parameters" : "boresight") + (shared ? ", shared INS" : "");
       ASSERT_EQ(fused.result.status, AdjustmentStatus::ok) << what;
       ASSERT_EQ(separate.result.status, AdjustmentStatus::ok) << what;
-      // The fused sums were used: one pass fewer. With 9 parameters weighted as independent the
-      // last step tried (0.0009 sigma) is refused, its cost higher by the gate's rounding, so the
-      // solution is the point before, whose sums are made in a pass of their own again.
-      if (nine && !shared) {
-        EXPECT_EQ(fused.result.passes, separate.result.passes) << what;
-      } else {
-        EXPECT_EQ(fused.result.passes + 1, separate.result.passes) << what;
-      }
+      // One pass fewer for each part made together. (1) needs every return weighted on its own.
+      // (2): with 9 parameters weighted as independent the last step tried (0.0009 sigma) is
+      // refused, its cost higher by the gate's rounding, so the solution is the point before,
+      // whose sums are made in a pass of their own again.
+      const int fewer = (shared ? 0 : 1) + (nine && !shared ? 0 : 1);
+      EXPECT_EQ(fused.result.passes + fewer, separate.result.passes) << what;
       EXPECT_EQ(fused.result.iterations, separate.result.iterations) << what;
       EXPECT_EQ(fused.result.returns_used, separate.result.returns_used) << what;
-      EXPECT_EQ(fused.result.sigma0_squared, separate.result.sigma0_squared) << what;
+      EXPECT_NEAR(fused.result.sigma0_squared, separate.result.sigma0_squared, 1e-9 * separate.result.sigma0_squared)
+          << what;
+      for (Param p : all_params()) {
+        const double sigma = separate.result.sigma[index(p)];
+        EXPECT_NEAR(fused.result.estimate[index(p)], separate.result.estimate[index(p)], 1e-6 * sigma)
+            << what << " " << name(p);
+        EXPECT_NEAR(fused.result.sigma_formal[index(p)], separate.result.sigma_formal[index(p)],
+                    1e-6 * separate.result.sigma_formal[index(p)])
+            << what << " " << name(p);
+        EXPECT_NEAR(fused.result.sigma[index(p)], sigma, 1e-4 * sigma) << what << " " << name(p);
+        EXPECT_NEAR(fused.result.sigma_ins_slow[index(p)], separate.result.sigma_ins_slow[index(p)], 1e-4 * sigma)
+            << what << " " << name(p);
+      }
+      // The first step alone, from the first linearisation: (1) is the same to rounding (the step
+      // is about 70 sigma; measured 3e-15 sigma with 3 parameters, 3e-9 with the 9, whose normal
+      // matrix is far worse conditioned; 1e-7).
+      AdjustmentOptions one = o;
+      one.max_iterations = 1;
+      const SimRun first_separate = run(sc, one, 5.0);
+      one.fuse_passes = true;
+      const SimRun first_fused = run(sc, one, 5.0);
+      for (Param p : all_params()) {
+        const double sigma = separate.result.sigma[index(p)];
+        EXPECT_NEAR(first_fused.result.estimate[index(p)], first_separate.result.estimate[index(p)], 1e-7 * sigma)
+            << what << " " << name(p);
+      }
       const MatN& a = fused.result.covariance;
       const MatN& b = separate.result.covariance;
       ASSERT_EQ(a.rows(), b.rows()) << what;
-      for (Param p : all_params()) {
-        EXPECT_EQ(fused.result.estimate[index(p)], separate.result.estimate[index(p)]) << what << " " << name(p);
-        EXPECT_EQ(fused.result.sigma_formal[index(p)], separate.result.sigma_formal[index(p)]) << what << " " << name(p);
-        EXPECT_NEAR(fused.result.sigma[index(p)], separate.result.sigma[index(p)], 1e-4 * separate.result.sigma[index(p)])
-            << what << " " << name(p);
-        EXPECT_NEAR(fused.result.sigma_ins_slow[index(p)], separate.result.sigma_ins_slow[index(p)],
-                    1e-4 * separate.result.sigma[index(p)])
-            << what << " " << name(p);
-      }
       for (int i = 0; i < a.rows(); ++i) {
         for (int j = 0; j < a.cols(); ++j) {
           EXPECT_NEAR(a(i, j), b(i, j), 1e-4 * std::sqrt(b(i, i) * b(j, j))) << what << " " << i << "," << j;

@@ -304,7 +304,12 @@ class Adjuster {
   AdjustmentResult run();
 
  private:
-  void initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment>& s, double& scale);
+  // With lin0, the first linearisation (at x and the surfaces found) is made in the same pass
+  // when it can be; returns whether it was.
+  bool initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment>& s, double& scale, Linearisation* lin0);
+  // The reduced normal equations of a linearisation whose segments hold their returns' sums.
+  void eliminate_segments(const ParamVector& x, const std::vector<SurfaceSegment>& s, double gate,
+                          Linearisation& lin) const;
   // With `score`, its sums are made in the same pass (of the returns that pass the gate in the
   // segments it takes).
   void linearise(const ParamVector& x, const std::vector<SurfaceSegment>& s, double scale,
@@ -352,8 +357,8 @@ void Adjuster::pass(F&& f) {
   count_ = count;
 }
 
-void Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment>& s,
-                                double& scale) {
+bool Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment>& s, double& scale,
+                                Linearisation* lin0) {
   // Each segment's median height and the robust scale of the normalised misclosures about those
   // level surfaces, in one pass. A return's weight does not depend on the height of a level
   // surface (only on its slope), and its misclosure about one at height h is its point's height
@@ -361,13 +366,43 @@ void Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment
   // and the point height that it would give at the median surface, and |point - median|
   // sqrt(weight) is its z there. With contiguous segments, each is finished as it ends (one
   // segment's heights in memory at a time).
+  //
+  // For the same reason its A row and surface columns are those of the first linearisation (at
+  // x and the median surfaces): with lin0, each return's row is kept until its segment's median
+  // is known and then added to that segment's sums, as linearise() would, unless its z there is
+  // beyond 0.75 of the gate the robust scale so far gives. Those few are kept to the end of the
+  // pass and gated with the final scale. When that gate turns out smaller than one of the 0.75
+  // bounds used (a sortie whose sea calms), or they are too many to keep, or segments are not
+  // contiguous, or INS errors are weighted in groups, lin0 is not made here (false) and a pass of
+  // its own makes it.
   struct Open {
     std::vector<double> height, root_weight;
+    std::vector<double> rows;  // with lin0: a, c, w, range per return
   };
   std::vector<Open> open_seg(static_cast<std::size_t>(num_segments_));
   std::vector<double> scratch;
   s.assign(static_cast<std::size_t>(num_segments_), SurfaceSegment{});
   z_.clear();
+  const bool contiguous = src_.segments_contiguous();
+  bool fusing = lin0 != nullptr && contiguous && !opt_.ins_shared_weighting;
+  const std::size_t stride = static_cast<std::size_t>(n_) + 5;
+  // Returns whose z at their segment's median exceeds the bound: a, c, w, range, g, z, segment.
+  std::vector<double> late;
+  constexpr std::size_t kMaxLateBytes = std::size_t{256} << 20;
+  double highest_bound = 0.0;
+  LinearisedReturn row;
+  row.a.resize(n_);
+  if (fusing) {
+    lin0->segments.resize(static_cast<std::size_t>(num_segments_));
+    for (auto& seg : lin0->segments) seg.reset(n_);
+    lin0->sum_g2 = lin0->sum_range = 0.0;
+  }
+  auto unpack = [&](const double* r, double g) {
+    for (int j = 0; j < n_; ++j) row.a[j] = r[j];
+    row.d_dsurface = Eigen::Vector3d(r[n_], r[n_ + 1], r[n_ + 2]);
+    row.weight = r[n_ + 3];
+    row.misclosure_m = g;
+  };
   auto finish = [&](std::size_t k) {
     auto& h = open_seg[k];
     if (h.height.empty()) return;
@@ -378,10 +413,35 @@ void Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment
     for (std::size_t i = 0; i < h.height.size(); ++i) {
       z_.add(static_cast<float>(std::abs(h.height[i] - median) * h.root_weight[i]));
     }
+    if (fusing) {
+      const double bound = 0.75 * opt_.gate_sigma * robust_scale();
+      highest_bound = std::max(highest_bound, bound);
+      auto& seg = lin0->segments[k];
+      for (std::size_t i = 0; i < h.height.size(); ++i) {
+        const double* r = h.rows.data() + i * stride;
+        const double g = h.height[i] - median;
+        const double z = std::abs(g) * h.root_weight[i];
+        if (z > bound) {
+          late.insert(late.end(), r, r + stride);
+          late.push_back(g);
+          late.push_back(z);
+          late.push_back(static_cast<double>(k));
+          continue;
+        }
+        unpack(r, g);
+        seg.add(row);
+        lin0->sum_g2 += g * g;
+        lin0->sum_range += r[n_ + 4];
+      }
+      if (late.size() * sizeof(double) > kMaxLateBytes) {
+        fusing = false;
+        std::vector<double>().swap(late);
+      }
+      std::vector<double>().swap(h.rows);
+    }
     std::vector<double>().swap(h.height);
     std::vector<double>().swap(h.root_weight);
   };
-  const bool contiguous = src_.segments_contiguous();
   const Geolocator geo(sensor_, x);
   const SurfaceSegment level{};
   LinearisedReturn lr;
@@ -391,6 +451,11 @@ void Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment
     if (open_seg.size() < static_cast<std::size_t>(num_segments_)) {
       open_seg.resize(static_cast<std::size_t>(num_segments_));
       s.resize(static_cast<std::size_t>(num_segments_));
+      if (fusing) {
+        const std::size_t before = lin0->segments.size();
+        lin0->segments.resize(static_cast<std::size_t>(num_segments_));
+        for (std::size_t k = before; k < lin0->segments.size(); ++k) lin0->segments[k].reset(n_);
+      }
     }
     if (contiguous && o.segment != last) {
       if (last >= 0) finish(static_cast<std::size_t>(last));
@@ -400,6 +465,10 @@ void Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment
     auto& h = open_seg[static_cast<std::size_t>(o.segment)];
     h.height.push_back(lr.point_height_m);
     h.root_weight.push_back(std::sqrt(lr.weight));
+    if (fusing) {
+      h.rows.insert(h.rows.end(), lr.a.data(), lr.a.data() + n_);
+      h.rows.insert(h.rows.end(), {lr.d_dsurface[0], lr.d_dsurface[1], lr.d_dsurface[2], lr.weight, o.range_m});
+    }
   });
   growing_ = false;
   num_segments_ = std::max(num_segments_, src_.num_segments());
@@ -407,6 +476,23 @@ void Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment
   s.resize(static_cast<std::size_t>(num_segments_));
   for (std::size_t k = 0; k < open_seg.size(); ++k) finish(k);
   scale = robust_scale();
+  const double gate = opt_.gate_sigma * scale;
+  if (!fusing || highest_bound > gate) return false;
+  lin0->segments.resize(static_cast<std::size_t>(num_segments_));
+  for (std::size_t i = 0; i < late.size(); i += stride + 3) {
+    const double* r = late.data() + i;
+    auto& seg = lin0->segments[static_cast<std::size_t>(r[stride + 2])];
+    if (r[stride + 1] > gate) {
+      ++seg.gated;
+      continue;
+    }
+    unpack(r, r[stride]);
+    seg.add(row);
+    lin0->sum_g2 += r[stride] * r[stride];
+    lin0->sum_range += r[n_ + 4];
+  }
+  eliminate_segments(x, s, gate, *lin0);
+  return true;
 }
 
 double Adjuster::robust_scale() const {
@@ -451,7 +537,11 @@ void Adjuster::linearise(const ParamVector& x, const std::vector<SurfaceSegment>
     lin.sum_range += o.range_m;
   });
   share.flush(lin.segments);
+  eliminate_segments(x, s, gate, lin);
+}
 
+void Adjuster::eliminate_segments(const ParamVector& x, const std::vector<SurfaceSegment>& s, double gate,
+                                  Linearisation& lin) const {
   // Eliminate every segment's surface parameters.
   lin.N.setZero(n_, n_);
   lin.b.setZero(n_);
@@ -634,10 +724,10 @@ AdjustmentResult Adjuster::run() {
   ParamVector x = start_;
   std::vector<SurfaceSegment> s;
   double scale = 1.0;
-  initial_surfaces(x, s, scale);
-  if (count_ == 0) return r;
   Linearisation lin, trial;
-  linearise(x, s, scale, lin);
+  const bool first_made = initial_surfaces(x, s, scale, opt_.fuse_passes ? &lin : nullptr);
+  if (count_ == 0) return r;
+  if (!first_made) linearise(x, s, scale, lin);
   // The honest covariance's sums at lin's point, when the pass that made lin made them too.
   std::optional<ScoreCovariance> score_at_lin;
 
@@ -678,7 +768,7 @@ AdjustmentResult Adjuster::run() {
     // Adjustment.FusedScorePassAgreesWithTheSeparatePass holds the result to the separate
     // pass's). If it is not the solution they are dropped and a pass after convergence makes them.
     std::optional<ScoreSums> sums;
-    if (opt_.fuse_score_pass && step_ratio < 1000.0 * opt_.convergence_sigma_ratio) sums.emplace(n_, opt_, lin);
+    if (opt_.fuse_passes && step_ratio < 1000.0 * opt_.convergence_sigma_ratio) sums.emplace(n_, opt_, lin);
     linearise(xt, st, scale, trial, sums ? &*sums : nullptr);
     if (trial.cost <= lin.cost * (1.0 + 1e-12)) {
       x = xt;

@@ -102,10 +102,11 @@ struct AdjustmentOptions {
   double convergence_sigma_ratio = 1e-4;        // stop when every |delta| < ratio * sigma
   double gate_sigma = 4.0;
   std::size_t min_returns_per_segment = 20;
-  // Make the honest covariance's sums in the pass that linearises the expected solution (the
-  // default: one pass fewer) instead of always in a pass of their own after convergence; the
-  // two agree to rounding and the step's effect on the gains (see Adjuster::run).
-  bool fuse_score_pass = true;
+  // Make the first linearisation in the pass that finds the start surfaces, and the honest
+  // covariance's sums in the pass that linearises the expected solution (the default: two passes
+  // fewer), instead of each in a pass of its own; the results agree to rounding and the last
+  // step's effect on the gains (see Adjuster::run and initial_surfaces).
+  bool fuse_passes = true;
   ObservabilityOptions observability;
   // Called after every pass over the returns with the passes made so far (progress on a
   // terminal); nothing is done with its result.
