@@ -390,6 +390,53 @@ TEST(Adjustment, FusedPassesAgreeWithSeparatePasses) {
 namespace calmon {
 namespace {
 
+// The slow INS share of a group of one return in one rank-2 update (slow_share_single, the
+// default weighting's honest covariance) against the general form, one slow_share_lower per
+// INS component with u_c = d_c h. Random influences, partials and recursions of realistic scale
+// (h up to 1e3, d up to 400 m, F the sum of many earlier returns), one component without a slow
+// error; 20 steps of the recursion. Tolerance 1e-12 of the largest entry: the two sum the same
+// products in another order.
+TEST(Adjustment, SlowShareOfOneReturnEqualsTheSixComponentForm) {
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> n01;
+  for (const int n : {3, 9, 13}) {
+    std::vector<double> A(static_cast<std::size_t>(n * n), 0.0), B = A;
+    std::vector<double> F(static_cast<std::size_t>(n * 6)), G;
+    for (double& f : F) f = 1e4 * n01(rng);
+    G = F;
+    const double sigma[6] = {1e-5, 2e-5, 0.0, 0.05, 0.05, 0.1};
+    const double rho_att = 0.999, rho_pos = 0.9999;
+    for (int step = 0; step < 20; ++step) {
+      std::vector<double> h(static_cast<std::size_t>(n));
+      for (double& x : h) x = 1e3 * n01(rng);
+      double d[6];
+      for (int c = 0; c < 6; ++c) d[c] = (c < 3 ? 400.0 : 1.0) * n01(rng);
+      slow_share_single(A.data(), F.data(), h.data(), d, sigma, rho_att, rho_pos, n);
+      for (int c = 0; c < 6; ++c) {
+        std::vector<double> u(static_cast<std::size_t>(n));
+        for (int i = 0; i < n; ++i) u[static_cast<std::size_t>(i)] = d[c] * h[static_cast<std::size_t>(i)];
+        double* g = G.data() + c * n;
+        for (int i = 0; i < n; ++i) g[i] = (c < 3 ? rho_att : rho_pos) * g[i] + u[static_cast<std::size_t>(i)];
+        if (sigma[c] == 0.0) continue;
+        slow_share_lower(B.data(), u.data(), g, sigma[c] * sigma[c], n);
+      }
+    }
+    double largest = 0.0, f_largest = 0.0;
+    for (int j = 0; j < n; ++j) {
+      for (int i = j; i < n; ++i) largest = std::max(largest, std::abs(B[static_cast<std::size_t>(j * n + i)]));
+    }
+    for (double g : G) f_largest = std::max(f_largest, std::abs(g));
+    ASSERT_GT(largest, 0.0);
+    for (int j = 0; j < n; ++j) {
+      for (int i = j; i < n; ++i) {
+        EXPECT_NEAR(A[static_cast<std::size_t>(j * n + i)], B[static_cast<std::size_t>(j * n + i)], 1e-12 * largest)
+            << "n " << n << " (" << i << ", " << j << ")";
+      }
+    }
+    for (std::size_t k = 0; k < F.size(); ++k) EXPECT_NEAR(F[k], G[k], 1e-12 * f_largest) << "n " << n << " F " << k;
+  }
+}
+
 // The Woodbury reduction of one INS group equals the dense generalised least squares of the
 // same rows: V^T (W^-1 + U S U^T)^-1 V with W the sensor weights, U the rows [(1 - f) d, f d] and
 // S the two solutions' white covariance. Random rows of realistic scale (partials of order 1 to

@@ -116,18 +116,6 @@ class SpanSource final : public ObservationSource {
   bool contiguous_ = true;
 };
 
-// A += v (u f^T + f u^T - u u^T) in the lower triangle of the column-major n x n A: one slow
-// INS component's share of a group in the honest covariance, sum_GG' rho U_G U_G'^T written
-// with the recursion F_G = rho F_G-1 + U_G (u f^T + f u^T - u u^T = u (f - u)^T + f u^T).
-inline void slow_share_lower(double* __restrict A, const double* __restrict u, const double* __restrict f, double v,
-                             int n) {
-  for (int j = 0; j < n; ++j) {
-    const double p = v * (f[j] - u[j]), q = v * u[j];
-    double* __restrict col = A + j * n;
-    for (int i = j; i < n; ++i) col[i] += u[i] * p + f[i] * q;
-  }
-}
-
 // The honest covariance's sums: the covariance of the reduced gradient's score under the noise
 // model, return by return with each segment's surface elimination gain K = Nxs Nss^-1 of a
 // linearisation. Made in a pass of its own at the solution (score_covariance) or, when the step
@@ -270,6 +258,7 @@ class ScoreSums {
     records_.push_back({t, T, sigma});
   }
   void close_group();
+  void close_single();  // close_group() of one return weighted as independent
 
   int n_;
   const AdjustmentOptions& opt_;
@@ -284,6 +273,7 @@ class ScoreSums {
   MatNQ B_red_;
   std::int64_t group_time_ns_ = 0;
   std::vector<Record> records_;
+  std::int64_t last_start_ns_ = std::numeric_limits<std::int64_t>::min();  // records older are flushed
   MatN6 F_;  // the slow errors' forward recursion
   double rho_dt_ = 0.0, rho_att_ = 1.0, rho_pos_ = 1.0;  // the correlation factors over rho_dt_
   bool have_previous_ = false;
@@ -580,8 +570,65 @@ void Adjuster::eliminate_segments(const ParamVector& x, const std::vector<Surfac
   }
 }
 
+// Weighted as independent, every group is one return and nothing of the INS share is
+// eliminated: its influence is h = w a_red, and its INS columns U = h d^T are of rank one, so
+// the slow errors' share is one rank-2 update (slow_share_single) instead of close_group's six.
+void ScoreSums::close_single() {
+  const Member& m = members_.front();
+  const int n = n_;
+  std::array<double, kNumParams> h{};
+  for (int i = 0; i < n; ++i) h[static_cast<std::size_t>(i)] = m.w * m.a_red[i];
+  rank1_lower(out_.sensor.data(), h.data(), 1.0 / m.w_sensor, n);
+  VecN& score = seg_score_[static_cast<std::size_t>(group_.segment)];
+  for (int i = 0; i < n; ++i) score[i] += m.g * h[static_cast<std::size_t>(i)];
+  MatN6 Ta(n, 6), Tb(n, 6);
+  for (int c = 0; c < 6; ++c) {
+    const double fa = (1.0 - m.f) * m.d[c], fb = m.f * m.d[c];
+    double* ta = Ta.col(c).data();
+    double* tb = Tb.col(c).data();
+    for (int i = 0; i < n; ++i) {
+      ta[i] = fa * h[static_cast<std::size_t>(i)];
+      tb[i] = fb * h[static_cast<std::size_t>(i)];
+    }
+  }
+  if (group_.start_ns == 0 && group_.end_ns == 0) {
+    // An unknown interval: the return's INS errors are its own.
+    const MatN6 U = Ta + Tb;
+    record_flush({0, U, group_.sigma.head<6>()});
+  } else {
+    // Solutions before this interval are complete (observations are in time order).
+    if (group_.start_ns != last_start_ns_) {
+      std::erase_if(records_, [&](const Record& rec) {
+        if (rec.time_ns >= group_.start_ns) return false;
+        record_flush(rec);
+        return true;
+      });
+      last_start_ns_ = group_.start_ns;
+    }
+    record_add(group_.start_ns, Ta, group_.sigma.head<6>());
+    record_add(group_.end_ns, Tb, group_.sigma.tail<6>());
+  }
+  if (slow_) {
+    const double dt = have_previous_ ? std::abs(static_cast<double>(group_time_ns_ - previous_ns_)) * 1e-9 : 0.0;
+    if (dt != rho_dt_) {  // returns at a fixed rate repeat their spacing
+      rho_dt_ = dt;
+      rho_att_ = std::exp(-dt * inv_tau_[0]);
+      rho_pos_ = std::exp(-dt * inv_tau_[3]);
+    }
+    slow_share_single(out_.ins_slow.data(), F_.data(), h.data(), m.d.data(), slow_sigma_.data(), rho_att_, rho_pos_, n);
+    have_previous_ = true;
+    previous_ns_ = group_time_ns_;
+  }
+  members_.clear();
+  group_.open = false;
+}
+
 void ScoreSums::close_group() {
   if (members_.empty()) return;
+  if (!opt_.ins_shared_weighting) {
+    close_single();
+    return;
+  }
   // Weighted as independent, nothing of the INS share is eliminated (Q = 0): every return is
   // a group of its own, and its h is w a_red.
   const bool shared = opt_.ins_shared_weighting;

@@ -101,6 +101,38 @@ void linearise_return_reference(const Geolocator& geo, const Observation& obs, c
   weigh(obs, D[static_cast<int>(Observable::range)], D[static_cast<int>(Observable::scan_angle)], opt, out);
 }
 
+void slow_share_lower(double* __restrict A, const double* __restrict u, const double* __restrict f, double v, int n) {
+  // u f^T + f u^T - u u^T = u (f - u)^T + f u^T
+  for (int j = 0; j < n; ++j) {
+    const double p = v * (f[j] - u[j]), q = v * u[j];
+    double* __restrict col = A + j * n;
+    for (int i = j; i < n; ++i) col[i] += u[i] * p + f[i] * q;
+  }
+}
+
+void slow_share_single(double* __restrict A, double* __restrict F, const double* __restrict h, const double* __restrict d,
+                       const double* __restrict sigma, double rho_att, double rho_pos, int n) {
+  std::array<double, kNumParams> q{};
+  double s = 0.0;
+  for (int c = 0; c < 6; ++c) {
+    const double rho = c < 3 ? rho_att : rho_pos;
+    const double v = sigma[c] * sigma[c];
+    double* __restrict fc = F + c * n;
+    const double dc = d[c];
+    for (int i = 0; i < n; ++i) fc[i] = rho * fc[i] + dc * h[i];
+    if (v == 0.0) continue;
+    const double vd = v * dc;
+    for (int i = 0; i < n; ++i) q[static_cast<std::size_t>(i)] += vd * fc[i];
+    s += vd * dc;
+  }
+  // h q^T + q h^T - s h h^T = h (q - s h)^T + q h^T
+  for (int j = 0; j < n; ++j) {
+    const double p = q[static_cast<std::size_t>(j)] - s * h[j], r = h[j];
+    double* __restrict col = A + j * n;
+    for (int i = j; i < n; ++i) col[i] += h[i] * p + q[static_cast<std::size_t>(i)] * r;
+  }
+}
+
 void SegmentNormals::reset(int n_params, bool consider) {
   n = n_params;
   with_consider = consider;

@@ -128,6 +128,19 @@ struct InsShare {
   void flush(std::vector<SegmentNormals>& segments);
 };
 
+/// The slow INS errors' share of one group of returns in the honest covariance (adjustment.cpp):
+/// A += v (u f^T + f u^T - u u^T) in the lower triangle of the column-major n x n A, for one INS
+/// component of variance v, the group's column u of it and f of the forward recursion
+/// F_G = rho F_G-1 + U_G (already updated), so that the sum over groups is sum_GG' rho U_G U_G'^T.
+void slow_share_lower(double* A, const double* u, const double* f, double v, int n);
+/// The same for a group of one return, whose six columns are u_c = d_c h: updates the recursion
+/// F (column-major n x 6) as f_c = rho f_c + d_c h (rho_att for the three attitude components,
+/// rho_pos for the three of position) and adds the six shares at once as h q^T + q h^T - s h h^T,
+/// q = sum_c v_c d_c f_c, s = sum_c v_c d_c^2, v_c = sigma_c^2: one rank-2 update where six calls
+/// of slow_share_lower make six (the same to rounding; Adjustment.SlowShareOfOneReturnEquals...).
+void slow_share_single(double* A, double* F, const double* h, const double* d, const double* sigma, double rho_att,
+                       double rho_pos, int n);
+
 /// Directions that the data determine to within freeze_sigma_ratio times the bounds. A direction
 /// outside is not estimated: steps do not move along it and its covariance is the prior's.
 struct DeterminedSubspace {
