@@ -166,9 +166,14 @@ class ScoreSums {
 
   // One return that passed the gate, in time order.
   void add(const Observation& o, const LinearisedReturn& lr) {
+    if (!opt_.ins_shared_weighting) {
+      add_single(o, lr);
+      return;
+    }
+    // Weighted in groups: the returns of one INS interval are one group, closed when the next
+    // begins.
     const auto k = static_cast<std::size_t>(o.segment);
-    const bool joins = opt_.ins_shared_weighting && group_.holds(o);
-    if (!joins) close_group();
+    if (!group_.holds(o)) close_group();
     Member m;
     m.a_red = lr.a - K_[k] * lr.d_dsurface;
     m.d = lr.d_ins;
@@ -176,21 +181,14 @@ class ScoreSums {
     m.g = lr.misclosure_m;
     m.f = o.ins_fraction;
     m.w_sensor = lr.weight_sensor;
-    if (opt_.ins_shared_weighting) {
-      m.w = lr.weight_sensor;
-    } else {
-      // Weighted as independent: the INS share is in the weight, none is eliminated.
-      m.w = lr.weight;
-    }
+    m.w = lr.weight_sensor;  // the INS share is eliminated per group
     if (!group_.open) {
       group_.open_for(o, lr, 1);
       B_red_.setZero(n_, InsShare::kDim);
       group_time_ns_ = o.time_ns;
     }
-    if (opt_.ins_shared_weighting) {
-      B_red_.noalias() += (m.w * m.a_red) * m.u.transpose();
-      group_.C.selfadjointView<Eigen::Lower>().rankUpdate(m.u, m.w);
-    }
+    B_red_.noalias() += (m.w * m.a_red) * m.u.transpose();
+    group_.C.selfadjointView<Eigen::Lower>().rankUpdate(m.u, m.w);
     members_.push_back(std::move(m));
   }
 
@@ -258,7 +256,7 @@ class ScoreSums {
     records_.push_back({t, T, sigma});
   }
   void close_group();
-  void close_single();  // close_group() of one return weighted as independent
+  void add_single(const Observation& o, const LinearisedReturn& lr);  // weighted as independent
 
   int n_;
   const AdjustmentOptions& opt_;
@@ -573,17 +571,24 @@ void Adjuster::eliminate_segments(const ParamVector& x, const std::vector<Surfac
 // Weighted as independent, every group is one return and nothing of the INS share is
 // eliminated: its influence is h = w a_red, and its INS columns U = h d^T are of rank one, so
 // the slow errors' share is one rank-2 update (slow_share_single) instead of close_group's six.
-void ScoreSums::close_single() {
-  const Member& m = members_.front();
+void ScoreSums::add_single(const Observation& o, const LinearisedReturn& lr) {
+  const auto k = static_cast<std::size_t>(o.segment);
   const int n = n_;
+  // h = w (a - K c)
   std::array<double, kNumParams> h{};
-  for (int i = 0; i < n; ++i) h[static_cast<std::size_t>(i)] = m.w * m.a_red[i];
-  rank1_lower(out_.sensor.data(), h.data(), 1.0 / m.w_sensor, n);
-  VecN& score = seg_score_[static_cast<std::size_t>(group_.segment)];
-  for (int i = 0; i < n; ++i) score[i] += m.g * h[static_cast<std::size_t>(i)];
+  const MatN3& K = K_[k];
+  for (int i = 0; i < n; ++i) {
+    const double a_red = lr.a[i] - (K(i, 0) * lr.d_dsurface[0] + K(i, 1) * lr.d_dsurface[1] + K(i, 2) * lr.d_dsurface[2]);
+    h[static_cast<std::size_t>(i)] = lr.weight * a_red;
+  }
+  rank1_lower(out_.sensor.data(), h.data(), 1.0 / lr.weight_sensor, n);
+  VecN& score = seg_score_[k];
+  for (int i = 0; i < n; ++i) score[i] += lr.misclosure_m * h[static_cast<std::size_t>(i)];
+  const double f = o.ins_fraction;
+  const Vec6& d = lr.d_ins;
   MatN6 Ta(n, 6), Tb(n, 6);
   for (int c = 0; c < 6; ++c) {
-    const double fa = (1.0 - m.f) * m.d[c], fb = m.f * m.d[c];
+    const double fa = (1.0 - f) * d[c], fb = f * d[c];
     double* ta = Ta.col(c).data();
     double* tb = Tb.col(c).data();
     for (int i = 0; i < n; ++i) {
@@ -591,65 +596,51 @@ void ScoreSums::close_single() {
       tb[i] = fb * h[static_cast<std::size_t>(i)];
     }
   }
-  if (group_.start_ns == 0 && group_.end_ns == 0) {
+  if (o.ins_start_ns == 0 && o.ins_end_ns == 0) {
     // An unknown interval: the return's INS errors are its own.
     const MatN6 U = Ta + Tb;
-    record_flush({0, U, group_.sigma.head<6>()});
+    record_flush({0, U, lr.sigma_ins});
   } else {
     // Solutions before this interval are complete (observations are in time order).
-    if (group_.start_ns != last_start_ns_) {
+    if (o.ins_start_ns != last_start_ns_) {
       std::erase_if(records_, [&](const Record& rec) {
-        if (rec.time_ns >= group_.start_ns) return false;
+        if (rec.time_ns >= o.ins_start_ns) return false;
         record_flush(rec);
         return true;
       });
-      last_start_ns_ = group_.start_ns;
+      last_start_ns_ = o.ins_start_ns;
     }
-    record_add(group_.start_ns, Ta, group_.sigma.head<6>());
-    record_add(group_.end_ns, Tb, group_.sigma.tail<6>());
+    record_add(o.ins_start_ns, Ta, lr.sigma_ins);
+    record_add(o.ins_end_ns, Tb, lr.sigma_ins);
   }
   if (slow_) {
-    const double dt = have_previous_ ? std::abs(static_cast<double>(group_time_ns_ - previous_ns_)) * 1e-9 : 0.0;
+    const double dt = have_previous_ ? std::abs(static_cast<double>(o.time_ns - previous_ns_)) * 1e-9 : 0.0;
     if (dt != rho_dt_) {  // returns at a fixed rate repeat their spacing
       rho_dt_ = dt;
       rho_att_ = std::exp(-dt * inv_tau_[0]);
       rho_pos_ = std::exp(-dt * inv_tau_[3]);
     }
-    slow_share_single(out_.ins_slow.data(), F_.data(), h.data(), m.d.data(), slow_sigma_.data(), rho_att_, rho_pos_, n);
+    slow_share_single(out_.ins_slow.data(), F_.data(), h.data(), d.data(), slow_sigma_.data(), rho_att_, rho_pos_, n);
     have_previous_ = true;
-    previous_ns_ = group_time_ns_;
+    previous_ns_ = o.time_ns;
   }
-  members_.clear();
-  group_.open = false;
 }
 
 void ScoreSums::close_group() {
   if (members_.empty()) return;
-  if (!opt_.ins_shared_weighting) {
-    close_single();
-    return;
-  }
-  // Weighted as independent, nothing of the INS share is eliminated (Q = 0): every return is
-  // a group of its own, and its h is w a_red.
-  const bool shared = opt_.ins_shared_weighting;
   MatNQ BQ;
-  if (shared) BQ.noalias() = B_red_ * group_.q();
+  BQ.noalias() = B_red_ * group_.q();
   MatN6 U(n_, 6), Ta(n_, 6), Tb(n_, 6);
   VecN& score = seg_score_[static_cast<std::size_t>(group_.segment)];
   // Per member h d^T split between the interval's two solutions, (1 - f) and f of it; their
   // sum U is the group's. Written as scalar column updates and the fixed-size rank-1 kernel:
   // Eigen's dynamic outer products and rank update were a sixth of the batch's time. The first
-  // member's products are assigned, the others' added, so nothing is zeroed (weighted as
-  // independent, every group is one return).
+  // member's products are assigned, the others' added, so nothing is zeroed.
   for (std::size_t k = 0; k < members_.size(); ++k) {
     const Member& m = members_[k];
     std::array<double, kNumParams> h;
-    if (shared) {
-      const VecN hs = m.w * (m.a_red - BQ * m.u);
-      for (int i = 0; i < n_; ++i) h[static_cast<std::size_t>(i)] = hs[i];
-    } else {
-      for (int i = 0; i < n_; ++i) h[static_cast<std::size_t>(i)] = m.w * m.a_red[i];
-    }
+    const VecN hs = m.w * (m.a_red - BQ * m.u);
+    for (int i = 0; i < n_; ++i) h[static_cast<std::size_t>(i)] = hs[i];
     rank1_lower(out_.sensor.data(), h.data(), 1.0 / m.w_sensor, n_);
     for (int c = 0; c < 6; ++c) {
       const double fa = (1.0 - m.f) * m.d[c], fb = m.f * m.d[c];
