@@ -368,6 +368,9 @@ bool Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment
     std::vector<double> rows;  // with lin0: a, c, w, range per return
   };
   std::vector<Open> open_seg(static_cast<std::size_t>(num_segments_));
+  // A finished segment's buffers, emptied, for the next one to open (contiguous segments: one
+  // is open at a time, so the memory is one segment's and is not allocated again per segment).
+  Open spare;
   std::vector<double> scratch;
   s.assign(static_cast<std::size_t>(num_segments_), SurfaceSegment{});
   z_.clear();
@@ -425,10 +428,15 @@ bool Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment
         fusing = false;
         std::vector<double>().swap(late);
       }
-      std::vector<double>().swap(h.rows);
     }
-    std::vector<double>().swap(h.height);
-    std::vector<double>().swap(h.root_weight);
+    h.height.clear();
+    h.root_weight.clear();
+    h.rows.clear();
+    if (contiguous) {
+      std::swap(spare, h);
+    } else {
+      h = Open{};
+    }
   };
   const Geolocator geo(sensor_, x);
   const SurfaceSegment level{};
@@ -451,6 +459,7 @@ bool Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment
     }
     linearise_return(geo, o, level, sel_, opt_, lr);
     auto& h = open_seg[static_cast<std::size_t>(o.segment)];
+    if (h.height.empty() && h.height.capacity() < spare.height.capacity()) std::swap(h, spare);
     h.height.push_back(lr.point_height_m);
     h.root_weight.push_back(std::sqrt(lr.weight));
     if (fusing) {
