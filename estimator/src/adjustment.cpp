@@ -475,7 +475,9 @@ bool Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment
   scale = robust_scale();
   const double gate = opt_.gate_sigma * scale;
   if (!fusing || highest_bound > gate) return false;
-  lin0->segments.resize(static_cast<std::size_t>(num_segments_));
+  for (std::size_t k = lin0->segments.size(); k < static_cast<std::size_t>(num_segments_); ++k) {
+    lin0->segments.emplace_back().reset(n_);  // segments the source declares but no return had
+  }
   for (std::size_t i = 0; i < late.size(); i += stride + 3) {
     const double* r = late.data() + i;
     auto& seg = lin0->segments[static_cast<std::size_t>(r[stride + 2])];
