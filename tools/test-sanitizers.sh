@@ -28,7 +28,10 @@ export LSAN_OPTIONS=suppressions=$here/tools/lsan.supp
 # streaming preparation, its threads and the scratch copy run under ASan in
 # StreamingBatch.PreparesTheSameObservations, the Replay stream tests and cli_roundtrip, and the
 # monitor's worker thread in every calmond of the end-to-end tests (estimator_threads = 2).
+# The comparison of the batch's passes made together with the same passes made apart (sixteen
+# adjustments, 41 s under ASan) likewise: passes made together are the default, so every other
+# adjustment test runs them under ASan.
 # tools/test.sh runs them all in the optimised build.
 (cd build-asan && ctest --output-on-failure -j"$(nproc)" --timeout 900 \
-  -E 'ReportedSigmaMatchesTheSpreadUnderCorrelatedErrors|PredictsTheMonitorsSigmaWithinTwentyPercent|ACreepIsFlaggedBeforeAnySortieAlerts|MonteCarloSpreadMatchesReportedSigma|HonestSigmaMatchesTheSpreadUnderSharedAndSlowInsErrors|MultibeamSeedRecoversTheMisalignmentWithAnHonestSigma|EqualsTheInMemoryAdjustmentBitForBit|TwoThreadsGiveTheOneThreadUpdates')
+  -E 'ReportedSigmaMatchesTheSpreadUnderCorrelatedErrors|PredictsTheMonitorsSigmaWithinTwentyPercent|ACreepIsFlaggedBeforeAnySortieAlerts|MonteCarloSpreadMatchesReportedSigma|HonestSigmaMatchesTheSpreadUnderSharedAndSlowInsErrors|MultibeamSeedRecoversTheMisalignmentWithAnHonestSigma|EqualsTheInMemoryAdjustmentBitForBit|TwoThreadsGiveTheOneThreadUpdates|FusedPassesAgreeWithSeparatePasses')
 CALMON_FUZZ_BUILD=build-asan bash tools/fuzz.sh "${1:-15}"
