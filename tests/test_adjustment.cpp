@@ -256,6 +256,30 @@ TEST(Adjustment, HonestSigmaIsTheFormalOneWhenEveryReturnHasItsOwnErrors) {
   ASSERT_EQ(r.result.floor_factor.size(), 3u);
 }
 
+// A 30 s production line at 1 kHz (5 returns per 200 Hz INS solution) over a 5 cm sea with a
+// small misalignment and POS AV-class INS errors, most of them slow (Gauss-Markov, 60 s
+// attitude, 300 s position).
+sim::Scenario slow_ins_production_line(std::uint64_t seed) {
+  sim::Scenario sc;
+  sc.pulse_rate_hz = 1000.0;
+  sc.lines = {sim::production_line(0.0, 30.0, 0.3)};
+  sc.truth[index(Param::boresight_roll)] = 0.02 * kDeg;
+  sc.truth[index(Param::boresight_pitch)] = -0.01 * kDeg;
+  sc.truth[index(Param::boresight_yaw)] = 0.03 * kDeg;
+  sc.surface_white_noise_m = 0.05;
+  sc.ins = sim::InsErrors::pos_av_class();
+  sc.seed = seed;
+  return sc;
+}
+
+// The slow part of the scenario's INS errors given to calmon, as a configuration would.
+void give_slow_ins_errors(const sim::Scenario& sc, AdjustmentOptions& o) {
+  o.ins_correlated_attitude_sigma_rad = sc.ins.markov_attitude_rad;
+  o.ins_correlated_position_sigma_m = sc.ins.markov_position_m;
+  o.ins_attitude_correlation_s = sc.ins.markov_attitude_tau_s;
+  o.ins_position_correlation_s = sc.ins.markov_position_tau_s;
+}
+
 // Honest sigma where it matters: a production line (1 kHz returns, 5 per 200 Hz INS solution),
 // POS AV-class INS errors, most of them slow (Gauss-Markov, 60 s attitude, 300 s position), the
 // slow part given to calmon as a configuration would. Over 40 seeds the RMS error about the truth
@@ -268,20 +292,9 @@ TEST(Adjustment, HonestSigmaMatchesTheSpreadUnderSharedAndSlowInsErrors) {
   constexpr int kSeeds = 40;
   double sum2[3] = {0, 0, 0}, sigma[3] = {0, 0, 0}, formal[3] = {0, 0, 0};
   for (int seed = 1; seed <= kSeeds; ++seed) {
-    sim::Scenario sc;
-    sc.pulse_rate_hz = 1000.0;
-    sc.lines = {sim::production_line(0.0, 30.0, 0.3)};
-    sc.truth[index(Param::boresight_roll)] = 0.02 * kDeg;
-    sc.truth[index(Param::boresight_pitch)] = -0.01 * kDeg;
-    sc.truth[index(Param::boresight_yaw)] = 0.03 * kDeg;
-    sc.surface_white_noise_m = 0.05;
-    sc.ins = sim::InsErrors::pos_av_class();
-    sc.seed = static_cast<std::uint64_t>(500 + seed);
+    const sim::Scenario sc = slow_ins_production_line(static_cast<std::uint64_t>(500 + seed));
     AdjustmentOptions o = options_for(sc, kBoresight);
-    o.ins_correlated_attitude_sigma_rad = sc.ins.markov_attitude_rad;
-    o.ins_correlated_position_sigma_m = sc.ins.markov_position_m;
-    o.ins_attitude_correlation_s = sc.ins.markov_attitude_tau_s;
-    o.ins_position_correlation_s = sc.ins.markov_position_tau_s;
+    give_slow_ins_errors(sc, o);
     const SimRun r = run(sc, o, 5.0);
     ASSERT_EQ(r.result.status, AdjustmentStatus::ok) << seed;
     for (int k = 0; k < 3; ++k) {
@@ -315,22 +328,11 @@ TEST(Adjustment, HonestSigmaMatchesTheSpreadUnderSharedAndSlowInsErrors) {
 // 1e-4 here, far below the sigma's own uncertainty (10 % over 40 seeds above). With gains two
 // steps old it fails. Both INS weightings, slow INS errors, 3 and 9 parameters.
 TEST(Adjustment, FusedPassesAgreeWithSeparatePasses) {
-  sim::Scenario sc;
-  sc.pulse_rate_hz = 1000.0;
-  sc.lines = {sim::production_line(0.0, 30.0, 0.3)};
-  sc.truth[index(Param::boresight_roll)] = 0.02 * kDeg;
-  sc.truth[index(Param::boresight_pitch)] = -0.01 * kDeg;
-  sc.truth[index(Param::boresight_yaw)] = 0.03 * kDeg;
-  sc.surface_white_noise_m = 0.05;
-  sc.ins = sim::InsErrors::pos_av_class();
-  sc.seed = 77;
+  const sim::Scenario sc = slow_ins_production_line(77);
   for (const bool nine : {false, true}) {
     for (const bool shared : {false, true}) {
       AdjustmentOptions o = nine ? nine_parameter_options(sc) : options_for(sc, kBoresight);
-      o.ins_correlated_attitude_sigma_rad = sc.ins.markov_attitude_rad;
-      o.ins_correlated_position_sigma_m = sc.ins.markov_position_m;
-      o.ins_attitude_correlation_s = sc.ins.markov_attitude_tau_s;
-      o.ins_position_correlation_s = sc.ins.markov_position_tau_s;
+      give_slow_ins_errors(sc, o);
       o.ins_shared_weighting = shared;
       const SimRun fused = run(sc, o, 5.0);
       o.fuse_passes = false;
