@@ -392,6 +392,48 @@ TEST(Adjustment, FusedPassesAgreeWithSeparatePasses) {
 namespace calmon {
 namespace {
 
+// The first linearisation cannot be made in the start surfaces' pass when the sea calms: the
+// returns added there as well inside 0.75 of the gate by the robust scale so far (a rough first
+// quarter: range noise of 0.3 m) would not all pass the gate of the whole pass's scale. The
+// adjustment must then make it in a pass of its own, exactly as with fuse_passes off: estimates
+// equal to the bit, one pass fewer only for the honest covariance's sums.
+TEST(Adjustment, FirstLinearisationIsMadeApartWhenTheSeaCalms) {
+  const sim::Scenario sc = slow_ins_production_line(78);
+  AdjustmentOptions o = options_for(sc, kBoresight);
+  give_slow_ins_errors(sc, o);
+  const SimRun prepared = run(sc, o, 5.0);
+  std::vector<Observation> obs = prepared.data.observations;
+  ASSERT_GT(obs.size(), 1000u);
+  int segments = 0;
+  for (const Observation& ob : obs) segments = std::max(segments, ob.segment + 1);
+  ASSERT_GE(segments, 4);
+  const PalmerScanner palmer(sc.nadir_angle_rad);
+  // The same sea throughout: both parts are made together (two passes fewer).
+  const AdjustmentResult steady = adjust(palmer, obs, segments, o);
+  o.fuse_passes = false;
+  const AdjustmentResult steady_apart = adjust(palmer, obs, segments, o);
+  EXPECT_EQ(steady.passes + 2, steady_apart.passes);
+  std::mt19937_64 rng(5);
+  std::normal_distribution<double> rough(0.0, 0.3);
+  for (Observation& ob : obs) {
+    if (ob.segment < segments / 4) ob.range_m += rough(rng);
+  }
+  const AdjustmentResult separate = adjust(palmer, obs, segments, o);
+  o.fuse_passes = true;
+  const AdjustmentResult fused = adjust(palmer, obs, segments, o);
+  ASSERT_EQ(fused.status, AdjustmentStatus::ok);
+  ASSERT_EQ(separate.status, AdjustmentStatus::ok);
+  EXPECT_EQ(fused.passes + 1, separate.passes);
+  EXPECT_EQ(fused.iterations, separate.iterations);
+  EXPECT_EQ(fused.returns_used, separate.returns_used);
+  EXPECT_EQ(fused.returns_rejected, separate.returns_rejected);
+  for (Param p : all_params()) {
+    EXPECT_EQ(fused.estimate[index(p)], separate.estimate[index(p)]) << name(p);
+    EXPECT_EQ(fused.sigma_formal[index(p)], separate.sigma_formal[index(p)]) << name(p);
+    EXPECT_NEAR(fused.sigma[index(p)], separate.sigma[index(p)], 1e-4 * separate.sigma[index(p)]) << name(p);
+  }
+}
+
 // The slow INS share of a group of one return in one rank-2 update (slow_share_single, the
 // default weighting's honest covariance) against the general form, one slow_share_lower per
 // INS component with u_c = d_c h. Random influences, partials and recursions of realistic scale
