@@ -257,6 +257,12 @@ class ScoreSums {
   }
   void close_group();
   void add_single(const Observation& o, const LinearisedReturn& lr);  // weighted as independent
+  // The white INS share of a group (or one return) interpolated between the solutions at
+  // start_ns and end_ns, its columns Ta and Tb split between them (an unknown interval: both 0).
+  void add_white_ins(std::int64_t start_ns, std::int64_t end_ns, const MatN6& Ta, const MatN6& Tb,
+                     const Vec6& sigma_start, const Vec6& sigma_end);
+  // The slow errors' correlation factors rho_att_, rho_pos_ from the group before to one at time_ns.
+  void step_correlation(std::int64_t time_ns);
 
   int n_;
   const AdjustmentOptions& opt_;
@@ -607,34 +613,43 @@ void ScoreSums::add_single(const Observation& o, const LinearisedReturn& lr) {
       tb[i] = fb * h[static_cast<std::size_t>(i)];
     }
   }
-  if (o.ins_start_ns == 0 && o.ins_end_ns == 0) {
-    // An unknown interval: the return's INS errors are its own.
-    const MatN6 U = Ta + Tb;
-    record_flush({0, U, lr.sigma_ins});
-  } else {
-    // Solutions before this interval are complete (observations are in time order).
-    if (o.ins_start_ns != last_start_ns_) {
-      std::erase_if(records_, [&](const Record& rec) {
-        if (rec.time_ns >= o.ins_start_ns) return false;
-        record_flush(rec);
-        return true;
-      });
-      last_start_ns_ = o.ins_start_ns;
-    }
-    record_add(o.ins_start_ns, Ta, lr.sigma_ins);
-    record_add(o.ins_end_ns, Tb, lr.sigma_ins);
-  }
+  add_white_ins(o.ins_start_ns, o.ins_end_ns, Ta, Tb, lr.sigma_ins, lr.sigma_ins);
   if (slow_) {
-    const double dt = have_previous_ ? std::abs(static_cast<double>(o.time_ns - previous_ns_)) * 1e-9 : 0.0;
-    if (dt != rho_dt_) {  // returns at a fixed rate repeat their spacing
-      rho_dt_ = dt;
-      rho_att_ = std::exp(-dt * inv_tau_[0]);
-      rho_pos_ = std::exp(-dt * inv_tau_[3]);
-    }
+    step_correlation(o.time_ns);
     slow_share_single(out_.ins_slow.data(), F_.data(), h.data(), d.data(), slow_sigma_.data(), rho_att_, rho_pos_, n);
-    have_previous_ = true;
-    previous_ns_ = o.time_ns;
   }
+}
+
+void ScoreSums::add_white_ins(std::int64_t start_ns, std::int64_t end_ns, const MatN6& Ta, const MatN6& Tb,
+                              const Vec6& sigma_start, const Vec6& sigma_end) {
+  if (start_ns == 0 && end_ns == 0) {
+    // An unknown interval: the returns' INS errors are their own.
+    record_flush({0, Ta + Tb, sigma_start});
+    return;
+  }
+  // Solutions before this interval are complete (observations are in time order); nothing new
+  // is complete while the interval repeats.
+  if (start_ns != last_start_ns_) {
+    std::erase_if(records_, [&](const Record& rec) {
+      if (rec.time_ns >= start_ns) return false;
+      record_flush(rec);
+      return true;
+    });
+    last_start_ns_ = start_ns;
+  }
+  record_add(start_ns, Ta, sigma_start);
+  record_add(end_ns, Tb, sigma_end);
+}
+
+void ScoreSums::step_correlation(std::int64_t time_ns) {
+  const double dt = have_previous_ ? std::abs(static_cast<double>(time_ns - previous_ns_)) * 1e-9 : 0.0;
+  if (dt != rho_dt_) {  // returns at a fixed rate repeat their spacing
+    rho_dt_ = dt;
+    rho_att_ = std::exp(-dt * inv_tau_[0]);
+    rho_pos_ = std::exp(-dt * inv_tau_[3]);
+  }
+  have_previous_ = true;
+  previous_ns_ = time_ns;
 }
 
 void ScoreSums::close_group() {
@@ -666,39 +681,20 @@ void ScoreSums::close_group() {
     for (int i = 0; i < n_; ++i) score[i] += m.g * h[static_cast<std::size_t>(i)];
   }
   U = Ta + Tb;
-  if (group_.start_ns == 0 && group_.end_ns == 0) {
-    // An unknown interval: the return's INS errors are its own.
-    record_flush({0, U, group_.sigma.head<6>()});
-  } else {
-    // Solutions before this interval are complete (observations are in time order).
-    std::erase_if(records_, [&](const Record& rec) {
-      if (rec.time_ns >= group_.start_ns) return false;
-      record_flush(rec);
-      return true;
-    });
-    record_add(group_.start_ns, Ta, group_.sigma.head<6>());
-    record_add(group_.end_ns, Tb, group_.sigma.tail<6>());
-  }
+  add_white_ins(group_.start_ns, group_.end_ns, Ta, Tb, group_.sigma.head<6>(), group_.sigma.tail<6>());
   if (slow_) {
     // F_G = rho(t_G - t_G-1) F_G-1 + U_G = sum over earlier groups of rho U; then
     // sum_GG' rho U_G U_G'^T = sum_G (U_G F_G^T + F_G U_G^T - U_G U_G^T), per component.
     // The lower triangle only, as a fixed loop (Eigen's dynamic outer products, three per
     // component and group, were the honest covariance's slowest step); attitude and position
     // each have one correlation time.
-    const double dt = have_previous_ ? std::abs(static_cast<double>(group_time_ns_ - previous_ns_)) * 1e-9 : 0.0;
-    if (dt != rho_dt_) {  // returns at a fixed rate repeat their spacing
-      rho_dt_ = dt;
-      rho_att_ = std::exp(-dt * inv_tau_[0]);
-      rho_pos_ = std::exp(-dt * inv_tau_[3]);
-    }
+    step_correlation(group_time_ns_);
     for (int c = 0; c < 6; ++c) {
       F_.col(c) = (c < 3 ? rho_att_ : rho_pos_) * F_.col(c) + U.col(c);
       const double v = slow_sigma_[c] * slow_sigma_[c];
       if (v == 0.0) continue;
       slow_share_lower(out_.ins_slow.data(), U.col(c).data(), F_.col(c).data(), v, n_);
     }
-    have_previous_ = true;
-    previous_ns_ = group_time_ns_;
   }
   members_.clear();
   group_.open = false;
