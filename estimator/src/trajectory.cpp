@@ -139,6 +139,39 @@ bool Trajectory::fill_interval(std::int64_t t, Interval& iv, PoseStatus& status)
   return true;
 }
 
+namespace {
+// R_a * so3_exp((x, y, z)), written out in scalars (so3_exp's Rodrigues terms, then the
+// product): the INS interpolation's hot step. Through Eigen's temporaries, a vector stored in
+// two pieces and read back in one made a store-forwarding stall that took most of pose_at's
+// time, more still while the other core's writes kept the store buffer full (perf annotate).
+inline void rotate_by_exp(const Eigen::Matrix3d& Ra, double x, double y, double z, Eigen::Matrix3d& out) {
+  const double t2 = x * x + y * y + z * z;
+  double a, b;  // sin(t)/t and (1 - cos t)/t^2, as so3_exp
+  if (t2 < 1e-4) {
+    a = 1.0 - t2 * (1.0 / 6.0) * (1.0 - t2 * (1.0 / 20.0) * (1.0 - t2 * (1.0 / 42.0) * (1.0 - t2 * (1.0 / 72.0))));
+    b = 0.5 * (1.0 - t2 * (1.0 / 12.0) * (1.0 - t2 * (1.0 / 30.0) * (1.0 - t2 * (1.0 / 56.0) * (1.0 - t2 * (1.0 / 90.0)))));
+  } else {
+    const double t = std::sqrt(t2);
+    a = std::sin(t) / t;
+    b = (1.0 - std::cos(t)) / t2;
+  }
+  const double c = 1.0 - b * t2;
+  const double bxy = b * x * y, bxz = b * x * z, byz = b * y * z;
+  // E, column-major like Eigen's.
+  const double e[9] = {c + b * x * x, bxy + a * z, bxz - a * y,
+                       bxy - a * z, c + b * y * y, byz + a * x,
+                       bxz + a * y, byz - a * x, c + b * z * z};
+  const double* r = Ra.data();
+  double* o = out.data();
+  for (int j = 0; j < 3; ++j) {
+    const double e0 = e[3 * j], e1 = e[3 * j + 1], e2 = e[3 * j + 2];
+    o[3 * j] = r[0] * e0 + r[3] * e1 + r[6] * e2;
+    o[3 * j + 1] = r[1] * e0 + r[4] * e1 + r[7] * e2;
+    o[3 * j + 2] = r[2] * e0 + r[5] * e1 + r[8] * e2;
+  }
+}
+}  // namespace
+
 PoseStatus Trajectory::pose_at(std::int64_t t, InterpolatedPose& out, bool with_angles) const {
   // The interval of the previous call serves while t stays in it and no insertion changed it
   // (appending and forgetting the past never change an existing interval).
@@ -155,7 +188,7 @@ PoseStatus Trajectory::pose_at(std::int64_t t, InterpolatedPose& out, bool with_
   out.position = {iv.a.latitude_rad + f * (iv.b.latitude_rad - iv.a.latitude_rad),
                   wrap_pi(iv.a.longitude_rad + f * iv.dlon),
                   iv.a.height_m + f * (iv.b.height_m - iv.a.height_m)};
-  out.R_n_b = iv.R_a * so3_exp(f * iv.phi_b);
+  rotate_by_exp(iv.R_a, f * iv.phi_b.x(), f * iv.phi_b.y(), f * iv.phi_b.z(), out.R_n_b);
   if (with_angles) {
     const Eigen::Vector3d angles = euler_zyx_angles(out.R_n_b);
     out.roll_rad = angles.x();
