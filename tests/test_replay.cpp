@@ -8,9 +8,12 @@
 #include <csignal>
 
 #include <array>
+#include <atomic>
+#include <chrono>
 #include <filesystem>
 #include <fstream>
 #include <numbers>
+#include <thread>
 
 namespace calmon {
 namespace {
@@ -161,6 +164,60 @@ TEST(Replay, StreamsReadTheSameOnEveryPassAndReportErrorsThroughThePrefetch) {
       EXPECT_NE(std::string(e.what()).find("bad.csv:30001: column 'range_m'"), std::string::npos) << e.what();
     }
   }
+  fs::remove_all(d);
+}
+
+// The streamed batch rewinds every stream before its first pass. A CSV stream that has read
+// nothing since it was opened stays as it is (opening the file again would read its first 32 MB
+// a second time; the file removed after construction shows that it is not opened again), and
+// the prefetching stream starts reading only when asked (started at construction, it read a
+// chunk, and a scratch copy below it wrote one, that the rewind threw away). A rewind after
+// reading still opens the file again: with the file gone, that fails.
+TEST(Replay, ARewindAtTheStartReadsNothingTwice) {
+  const fs::path d = temp_dir();
+  const sim::SimulatedSortie s = sim::simulate(sim::seed_one_dynamic_line(2000.0, 5.0));
+  write_ins_csv(d / "ins.csv", s.ins);
+  write_returns_csv(d / "returns.csv", s.returns);
+  const InsDefaults defaults{{1, 1, 1}, {1, 1, 1}};
+  const auto ret = read_returns_csv(d / "returns.csv");
+  const auto ins = read_ins_csv(d / "ins.csv", defaults);
+  ASSERT_GT(ret.size(), 5'000u);
+
+  struct Counting final : ReturnStream {
+    explicit Counting(ReturnStream& s) : inner(s) {}
+    ReturnStream& inner;
+    std::atomic<std::size_t> calls{0}, rows{0};
+    void rewind() override { inner.rewind(); }
+    std::size_t read(std::span<ReturnSample> out) override {
+      ++calls;
+      const std::size_t n = inner.read(out);
+      rows += n;
+      return n;
+    }
+  };
+  ReturnsCsvStream file(d / "returns.csv");
+  InsCsvStream ins_file(d / "ins.csv", defaults);
+  Counting counting(file);
+  PrefetchingReturnStream prefetch(counting, 1024);
+  fs::remove(d / "returns.csv");
+  fs::remove(d / "ins.csv");
+  // Time enough for a reader started at construction to have read (it did within microseconds).
+  std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  EXPECT_EQ(counting.calls.load(), 0u);
+  prefetch.rewind();
+  ins_file.rewind();
+  std::vector<ReturnSample> buf(1024), got;
+  while (const std::size_t n = prefetch.read(buf)) got.insert(got.end(), buf.begin(), buf.begin() + static_cast<std::ptrdiff_t>(n));
+  ASSERT_EQ(got.size(), ret.size());
+  EXPECT_EQ(got.back().time_ns, ret.back().time_ns);
+  EXPECT_EQ(got[ret.size() / 2].range_m, ret[ret.size() / 2].range_m);
+  EXPECT_EQ(counting.rows.load(), ret.size());  // one pass read, nothing thrown away
+  std::vector<InsSample> ibuf(333);
+  std::size_t ins_rows = 0;
+  while (const std::size_t n = ins_file.read(ibuf)) ins_rows += n;
+  EXPECT_EQ(ins_rows, ins.size());
+  EXPECT_THROW(prefetch.rewind(), ReplayError);
+  EXPECT_THROW(ins_file.rewind(), ReplayError);
   fs::remove_all(d);
 }
 

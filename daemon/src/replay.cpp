@@ -133,6 +133,7 @@ struct InsCsvStream::Impl {
   TimeSelection select;
   std::unique_ptr<Reader13> in;
   bool done = false;
+  bool at_start = false;  // opened and nothing read since: a rewind has nothing to do
   void open() {
     try {
       in.reset();  // its 48 MB buffer freed before the next one is taken
@@ -149,10 +150,12 @@ struct InsCsvStream::Impl {
       if (!in->has_column(required)) fail(file, 1, required, "missing from the header");
     }
     done = false;
+    at_start = true;
   }
   // The next selected solution, or false at the end.
   bool next(InsSample& s) {
     std::array<char*, 13> f{};
+    at_start = false;
     try {
       while (!done) {
         if (!in->read_row(f[0], f[1], f[2], f[3], f[4], f[5], f[6], f[7], f[8], f[9], f[10], f[11], f[12])) {
@@ -201,11 +204,15 @@ struct InsCsvStream::Impl {
 };
 
 InsCsvStream::InsCsvStream(std::filesystem::path file, const InsDefaults& defaults, TimeSelection select)
-    : impl_(std::make_unique<Impl>(Impl{std::move(file), defaults, std::move(select), nullptr, false})) {
+    : impl_(std::make_unique<Impl>(Impl{std::move(file), defaults, std::move(select), nullptr, false, false})) {
   impl_->open();
 }
 InsCsvStream::~InsCsvStream() = default;
-void InsCsvStream::rewind() { impl_->open(); }
+// At its start already (the first pass after construction): opening the file again would read
+// its first 32 MB a second time.
+void InsCsvStream::rewind() {
+  if (!impl_->at_start) impl_->open();
+}
 std::size_t InsCsvStream::read(std::span<InsSample> out) {
   std::size_t n = 0;
   while (n < out.size() && impl_->next(out[n])) ++n;
@@ -249,6 +256,7 @@ struct ReturnsCsvStream::Impl {
   std::unique_ptr<Reader4> in;
   std::uint64_t inside = 0;
   bool done = false;
+  bool at_start = false;  // opened and nothing read since: a rewind has nothing to do
   void open() {
     try {
       in.reset();  // its 48 MB buffer freed before the next one is taken
@@ -259,9 +267,11 @@ struct ReturnsCsvStream::Impl {
     }
     inside = 0;
     done = false;
+    at_start = true;
   }
   bool next(ReturnSample& s) {
     char *t = nullptr, *r = nullptr, *a = nullptr, *fl = nullptr;
+    at_start = false;
     try {
       while (!done) {
         if (!in->read_row(t, r, a, fl)) {
@@ -288,11 +298,13 @@ struct ReturnsCsvStream::Impl {
 };
 
 ReturnsCsvStream::ReturnsCsvStream(std::filesystem::path file, TimeSelection select)
-    : impl_(std::make_unique<Impl>(Impl{std::move(file), std::move(select), nullptr, 0, false})) {
+    : impl_(std::make_unique<Impl>(Impl{std::move(file), std::move(select), nullptr, 0, false, false})) {
   impl_->open();
 }
 ReturnsCsvStream::~ReturnsCsvStream() = default;
-void ReturnsCsvStream::rewind() { impl_->open(); }
+void ReturnsCsvStream::rewind() {
+  if (!impl_->at_start) impl_->open();  // as InsCsvStream::rewind
+}
 std::size_t ReturnsCsvStream::read(std::span<ReturnSample> out) {
   std::size_t n = 0;
   while (n < out.size() && impl_->next(out[n])) ++n;
@@ -544,10 +556,12 @@ struct PrefetchingReturnStream::Impl {
   std::vector<ReturnSample> ready;  // filled by the reader thread
   std::size_t ready_n = 0;
   bool have = false, end = false, stop = false;
+  bool started = false;  // the reader runs (from the first read or rewind on)
   std::exception_ptr error;
   std::thread reader;
   Impl(ReturnStream& s, std::size_t c) : inner(s), chunk(std::max<std::size_t>(c, 1)) {}
   void start() {
+    started = true;
     have = end = stop = false;
     error = nullptr;
     reader = std::thread([this] {
@@ -583,10 +597,10 @@ struct PrefetchingReturnStream::Impl {
   }
 };
 
+// The reader starts with the first read or rewind, not here: started here, it would read (and
+// a scratch stream below it write) chunks that the first pass's rewind throws away.
 PrefetchingReturnStream::PrefetchingReturnStream(ReturnStream& inner, std::size_t chunk)
-    : impl_(std::make_unique<Impl>(inner, chunk)) {
-  impl_->start();
-}
+    : impl_(std::make_unique<Impl>(inner, chunk)) {}
 PrefetchingReturnStream::~PrefetchingReturnStream() { impl_->halt(); }
 void PrefetchingReturnStream::rewind() {
   impl_->halt();
@@ -596,6 +610,7 @@ void PrefetchingReturnStream::rewind() {
 std::size_t PrefetchingReturnStream::read(std::span<ReturnSample> out) {
   // Whole chunks are handed over: `out` must hold one (StreamingPreparation reads in chunks).
   Impl& p = *impl_;
+  if (!p.started) p.start();
   std::unique_lock lock(p.m);
   if (p.end) return 0;
   p.cv.wait(lock, [&] { return p.have; });
