@@ -80,6 +80,8 @@ struct Monitor::Worker {
 void Monitor::start_worker() {
   worker_ = std::make_unique<Worker>();
   worker_->thread = std::thread([this] {
+    // Named for top -H and perf (the daemon's window thread), 15 characters at most.
+    pthread_setname_np(pthread_self(), "calmon-window");
     Worker& w = *worker_;
     std::vector<MonitorUpdate> out;
     Batch job;
