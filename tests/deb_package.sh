@@ -12,7 +12,17 @@ cleanup() {
   rm -rf "$dir"
 }
 trap cleanup EXIT
-fail() { echo "FAIL: $*"; exit 1; }
+# On a failure after the install, what dpkg said and the state the checks saw (seen once in a
+# local run and not again in the next two: this shows why, next time).
+fail() {
+  echo "FAIL: $*"
+  if [ "$installed" = 1 ]; then
+    tail -n 40 "$dir/dpkg.log" 2>/dev/null || true
+    echo "calmon user: $(getent passwd calmon || echo none); /var/log/calmon: $(ls -A /var/log/calmon 2>&1 | tr '\n' ' ')"
+    echo "dpkg status: $(dpkg-query -W -f='${Status}' calmon 2>&1)"
+  fi
+  exit 1
+}
 (cd "$build" && cpack -G DEB -B "$dir" >"$dir/cpack.log" 2>&1) || { cat "$dir/cpack.log"; fail "cpack failed"; }
 deb=$(ls "$dir"/*.deb | head -1)
 [ -f "$deb" ] || fail "no .deb"
