@@ -66,27 +66,8 @@ Eigen::Vector3d so3_log(const Eigen::Matrix3d& R) {
 }
 
 Eigen::Matrix3d so3_exp(const Eigen::Vector3d& phi) {
-  // Rodrigues: I + a K + b K^2 with K = [phi]x, written out with K^2 = phi phi^T - t^2 I. The
-  // INS interpolation calls it for every return of every pass, almost always on the series'
-  // side (5 ms of attitude change): its divisions by constants are multiplications by their
-  // reciprocals, which a chain of eight divisions made it the aligner's slowest step.
-  const double t2 = phi.squaredNorm();
-  double a, b;  // sin(t)/t and (1 - cos t)/t^2
-  if (t2 < 1e-4) {
-    a = 1.0 - t2 * (1.0 / 6.0) * (1.0 - t2 * (1.0 / 20.0) * (1.0 - t2 * (1.0 / 42.0) * (1.0 - t2 * (1.0 / 72.0))));
-    b = 0.5 * (1.0 - t2 * (1.0 / 12.0) * (1.0 - t2 * (1.0 / 30.0) * (1.0 - t2 * (1.0 / 56.0) * (1.0 - t2 * (1.0 / 90.0)))));
-  } else {
-    const double t = std::sqrt(t2);
-    a = std::sin(t) / t;
-    b = (1.0 - std::cos(t)) / t2;
-  }
-  const double x = phi.x(), y = phi.y(), z = phi.z();
-  const double c = 1.0 - b * t2;
-  const double bxy = b * x * y, bxz = b * x * z, byz = b * y * z;
   Eigen::Matrix3d R;
-  R << c + b * x * x, bxy - a * z, bxz + a * y,
-       bxy + a * z, c + b * y * y, byz - a * x,
-       bxz - a * y, byz + a * x, c + b * z * z;
+  so3_exp_columns(phi.x(), phi.y(), phi.z(), R.data());
   return R;
 }
 

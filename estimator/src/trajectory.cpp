@@ -140,27 +140,13 @@ bool Trajectory::fill_interval(std::int64_t t, Interval& iv, PoseStatus& status)
 }
 
 namespace {
-// R_a * so3_exp((x, y, z)), written out in scalars (so3_exp's Rodrigues terms, then the
-// product): the INS interpolation's hot step. Through Eigen's temporaries, a vector stored in
-// two pieces and read back in one made a store-forwarding stall that took most of pose_at's
-// time, more still while the other core's writes kept the store buffer full (perf annotate).
+// R_a * so3_exp((x, y, z)) in scalars: the INS interpolation's hot step. Through Eigen's
+// temporaries (f * phi, then so3_exp's result) a vector stored in two pieces and read back in
+// one made a store-forwarding stall that took most of pose_at's time, more still while the
+// other core's writes kept the store buffer full (perf annotate).
 inline void rotate_by_exp(const Eigen::Matrix3d& Ra, double x, double y, double z, Eigen::Matrix3d& out) {
-  const double t2 = x * x + y * y + z * z;
-  double a, b;  // sin(t)/t and (1 - cos t)/t^2, as so3_exp
-  if (t2 < 1e-4) {
-    a = 1.0 - t2 * (1.0 / 6.0) * (1.0 - t2 * (1.0 / 20.0) * (1.0 - t2 * (1.0 / 42.0) * (1.0 - t2 * (1.0 / 72.0))));
-    b = 0.5 * (1.0 - t2 * (1.0 / 12.0) * (1.0 - t2 * (1.0 / 30.0) * (1.0 - t2 * (1.0 / 56.0) * (1.0 - t2 * (1.0 / 90.0)))));
-  } else {
-    const double t = std::sqrt(t2);
-    a = std::sin(t) / t;
-    b = (1.0 - std::cos(t)) / t2;
-  }
-  const double c = 1.0 - b * t2;
-  const double bxy = b * x * y, bxz = b * x * z, byz = b * y * z;
-  // E, column-major like Eigen's.
-  const double e[9] = {c + b * x * x, bxy + a * z, bxz - a * y,
-                       bxy - a * z, c + b * y * y, byz + a * x,
-                       bxz + a * y, byz - a * x, c + b * z * z};
+  double e[9];
+  so3_exp_columns(x, y, z, e);
   const double* r = Ra.data();
   double* o = out.data();
   for (int j = 0; j < 3; ++j) {

@@ -6,6 +6,8 @@
 
 #include <Eigen/Core>
 
+#include <cmath>
+
 namespace calmon {
 
 Eigen::Matrix3d rot_x(double angle_rad);
@@ -40,5 +42,29 @@ double wrap_pi(double angle_rad);
 /// exp of a rotation vector (Rodrigues); below 0.01 rad by the series of sin and 1 - cos to the
 /// eighth order (error below 1e-19), so the INS interpolation needs no trigonometry.
 Eigen::Matrix3d so3_exp(const Eigen::Vector3d& phi);
+
+/// so3_exp((x, y, z)) into nine doubles, column-major like Eigen's: Rodrigues' I + a K + b K^2
+/// with K = [phi]x, written out with K^2 = phi phi^T - t^2 I. so3_exp is this; the INS
+/// interpolation calls it for every return of every pass (Trajectory::pose_at), almost always on
+/// the series' side (5 ms of attitude change), where the divisions by constants are
+/// multiplications by their reciprocals (a chain of eight divisions made it the aligner's
+/// slowest step).
+inline void so3_exp_columns(double x, double y, double z, double* e) {
+  const double t2 = x * x + y * y + z * z;
+  double a, b;  // sin(t)/t and (1 - cos t)/t^2
+  if (t2 < 1e-4) {
+    a = 1.0 - t2 * (1.0 / 6.0) * (1.0 - t2 * (1.0 / 20.0) * (1.0 - t2 * (1.0 / 42.0) * (1.0 - t2 * (1.0 / 72.0))));
+    b = 0.5 * (1.0 - t2 * (1.0 / 12.0) * (1.0 - t2 * (1.0 / 30.0) * (1.0 - t2 * (1.0 / 56.0) * (1.0 - t2 * (1.0 / 90.0)))));
+  } else {
+    const double t = std::sqrt(t2);
+    a = std::sin(t) / t;
+    b = (1.0 - std::cos(t)) / t2;
+  }
+  const double c = 1.0 - b * t2;
+  const double bxy = b * x * y, bxz = b * x * z, byz = b * y * z;
+  e[0] = c + b * x * x, e[1] = bxy + a * z, e[2] = bxz - a * y;
+  e[3] = bxy - a * z, e[4] = c + b * y * y, e[5] = byz + a * x;
+  e[6] = bxz + a * y, e[7] = byz - a * x, e[8] = c + b * z * z;
+}
 
 }  // namespace calmon
