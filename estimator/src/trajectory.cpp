@@ -149,12 +149,17 @@ inline void rotate_by_exp(const Eigen::Matrix3d& Ra, double x, double y, double 
   so3_exp_columns(x, y, z, e);
   const double* r = Ra.data();
   double* o = out.data();
-  for (int j = 0; j < 3; ++j) {
-    const double e0 = e[3 * j], e1 = e[3 * j + 1], e2 = e[3 * j + 2];
-    o[3 * j] = r[0] * e0 + r[3] * e1 + r[6] * e2;
-    o[3 * j + 1] = r[1] * e0 + r[4] * e1 + r[7] * e2;
-    o[3 * j + 2] = r[2] * e0 + r[5] * e1 + r[8] * e2;
-  }
+  // Written out, not as a loop over the columns: g++ vectorised that loop by storing the
+  // entries one by one and loading them in pairs, the same stall again.
+  o[0] = r[0] * e[0] + r[3] * e[1] + r[6] * e[2];
+  o[1] = r[1] * e[0] + r[4] * e[1] + r[7] * e[2];
+  o[2] = r[2] * e[0] + r[5] * e[1] + r[8] * e[2];
+  o[3] = r[0] * e[3] + r[3] * e[4] + r[6] * e[5];
+  o[4] = r[1] * e[3] + r[4] * e[4] + r[7] * e[5];
+  o[5] = r[2] * e[3] + r[5] * e[4] + r[8] * e[5];
+  o[6] = r[0] * e[6] + r[3] * e[7] + r[6] * e[8];
+  o[7] = r[1] * e[6] + r[4] * e[7] + r[7] * e[8];
+  o[8] = r[2] * e[6] + r[5] * e[7] + r[8] * e[8];
 }
 }  // namespace
 
