@@ -37,12 +37,20 @@ for ins in "--ins $dir/st/ins.csv" "--sbet $dir/st/ins.sbet"; do
   # shellcheck disable=SC2086
   "$calmon" calibrate --config "$dir/st/calmon.toml" $ins --returns "$dir/st/returns.csv" --json --streaming on \
     --no-scratch --threads 1 >"$dir/st/parse.json"
-  python3 - "$dir/st/off.json" "$dir/st/on.json" "$dir/st/parse.json" <<'PY'
+  python3 - "$dir/st/off.json" "$dir/st/on.json" "$dir/st/parse.json" "$ins" <<'PY'
 import json, sys
-a, b, c = (json.load(open(f)) for f in sys.argv[1:])
+a, b, c = (json.load(open(f)) for f in sys.argv[1:4])
+sbet = sys.argv[4].startswith("--sbet")
 assert a["streamed"] is False and b["streamed"] is True and c["streamed"] is True
 assert b["streaming"]["scratch"]["used"] is True and b["streaming"]["scratch"]["bytes"] > 0, b["streaming"]
 assert c["streaming"]["scratch"]["used"] is False and c["streaming"]["threads"] == 1, c["streaming"]
+# ins.csv is parsed once too (104 bytes a solution); an SBET is read as it is on every pass.
+ins_copy = b["streaming"]["ins_scratch"]
+if sbet:
+    assert ins_copy["used"] is False and "SBET" in ins_copy["problem"], ins_copy
+else:
+    assert ins_copy["used"] is True and ins_copy["bytes"] > 0 and ins_copy["bytes"] % 104 == 0, ins_copy
+assert c["streaming"]["ins_scratch"]["used"] is False and c["streaming"]["ins_scratch"]["problem"] == "--no-scratch"
 assert a["status"] == "ok", a["status"]
 for other in (b, c):
     for k in a:

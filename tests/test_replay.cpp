@@ -293,6 +293,86 @@ TEST(Replay, ScratchCopyGivesTheSameReturnsAndIsGivenUpOnAFullDisk) {
   fs::remove_all(d);
 }
 
+// The INS solutions' scratch copy: every field of every solution comes back bit for bit on the
+// later passes (104-byte records), nothing is left in the directory, and where the copy cannot
+// be made (no such directory) or fails part-way (a file-size limit, as a full disk) every pass
+// parses ins.csv again and gives the same solutions.
+TEST(Replay, InsScratchCopyGivesTheSameSolutionsAndIsGivenUpOnAFullDisk) {
+  const fs::path d = temp_dir();
+  sim::SimulatedSortie s = sim::simulate(sim::seed_one_dynamic_line(2000.0, 60.0));
+  write_ins_csv(d / "ins.csv", s.ins);
+  const InsDefaults defaults{{1e-5, 2e-5, 3e-5}, {0.01, 0.02, 0.03}};
+  const auto ins = read_ins_csv(d / "ins.csv", defaults);
+  ASSERT_GT(ins.size(), 5'000u);
+  auto drain = [](InsStream& stream) {
+    std::vector<InsSample> out, buf(777);
+    while (const std::size_t n = stream.read(buf)) out.insert(out.end(), buf.begin(), buf.begin() + static_cast<std::ptrdiff_t>(n));
+    return out;
+  };
+  auto same = [&](const std::vector<InsSample>& a) {
+    if (a.size() != ins.size()) return false;
+    for (std::size_t i = 0; i < a.size(); ++i) {
+      const InsSample &x = a[i], &y = ins[i];
+      if (x.time_ns != y.time_ns || x.position.latitude_rad != y.position.latitude_rad ||
+          x.position.longitude_rad != y.position.longitude_rad || x.position.height_m != y.position.height_m ||
+          x.roll_rad != y.roll_rad || x.pitch_rad != y.pitch_rad || x.heading_rad != y.heading_rad ||
+          x.sigma_attitude_rad != y.sigma_attitude_rad || x.sigma_position_m != y.sigma_position_m) {
+        return false;
+      }
+    }
+    return true;
+  };
+  {
+    InsCsvStream file(d / "ins.csv", defaults);
+    ScratchInsStream scratch(file, d);
+    for (int pass = 0; pass < 3; ++pass) {
+      if (pass > 0) scratch.rewind();
+      EXPECT_TRUE(same(drain(scratch))) << pass;
+      EXPECT_TRUE(scratch.complete());
+    }
+    EXPECT_TRUE(scratch.problem().empty()) << scratch.problem();
+    EXPECT_EQ(scratch.bytes(), ins.size() * 104);
+    EXPECT_EQ(std::distance(fs::directory_iterator(d), fs::directory_iterator()), 1);
+    // The copy is what later passes read: ins.csv gone, they still give every solution.
+    fs::rename(d / "ins.csv", d / "moved.csv");
+    scratch.rewind();
+    EXPECT_TRUE(same(drain(scratch)));
+    fs::rename(d / "moved.csv", d / "ins.csv");
+  }
+  {
+    InsCsvStream file(d / "ins.csv", defaults);
+    ScratchInsStream scratch(file, d / "missing");
+    for (int pass = 0; pass < 2; ++pass) {
+      if (pass > 0) scratch.rewind();
+      EXPECT_TRUE(same(drain(scratch)));
+    }
+    EXPECT_FALSE(scratch.complete());
+    EXPECT_NE(scratch.problem().find("cannot create a scratch file in"), std::string::npos) << scratch.problem();
+  }
+  {
+    struct rlimit old {};
+    ASSERT_EQ(getrlimit(RLIMIT_FSIZE, &old), 0);
+    const auto previous = std::signal(SIGXFSZ, SIG_IGN);
+    struct rlimit small = old;
+    small.rlim_cur = 200'000;  // under a third of the copy
+    ASSERT_EQ(setrlimit(RLIMIT_FSIZE, &small), 0);
+    InsCsvStream file(d / "ins.csv", defaults);
+    ScratchInsStream scratch(file, d);
+    std::vector<std::vector<InsSample>> passes;
+    for (int pass = 0; pass < 3; ++pass) {
+      if (pass > 0) scratch.rewind();
+      passes.push_back(drain(scratch));
+    }
+    ASSERT_EQ(setrlimit(RLIMIT_FSIZE, &old), 0);
+    std::signal(SIGXFSZ, previous);
+    for (const auto& p : passes) EXPECT_TRUE(same(p));
+    EXPECT_FALSE(scratch.complete());
+    EXPECT_NE(scratch.problem().find("writing the scratch file failed after"), std::string::npos) << scratch.problem();
+    EXPECT_NE(scratch.problem().find("reads the INS solutions again"), std::string::npos) << scratch.problem();
+  }
+  fs::remove_all(d);
+}
+
 // A time window and decimation: the rows kept are exactly those in the window (inclusive), every
 // N-th of them, pings whole; rows outside are still checked (a bad one is an error).
 TEST(Replay, TimeSelectionKeepsTheWindowDecimatedAndPingsWhole) {

@@ -213,13 +213,18 @@ int calibrate_streaming(const CalibrateArgs& a, const Config& cfg, const TimeSel
   }
   std::optional<InsSigmaStream> with_sigmas;
   if (!a.smrmsg.empty()) with_sigmas.emplace(*ins_file, read_smrmsg(a.smrmsg, sbet_offset_ns(cfg.sbet_time_offset_s, a.gps_week)));
-  InsStream& ins = with_sigmas ? static_cast<InsStream&>(*with_sigmas) : *ins_file;
+  InsStream& ins_source = with_sigmas ? static_cast<InsStream&>(*with_sigmas) : *ins_file;
+  const fs::path scratch_dir = a.scratch_dir.empty() ? fs::temp_directory_path() : a.scratch_dir;
+  // ins.csv too is parsed once (an SBET is binary already: read again as it is).
+  std::optional<ScratchInsStream> ins_scratch;
+  if (!a.no_scratch && a.sbet.empty()) ins_scratch.emplace(ins_source, scratch_dir);
+  InsStream& ins = ins_scratch ? static_cast<InsStream&>(*ins_scratch) : ins_source;
   TimeSelection rsel = sel;
   rsel.on_rows = nullptr;
   ReturnsCsvStream file(a.returns, rsel);
   // The first pass parses returns.csv and keeps a binary copy; the later ones read the copy.
   std::optional<ScratchReturnStream> scratch;
-  if (!a.no_scratch) scratch.emplace(file, a.scratch_dir.empty() ? fs::temp_directory_path() : a.scratch_dir);
+  if (!a.no_scratch) scratch.emplace(file, scratch_dir);
   ReturnStream& source = scratch ? static_cast<ReturnStream&>(*scratch) : file;
   std::optional<PrefetchingReturnStream> prefetch;
   if (a.threads > 1) prefetch.emplace(source);
@@ -241,6 +246,12 @@ int calibrate_streaming(const CalibrateArgs& a, const Config& cfg, const TimeSel
     info["scratch"] = {{"used", scratch->complete()}, {"bytes", scratch->bytes()}, {"problem", scratch->problem()}};
   } else {
     info["scratch"] = {{"used", false}, {"bytes", 0}, {"problem", "--no-scratch"}};
+  }
+  if (ins_scratch) {
+    if (!ins_scratch->problem().empty()) std::cerr << "calmon calibrate: INS scratch file not used: " << ins_scratch->problem() << "\n";
+    info["ins_scratch"] = {{"used", ins_scratch->complete()}, {"bytes", ins_scratch->bytes()}, {"problem", ins_scratch->problem()}};
+  } else {
+    info["ins_scratch"] = {{"used", false}, {"bytes", 0}, {"problem", a.no_scratch ? "--no-scratch" : "an SBET is read as it is"}};
   }
   return report_calibration(a, cfg, r, counts, std::nullopt, info);
 }
@@ -553,9 +564,10 @@ int main(int argc, char** argv) {
                   "selected returns would take over 1 GB in memory)")
       ->check(CLI::IsMember({"auto", "on", "off"}));
   cal->add_option("--scratch-dir", ca.scratch_dir,
-                  "Streamed: directory of the first pass's binary copy of the returns (32 bytes each; default: TMPDIR or /tmp)")
+                  "Streamed: directory of the first pass's binary copies of the returns (32 bytes each) and of ins.csv (104 bytes "
+                  "a solution; default: TMPDIR or /tmp)")
       ->check(CLI::ExistingDirectory);
-  cal->add_flag("--no-scratch", ca.no_scratch, "Streamed: no binary copy; every pass parses returns.csv again");
+  cal->add_flag("--no-scratch", ca.no_scratch, "Streamed: no binary copies; every pass parses returns.csv and ins.csv again");
   cal->add_option("--threads", ca.threads, "Streamed: 2 parses returns.csv on a second thread while the first adjusts; 1 does both in turn")
       ->check(CLI::Range(1, 2));
   cal->add_flag("--json", ca.json, "Print one JSON object instead of a table");

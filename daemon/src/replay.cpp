@@ -7,12 +7,14 @@
 #include <bit>
 #include <cerrno>
 #include <cstring>
+#include <pthread.h>  // pthread_setname_np
 #include <unistd.h>
 #include <condition_variable>
 #include <exception>
 #include <mutex>
 #include <stdexcept>
 #include <thread>
+#include <type_traits>
 #include <charconv>
 #include <cmath>
 #include <cstdio>
@@ -565,6 +567,7 @@ struct PrefetchingReturnStream::Impl {
     have = end = stop = false;
     error = nullptr;
     reader = std::thread([this] {
+      pthread_setname_np(pthread_self(), "calmon-read");  // for top -H and perf
       std::vector<ReturnSample> buf(chunk);
       for (;;) {
         std::size_t n = 0;
@@ -627,90 +630,173 @@ std::size_t PrefetchingReturnStream::read(std::span<ReturnSample> out) {
   return n;
 }
 
-struct ScratchReturnStream::Impl {
-  explicit Impl(ReturnStream& s) : inner(s) {}
-  ReturnStream& inner;
-  std::FILE* file = nullptr;
-  std::string problem;
-  bool complete = false;   // the first pass was written whole
-  bool replaying = false;  // this pass reads the file
-  std::uint64_t bytes = 0;
-  void give_up(const std::string& why) {
-    problem = why;
-    if (file != nullptr) std::fclose(file);  // unlinked: its space is freed with it
-    file = nullptr;
-    complete = replaying = false;
-    bytes = 0;
-  }
-};
+namespace {
 
-ScratchReturnStream::ScratchReturnStream(ReturnStream& inner, const std::filesystem::path& dir)
-    : impl_(std::make_unique<Impl>(inner)) {
-  std::string name = (dir / "calmon-returns-XXXXXX").string();
-  const int fd = mkstemp(name.data());
-  if (fd < 0) {
-    impl_->problem = "cannot create a scratch file in " + dir.string() + ": " + std::strerror(errno);
-    return;
-  }
-  unlink(name.c_str());  // nothing is left behind, whatever happens to this process
-  impl_->file = fdopen(fd, "w+b");
-  if (impl_->file == nullptr) {
-    close(fd);
-    impl_->problem = "cannot open a scratch file in " + dir.string() + ": " + std::strerror(errno);
-  }
-}
-ScratchReturnStream::~ScratchReturnStream() {
-  if (impl_->file != nullptr) std::fclose(impl_->file);
-}
-const std::string& ScratchReturnStream::problem() const { return impl_->problem; }
-bool ScratchReturnStream::complete() const { return impl_->complete; }
-std::uint64_t ScratchReturnStream::bytes() const { return impl_->bytes; }
-
-void ScratchReturnStream::rewind() {
-  Impl& p = *impl_;
-  if (p.complete) {
-    if (std::fseek(p.file, 0, SEEK_SET) == 0) {
-      p.replaying = true;
+// The binary copy behind ScratchReturnStream and ScratchInsStream: the first pass of the inner
+// stream is written to an unlinked file, later passes read it. Record(sample) and
+// Record::sample() pack and unpack one sample as plain bytes.
+template <class Sample, class Record, class Stream>
+class ScratchCopy {
+ public:
+  ScratchCopy(Stream& inner, const std::filesystem::path& dir, const char* name, const char* what)
+      : inner_(inner), what_(what) {
+    std::string path = (dir / name).string();
+    const int fd = mkstemp(path.data());
+    if (fd < 0) {
+      problem_ = "cannot create a scratch file in " + dir.string() + ": " + std::strerror(errno);
       return;
     }
-    p.give_up(std::string("cannot rewind the scratch file: ") + std::strerror(errno));
-  }
-  p.inner.rewind();
-  if (p.file != nullptr) {
-    // A first pass cut short: written again from the start.
-    if (std::fflush(p.file) != 0 || ftruncate(fileno(p.file), 0) != 0 || std::fseek(p.file, 0, SEEK_SET) != 0) {
-      p.give_up(std::string("cannot reset the scratch file: ") + std::strerror(errno));
+    unlink(path.c_str());  // nothing is left behind, whatever happens to this process
+    file_ = fdopen(fd, "w+b");
+    if (file_ == nullptr) {
+      close(fd);
+      problem_ = "cannot open a scratch file in " + dir.string() + ": " + std::strerror(errno);
     }
-    p.bytes = 0;
   }
-}
+  ScratchCopy(const ScratchCopy&) = delete;
+  ScratchCopy& operator=(const ScratchCopy&) = delete;
+  ~ScratchCopy() {
+    if (file_ != nullptr) std::fclose(file_);
+  }
+  const std::string& problem() const { return problem_; }
+  bool complete() const { return complete_; }
+  std::uint64_t bytes() const { return bytes_; }
 
-std::size_t ScratchReturnStream::read(std::span<ReturnSample> out) {
-  Impl& p = *impl_;
-  if (p.replaying) {
-    const std::size_t n = std::fread(out.data(), sizeof(ReturnSample), out.size(), p.file);
-    if (n < out.size() && std::ferror(p.file)) {
-      throw ReplayError(std::string("reading the scratch file of the returns: ") + std::strerror(errno));
+  void rewind() {
+    if (complete_) {
+      if (std::fseek(file_, 0, SEEK_SET) == 0) {
+        replaying_ = true;
+        return;
+      }
+      give_up(std::string("cannot rewind the scratch file: ") + std::strerror(errno));
+    }
+    inner_.rewind();
+    if (file_ != nullptr) {
+      // A first pass cut short: written again from the start.
+      if (std::fflush(file_) != 0 || ftruncate(fileno(file_), 0) != 0 || std::fseek(file_, 0, SEEK_SET) != 0) {
+        give_up(std::string("cannot reset the scratch file: ") + std::strerror(errno));
+      }
+      bytes_ = 0;
+    }
+  }
+
+  std::size_t read(std::span<Sample> out) {
+    if (replaying_) {
+      std::size_t n = 0;
+      while (n < out.size()) {
+        const std::size_t want = std::min(out.size() - n, buf_.size());
+        const std::size_t got = std::fread(buf_.data(), sizeof(Record), want, file_);
+        for (std::size_t i = 0; i < got; ++i) out[n + i] = buf_[i].sample();
+        n += got;
+        if (got < want) break;
+      }
+      if (n < out.size() && std::ferror(file_)) {
+        throw ReplayError(std::string("reading the scratch file of the ") + what_ + ": " + std::strerror(errno));
+      }
+      return n;
+    }
+    const std::size_t n = inner_.read(out);
+    if (file_ == nullptr) return n;
+    if (n > 0) {
+      for (std::size_t done = 0; done < n;) {
+        const std::size_t m = std::min(n - done, buf_.size());
+        for (std::size_t i = 0; i < m; ++i) buf_[i] = Record(out[done + i]);
+        if (std::fwrite(buf_.data(), sizeof(Record), m, file_) != m) {
+          give_up(std::string("writing the scratch file failed after ") + std::to_string(bytes_) + " bytes: " +
+                  std::strerror(errno) + "; every pass reads the " + what_ + " again instead");
+          return n;
+        }
+        bytes_ += m * sizeof(Record);
+        done += m;
+      }
+    } else if (std::fflush(file_) != 0) {
+      give_up(std::string("writing the scratch file failed at its end: ") + std::strerror(errno) +
+              "; every pass reads the " + what_ + " again instead");
+    } else {
+      complete_ = true;
     }
     return n;
   }
-  const std::size_t n = p.inner.read(out);
-  if (p.file == nullptr) return n;
-  if (n > 0) {
-    if (std::fwrite(out.data(), sizeof(ReturnSample), n, p.file) != n) {
-      p.give_up(std::string("writing the scratch file failed after ") + std::to_string(p.bytes) + " bytes: " +
-                std::strerror(errno) + "; every pass reads the returns again instead");
-      return n;
-    }
-    p.bytes += n * sizeof(ReturnSample);
-  } else if (std::fflush(p.file) != 0) {
-    p.give_up(std::string("writing the scratch file failed at its end: ") + std::strerror(errno) +
-              "; every pass reads the returns again instead");
-  } else {
-    p.complete = true;
+
+ private:
+  void give_up(const std::string& why) {
+    problem_ = why;
+    if (file_ != nullptr) std::fclose(file_);  // unlinked: its space is freed with it
+    file_ = nullptr;
+    complete_ = replaying_ = false;
+    bytes_ = 0;
   }
-  return n;
-}
+  Stream& inner_;
+  const char* what_;
+  std::FILE* file_ = nullptr;
+  std::string problem_;
+  bool complete_ = false;   // the first pass was written whole
+  bool replaying_ = false;  // this pass reads the file
+  std::uint64_t bytes_ = 0;
+  std::array<Record, 4096> buf_{};
+};
+
+// A return as 32 bytes: its time, range, scan angle and flags.
+struct ReturnRecord {
+  std::int64_t time_ns = 0;
+  double range_m = 0.0, scan_angle_rad = 0.0;
+  std::uint32_t flags = 0, unused = 0;
+  ReturnRecord() = default;
+  explicit ReturnRecord(const ReturnSample& r)
+      : time_ns(r.time_ns), range_m(r.range_m), scan_angle_rad(r.scan_angle_rad), flags(r.flags) {}
+  ReturnSample sample() const { return {time_ns, range_m, scan_angle_rad, flags}; }
+};
+static_assert(sizeof(ReturnRecord) == 32 && std::is_trivially_copyable_v<ReturnRecord>);
+
+// An INS solution as 104 bytes: its time and twelve doubles.
+struct InsRecord {
+  std::int64_t time_ns = 0;
+  std::array<double, 12> v{};
+  InsRecord() = default;
+  explicit InsRecord(const InsSample& s)
+      : time_ns(s.time_ns),
+        v{s.position.latitude_rad, s.position.longitude_rad, s.position.height_m, s.roll_rad, s.pitch_rad,
+          s.heading_rad, s.sigma_attitude_rad[0], s.sigma_attitude_rad[1], s.sigma_attitude_rad[2],
+          s.sigma_position_m[0], s.sigma_position_m[1], s.sigma_position_m[2]} {}
+  InsSample sample() const {
+    InsSample s;
+    s.time_ns = time_ns;
+    s.position = {v[0], v[1], v[2]};
+    s.roll_rad = v[3];
+    s.pitch_rad = v[4];
+    s.heading_rad = v[5];
+    s.sigma_attitude_rad = {v[6], v[7], v[8]};
+    s.sigma_position_m = {v[9], v[10], v[11]};
+    return s;
+  }
+};
+static_assert(sizeof(InsRecord) == 104 && std::is_trivially_copyable_v<InsRecord>);
+
+}  // namespace
+
+struct ScratchReturnStream::Impl : ScratchCopy<ReturnSample, ReturnRecord, ReturnStream> {
+  using ScratchCopy::ScratchCopy;
+};
+ScratchReturnStream::ScratchReturnStream(ReturnStream& inner, const std::filesystem::path& dir)
+    : impl_(std::make_unique<Impl>(inner, dir, "calmon-returns-XXXXXX", "returns")) {}
+ScratchReturnStream::~ScratchReturnStream() = default;
+const std::string& ScratchReturnStream::problem() const { return impl_->problem(); }
+bool ScratchReturnStream::complete() const { return impl_->complete(); }
+std::uint64_t ScratchReturnStream::bytes() const { return impl_->bytes(); }
+void ScratchReturnStream::rewind() { impl_->rewind(); }
+std::size_t ScratchReturnStream::read(std::span<ReturnSample> out) { return impl_->read(out); }
+
+struct ScratchInsStream::Impl : ScratchCopy<InsSample, InsRecord, InsStream> {
+  using ScratchCopy::ScratchCopy;
+};
+ScratchInsStream::ScratchInsStream(InsStream& inner, const std::filesystem::path& dir)
+    : impl_(std::make_unique<Impl>(inner, dir, "calmon-ins-XXXXXX", "INS solutions")) {}
+ScratchInsStream::~ScratchInsStream() = default;
+const std::string& ScratchInsStream::problem() const { return impl_->problem(); }
+bool ScratchInsStream::complete() const { return impl_->complete(); }
+std::uint64_t ScratchInsStream::bytes() const { return impl_->bytes(); }
+void ScratchInsStream::rewind() { impl_->rewind(); }
+std::size_t ScratchInsStream::read(std::span<InsSample> out) { return impl_->read(out); }
 
 namespace {
 std::ofstream open_out(const std::filesystem::path& f) {

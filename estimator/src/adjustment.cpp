@@ -22,6 +22,8 @@
 #include <numbers>
 #include <optional>
 
+#include <pthread.h>  // pthread_setname_np
+
 namespace calmon {
 namespace {
 
@@ -1100,6 +1102,7 @@ void StreamingPreparation::pipelined(const std::function<bool(std::vector<Observ
   bool done = false, stop = false;
   std::exception_ptr error;
   std::thread producer([&] {
+    pthread_setname_np(pthread_self(), "calmon-prepare");  // for top -H and perf
     try {
       for (;;) {
         std::vector<Observation> obs;

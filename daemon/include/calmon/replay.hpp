@@ -197,6 +197,23 @@ class ScratchReturnStream final : public ReturnStream {
   std::unique_ptr<Impl> impl_;
 };
 
+/// The same for INS solutions, as packed records of 104 bytes (a 5-hour sortie at 200 Hz:
+/// 375 MB): later passes read them instead of parsing ins.csv again.
+class ScratchInsStream final : public InsStream {
+ public:
+  ScratchInsStream(InsStream& inner, const std::filesystem::path& dir);
+  ~ScratchInsStream() override;
+  void rewind() override;
+  std::size_t read(std::span<InsSample> out) override;
+  const std::string& problem() const;
+  bool complete() const;
+  std::uint64_t bytes() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
 /// truth.csv: time_s and one column per parameter in display units (boresight_roll_deg, ...).
 struct TruthRow {
   std::int64_t time_ns;
