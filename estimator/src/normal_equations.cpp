@@ -40,8 +40,15 @@ Selection select(const ParamMask& estimate, const SensorModel& sensor) {
 
 namespace {
 
+// x, in a register of its own: g++ cannot load it together with its neighbour in memory.
+inline double one_by_one(double x) {
+  asm("" : "+x"(x));
+  return x;
+}
+
 // A linearised return's INS sigmas, weights and z, from its D row's range and scan-angle
 // entries (its misclosure and INS columns already set).
+
 void weigh(const Observation& obs, double dg_drange, double dg_dangle, const AdjustmentOptions& opt,
            LinearisedReturn& out) {
   const double var_sensor = dg_drange * dg_drange * opt.sigma_range_m * opt.sigma_range_m +
@@ -60,7 +67,15 @@ void weigh(const Observation& obs, double dg_drange, double dg_dangle, const Adj
   }
   // The INS errors of a pose interpolated between two solutions with independent white errors:
   // (1 - f) e_a + f e_b (the sandwich assumes the same).
-  const double var_ins = ins_interpolation_variance_factor(obs) * out.d_ins.cwiseProduct(out.sigma_ins).squaredNorm();
+  // Entry by entry: d_ins and sigma_ins were just stored that way, and loading two of them at
+  // once (Eigen's squaredNorm, or g++'s vectoriser on a plain loop) stalls until both stores
+  // have reached the cache (a tenth of this function's samples on that one load, perf annotate).
+  double dsigma2 = 0.0;
+  for (int c = 0; c < 6; ++c) {
+    const double t = one_by_one(out.d_ins[c]) * one_by_one(out.sigma_ins[c]);
+    dsigma2 += t * t;
+  }
+  const double var_ins = ins_interpolation_variance_factor(obs) * dsigma2;
   const double rough2 = opt.surface_roughness_m * opt.surface_roughness_m;
   out.weight = 1.0 / (var_sensor + var_ins + rough2);
   out.weight_sensor = 1.0 / (var_sensor + rough2);
