@@ -12,3 +12,18 @@
 #else
 #define CALMON_CLONES
 #endif
+
+namespace calmon {
+
+// x, in a register of its own: g++ cannot load it together with its neighbour in memory. Where
+// the entries of a small vector were just stored one by one (Eigen's assignments, scalar
+// loops), loading two or four at once stalls until every one of those stores has reached the
+// cache (a store-forwarding stall, a dozen cycles and more); loaded one by one, each is
+// forwarded from its own store.
+inline double one_by_one(double x) {
+  asm("" : "+x"(x));
+  return x;
+}
+
+}  // namespace calmon
+

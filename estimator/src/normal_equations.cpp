@@ -1,5 +1,7 @@
 #include "calmon/normal_equations.hpp"
 
+#include "dispatch.hpp"
+
 #include "calmon/block_statistics.hpp"
 
 #include <Eigen/Cholesky>
@@ -39,12 +41,6 @@ Selection select(const ParamMask& estimate, const SensorModel& sensor) {
 }
 
 namespace {
-
-// x, in a register of its own: g++ cannot load it together with its neighbour in memory.
-inline double one_by_one(double x) {
-  asm("" : "+x"(x));
-  return x;
-}
 
 // A linearised return's INS sigmas, weights and z, from its D row's range and scan-angle
 // entries (its misclosure and INS columns already set).
