@@ -121,8 +121,47 @@ void slow_share_lower(double* __restrict A, const double* __restrict u, const do
   }
 }
 
+namespace {
+
+// slow_share_single's sums, the same products in the same order; N fixed: the inputs, which the
+// caller just stored entry by entry, are taken into registers one by one and the loops are
+// unrolled, so nothing is loaded two at once from single stores (its most sampled load).
+template <int N>
+void slow_share_fixed(double* __restrict A, double* __restrict F, const double* __restrict h_in,
+                      const double* __restrict d, const double* __restrict sigma, double rho_att, double rho_pos) {
+  double h[N], q[N] = {};
+#pragma GCC unroll 16
+  for (int i = 0; i < N; ++i) h[i] = one_by_one(h_in[i]);
+  double s = 0.0;
+#pragma GCC unroll 6
+  for (int c = 0; c < 6; ++c) {
+    const double rho = c < 3 ? rho_att : rho_pos;
+    const double sc = one_by_one(sigma[c]);
+    const double v = sc * sc;
+    double* __restrict fc = F + c * N;
+    const double dc = one_by_one(d[c]);
+#pragma GCC unroll 16
+    for (int i = 0; i < N; ++i) fc[i] = rho * fc[i] + dc * h[i];
+    if (v == 0.0) continue;
+    const double vd = v * dc;
+#pragma GCC unroll 16
+    for (int i = 0; i < N; ++i) q[i] += vd * fc[i];
+    s += vd * dc;
+  }
+#pragma GCC unroll 16
+  for (int j = 0; j < N; ++j) {
+    const double p = q[j] - s * h[j], r = h[j];
+    double* __restrict col = A + j * N;
+#pragma GCC unroll 16
+    for (int i = j; i < N; ++i) col[i] += h[i] * p + q[i] * r;
+  }
+}
+
+}  // namespace
+
 void slow_share_single(double* __restrict A, double* __restrict F, const double* __restrict h, const double* __restrict d,
                        const double* __restrict sigma, double rho_att, double rho_pos, int n) {
+  if (n == 3) return slow_share_fixed<3>(A, F, h, d, sigma, rho_att, rho_pos);  // boresight alone
   std::array<double, kNumParams> q{};
   double s = 0.0;
   for (int c = 0; c < 6; ++c) {
