@@ -12,6 +12,7 @@
 #include <chrono>
 #include <filesystem>
 #include <fstream>
+#include <memory>
 #include <numbers>
 #include <thread>
 
@@ -221,6 +222,42 @@ TEST(Replay, ARewindAtTheStartReadsNothingTwice) {
   fs::remove_all(d);
 }
 
+// A scratch copy that cannot be made (no such directory) or fails part-way through the first
+// pass (200 kB of room: a file-size limit makes the writes fail as a full disk would) is given
+// up with the reason, and every pass reads the source again and gives the same samples.
+template <class Scratch, class MakeSource, class Drain, class Same>
+void expect_scratch_given_up(const fs::path& d, MakeSource make_source, Drain drain, Same same, const std::string& what) {
+  {
+    auto file = make_source();
+    Scratch scratch(*file, d / "missing");
+    for (int pass = 0; pass < 2; ++pass) {
+      if (pass > 0) scratch.rewind();
+      EXPECT_TRUE(same(drain(scratch))) << what;
+    }
+    EXPECT_FALSE(scratch.complete());
+    EXPECT_NE(scratch.problem().find("cannot create a scratch file in"), std::string::npos) << scratch.problem();
+  }
+  struct rlimit old {};
+  ASSERT_EQ(getrlimit(RLIMIT_FSIZE, &old), 0);
+  const auto previous = std::signal(SIGXFSZ, SIG_IGN);
+  struct rlimit small = old;
+  small.rlim_cur = 200'000;
+  ASSERT_EQ(setrlimit(RLIMIT_FSIZE, &small), 0);
+  auto file = make_source();
+  Scratch scratch(*file, d);
+  std::vector<decltype(drain(scratch))> passes;
+  for (int pass = 0; pass < 3; ++pass) {
+    if (pass > 0) scratch.rewind();
+    passes.push_back(drain(scratch));
+  }
+  ASSERT_EQ(setrlimit(RLIMIT_FSIZE, &old), 0);
+  std::signal(SIGXFSZ, previous);
+  for (const auto& p : passes) EXPECT_TRUE(same(p)) << what;
+  EXPECT_FALSE(scratch.complete());
+  EXPECT_NE(scratch.problem().find("writing the scratch file failed after"), std::string::npos) << scratch.problem();
+  EXPECT_NE(scratch.problem().find("reads the " + what + " again"), std::string::npos) << scratch.problem();
+}
+
 // The scratch copy of the first pass: later passes read it and give the same returns; where it
 // cannot be made (no such directory) or written (a full disk: a file-size limit makes the writes
 // fail part-way, as a full disk would), it is given up with the reason and every pass reads the
@@ -259,37 +296,8 @@ TEST(Replay, ScratchCopyGivesTheSameReturnsAndIsGivenUpOnAFullDisk) {
     // Unlinked at once: nothing in the directory but the CSV.
     EXPECT_EQ(std::distance(fs::directory_iterator(d), fs::directory_iterator()), 1);
   }
-  {
-    ReturnsCsvStream file(d / "returns.csv");
-    ScratchReturnStream scratch(file, d / "missing");
-    for (int pass = 0; pass < 2; ++pass) {
-      if (pass > 0) scratch.rewind();
-      EXPECT_TRUE(same(drain(scratch)));
-    }
-    EXPECT_FALSE(scratch.complete());
-    EXPECT_NE(scratch.problem().find("cannot create a scratch file in"), std::string::npos) << scratch.problem();
-  }
-  {
-    // 200 kB of room: the copy fails part-way through the first pass.
-    struct rlimit old {};
-    ASSERT_EQ(getrlimit(RLIMIT_FSIZE, &old), 0);
-    const auto previous = std::signal(SIGXFSZ, SIG_IGN);
-    struct rlimit small = old;
-    small.rlim_cur = 200'000;
-    ASSERT_EQ(setrlimit(RLIMIT_FSIZE, &small), 0);
-    ReturnsCsvStream file(d / "returns.csv");
-    ScratchReturnStream scratch(file, d);
-    std::vector<std::vector<ReturnSample>> passes;
-    for (int pass = 0; pass < 3; ++pass) {
-      if (pass > 0) scratch.rewind();
-      passes.push_back(drain(scratch));
-    }
-    ASSERT_EQ(setrlimit(RLIMIT_FSIZE, &old), 0);
-    std::signal(SIGXFSZ, previous);
-    for (const auto& p : passes) EXPECT_TRUE(same(p));
-    EXPECT_FALSE(scratch.complete());
-    EXPECT_NE(scratch.problem().find("writing the scratch file failed after"), std::string::npos) << scratch.problem();
-  }
+  expect_scratch_given_up<ScratchReturnStream>(
+      d, [&] { return std::make_unique<ReturnsCsvStream>(d / "returns.csv"); }, drain, same, "returns");
   fs::remove_all(d);
 }
 
@@ -339,37 +347,8 @@ TEST(Replay, InsScratchCopyGivesTheSameSolutionsAndIsGivenUpOnAFullDisk) {
     EXPECT_TRUE(same(drain(scratch)));
     fs::rename(d / "moved.csv", d / "ins.csv");
   }
-  {
-    InsCsvStream file(d / "ins.csv", defaults);
-    ScratchInsStream scratch(file, d / "missing");
-    for (int pass = 0; pass < 2; ++pass) {
-      if (pass > 0) scratch.rewind();
-      EXPECT_TRUE(same(drain(scratch)));
-    }
-    EXPECT_FALSE(scratch.complete());
-    EXPECT_NE(scratch.problem().find("cannot create a scratch file in"), std::string::npos) << scratch.problem();
-  }
-  {
-    struct rlimit old {};
-    ASSERT_EQ(getrlimit(RLIMIT_FSIZE, &old), 0);
-    const auto previous = std::signal(SIGXFSZ, SIG_IGN);
-    struct rlimit small = old;
-    small.rlim_cur = 200'000;  // under a third of the copy
-    ASSERT_EQ(setrlimit(RLIMIT_FSIZE, &small), 0);
-    InsCsvStream file(d / "ins.csv", defaults);
-    ScratchInsStream scratch(file, d);
-    std::vector<std::vector<InsSample>> passes;
-    for (int pass = 0; pass < 3; ++pass) {
-      if (pass > 0) scratch.rewind();
-      passes.push_back(drain(scratch));
-    }
-    ASSERT_EQ(setrlimit(RLIMIT_FSIZE, &old), 0);
-    std::signal(SIGXFSZ, previous);
-    for (const auto& p : passes) EXPECT_TRUE(same(p));
-    EXPECT_FALSE(scratch.complete());
-    EXPECT_NE(scratch.problem().find("writing the scratch file failed after"), std::string::npos) << scratch.problem();
-    EXPECT_NE(scratch.problem().find("reads the INS solutions again"), std::string::npos) << scratch.problem();
-  }
+  expect_scratch_given_up<ScratchInsStream>(
+      d, [&] { return std::make_unique<InsCsvStream>(d / "ins.csv", defaults); }, drain, same, "INS solutions");
   fs::remove_all(d);
 }
 
