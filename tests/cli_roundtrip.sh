@@ -59,6 +59,26 @@ for other in (b, c):
 print("streamed calibration (scratch copy, or parsing each pass on one thread) equals the in-memory one")
 PY
 done
+# TMPDIR not a directory: both copies are given up with the reason and the CSVs parsed on every
+# pass, the same result; with --no-scratch TMPDIR is not looked at.
+"$calmon" calibrate --config "$dir/st/calmon.toml" --ins "$dir/st/ins.csv" --returns "$dir/st/returns.csv" --json \
+  --streaming off >"$dir/st/off.json"
+for opt in "" "--no-scratch"; do
+  # shellcheck disable=SC2086
+  TMPDIR="$dir/no-such-dir" "$calmon" calibrate --config "$dir/st/calmon.toml" --ins "$dir/st/ins.csv" \
+    --returns "$dir/st/returns.csv" --json --streaming on $opt >"$dir/st/notmp.json"
+  python3 - "$dir/st/off.json" "$dir/st/notmp.json" "$opt" <<'PY'
+import json, sys
+a, b = (json.load(open(f)) for f in sys.argv[1:3])
+for key in ("scratch", "ins_scratch"):
+    copy = b["streaming"][key]
+    assert copy["used"] is False, copy
+    if sys.argv[3] == "":
+        assert "cannot create a scratch file in" in copy["problem"] and "no-such-dir" in copy["problem"], copy
+assert a["parameters"] == b["parameters"]
+PY
+done
+echo "a TMPDIR that is not a directory gives up the scratch copies, not the calibration"
 if "$calmon" calibrate --ins "$dir/st/ins.csv" --pings "$dir/st/returns.csv" --streaming on 2>"$dir/err"; then exit 1; fi
 grep -q "streaming on reads returns.csv" "$dir/err" || { cat "$dir/err"; exit 1; }
 # The seed's multibeam proof of concept through files: pings.csv, sensor.model = multibeam_fan.

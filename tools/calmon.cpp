@@ -214,17 +214,27 @@ int calibrate_streaming(const CalibrateArgs& a, const Config& cfg, const TimeSel
   std::optional<InsSigmaStream> with_sigmas;
   if (!a.smrmsg.empty()) with_sigmas.emplace(*ins_file, read_smrmsg(a.smrmsg, sbet_offset_ns(cfg.sbet_time_offset_s, a.gps_week)));
   InsStream& ins_source = with_sigmas ? static_cast<InsStream&>(*with_sigmas) : *ins_file;
-  const fs::path scratch_dir = a.scratch_dir.empty() ? fs::temp_directory_path() : a.scratch_dir;
+  // Asked only when a copy is made. Where TMPDIR is not a directory, the copies are given up
+  // with that reason (creating them there fails) and every pass parses the CSV: as for a full
+  // disk, never a failed calibration.
+  auto scratch_dir = [&]() -> fs::path {
+    if (!a.scratch_dir.empty()) return a.scratch_dir;
+    std::error_code ec;
+    fs::path dir = fs::temp_directory_path(ec);
+    if (!ec) return dir;
+    const char* tmpdir = std::getenv("TMPDIR");
+    return tmpdir != nullptr && *tmpdir != '\0' ? fs::path(tmpdir) : fs::path("/tmp");
+  };
   // ins.csv too is parsed once (an SBET is binary already: read again as it is).
   std::optional<ScratchInsStream> ins_scratch;
-  if (!a.no_scratch && a.sbet.empty()) ins_scratch.emplace(ins_source, scratch_dir);
+  if (!a.no_scratch && a.sbet.empty()) ins_scratch.emplace(ins_source, scratch_dir());
   InsStream& ins = ins_scratch ? static_cast<InsStream&>(*ins_scratch) : ins_source;
   TimeSelection rsel = sel;
   rsel.on_rows = nullptr;
   ReturnsCsvStream file(a.returns, rsel);
   // The first pass parses returns.csv and keeps a binary copy; the later ones read the copy.
   std::optional<ScratchReturnStream> scratch;
-  if (!a.no_scratch) scratch.emplace(file, scratch_dir);
+  if (!a.no_scratch) scratch.emplace(file, scratch_dir());
   ReturnStream& source = scratch ? static_cast<ReturnStream&>(*scratch) : file;
   std::optional<PrefetchingReturnStream> prefetch;
   if (a.threads > 1) prefetch.emplace(source);
@@ -240,19 +250,15 @@ int calibrate_streaming(const CalibrateArgs& a, const Config& cfg, const TimeSel
   if (with_sigmas && with_sigmas->outside() > 0) {
     std::cerr << "calmon calibrate: " << with_sigmas->outside() << " INS solutions lie more than 10 s outside " << a.smrmsg.string() << "\n";
   }
+  // Each scratch copy as the JSON reports it, and said once on stderr when it was given up.
+  auto copy_info = [](const auto& copy, const char* label, const char* why_none) -> nlohmann::json {
+    if (!copy) return {{"used", false}, {"bytes", 0}, {"problem", why_none}};
+    if (!copy->problem().empty()) std::cerr << "calmon calibrate: " << label << " not used: " << copy->problem() << "\n";
+    return {{"used", copy->complete()}, {"bytes", copy->bytes()}, {"problem", copy->problem()}};
+  };
   nlohmann::json info = {{"threads", a.threads}};
-  if (scratch) {
-    if (!scratch->problem().empty()) std::cerr << "calmon calibrate: scratch file not used: " << scratch->problem() << "\n";
-    info["scratch"] = {{"used", scratch->complete()}, {"bytes", scratch->bytes()}, {"problem", scratch->problem()}};
-  } else {
-    info["scratch"] = {{"used", false}, {"bytes", 0}, {"problem", "--no-scratch"}};
-  }
-  if (ins_scratch) {
-    if (!ins_scratch->problem().empty()) std::cerr << "calmon calibrate: INS scratch file not used: " << ins_scratch->problem() << "\n";
-    info["ins_scratch"] = {{"used", ins_scratch->complete()}, {"bytes", ins_scratch->bytes()}, {"problem", ins_scratch->problem()}};
-  } else {
-    info["ins_scratch"] = {{"used", false}, {"bytes", 0}, {"problem", a.no_scratch ? "--no-scratch" : "an SBET is read as it is"}};
-  }
+  info["scratch"] = copy_info(scratch, "scratch file", "--no-scratch");
+  info["ins_scratch"] = copy_info(ins_scratch, "INS scratch file", a.no_scratch ? "--no-scratch" : "an SBET is read as it is");
   return report_calibration(a, cfg, r, counts, std::nullopt, info);
 }
 
