@@ -514,11 +514,11 @@ TEST(InsShare, WoodburyReductionEqualsTheDenseWeightedNormalMatrix) {
     lr.sigma_ins = sigma;
     lr.weight_sensor = 1.0 / (0.05 * 0.05 * (1.0 + u01(rng)));
     lr.weight = lr.weight_sensor;
-    ASSERT_TRUE(i == 0 || share.holds(o));
+    ASSERT_TRUE(i == 0 || share.holds(keys_of(o)));
     seg[0].add(lr);
-    share.add(o, seg[0].v, lr);
+    share.add(keys_of(o), seg[0].v, lr);
     V.row(i) = seg[0].v.transpose();
-    U.row(i) = InsShare::columns(o, lr).transpose();
+    U.row(i) = InsShare::columns(keys_of(o), lr).transpose();
     w[i] = lr.weight_sensor;
   }
   share.flush(seg);
@@ -869,6 +869,72 @@ TEST(StreamingBatch, PreparesTheSameObservations) {
   EXPECT_EQ(src.num_segments(), d.num_segments);
   EXPECT_EQ(src2.num_segments(), d.num_segments);
   EXPECT_GT(d.num_segments, 5);
+}
+
+// A mapped pass (the batch's linearising passes on two threads) gives every observation once, in
+// time order: as the records its map made of it on the preparing thread, or as itself. Its first
+// mapped pass maps half the runs (level 8 of 16), so both kinds occur; which runs were mapped
+// must not matter, so each record is checked against the observation prepare_observations made.
+// An error in the map on the preparing thread ends the pass and is rethrown on the caller's.
+TEST(StreamingBatch, MappedPassesGiveEveryObservationOnceInOrder) {
+  const sim::Scenario sc = sim::seed_one_dynamic_line(1000.0, 20.0);
+  const sim::SimulatedSortie s = sim::simulate(sc);
+  PreparationOptions prep;
+  prep.segment_ns = 3'000'000'000;
+  const PreparedData d = prepare_observations(Trajectory(s.ins, 20'000'000), s.returns, prep);
+  VectorReturns returns(s.returns, 333);
+  VectorIns ins(s.ins, 7);
+  StreamingPreparation src(returns, ins, 20'000'000, prep, 1000, 2);
+  src.for_each([](std::span<const Observation>) {});  // the first pass assigns the segments
+  constexpr std::size_t kStride = 4;
+  auto map = [](std::span<const Observation> run, double* r) {
+    for (const Observation& o : run) {
+      r[0] = static_cast<double>(o.time_ns);  // exact: sensor times below 2^53 ns here
+      r[1] = o.range_m;
+      r[2] = static_cast<double>(o.segment);
+      r[3] = o.R_n_b.sum() + o.north_m;
+      r += kStride;
+    }
+  };
+  for (int pass = 0; pass < 3; ++pass) {
+    std::size_t i = 0, mismatched = 0, as_records = 0;
+    src.for_each_mapped(kStride, map, [&](std::span<const double> records, std::span<const Observation> obs) {
+      ASSERT_TRUE(records.empty() || obs.empty());
+      ASSERT_EQ(records.size() % kStride, 0u);
+      for (std::size_t at = 0; at < records.size(); at += kStride, ++i, ++as_records) {
+        ASSERT_LT(i, d.observations.size());
+        const Observation& e = d.observations[i];
+        if (records[at] != static_cast<double>(e.time_ns) || records[at + 1] != e.range_m ||
+            records[at + 2] != static_cast<double>(e.segment) || records[at + 3] != e.R_n_b.sum() + e.north_m) {
+          ++mismatched;
+        }
+      }
+      for (const Observation& o : obs) {
+        ASSERT_LT(i, d.observations.size());
+        const Observation& e = d.observations[i++];
+        if (o.time_ns != e.time_ns || o.range_m != e.range_m || o.segment != e.segment || o.R_n_b != e.R_n_b) ++mismatched;
+      }
+    });
+    EXPECT_EQ(i, d.observations.size()) << "pass " << pass;
+    EXPECT_EQ(mismatched, 0u) << "pass " << pass;
+    if (pass == 0) {
+      EXPECT_GT(as_records, 0u);
+      EXPECT_LT(as_records, d.observations.size());
+    }
+  }
+  EXPECT_GT(src.mapped_runs(), 0u);
+  EXPECT_LT(src.mapped_runs(), src.runs());
+
+  // A fresh source: its first mapped pass maps from its first chunk on.
+  StreamingPreparation fresh(returns, ins, 20'000'000, prep, 1000, 2);
+  fresh.for_each([](std::span<const Observation>) {});
+  auto failing = [](std::span<const Observation>, double*) { throw std::runtime_error("map failed"); };
+  try {
+    fresh.for_each_mapped(kStride, failing, [](std::span<const double>, std::span<const Observation>) {});
+    FAIL() << "no error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_STREQ(e.what(), "map failed");
+  }
 }
 
 // North and east of every prepared return are interpolated between GeographicLib's at the INS

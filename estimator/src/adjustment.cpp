@@ -14,6 +14,7 @@
 #include <exception>
 #include <mutex>
 #include <thread>
+#include <utility>
 #include <limits>
 #include <stdexcept>
 #include <string>
@@ -157,6 +158,7 @@ class ScoreSums {
 
   // Whether the returns of segment k count (it was usable in the gains' linearisation).
   bool takes(std::int32_t k) const { return usable_[static_cast<std::size_t>(k)]; }
+  const std::vector<bool>& usable() const { return usable_; }
   // Whether lin used the same segments as the gains' linearisation.
   bool same_segments(const Linearisation& lin) const {
     if (lin.segments.size() != usable_.size()) return false;
@@ -167,7 +169,7 @@ class ScoreSums {
   }
 
   // One return that passed the gate, in time order.
-  void add(const Observation& o, const LinearisedReturn& lr) {
+  void add(const ReturnKeys& o, const LinearisedReturn& lr) {
     if (!opt_.ins_shared_weighting) {
       add_single(o, lr);
       return;
@@ -258,7 +260,7 @@ class ScoreSums {
     records_.push_back({t, T, sigma});
   }
   void close_group();
-  void add_single(const Observation& o, const LinearisedReturn& lr);  // weighted as independent
+  void add_single(const ReturnKeys& o, const LinearisedReturn& lr);  // weighted as independent
   // The white INS share of a group (or one return) interpolated between the solutions at
   // start_ns and end_ns, its columns Ta and Tb split between them (an unknown interval: both 0).
   void add_white_ins(std::int64_t start_ns, std::int64_t end_ns, const MatN6& Ta, const MatN6& Tb,
@@ -284,6 +286,52 @@ class ScoreSums {
   double rho_dt_ = 0.0, rho_att_ = 1.0, rho_pos_ = 1.0;  // the correlation factors over rho_dt_
   bool have_previous_ = false;
   std::int64_t previous_ns_ = 0;
+};
+
+// A linearised return as a pass hands it from the thread that prepares and linearises it to the
+// one that sums it (ObservationSource::for_each_mapped): its keys and what the sums read of its
+// linearisation, 26 + n doubles (29 with three parameters, 232 bytes; the observation is 384).
+struct LinearisedRecord {
+  static constexpr std::size_t kFixed = 26;
+  static std::size_t stride(int n) { return kFixed + static_cast<std::size_t>(n); }
+  // lr null: the return was not linearised (its segment is not wanted, or not valid).
+  static void pack(const Observation& o, const LinearisedReturn* lr, int n, double* r) {
+    r[0] = std::bit_cast<double>(o.time_ns);
+    r[1] = static_cast<double>(o.segment);
+    r[2] = o.range_m;
+    r[3] = std::bit_cast<double>(o.ins_start_ns);
+    r[4] = std::bit_cast<double>(o.ins_end_ns);
+    r[5] = o.ins_fraction;
+    r[6] = lr != nullptr ? 1.0 : 0.0;
+    if (lr == nullptr) return;
+    r[7] = lr->misclosure_m;
+    r[8] = lr->weight;
+    r[9] = lr->weight_sensor;
+    r[10] = lr->z;
+    for (int c = 0; c < 3; ++c) r[11 + c] = lr->d_dsurface[c];
+    for (int c = 0; c < 6; ++c) r[14 + c] = lr->d_ins[c];
+    for (int c = 0; c < 6; ++c) r[20 + c] = lr->sigma_ins[c];
+    for (int j = 0; j < n; ++j) r[kFixed + static_cast<std::size_t>(j)] = lr->a[j];
+  }
+  // Whether the return was linearised; lr's `a` has n entries already.
+  static bool unpack(const double* r, int n, ReturnKeys& k, LinearisedReturn& lr) {
+    k.time_ns = std::bit_cast<std::int64_t>(r[0]);
+    k.segment = static_cast<std::int32_t>(r[1]);
+    k.range_m = r[2];
+    k.ins_start_ns = std::bit_cast<std::int64_t>(r[3]);
+    k.ins_end_ns = std::bit_cast<std::int64_t>(r[4]);
+    k.ins_fraction = r[5];
+    if (r[6] == 0.0) return false;
+    lr.misclosure_m = r[7];
+    lr.weight = r[8];
+    lr.weight_sensor = r[9];
+    lr.z = r[10];
+    for (int c = 0; c < 3; ++c) lr.d_dsurface[c] = r[11 + c];
+    for (int c = 0; c < 6; ++c) lr.d_ins[c] = r[14 + c];
+    for (int c = 0; c < 6; ++c) lr.sigma_ins[c] = r[20 + c];
+    for (int j = 0; j < n; ++j) lr.a[j] = r[kFixed + static_cast<std::size_t>(j)];
+    return true;
+  }
 };
 
 class Adjuster {
@@ -314,6 +362,15 @@ class Adjuster {
   // One pass over the observations, checking their time order.
   template <class F>
   void pass(F&& f);
+  // The same, each return linearised at x and its segment's surface in s (those of the segments
+  // `wanted` holds, or all) where the source prepares it, on its preparing thread if it has one,
+  // and take(keys, lr) called here for each linearised return in time order: the sums' work
+  // stays on this thread and the linearisation's moves to the other, with 26 + n doubles a
+  // return crossing instead of the observation. The same linearisations as pass() with
+  // linearise_return in f, to the bit.
+  template <class Take>
+  void linearised_pass(const ParamVector& x, const std::vector<SurfaceSegment>& s, const std::vector<bool>* wanted,
+                       Take&& take);
   ScoreCovariance score_covariance(const ParamVector& x, const std::vector<SurfaceSegment>& s,
                                    double scale, const Linearisation& lin);
   void honest_covariance(const ScoreCovariance& sc, const Linearisation& lin, AdjustmentResult& r) const;
@@ -350,6 +407,73 @@ void Adjuster::pass(F&& f) {
       f(o);
     }
   });
+  count_ = count;
+}
+
+template <class Take>
+void Adjuster::linearised_pass(const ParamVector& x, const std::vector<SurfaceSegment>& s,
+                               const std::vector<bool>* wanted, Take&& take) {
+  const std::size_t stride = LinearisedRecord::stride(n_);
+  // What the mapping side reads and writes, copied into cache lines of its own: the other thread
+  // writes its sums and this frame's variables all the while, and a line shared with them would
+  // move between the cores at every return (the first form of this, which read these from the
+  // Adjuster and this frame, was 16 % slower than linearising here).
+  struct alignas(64) MapSide {
+    Geolocator geo;
+    Selection sel;
+    AdjustmentOptions opt;
+    std::vector<SurfaceSegment> surfaces;
+    std::vector<bool> wanted;
+    int n;
+    LinearisedReturn made;  // runs are mapped one at a time
+  };
+  const auto side = std::make_unique<MapSide>(
+      MapSide{Geolocator(sensor_, x), sel_, opt_,
+              std::vector<SurfaceSegment>(s.begin(), s.begin() + std::min<std::ptrdiff_t>(static_cast<std::ptrdiff_t>(s.size()), num_segments_)),
+              wanted != nullptr ? *wanted : std::vector<bool>(), n_, LinearisedReturn{}});
+  side->opt.on_pass = nullptr;
+  auto map = [m = side.get(), stride](std::span<const Observation> run, double* out) {
+    const auto segments = static_cast<std::int32_t>(m->surfaces.size());
+    for (const Observation& o : run) {
+      // A segment out of range is not linearised here; the check below names the observation.
+      const bool linearised = o.segment >= 0 && o.segment < segments &&
+                              (m->wanted.empty() || m->wanted[static_cast<std::size_t>(o.segment)]);
+      if (linearised) linearise_return(m->geo, o, m->surfaces[static_cast<std::size_t>(o.segment)], m->sel, m->opt, m->made);
+      LinearisedRecord::pack(o, linearised ? &m->made : nullptr, m->n, out);
+      out += stride;
+    }
+  };
+  std::int64_t last = std::numeric_limits<std::int64_t>::min();
+  std::size_t count = 0;
+  auto check = [&](std::int64_t time_ns, std::int32_t segment) {
+    if (time_ns < last) {
+      throw std::invalid_argument("adjust: observation " + std::to_string(count) + " is earlier than the one before");
+    }
+    if (segment < 0 || segment >= num_segments_) {
+      throw std::invalid_argument("adjust: observation " + std::to_string(count) + " has segment " +
+                                  std::to_string(segment) + " outside [0, " + std::to_string(num_segments_) + ")");
+    }
+    last = time_ns;
+    ++count;
+  };
+  ReturnKeys k;
+  LinearisedReturn lr;
+  lr.a.resize(n_);
+  const Geolocator geo(sensor_, x);
+  auto consume = [&](std::span<const double> records, std::span<const Observation> observations) {
+    for (std::size_t at = 0; at < records.size(); at += stride) {
+      const bool linearised = LinearisedRecord::unpack(records.data() + at, n_, k, lr);
+      check(k.time_ns, k.segment);
+      if (linearised) take(static_cast<const ReturnKeys&>(k), lr);
+    }
+    for (const Observation& o : observations) {
+      check(o.time_ns, o.segment);
+      if (wanted != nullptr && !(*wanted)[static_cast<std::size_t>(o.segment)]) continue;
+      linearise_return(geo, o, s[static_cast<std::size_t>(o.segment)], sel_, opt_, lr);
+      take(keys_of(o), lr);
+    }
+  };
+  src_.for_each_mapped(stride, map, consume);
   count_ = count;
 }
 
@@ -516,13 +640,10 @@ void Adjuster::linearise(const ParamVector& x, const std::vector<SurfaceSegment>
   const double gate = opt_.gate_sigma * scale;
   lin.sum_g2 = 0.0;
   lin.sum_range = 0.0;
-  LinearisedReturn lr;
-  const Geolocator geo(sensor_, x);
   InsShare share;
   z_.clear();
-  pass([&](const Observation& o) {
+  auto take = [&](const ReturnKeys& o, LinearisedReturn& lr) {
     auto& seg = lin.segments[static_cast<std::size_t>(o.segment)];
-    linearise_return(geo, o, s[static_cast<std::size_t>(o.segment)], sel_, opt_, lr);
     z_.add(static_cast<float>(lr.z));
     if (lr.z > gate) {
       ++seg.gated;
@@ -542,7 +663,8 @@ void Adjuster::linearise(const ParamVector& x, const std::vector<SurfaceSegment>
     }
     lin.sum_g2 += lr.misclosure_m * lr.misclosure_m;
     lin.sum_range += o.range_m;
-  });
+  };
+  linearised_pass(x, s, nullptr, take);
   share.flush(lin.segments);
   eliminate_segments(x, s, gate, lin);
 }
@@ -590,7 +712,7 @@ void Adjuster::eliminate_segments(const ParamVector& x, const std::vector<Surfac
 // Weighted as independent, every group is one return and nothing of the INS share is
 // eliminated: its influence is h = w a_red, and its INS columns U = h d^T are of rank one, so
 // the slow errors' share is one rank-2 update (slow_share_single) instead of close_group's six.
-void ScoreSums::add_single(const Observation& o, const LinearisedReturn& lr) {
+void ScoreSums::add_single(const ReturnKeys& o, const LinearisedReturn& lr) {
   const auto k = static_cast<std::size_t>(o.segment);
   const int n = n_;
   // h = w (a - K c)
@@ -708,13 +830,8 @@ ScoreCovariance Adjuster::score_covariance(const ParamVector& x, const std::vect
   if (opt_.on_pass) opt_.on_pass(passes_ + 1);
   ScoreSums sums(n_, opt_, lin);
   const double gate = opt_.gate_sigma * scale;
-  LinearisedReturn lr;
-  const Geolocator geo(sensor_, x);
-  pass([&](const Observation& o) {
-    if (!sums.takes(o.segment)) return;
-    linearise_return(geo, o, s[static_cast<std::size_t>(o.segment)], sel_, opt_, lr);
-    if (lr.z > gate) return;
-    sums.add(o, lr);
+  linearised_pass(x, s, &sums.usable(), [&](const ReturnKeys& o, const LinearisedReturn& lr) {
+    if (lr.z <= gate) sums.add(o, lr);
   });
   return sums.finish(lin);
 }
@@ -1090,41 +1207,51 @@ StreamingPreparation::StreamingPreparation(ReturnStream& returns, InsStream& ins
       chunk_(std::max<std::size_t>(chunk, 1)),
       threads_(threads) {}
 
-// Chunks are prepared on a second thread, up to three ahead of the caller's; the caller's
-// thread consumes them in order. An error of either side ends both and is rethrown here.
-void StreamingPreparation::pipelined(const std::function<bool(std::vector<Observation>&)>& produce,
-                                     const std::function<void(std::span<const Observation>)>& consume) {
+namespace {
+
+// Which way the two threads of a pipelined pass are out of balance when the preparing thread
+// starts a chunk: the caller's thread is behind (the queue was full, the preparing thread had to
+// wait for room), or ahead (it found the queue empty and waited since the last chunk), or neither.
+enum class Balance { caller_behind, caller_ahead, even };
+
+// Chunks are made on a second thread, up to three ahead of the caller's; the caller's thread
+// consumes them in order. An error of either side ends both and is rethrown here. Chunk buffers
+// are taken from and given back to `spare`. produce(chunk, balance) -> false at the end.
+template <class Chunk, class Produce, class Consume>
+void pipelined(Produce&& produce, Consume&& consume, std::vector<Chunk>& spare) {
   constexpr std::size_t kAhead = 3;
   std::mutex m;
   std::condition_variable cv;
-  std::deque<std::vector<Observation>> ready;
-  std::vector<std::vector<Observation>>& spare = spare_;
-  bool done = false, stop = false;
+  std::deque<Chunk> ready;
+  bool done = false, stop = false, caller_waited = false;
   std::exception_ptr error;
   std::thread producer([&] {
     pthread_setname_np(pthread_self(), "calmon-prepare");  // for top -H and perf
     try {
       for (;;) {
-        std::vector<Observation> obs;
+        Chunk chunk;
+        Balance balance = Balance::even;
         {
           std::unique_lock lock(m);
+          if (ready.size() >= kAhead) balance = Balance::caller_behind;
           cv.wait(lock, [&] { return ready.size() < kAhead || stop; });
           if (stop) return;
+          if (caller_waited) balance = Balance::caller_ahead;
+          caller_waited = false;
           if (!spare.empty()) {
-            obs = std::move(spare.back());
+            chunk = std::move(spare.back());
             spare.pop_back();
           }
         }
-        obs.reserve(chunk_);
-        const bool more = produce(obs);
+        const bool more = produce(chunk, balance);
         std::lock_guard lock(m);
         if (!more) {
-          spare.push_back(std::move(obs));
+          spare.push_back(std::move(chunk));
           done = true;
           cv.notify_all();
           return;
         }
-        ready.push_back(std::move(obs));
+        ready.push_back(std::move(chunk));
         cv.notify_all();
       }
     } catch (...) {
@@ -1136,18 +1263,19 @@ void StreamingPreparation::pipelined(const std::function<bool(std::vector<Observ
   });
   try {
     for (;;) {
-      std::vector<Observation> obs;
+      Chunk chunk;
       {
         std::unique_lock lock(m);
+        if (ready.empty() && !done) caller_waited = true;
         cv.wait(lock, [&] { return !ready.empty() || done; });
         if (ready.empty()) break;
-        obs = std::move(ready.front());
+        chunk = std::move(ready.front());
         ready.pop_front();
         cv.notify_all();
       }
-      consume(obs);
+      consume(std::as_const(chunk));
       std::lock_guard lock(m);
-      spare.push_back(std::move(obs));
+      spare.push_back(std::move(chunk));
     }
   } catch (...) {
     {
@@ -1162,7 +1290,93 @@ void StreamingPreparation::pipelined(const std::function<bool(std::vector<Observ
   if (error) std::rethrow_exception(error);
 }
 
+// The same on the caller's thread alone.
+template <class Chunk, class Produce, class Consume>
+void in_turn(Produce&& produce, Consume&& consume, std::vector<Chunk>& spare) {
+  Chunk chunk;
+  if (!spare.empty()) {
+    chunk = std::move(spare.back());
+    spare.pop_back();
+  }
+  while (produce(chunk, Balance::even)) consume(std::as_const(chunk));
+  spare.push_back(std::move(chunk));
+}
+
+// Where a pass's observations go as they are made: into the chunk itself, or, for a mapped
+// pass, run by run either mapped to records (through a run small enough to stay in the cache)
+// or into the chunk as they are.
+struct ObservationSink {
+  std::vector<Observation>& out;
+  void begin() { out.clear(); }
+  void put(Observation&& o) { out.push_back(std::move(o)); }
+  bool any() const { return !out.empty(); }
+};
+struct MixedSink {
+  static constexpr std::size_t kRun = 256;
+  static constexpr int kLevels = 16;
+  MappedChunk& out;
+  std::vector<Observation>& staged;  // the run being mapped
+  std::size_t stride;
+  const ObservationSource::MapRun& map;
+  int level;    // of every kLevels runs, this many are mapped
+  int& credit;  // carried from chunk to chunk: level / kLevels of the runs of a pass mapped
+  std::size_t in_run = kRun;
+  bool mapping = false;
+  void begin() {
+    out.records.clear();
+    out.observations.clear();
+    out.runs.clear();
+  }
+  void put(Observation&& o) {
+    if (in_run == kRun) start_run();
+    ++in_run;
+    if (!mapping) {
+      out.observations.push_back(std::move(o));
+      return;
+    }
+    staged.push_back(std::move(o));
+    if (in_run == kRun) flush();
+  }
+  void start_run() {
+    flush();
+    credit += level;
+    mapping = credit >= kLevels;
+    if (mapping) credit -= kLevels;
+    out.runs.push_back({mapping, 0});
+    in_run = 0;
+  }
+  void flush() {
+    if (out.runs.empty()) return;
+    out.runs.back().count = in_run;
+    if (staged.empty()) return;
+    const std::size_t at = out.records.size();
+    out.records.resize(at + staged.size() * stride);
+    map(staged, out.records.data() + at);
+    staged.clear();
+  }
+  bool any() {
+    flush();
+    in_run = kRun;
+    return !out.runs.empty();
+  }
+};
+
+}  // namespace
+
+void ObservationSource::for_each_mapped(std::size_t, const MapRun&, const ConsumeRun& consume) {
+  for_each([&](std::span<const Observation> chunk) { consume({}, chunk); });
+}
+
 void StreamingPreparation::for_each(const std::function<void(std::span<const Observation>)>& f) {
+  run_pass(&f, 0, nullptr, nullptr);
+}
+
+void StreamingPreparation::for_each_mapped(std::size_t stride, const MapRun& map, const ConsumeRun& consume) {
+  run_pass(nullptr, stride, &map, &consume);
+}
+
+void StreamingPreparation::run_pass(const std::function<void(std::span<const Observation>)>* chunk_fn,
+                                    std::size_t stride, const MapRun* map, const ConsumeRun* consume) {
   const bool first = passes_++ == 0;
   if (first) {
     counts_ = {};
@@ -1203,8 +1417,8 @@ void StreamingPreparation::for_each(const std::function<void(std::span<const Obs
   InterpolatedPose pose;
   TangentOfPose tangent;
   PreparationCounts counts;
-  // The next chunk of observations (false at the end of the returns).
-  auto produce = [&](std::vector<Observation>& obs) -> bool {
+  // The next chunk of observations into `sink` (false at the end of the returns).
+  auto produce = [&](auto& sink) -> bool {
    for (;;) {
     const std::size_t n = returns_.read(rbuf);
     if (n == 0) return false;
@@ -1223,7 +1437,7 @@ void StreamingPreparation::for_each(const std::function<void(std::span<const Obs
     // before its first.
     traj.discard_before(rbuf[0].time_ns + latency_ns);
     feed_ins_until(last_ns + latency_ns + ahead_ns);
-    obs.clear();
+    sink.begin();
     for (std::size_t i = 0; i < n; ++i) {
       const ReturnSample& rs = rbuf[i];
       // As prepare_observations: with no INS at all, every return is outside it.
@@ -1244,23 +1458,70 @@ void StreamingPreparation::for_each(const std::function<void(std::span<const Obs
         }
       }
       const Eigen::Vector2d ne = tangent.at(traj, frames_[segment], segment, pose);
-      obs.push_back(make_observation(rs, pose, opt_.latency_s, ne.x(), ne.y(), static_cast<std::int32_t>(segment)));
+      sink.put(make_observation(rs, pose, opt_.latency_s, ne.x(), ne.y(), static_cast<std::int32_t>(segment)));
     }
     index += n;
-    if (!obs.empty()) return true;
+    if (sink.any()) return true;
    }
   };
-  if (threads_ < 2) {
-    std::vector<Observation> obs;
-    if (!spare_.empty()) {
-      obs = std::move(spare_.back());
-      spare_.pop_back();
+  for (auto& c : spare_mapped_) {
+    if (map == nullptr || threads_ < 2) spare_.push_back(std::move(c.observations));
+  }
+  if (map == nullptr || threads_ < 2) spare_mapped_.clear();
+  if (map == nullptr) {
+    auto produce_chunk = [&](std::vector<Observation>& obs, Balance) {
+      obs.reserve(chunk_);
+      ObservationSink sink{obs};
+      return produce(sink);
+    };
+    auto consume_chunk = [&](const std::vector<Observation>& obs) { (*chunk_fn)(obs); };
+    if (threads_ < 2) {
+      in_turn(produce_chunk, consume_chunk, spare_);
+    } else {
+      pipelined(produce_chunk, consume_chunk, spare_);
     }
-    obs.reserve(chunk_);
-    while (produce(obs)) f(obs);
-    spare_.push_back(std::move(obs));
+  } else if (threads_ < 2) {
+    // One thread: mapping here would only add the records' writing and reading.
+    auto produce_chunk = [&](std::vector<Observation>& obs, Balance) {
+      obs.reserve(chunk_);
+      ObservationSink sink{obs};
+      return produce(sink);
+    };
+    in_turn(produce_chunk, [&](const std::vector<Observation>& obs) { (*consume)({}, obs); }, spare_);
   } else {
-    pipelined(produce, f);
+    // As many runs mapped here as keep the caller's thread as busy as this one: a level moved
+    // by a sixteenth at each chunk toward the side that waited. Which runs are mapped does not
+    // change what the pass computes, only where.
+    // The chunk buffers of the passes before, their memory mapped already.
+    for (auto& v : spare_) spare_mapped_.push_back(MappedChunk{{}, std::move(v), {}});
+    spare_.clear();
+    std::vector<Observation> staged;  // this (the preparing) thread's alone
+    staged.reserve(MixedSink::kRun);
+    int level = map_level_, credit = 0;
+    auto produce_chunk = [&](MappedChunk& chunk, Balance balance) {
+      if (balance == Balance::caller_behind) level = std::min(level + 1, MixedSink::kLevels);
+      if (balance == Balance::caller_ahead) level = std::max(level - 1, 0);
+      chunk.observations.reserve(chunk_);
+      MixedSink sink{chunk, staged, stride, *map, level, credit};
+      const bool more = produce(sink);
+      mapped_runs_ += static_cast<std::size_t>(std::count_if(chunk.runs.begin(), chunk.runs.end(), [](const MappedChunk::Run& r) { return r.mapped; }));
+      runs_ += chunk.runs.size();
+      return more;
+    };
+    auto consume_chunk = [&](const MappedChunk& chunk) {
+      std::size_t record = 0, observation = 0;
+      for (const MappedChunk::Run& r : chunk.runs) {
+        if (r.mapped) {
+          (*consume)(std::span<const double>(chunk.records).subspan(record, r.count * stride), {});
+          record += r.count * stride;
+        } else {
+          (*consume)({}, std::span<const Observation>(chunk.observations).subspan(observation, r.count));
+          observation += r.count;
+        }
+      }
+    };
+    pipelined(produce_chunk, consume_chunk, spare_mapped_);
+    map_level_ = level;  // the next mapped pass starts where this one ended
   }
   if (first) {
     counts_ = counts;

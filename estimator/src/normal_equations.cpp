@@ -240,18 +240,18 @@ Eigen::Vector3d SegmentNormals::surface_step(const VecN& dx) const {
   return -(Nss_inv * (bs_with_prior + Nxs.transpose() * dx));
 }
 
-InsShare::VecQ InsShare::columns(const Observation& obs, const LinearisedReturn& r) {
+InsShare::VecQ InsShare::columns(const ReturnKeys& obs, const LinearisedReturn& r) {
   VecQ u;
   u << (1.0 - obs.ins_fraction) * r.d_ins, obs.ins_fraction * r.d_ins;
   return u;
 }
 
-bool InsShare::holds(const Observation& obs) const {
+bool InsShare::holds(const ReturnKeys& obs) const {
   return open && obs.segment == segment && obs.ins_start_ns == start_ns && obs.ins_end_ns == end_ns &&
          (start_ns != 0 || end_ns != 0);
 }
 
-void InsShare::open_for(const Observation& obs, const LinearisedReturn& r, int rows) {
+void InsShare::open_for(const ReturnKeys& obs, const LinearisedReturn& r, int rows) {
   if (open) return;
   open = true;
   segment = obs.segment;
@@ -262,7 +262,7 @@ void InsShare::open_for(const Observation& obs, const LinearisedReturn& r, int r
   sigma << r.sigma_ins, r.sigma_ins;
 }
 
-void InsShare::add(const Observation& obs, const SegmentNormals::AugmentedVec& v, const LinearisedReturn& r) {
+void InsShare::add(const ReturnKeys& obs, const SegmentNormals::AugmentedVec& v, const LinearisedReturn& r) {
   open_for(obs, r, static_cast<int>(v.size()));
   const double w = r.weight_sensor;
   const VecQ u = columns(obs, r);

@@ -189,6 +189,18 @@ class ObservationSource {
   virtual ~ObservationSource() = default;
   /// Calls `chunk` with every observation, in time order, in consecutive spans.
   virtual void for_each(const std::function<void(std::span<const Observation>)>& chunk) = 0;
+  /// Calls `consume` with every observation, in time order, in consecutive runs, each given
+  /// either as the `stride` doubles of each of its observations that `map` wrote (given the run
+  /// and room for its records), or as the observations themselves (the other span empty). A
+  /// source that prepares its observations on a thread of its own may map runs there as it
+  /// prepares them (StreamingPreparation with two threads: as many as keep the caller's thread
+  /// as busy as its own), so that the work `map` does moves off the caller's thread and those
+  /// observations need not cross between the threads. Runs are mapped one at a time, in order.
+  /// By default none is: for_each's chunks are given as they are. An exception from either
+  /// ends the pass and is rethrown here.
+  using MapRun = std::function<void(std::span<const Observation> run, double* records)>;
+  using ConsumeRun = std::function<void(std::span<const double> records, std::span<const Observation> observations)>;
+  virtual void for_each_mapped(std::size_t stride, const MapRun& map, const ConsumeRun& consume);
   /// Segment indices are in [0, num_segments()); valid once a pass has been made.
   virtual int num_segments() const = 0;
   /// Every segment's observations follow one another (a segment never comes back once another
@@ -289,12 +301,33 @@ class InsStream {
 /// assigns segments and counts what is dropped; later passes repeat it exactly. The observations
 /// equal prepare_observations' on the same data bit for bit (tested). With threads = 2 the
 /// chunks are prepared (streams read, INS interpolated) on a second thread while the caller's
-/// works on the last one; the same observations in the same order.
+/// works on the last one; the same observations in the same order. A mapped pass
+/// (for_each_mapped) also runs part of the caller's per-observation work on that thread.
+/// A chunk of a mapped pass (StreamingPreparation::for_each_mapped): its runs in order, each
+/// either records (stride doubles an observation) or observations.
+struct MappedChunk {
+  struct Run {
+    bool mapped = false;
+    std::size_t count = 0;
+  };
+  std::vector<double> records;
+  std::vector<Observation> observations;
+  std::vector<Run> runs;
+};
+
 class StreamingPreparation final : public ObservationSource {
  public:
   StreamingPreparation(ReturnStream& returns, InsStream& ins, std::int64_t ins_max_gap_ns,
                        const PreparationOptions& options, std::size_t chunk = 65'536, int threads = 1);
   void for_each(const std::function<void(std::span<const Observation>)>& chunk) override;
+  /// With threads = 2, runs of 256 observations mapped on the preparing thread as soon as they
+  /// are prepared (the run's observations never written into the chunk), as many of them as
+  /// keep the caller's thread as busy as the preparing one (a level moved by a sixteenth at each
+  /// chunk toward the thread that waited); the rest as they are. One thread: none mapped.
+  void for_each_mapped(std::size_t stride, const MapRun& map, const ConsumeRun& consume) override;
+  /// Runs mapped and runs in all, over the mapped passes so far (threads = 2).
+  std::size_t mapped_runs() const { return mapped_runs_; }
+  std::size_t runs() const { return runs_; }
   int num_segments() const override { return static_cast<int>(frames_.size()); }
   bool segments_contiguous() const override { return true; }  // time bins of returns in time order
   /// What the first pass made (num_segments, kept, dropped).
@@ -302,8 +335,9 @@ class StreamingPreparation final : public ObservationSource {
   int passes() const { return passes_; }
 
  private:
-  void pipelined(const std::function<bool(std::vector<Observation>&)>& produce,
-                 const std::function<void(std::span<const Observation>)>& consume);
+  // One pass: with `map`, records in chunks instead of observations.
+  void run_pass(const std::function<void(std::span<const Observation>)>* chunk, std::size_t stride,
+                const MapRun* map, const ConsumeRun* consume);
   ReturnStream& returns_;
   InsStream& ins_;
   std::int64_t max_gap_ns_;
@@ -317,6 +351,9 @@ class StreamingPreparation final : public ObservationSource {
   // Chunk buffers, kept from pass to pass: a new pass reuses their memory instead of mapping
   // and zeroing 25 MB a chunk again.
   std::vector<std::vector<Observation>> spare_;
+  std::vector<MappedChunk> spare_mapped_;
+  int map_level_ = 8;  // of every 16 runs, how many the last mapped pass ended mapping
+  std::size_t mapped_runs_ = 0, runs_ = 0;
 };
 
 /// calibrate_batch over streams, in memory bounded by the chunk, not the sortie (the same

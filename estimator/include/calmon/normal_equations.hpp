@@ -11,6 +11,7 @@
 
 #include <Eigen/Core>
 
+#include <cstdint>
 #include <span>
 #include <vector>
 
@@ -98,6 +99,20 @@ struct SegmentNormals {
   Eigen::Vector3d surface_step(const VecN& dx) const;
 };
 
+/// What the batch's sums read of an observation besides its linearisation: its time, segment
+/// and range, and the INS interval it was interpolated in. A pass whose returns are linearised
+/// where they are prepared carries these instead of the observation (adjustment.cpp).
+struct ReturnKeys {
+  std::int64_t time_ns = 0;
+  std::int32_t segment = 0;
+  double range_m = 0.0;
+  std::int64_t ins_start_ns = 0, ins_end_ns = 0;
+  double ins_fraction = 0.0;
+};
+inline ReturnKeys keys_of(const Observation& o) {
+  return {o.time_ns, o.segment, o.range_m, o.ins_start_ns, o.ins_end_ns, o.ins_fraction};
+}
+
 /// The INS share of one group of returns that were interpolated between the same two INS
 /// solutions (adjustment.hpp, "Weights"): a return's INS error is (1 - f) e_a + f e_b, so the
 /// group's misclosures depend on the twelve errors of its two solutions through the columns
@@ -115,12 +130,12 @@ struct InsShare {
   MatQ C;       // sum w u u^T (lower triangle)
   VecQ sigma;   // white INS sigmas of the two solutions (from the group's first return)
   /// The return's columns u = [(1 - f) d, f d].
-  static VecQ columns(const Observation& obs, const LinearisedReturn& r);
+  static VecQ columns(const ReturnKeys& obs, const LinearisedReturn& r);
   /// Whether obs belongs to the open group (an unknown INS interval never shares).
-  bool holds(const Observation& obs) const;
+  bool holds(const ReturnKeys& obs) const;
   /// Opens the group (if not open) with obs's segment, interval and sigmas, B of `rows` rows.
-  void open_for(const Observation& obs, const LinearisedReturn& r, int rows);
-  void add(const Observation& obs, const SegmentNormals::AugmentedVec& v, const LinearisedReturn& r);
+  void open_for(const ReturnKeys& obs, const LinearisedReturn& r, int rows);
+  void add(const ReturnKeys& obs, const SegmentNormals::AugmentedVec& v, const LinearisedReturn& r);
   /// Q = (S^-1 + C)^-1, formed as Sh (I + Sh C Sh)^-1 Sh with Sh = diag(sigma), so that a zero
   /// sigma simply contributes nothing.
   MatQ q() const;
