@@ -359,6 +359,9 @@ class Adjuster {
   void linearise(const ParamVector& x, const std::vector<SurfaceSegment>& s, double scale,
                  Linearisation& lin, ScoreSums* score = nullptr);
   double robust_scale() const;
+  // Refuses an observation earlier than the last or with a segment out of range (naming it
+  // by `count`, the observations before it in the pass); counts it.
+  void check_next(std::int64_t time_ns, std::int32_t segment, std::int64_t& last, std::size_t& count);
   // One pass over the observations, checking their time order.
   template <class F>
   void pass(F&& f);
@@ -388,22 +391,26 @@ class Adjuster {
   MedianHistogram z_;      // |normalised misclosure| of every return in the last pass
 };
 
+void Adjuster::check_next(std::int64_t time_ns, std::int32_t segment, std::int64_t& last, std::size_t& count) {
+  if (time_ns < last) {
+    throw std::invalid_argument("adjust: observation " + std::to_string(count) + " is earlier than the one before");
+  }
+  if (segment < 0 || (segment >= num_segments_ && !growing_)) {
+    throw std::invalid_argument("adjust: observation " + std::to_string(count) + " has segment " +
+                                std::to_string(segment) + " outside [0, " + std::to_string(num_segments_) + ")");
+  }
+  last = time_ns;
+  ++count;
+  if (segment >= num_segments_) num_segments_ = segment + 1;
+}
+
 template <class F>
 void Adjuster::pass(F&& f) {
   std::int64_t last = std::numeric_limits<std::int64_t>::min();
   std::size_t count = 0;
   src_.for_each([&](std::span<const Observation> chunk) {
     for (const Observation& o : chunk) {
-      if (o.time_ns < last) {
-        throw std::invalid_argument("adjust: observation " + std::to_string(count) + " is earlier than the one before");
-      }
-      if (o.segment < 0 || (o.segment >= num_segments_ && !growing_)) {
-        throw std::invalid_argument("adjust: observation " + std::to_string(count) + " has segment " +
-                                    std::to_string(o.segment) + " outside [0, " + std::to_string(num_segments_) + ")");
-      }
-      last = o.time_ns;
-      ++count;
-      if (o.segment >= num_segments_) num_segments_ = o.segment + 1;
+      check_next(o.time_ns, o.segment, last, count);
       f(o);
     }
   });
@@ -445,17 +452,6 @@ void Adjuster::linearised_pass(const ParamVector& x, const std::vector<SurfaceSe
   };
   std::int64_t last = std::numeric_limits<std::int64_t>::min();
   std::size_t count = 0;
-  auto check = [&](std::int64_t time_ns, std::int32_t segment) {
-    if (time_ns < last) {
-      throw std::invalid_argument("adjust: observation " + std::to_string(count) + " is earlier than the one before");
-    }
-    if (segment < 0 || segment >= num_segments_) {
-      throw std::invalid_argument("adjust: observation " + std::to_string(count) + " has segment " +
-                                  std::to_string(segment) + " outside [0, " + std::to_string(num_segments_) + ")");
-    }
-    last = time_ns;
-    ++count;
-  };
   ReturnKeys k;
   LinearisedReturn lr;
   lr.a.resize(n_);
@@ -463,11 +459,11 @@ void Adjuster::linearised_pass(const ParamVector& x, const std::vector<SurfaceSe
   auto consume = [&](std::span<const double> records, std::span<const Observation> observations) {
     for (std::size_t at = 0; at < records.size(); at += stride) {
       const bool linearised = LinearisedRecord::unpack(records.data() + at, n_, k, lr);
-      check(k.time_ns, k.segment);
+      check_next(k.time_ns, k.segment, last, count);
       if (linearised) take(static_cast<const ReturnKeys&>(k), lr);
     }
     for (const Observation& o : observations) {
-      check(o.time_ns, o.segment);
+      check_next(o.time_ns, o.segment, last, count);
       if (wanted != nullptr && !(*wanted)[static_cast<std::size_t>(o.segment)]) continue;
       linearise_return(geo, o, s[static_cast<std::size_t>(o.segment)], sel_, opt_, lr);
       take(keys_of(o), lr);
@@ -1468,26 +1464,25 @@ void StreamingPreparation::run_pass(const std::function<void(std::span<const Obs
     if (map == nullptr || threads_ < 2) spare_.push_back(std::move(c.observations));
   }
   if (map == nullptr || threads_ < 2) spare_mapped_.clear();
-  if (map == nullptr) {
+  if (map == nullptr || threads_ < 2) {
     auto produce_chunk = [&](std::vector<Observation>& obs, Balance) {
       obs.reserve(chunk_);
       ObservationSink sink{obs};
       return produce(sink);
     };
-    auto consume_chunk = [&](const std::vector<Observation>& obs) { (*chunk_fn)(obs); };
+    // One thread maps nothing: mapping here would only add the records' writing and reading.
+    auto consume_chunk = [&](const std::vector<Observation>& obs) {
+      if (map == nullptr) {
+        (*chunk_fn)(obs);
+      } else {
+        (*consume)({}, obs);
+      }
+    };
     if (threads_ < 2) {
       in_turn(produce_chunk, consume_chunk, spare_);
     } else {
       pipelined(produce_chunk, consume_chunk, spare_);
     }
-  } else if (threads_ < 2) {
-    // One thread: mapping here would only add the records' writing and reading.
-    auto produce_chunk = [&](std::vector<Observation>& obs, Balance) {
-      obs.reserve(chunk_);
-      ObservationSink sink{obs};
-      return produce(sink);
-    };
-    in_turn(produce_chunk, [&](const std::vector<Observation>& obs) { (*consume)({}, obs); }, spare_);
   } else {
     // As many runs mapped here as keep the caller's thread as busy as this one: a level moved
     // by a sixteenth at each chunk toward the side that waited. Which runs are mapped does not
