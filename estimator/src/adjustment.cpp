@@ -326,10 +326,14 @@ struct LinearisedRecord {
     lr.weight = r[8];
     lr.weight_sensor = r[9];
     lr.z = r[10];
-    for (int c = 0; c < 3; ++c) lr.d_dsurface[c] = r[11 + c];
-    for (int c = 0; c < 6; ++c) lr.d_ins[c] = r[14 + c];
-    for (int c = 0; c < 6; ++c) lr.sigma_ins[c] = r[20 + c];
-    for (int j = 0; j < n; ++j) lr.a[j] = r[kFixed + static_cast<std::size_t>(j)];
+    // Copied as Eigen copies them elsewhere (whole packets): the sums load these vectors a
+    // packet at a time, and a packet loaded from entries stored one by one just before waits
+    // until every one of those stores has reached the cache (scalar copies here made the
+    // nine-parameter sums' rank-1 update 28 % slower).
+    lr.d_dsurface = Eigen::Map<const Eigen::Vector3d>(r + 11);
+    lr.d_ins = Eigen::Map<const LinearisedReturn::Vec6>(r + 14);
+    lr.sigma_ins = Eigen::Map<const LinearisedReturn::Vec6>(r + 20);
+    lr.a = Eigen::Map<const VecN>(r + kFixed, n);
     return true;
   }
 };
