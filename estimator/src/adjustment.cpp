@@ -1323,7 +1323,7 @@ struct MixedSink {
   std::size_t in_run = kRun;
   bool mapping = false;
   void begin() {
-    out.records.clear();
+    out.records_used = 0;
     out.observations.clear();
     out.runs.clear();
   }
@@ -1349,8 +1349,12 @@ struct MixedSink {
     if (out.runs.empty()) return;
     out.runs.back().count = in_run;
     if (staged.empty()) return;
-    const std::size_t at = out.records.size();
-    out.records.resize(at + staged.size() * stride);
+    const std::size_t at = out.records_used;
+    out.records_used += staged.size() * stride;
+    // The room is made once per buffer (produce_chunk): resize zeroes what it adds, and zeroing
+    // every run's records before they are written took 4 % of the preparing thread (perf, nine
+    // parameters).
+    if (out.records.size() < out.records_used) out.records.resize(out.records_used);
     map(staged, out.records.data() + at);
     staged.clear();
   }
@@ -1492,7 +1496,7 @@ void StreamingPreparation::run_pass(const std::function<void(std::span<const Obs
     // by a sixteenth at each chunk toward the side that waited. Which runs are mapped does not
     // change what the pass computes, only where.
     // The chunk buffers of the passes before, their memory mapped already.
-    for (auto& v : spare_) spare_mapped_.push_back(MappedChunk{{}, std::move(v), {}});
+    for (auto& v : spare_) spare_mapped_.push_back(MappedChunk{{}, 0, std::move(v), {}});
     spare_.clear();
     std::vector<Observation> staged;  // this (the preparing) thread's alone
     staged.reserve(MixedSink::kRun);
@@ -1501,6 +1505,7 @@ void StreamingPreparation::run_pass(const std::function<void(std::span<const Obs
       if (balance == Balance::caller_behind) level = std::min(level + 1, MixedSink::kLevels);
       if (balance == Balance::caller_ahead) level = std::max(level - 1, 0);
       chunk.observations.reserve(chunk_);
+      if (chunk.records.size() < chunk_ * stride) chunk.records.resize(chunk_ * stride);
       MixedSink sink{chunk, staged, stride, *map, level, credit};
       const bool more = produce(sink);
       mapped_runs_ += static_cast<std::size_t>(std::count_if(chunk.runs.begin(), chunk.runs.end(), [](const MappedChunk::Run& r) { return r.mapped; }));

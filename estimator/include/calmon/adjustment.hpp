@@ -310,7 +310,8 @@ struct MappedChunk {
     bool mapped = false;
     std::size_t count = 0;
   };
-  std::vector<double> records;
+  std::vector<double> records;    // the first records_used hold records; the rest is room
+  std::size_t records_used = 0;   // (kept from chunk to chunk, never zeroed again)
   std::vector<Observation> observations;
   std::vector<Run> runs;
 };
