@@ -1468,11 +1468,10 @@ void StreamingPreparation::run_pass(const std::function<void(std::span<const Obs
     if (sink.any()) return true;
    }
   };
-  for (auto& c : spare_mapped_) {
-    if (map == nullptr || threads_ < 2) spare_.push_back(std::move(c.observations));
-  }
-  if (map == nullptr || threads_ < 2) spare_mapped_.clear();
   if (map == nullptr || threads_ < 2) {
+    // The observation buffers of mapped passes before, their memory mapped already.
+    for (auto& c : spare_mapped_) spare_.push_back(std::move(c.observations));
+    spare_mapped_.clear();
     auto produce_chunk = [&](std::vector<Observation>& obs, Balance) {
       obs.reserve(chunk_);
       ObservationSink sink{obs};
@@ -1494,8 +1493,8 @@ void StreamingPreparation::run_pass(const std::function<void(std::span<const Obs
   } else {
     // As many runs mapped here as keep the caller's thread as busy as this one: a level moved
     // by a sixteenth at each chunk toward the side that waited. Which runs are mapped does not
-    // change what the pass computes, only where.
-    // The chunk buffers of the passes before, their memory mapped already.
+    // change what the pass computes, only where. The observation buffers of the passes before
+    // become the mapped chunks' (their memory mapped already).
     for (auto& v : spare_) spare_mapped_.push_back(MappedChunk{{}, 0, std::move(v), {}});
     spare_.clear();
     std::vector<Observation> staged;  // this (the preparing) thread's alone
