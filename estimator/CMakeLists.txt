@@ -16,6 +16,7 @@ add_library(calmon_estimator
   src/monitor.cpp
   src/assess.cpp
   src/trend.cpp
+  src/memory.cpp
 )
 add_library(calmon::estimator ALIAS calmon_estimator)
 target_include_directories(calmon_estimator PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

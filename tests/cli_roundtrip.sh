@@ -23,6 +23,10 @@ for key in ("sigma0_squared", "returns_used", "returns_rejected", "iterations", 
 assert r["returns_used"] > 1800
 # Work counted honestly: every linearisation pass, at least one per step plus the two initial ones.
 assert r["passes"] >= r["iterations"] + 2 and r["seconds_per_pass"] > 0, (r["passes"], r["iterations"])
+# Each pass timed: as many times as passes, each positive, adding up to no more than the whole.
+ps = r["pass_seconds"]
+assert len(ps) == r["passes"] and all(t > 0 for t in ps), ps
+assert abs(sum(ps) - r["seconds_per_pass"] * r["passes"]) <= 0.05 * sum(ps) + 1e-3, (ps, r["seconds_per_pass"])
 assert r["streamed"] is False  # a small file is held in memory under --streaming auto
 print("cli round trip ok")
 PY
@@ -54,7 +58,7 @@ assert c["streaming"]["ins_scratch"]["used"] is False and c["streaming"]["ins_sc
 assert a["status"] == "ok", a["status"]
 for other in (b, c):
     for k in a:
-        if k not in ("seconds_per_pass", "streamed"):
+        if k not in ("seconds_per_pass", "pass_seconds", "streamed"):
             assert a[k] == other[k], (k, a[k], other[k])
 print("streamed calibration (scratch copy, or parsing each pass on one thread) equals the in-memory one")
 PY

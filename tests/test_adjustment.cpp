@@ -1,6 +1,7 @@
 // The batch adjustment against simulated truth: the seed's scenarios, robustness, observability,
 // and the honesty of its sigma over many seeds.
 #include "calmon/adjustment.hpp"
+#include "calmon/memory.hpp"
 #include "calmon/normal_equations.hpp"
 #include "calmon/simulator.hpp"
 #include "calmon/sound_speed.hpp"
@@ -10,7 +11,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
+#include <cstring>
 #include <string>
 #include <numbers>
 #include <random>
@@ -833,6 +836,8 @@ TEST(StreamingBatch, EqualsTheInMemoryAdjustmentBitForBit) {
     EXPECT_EQ(c.dropped_invalid, d.dropped_invalid);
     // Every pass read the returns again: as many as the adjustments' passes.
     EXPECT_EQ(returns.rewinds, streamed.passes);
+    // And each timed: latency rounds' passes one after another.
+    EXPECT_EQ(streamed.pass_seconds.size(), static_cast<std::size_t>(streamed.passes));
   }
 }
 
@@ -1001,3 +1006,65 @@ TEST(StreamingBatch, RefusesReturnsOutOfTimeOrder) {
 
 }  // namespace
 }  // namespace calmon
+
+// The batch's chunks ask for transparent huge pages (memory.hpp). reserve_huge must behave as
+// reserve (room for n, the values kept), and, where the kernel takes advice, the advice must
+// reach it: the mapping holding the new room is then marked eligible for huge pages
+// (/proc/self/smaps "THPeligible: 1"). Where huge pages are off ("[never]") only the first part
+// can be checked.
+namespace {
+
+bool huge_pages_never() {
+  std::FILE* f = std::fopen("/sys/kernel/mm/transparent_hugepage/enabled", "r");
+  if (f == nullptr) return true;
+  char line[128] = {};
+  const bool read = std::fgets(line, sizeof line, f) != nullptr;
+  std::fclose(f);
+  return !read || std::string(line).find("[never]") != std::string::npos;
+}
+
+// The THPeligible field of the /proc/self/smaps entry whose range holds p (-1 if none found).
+int thp_eligible(const void* p) {
+  std::FILE* f = std::fopen("/proc/self/smaps", "r");
+  if (f == nullptr) return -1;
+  const auto a = reinterpret_cast<std::uintptr_t>(p);
+  char line[512];
+  bool inside = false;
+  int eligible = -1;
+  while (std::fgets(line, sizeof line, f) != nullptr) {
+    unsigned long lo = 0, hi = 0;
+    if (std::sscanf(line, "%lx-%lx ", &lo, &hi) == 2 && std::strchr(line, '-') < std::strchr(line, ' ')) {
+      inside = a >= lo && a < hi;
+      continue;
+    }
+    int v = 0;
+    if (inside && std::sscanf(line, "THPeligible: %d", &v) == 1) {
+      eligible = v;
+      break;
+    }
+  }
+  std::fclose(f);
+  return eligible;
+}
+
+}  // namespace
+
+TEST(HugePages, ReserveHugeIsReserveAndTheAdviceReachesTheKernel) {
+  std::vector<double> empty;
+  constexpr std::size_t n = std::size_t{6} << 20;  // 48 MB: many 2 MiB pages
+  calmon::reserve_huge(empty, n);
+  ASSERT_GE(empty.capacity(), n);
+  EXPECT_TRUE(empty.empty());
+
+  std::vector<int> kept{1, 2, 3};
+  calmon::reserve_huge(kept, n);
+  ASSERT_GE(kept.capacity(), n);
+  EXPECT_EQ(kept, (std::vector<int>{1, 2, 3}));
+  const int* before = kept.data();
+  calmon::reserve_huge(kept, 10);  // already room: nothing moves
+  EXPECT_EQ(kept.data(), before);
+
+  if (huge_pages_never()) GTEST_SKIP() << "transparent huge pages are off on this kernel";
+  // An address 4 MiB in is inside the advised, 2 MiB-aligned interior of the new room.
+  EXPECT_EQ(thp_eligible(reinterpret_cast<const char*>(empty.data()) + (std::size_t{4} << 20)), 1);
+}

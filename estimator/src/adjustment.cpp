@@ -1,4 +1,5 @@
 #include "calmon/adjustment.hpp"
+#include "calmon/memory.hpp"
 
 #include "calmon/block_statistics.hpp"
 #include "calmon/normal_equations.hpp"
@@ -390,6 +391,10 @@ class Adjuster {
   Selection sel_;
   int n_ = 0;
   int passes_ = 0;
+  // When each pass began (initial_surfaces' first): pass_seconds.
+  std::vector<std::chrono::steady_clock::time_point> pass_started_;
+  void begin_pass() { pass_started_.push_back(std::chrono::steady_clock::now()); }
+  void time_passes(AdjustmentResult& r, std::chrono::steady_clock::time_point started) const;
   std::size_t count_ = 0;  // observations in a pass
   bool growing_ = false;   // the first pass: segments are being counted
   MedianHistogram z_;      // |normalised misclosure| of every return in the last pass
@@ -499,6 +504,7 @@ bool Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment
     std::vector<double> height, root_weight;
     std::vector<double> rows;  // with lin0: a, c, w, range per return
   };
+  begin_pass();
   std::vector<Open> open_seg(static_cast<std::size_t>(num_segments_));
   // A finished segment's buffers, emptied, for the next one to open (contiguous segments: one
   // is open at a time, so the memory is one segment's and is not allocated again per segment).
@@ -634,6 +640,7 @@ double Adjuster::robust_scale() const {
 void Adjuster::linearise(const ParamVector& x, const std::vector<SurfaceSegment>& s, double scale,
                          Linearisation& lin, ScoreSums* score) {
   ++passes_;
+  begin_pass();
   if (opt_.on_pass) opt_.on_pass(passes_ + 1);
   lin.segments.resize(static_cast<std::size_t>(num_segments_));
   for (auto& seg : lin.segments) seg.reset(n_);
@@ -827,6 +834,7 @@ void ScoreSums::close_group() {
 ScoreCovariance Adjuster::score_covariance(const ParamVector& x, const std::vector<SurfaceSegment>& s,
                                            double scale, const Linearisation& lin) {
   ++passes_;
+  begin_pass();
   if (opt_.on_pass) opt_.on_pass(passes_ + 1);
   ScoreSums sums(n_, opt_, lin);
   const double gate = opt_.gate_sigma * scale;
@@ -871,6 +879,18 @@ void Adjuster::honest_covariance(const ScoreCovariance& sc, const Linearisation&
     r.sigma[p] = std::sqrt(std::max(honest(i, i), 0.0));
     r.sigma_formal[p] = std::sqrt(std::max(r.covariance_formal(i, i), 0.0));
     r.sigma_ins_slow[p] = std::sqrt(std::max(slow(i, i), 0.0));
+  }
+}
+
+// Each pass's wall time runs to the next pass's start, the last's to now: the solve and the
+// bookkeeping between two passes are counted with the pass before them.
+void Adjuster::time_passes(AdjustmentResult& r, std::chrono::steady_clock::time_point started) const {
+  const auto now = std::chrono::steady_clock::now();
+  r.solve_seconds = std::chrono::duration<double>(now - started).count();
+  r.pass_seconds.clear();
+  for (std::size_t k = 0; k < pass_started_.size(); ++k) {
+    const auto end = k + 1 < pass_started_.size() ? pass_started_[k + 1] : now;
+    r.pass_seconds.push_back(std::chrono::duration<double>(end - pass_started_[k]).count());
   }
 }
 
@@ -960,7 +980,7 @@ AdjustmentResult Adjuster::run() {
 
   r.iterations = it;
   r.passes = passes_ + 1;  // plus initial_surfaces' pass
-  r.solve_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
+  time_passes(r, started);
   r.returns_used = lin.used;
   r.returns_rejected = lin.rejected;
   r.segments_used = lin.segments_used;
@@ -978,7 +998,7 @@ AdjustmentResult Adjuster::run() {
   r.residual_rms_m = std::sqrt(lin.sum_g2 / static_cast<double>(lin.used));
   honest_covariance(score_at_lin ? *score_at_lin : score_covariance(x, s, scale, lin), lin, r);
   r.passes = passes_ + 1;
-  r.solve_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
+  time_passes(r, started);
   r.correlation = correlation_of(r.covariance);
   r.unobservable = analyse_observability(lin.N_data, r.correlation, r.sigma, sel_.params,
                                          opt_.prior_sigma, opt_.observability);
@@ -1164,7 +1184,7 @@ PreparedData prepare_observations(const Trajectory& trajectory,
                                   std::span<const ReturnSample> returns,
                                   const PreparationOptions& opt) {
   PreparedData out;
-  out.observations.reserve(returns.size());
+  reserve_huge(out.observations, returns.size());
   if (trajectory.empty()) {
     out.dropped_outside_ins = returns.size();
     return out;
@@ -1414,7 +1434,9 @@ void StreamingPreparation::run_pass(const std::function<void(std::span<const Obs
     }
   };
 
-  std::vector<ReturnSample> rbuf(chunk_);
+  std::vector<ReturnSample> rbuf;
+  reserve_huge(rbuf, chunk_);
+  rbuf.resize(chunk_);
   std::int64_t last_ns = std::numeric_limits<std::int64_t>::min();
   std::uint64_t index = 0;
   std::size_t segment = 0;  // later passes: the segment of the last return kept
@@ -1473,7 +1495,7 @@ void StreamingPreparation::run_pass(const std::function<void(std::span<const Obs
     for (auto& c : spare_mapped_) spare_.push_back(std::move(c.observations));
     spare_mapped_.clear();
     auto produce_chunk = [&](std::vector<Observation>& obs, Balance) {
-      obs.reserve(chunk_);
+      reserve_huge(obs, chunk_);
       ObservationSink sink{obs};
       return produce(sink);
     };
@@ -1503,8 +1525,11 @@ void StreamingPreparation::run_pass(const std::function<void(std::span<const Obs
     auto produce_chunk = [&](MappedChunk& chunk, Balance balance) {
       if (balance == Balance::caller_behind) level = std::min(level + 1, MixedSink::kLevels);
       if (balance == Balance::caller_ahead) level = std::max(level - 1, 0);
-      chunk.observations.reserve(chunk_);
-      if (chunk.records.size() < chunk_ * stride) chunk.records.resize(chunk_ * stride);
+      reserve_huge(chunk.observations, chunk_);
+      if (chunk.records.size() < chunk_ * stride) {
+        reserve_huge(chunk.records, chunk_ * stride);
+        chunk.records.resize(chunk_ * stride);
+      }
       MixedSink sink{chunk, staged, stride, *map, level, credit};
       const bool more = produce(sink);
       mapped_runs_ += static_cast<std::size_t>(std::count_if(chunk.runs.begin(), chunk.runs.end(), [](const MappedChunk::Run& r) { return r.mapped; }));
@@ -1550,11 +1575,13 @@ AdjustmentResult latency_rounds(const PreparationOptions& preparation, const Adj
   AdjustmentResult r;
   int passes = 0, iterations = 0;
   double seconds = 0.0;
+  std::vector<double> pass_seconds;
   for (int k = 0; k < 5; ++k) {
     r = round(static_cast<const PreparationOptions&>(prep), static_cast<const ParamVector&>(start));
     passes += r.passes;
     iterations += r.iterations;
     seconds += r.solve_seconds;
+    pass_seconds.insert(pass_seconds.end(), r.pass_seconds.begin(), r.pass_seconds.end());
     const double tau = r.estimate[index(Param::time_latency)];
     if (!latency || std::abs(tau - prep.latency_s) < 1e-3) break;
     prep.latency_s = tau;
@@ -1563,6 +1590,7 @@ AdjustmentResult latency_rounds(const PreparationOptions& preparation, const Adj
   r.passes = passes;
   r.iterations = iterations;
   r.solve_seconds = seconds;
+  r.pass_seconds = std::move(pass_seconds);
   return r;
 }
 

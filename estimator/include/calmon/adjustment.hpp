@@ -173,6 +173,7 @@ struct AdjustmentResult {
   int iterations = 0;
   int passes = 0;                               // linearisation passes over all returns
   double solve_seconds = 0.0;                   // wall time of the adjustment (all its passes)
+  std::vector<double> pass_seconds;             // each pass's wall time, in order (with the solve after it)
   std::vector<UnobservableParam> unobservable;
   double tpu_horizontal_m = 0.0;                // max over the scan of the calibration's 1-sigma
   double tpu_vertical_m = 0.0;

@@ -1,0 +1,31 @@
+#pragma once
+// Large working buffers in transparent huge pages, where the kernel offers them on request.
+//
+// The batch's chunks (tens of MB each, kept from pass to pass) are written once per pass and
+// read once: with 4 KiB pages each chunk costs thousands of page faults when first touched and a
+// TLB miss every 4 KiB after. Debian's kernels default to transparent huge pages "madvise" (only
+// where asked), so they are asked for here, for these buffers alone: a hint that changes no
+// value, only how the memory is mapped (where huge pages are off or unavailable, nothing
+// happens).
+#include <cstddef>
+#include <vector>
+
+namespace calmon {
+
+/// Asks for huge pages on the 2 MiB-aligned part of [p, p + bytes) (none if it is smaller).
+/// The memory must not be touched yet for the advice to apply to it at its first write.
+void advise_huge_pages(void* p, std::size_t bytes) noexcept;
+
+/// v.reserve(n), with the new room (if any was made) in huge pages: call before the first write
+/// of a large buffer. The values are those of reserve; only the mapping differs.
+template <class T>
+void reserve_huge(std::vector<T>& v, std::size_t n) {
+  if (v.capacity() >= n) return;
+  if (v.empty()) {
+    v = std::vector<T>();  // nothing kept: the old room is freed before the new is taken
+  }
+  v.reserve(n);
+  advise_huge_pages(v.data() + v.size(), (v.capacity() - v.size()) * sizeof(T));
+}
+
+}  // namespace calmon
