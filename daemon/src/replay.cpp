@@ -1,5 +1,7 @@
 #include "calmon/replay.hpp"
 
+#include "calmon/memory.hpp"
+
 #define CSV_IO_NO_THREAD
 #include <csv.h>
 
@@ -624,6 +626,9 @@ std::size_t PrefetchingReturnStream::read(std::span<ReturnSample> out) {
   if (p.ready_n > out.size()) throw std::logic_error("PrefetchingReturnStream::read: buffer smaller than the chunk");
   const std::size_t n = p.ready_n;
   std::copy_n(p.ready.begin(), n, out.begin());
+  // The reader fills this buffer again next, on its own core: evicted, its writes go to memory
+  // instead of taking each line back from this core (as the batch's chunks, run_pass).
+  evict_from_cache(p.ready.data(), n * sizeof(ReturnSample));
   p.have = false;
   if (n == 0) p.end = true;
   p.cv.notify_all();

@@ -1506,6 +1506,11 @@ void StreamingPreparation::run_pass(const std::function<void(std::span<const Obs
       } else {
         (*consume)({}, obs);
       }
+      // Handed back to the preparing thread, which writes it next: evicted, its writes go to
+      // memory instead of taking each line back from this core first (as the monitor's batches,
+      // Monitor's worker). On two threads this took passes 2 and 3 of the 10-minute batch from
+      // 0.88-1.14 s to 0.55-0.67 s. One thread writes it next on this core: kept.
+      if (threads_ >= 2) evict_from_cache(obs.data(), obs.size() * sizeof(Observation));
     };
     if (threads_ < 2) {
       in_turn(produce_chunk, consume_chunk, spare_);
@@ -1547,6 +1552,8 @@ void StreamingPreparation::run_pass(const std::function<void(std::span<const Obs
           observation += r.count;
         }
       }
+      evict_from_cache(chunk.observations.data(), chunk.observations.size() * sizeof(Observation));
+      evict_from_cache(chunk.records.data(), chunk.records_used * sizeof(double));
     };
     pipelined(produce_chunk, consume_chunk, spare_mapped_);
     map_level_ = level;  // the next mapped pass starts where this one ended

@@ -3,6 +3,9 @@
 #include <sys/mman.h>
 
 #include <cstdint>
+#if defined(__x86_64__) || defined(__i386__)
+#include <emmintrin.h>  // _mm_clflush (SSE2, in every x86-64)
+#endif
 
 namespace calmon {
 
@@ -13,6 +16,18 @@ void advise_huge_pages(void* p, std::size_t bytes) noexcept {
   const auto end = (reinterpret_cast<std::uintptr_t>(p) + bytes) & ~(kHuge - 1);
   // A refusal (huge pages off, an old kernel) leaves the memory as it is: nothing to report.
   if (end > begin) (void)madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
+#else
+  (void)p;
+  (void)bytes;
+#endif
+}
+
+void evict_from_cache(const void* p, std::size_t bytes) noexcept {
+#if defined(__x86_64__) || defined(__i386__)
+  constexpr std::size_t kLine = 64;  // x86-64's line; a CPU with longer lines flushes some twice
+  const auto* c = static_cast<const char*>(p);
+  for (std::size_t i = 0; i < bytes; i += kLine) _mm_clflush(c + i);
+  if (bytes > 0) _mm_clflush(c + bytes - 1);
 #else
   (void)p;
   (void)bytes;

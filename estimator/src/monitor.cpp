@@ -1,36 +1,17 @@
 #include "calmon/monitor.hpp"
 
+#include "calmon/memory.hpp"
+
 #include <algorithm>
 #include <condition_variable>
 #include <cstdio>
 #include <exception>
 #include <mutex>
 #include <thread>
-#if defined(__x86_64__) || defined(__i386__)
-#include <emmintrin.h>  // _mm_clflush (SSE2, in every x86-64)
-#endif
 
 namespace calmon {
 
 namespace {
-// Drops the cache lines of [p, p + bytes) from every core's caches. The worker does this to a
-// batch it has read before the batch goes back to the aligner for reuse: otherwise the aligner's
-// writes into the recycled buffer must first take each line back from the worker's cache, which
-// measured (bench_monitor --throughput) made the two-thread monitor slower than one thread
-// (x0.8); with the lines evicted, the aligner's writes go to memory and the pipeline gained
-// x1.4-1.5 over one thread on the 2-core test machine (README, Speed of the monitor).
-void evict_from_cache(const void* p, std::size_t bytes) {
-#if defined(__x86_64__) || defined(__i386__)
-  constexpr std::size_t kLine = 64;  // x86-64's line; a CPU with longer lines flushes some twice
-  const auto* c = static_cast<const char*>(p);
-  for (std::size_t i = 0; i < bytes; i += kLine) _mm_clflush(c + i);
-  if (bytes > 0) _mm_clflush(c + bytes - 1);
-#else
-  (void)p;
-  (void)bytes;
-#endif
-}
-
 WindowOptions with_reference(WindowOptions w, const ParamVector& reference) {
   w.adjustment.initial = reference;
   return w;
@@ -109,6 +90,11 @@ void Monitor::start_worker() {
       } catch (...) {
         e = std::current_exception();
       }
+      // The batch goes back to the aligner for reuse: unevicted, the aligner's writes into it
+      // must first take each line back from this core's cache, which measured (bench_monitor
+      // --throughput) made the two-thread monitor slower than one thread (x0.8); evicted, the
+      // aligner's writes go to memory, and the pipeline gained x1.4-1.5 over one thread on the
+      // 2-core test machine (README, Speed of the monitor).
       evict_from_cache(job.obs.data(), job.obs.size() * sizeof(Observation));
       evict_from_cache(job.block.data(), job.block.size() * sizeof(std::int64_t));
       std::lock_guard lock(w.m);

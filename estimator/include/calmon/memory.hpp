@@ -16,6 +16,11 @@ namespace calmon {
 /// The memory must not be touched yet for the advice to apply to it at its first write.
 void advise_huge_pages(void* p, std::size_t bytes) noexcept;
 
+/// Drops the cache lines of [p, p + bytes) from every core's caches (clflush; nothing where the
+/// CPU has no such instruction). For a buffer one thread has read and another will write next:
+/// without it, each of the writer's stores must first take its line back from the reader's core.
+void evict_from_cache(const void* p, std::size_t bytes) noexcept;
+
 /// v.reserve(n), with the new room (if any was made) in huge pages: call before the first write
 /// of a large buffer. The values are those of reserve; only the mapping differs.
 template <class T>
