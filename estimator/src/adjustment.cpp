@@ -1552,6 +1552,7 @@ void StreamingPreparation::run_pass(const std::function<void(std::span<const Obs
           observation += r.count;
         }
       }
+      // Handed back to the preparing thread, which writes it next (as the chunks above).
       evict_from_cache(chunk.observations.data(), chunk.observations.size() * sizeof(Observation));
       evict_from_cache(chunk.records.data(), chunk.records_used * sizeof(double));
     };

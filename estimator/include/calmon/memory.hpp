@@ -1,12 +1,16 @@
 #pragma once
-// Large working buffers in transparent huge pages, where the kernel offers them on request.
+// Where large working buffers live: in transparent huge pages, where the kernel offers them on
+// request, and out of a core's caches once that core is done with them.
 //
-// The batch's chunks (tens of MB each, kept from pass to pass) are written once per pass and
-// read once: with 4 KiB pages each chunk costs thousands of page faults when first touched and a
-// TLB miss every 4 KiB after. Debian's kernels default to transparent huge pages "madvise" (only
-// where asked), so they are asked for here, for these buffers alone: a hint that changes no
-// value, only how the memory is mapped (where huge pages are off or unavailable, nothing
-// happens).
+// The batch's chunks (tens of MB each, kept from pass to pass) and its in-memory observations
+// (GB) take a page fault per 4 KiB when first written, which is dear on a virtual machine.
+// Debian's kernels default to transparent huge pages "madvise" (only where asked), so they are
+// asked for here, for these buffers alone: a hint that changes no value, only how the memory is
+// mapped (where huge pages are off or unavailable, nothing happens).
+//
+// A buffer that two threads hand back and forth (one fills it, the other reads it) is evicted by
+// its reader before it goes back: otherwise each of the writer's stores must first take its line
+// back from the reader's core (the two-thread monitor and the streamed batch, README).
 #include <cstddef>
 #include <vector>
 
