@@ -85,6 +85,38 @@ TEST(Replay, CsvRoundTripKeepsTheData) {
   fs::remove_all(d);
 }
 
+// The CSV library reads in blocks of 16 MB into a 48 MB buffer (32 MB at the first read, given
+// huge pages by calmon's byte source): a file longer than the buffer, read whole and streamed
+// twice, gives every row, with the rows across the blocks' edges intact. Rows of 1 KB (an extra
+// column, ignored) make it 61 MB in 60,000 rows.
+TEST(Replay, FilesLongerThanTheCsvReadersBufferAreReadWhole) {
+  const fs::path d = temp_dir();
+  constexpr int kRows = 60'000;
+  {
+    std::ofstream out(d / "r.csv");
+    out << "time_s,range_m,scan_azimuth_deg,flags,note\n";
+    const std::string note(1'000, 'x');
+    for (int i = 0; i < kRows; ++i) out << i << ".5," << 400 + i % 97 << ".25," << i % 360 << ",1," << note << "\n";
+  }
+  ASSERT_GT(fs::file_size(d / "r.csv"), std::uintmax_t{48} << 20);
+  auto check = [&](const std::vector<ReturnSample>& r) {
+    ASSERT_EQ(r.size(), static_cast<std::size_t>(kRows));
+    for (int i = 0; i < kRows; ++i) {
+      ASSERT_EQ(r[i].time_ns, std::int64_t{i} * 1'000'000'000 + 500'000'000) << i;
+      ASSERT_EQ(r[i].range_m, 400 + i % 97 + 0.25) << i;  // exact in binary
+    }
+  };
+  check(read_returns_csv(d / "r.csv"));
+  ReturnsCsvStream s(d / "r.csv", {});
+  for (int pass = 0; pass < 2; ++pass) {
+    s.rewind();
+    std::vector<ReturnSample> all, chunk(7'777);
+    for (std::size_t n; (n = s.read(chunk)) > 0;) all.insert(all.end(), chunk.begin(), chunk.begin() + static_cast<std::ptrdiff_t>(n));
+    check(all);
+  }
+  fs::remove_all(d);
+}
+
 // The streams the streaming batch reads: each pass (after rewind) gives exactly what the readers
 // give, through the prefetching thread too, and a bad row deep in the file is reported through it
 // with the file, line and column, on every pass that reaches it.
@@ -499,6 +531,11 @@ TEST(Replay, BadInputNamesFileLineAndColumn) {
   std::ofstream(d / "i.csv") << "time_s,latitude_deg,longitude_deg,height_m,roll_deg,pitch_deg,heading_deg\n"
                                 "1.0,95,20,30,1,2,3\n";
   EXPECT_NE(error_of([&] { read_ins_csv(d / "i.csv", {}); }).find(":2: column 'latitude_deg'"), std::string::npos);
+  // A file that cannot be opened is named, with the reason.
+  EXPECT_EQ(error_of([&] { read_returns_csv(d / "absent.csv"); }),
+            (d / "absent.csv").string() + ": Can not open file \"" + (d / "absent.csv").string() +
+                "\" because \"No such file or directory\".");
+  EXPECT_NE(error_of([&] { InsCsvStream s(d / "absent.csv", {}); }).find("Can not open file"), std::string::npos);
   std::ofstream(d / "t.sbet", std::ios::binary) << std::string(200, '\0');
   EXPECT_NE(error_of([&] { read_sbet(d / "t.sbet", 0, {}); }).find("truncated record after record 1"),
             std::string::npos);

@@ -41,6 +41,40 @@ using Reader13 = io::CSVReader<13, io::trim_chars<' ', '\t'>, io::double_quote_e
 }
 
 // The CSV library's errors carry the line (or -1 when it could not tell, as for binary junk).
+// The CSV library reads a file through a 48 MB buffer of its own, 32 MB of it at once when the
+// file is opened (blocks of 16 MB): with 4 KiB pages, 8,000 page faults before the first row,
+// which took 82 ms of returns.csv's opening and 44 ms of an 18 MB ins.csv's on the 2-core test
+// machine (strace), on the calling thread before anything else could start. This source reads as
+// the library's own does (unbuffered fread), asking first for huge pages on the part of the
+// buffer about to be written: the buffer is untouched until that first read, so the advice
+// applies to its first writing (advise_huge_pages; a hint, the bytes read are the same).
+class HugePageFileSource final : public io::ByteSourceBase {
+ public:
+  // Opens `name` as the library would, with the library's error when it cannot.
+  static std::unique_ptr<io::ByteSourceBase> open(const std::string& name) {
+    FILE* f = std::fopen(name.c_str(), "rb");
+    if (f == nullptr) {
+      const int e = errno;
+      io::error::can_not_open_file err;
+      err.set_errno(e);
+      err.set_file_name(name.c_str());
+      throw err;
+    }
+    return std::unique_ptr<io::ByteSourceBase>(new HugePageFileSource(f));
+  }
+  HugePageFileSource(const HugePageFileSource&) = delete;
+  HugePageFileSource& operator=(const HugePageFileSource&) = delete;
+  ~HugePageFileSource() override { std::fclose(file_); }
+  int read(char* buffer, int size) override {
+    advise_huge_pages(buffer, static_cast<std::size_t>(size));
+    return static_cast<int>(std::fread(buffer, 1, static_cast<std::size_t>(size), file_));
+  }
+
+ private:
+  explicit HugePageFileSource(FILE* f) : file_(f) { std::setvbuf(file_, nullptr, _IONBF, 0); }
+  FILE* file_;
+};
+
 [[noreturn]] void rethrow_csv(const std::filesystem::path& f, const io::error::base& e) {
   if (const auto* wl = dynamic_cast<const io::error::with_file_line*>(&e); wl != nullptr && wl->file_line < 0) {
     throw ReplayError(f.string() + ": not a readable CSV file (binary data, or an unterminated quote): " +
@@ -141,7 +175,7 @@ struct InsCsvStream::Impl {
   void open() {
     try {
       in.reset();  // its 48 MB buffer freed before the next one is taken
-      in = std::make_unique<Reader13>(file.string());
+      in = std::make_unique<Reader13>(file.string(), HugePageFileSource::open(file.string()));
       in->read_header(io::ignore_extra_column | io::ignore_missing_column, "time_s", "latitude_deg",
                       "longitude_deg", "height_m", "roll_deg", "pitch_deg", "heading_deg",
                       "sigma_roll_deg", "sigma_pitch_deg", "sigma_heading_deg", "sigma_north_m",
@@ -264,7 +298,7 @@ struct ReturnsCsvStream::Impl {
   void open() {
     try {
       in.reset();  // its 48 MB buffer freed before the next one is taken
-      in = std::make_unique<Reader4>(file.string());
+      in = std::make_unique<Reader4>(file.string(), HugePageFileSource::open(file.string()));
       in->read_header(io::ignore_extra_column, "time_s", "range_m", "scan_azimuth_deg", "flags");
     } catch (const io::error::base& e) {
       rethrow_csv(file, e);
@@ -325,7 +359,7 @@ PingsFile read_pings_csv(const std::filesystem::path& file, const TimeSelection&
   std::uint64_t pings_inside = 0;
   bool keep_ping = false;
   try {
-    io::CSVReader<6, io::trim_chars<' ', '\t'>, io::double_quote_escape<',', '"'>> in(file.string());
+    io::CSVReader<6, io::trim_chars<' ', '\t'>, io::double_quote_escape<',', '"'>> in(file.string(), HugePageFileSource::open(file.string()));
     in.read_header(io::ignore_extra_column | io::ignore_missing_column, "time_s", "ping", "beam_angle_deg", "range_m",
                    "twtt_s", "flags");
     for (const char* col : {"time_s", "ping", "beam_angle_deg", "flags"}) {
@@ -375,7 +409,7 @@ PingsFile read_pings_csv(const std::filesystem::path& file, const TimeSelection&
 SoundSpeedProfile read_svp_csv(const std::filesystem::path& file) {
   std::vector<SoundSpeedSample> samples;
   try {
-    io::CSVReader<2, io::trim_chars<' ', '\t'>, io::double_quote_escape<',', '"'>> in(file.string());
+    io::CSVReader<2, io::trim_chars<' ', '\t'>, io::double_quote_escape<',', '"'>> in(file.string(), HugePageFileSource::open(file.string()));
     in.read_header(io::ignore_extra_column, "depth_m", "sound_speed_mps");
     char *d = nullptr, *c = nullptr;
     while (in.read_row(d, c)) {
