@@ -23,7 +23,8 @@ for key in ("sigma0_squared", "returns_used", "returns_rejected", "iterations", 
 assert r["returns_used"] > 1800
 # Work counted honestly: every linearisation pass, at least one per step plus the two initial ones.
 assert r["passes"] >= r["iterations"] + 2 and r["seconds_per_pass"] > 0, (r["passes"], r["iterations"])
-# Each pass timed: as many times as passes, each positive, adding up to no more than the whole.
+# Each pass timed: as many times as passes, each positive, adding up to the whole adjustment's
+# time (passes x seconds_per_pass, within 5 %).
 ps = r["pass_seconds"]
 assert len(ps) == r["passes"] and all(t > 0 for t in ps), ps
 assert abs(sum(ps) - r["seconds_per_pass"] * r["passes"]) <= 0.05 * sum(ps) + 1e-3, (ps, r["seconds_per_pass"])
