@@ -178,6 +178,9 @@ TEST(Replay, StreamsReadTheSameOnEveryPassAndReportErrorsThroughThePrefetch) {
   ASSERT_EQ(prefetch.read(head), 4096u);
   prefetch.rewind();
   EXPECT_TRUE(same_returns(drain(prefetch, ReturnSample{}, 4096), ret));
+  // Read in parts smaller than its chunk (1000 does not divide 4096): the same rows, in order.
+  prefetch.rewind();
+  EXPECT_TRUE(same_returns(drain(prefetch, ReturnSample{}, 1000), ret));
 
   // A bad row near the end.
   {

@@ -12,6 +12,7 @@
 #include <pthread.h>  // pthread_setname_np
 #include <unistd.h>
 #include <condition_variable>
+#include <deque>
 #include <exception>
 #include <mutex>
 #include <stdexcept>
@@ -587,42 +588,56 @@ std::size_t InsSigmaStream::read(std::span<InsSample> out) {
 }
 
 struct PrefetchingReturnStream::Impl {
+  // Chunks read ahead and not yet handed over. With one, the reader stopped whenever the caller
+  // was slow to take it, and a first batch pass (parser, preparation and adjustment on two
+  // cores) left a fifth of both cores idle (perf, 10-minute sortie).
+  static constexpr std::size_t kAhead = 3;
+  struct Chunk {
+    std::vector<ReturnSample> rows;
+    std::size_t n = 0;
+    std::exception_ptr error;  // of the read that ended the stream here
+  };
   ReturnStream& inner;
   std::size_t chunk;
   std::mutex m;
   std::condition_variable cv;
-  std::vector<ReturnSample> ready;  // filled by the reader thread
-  std::size_t ready_n = 0;
-  bool have = false, end = false, stop = false;
+  std::deque<Chunk> ready;               // filled by the reader thread, in order
+  std::vector<std::vector<ReturnSample>> spare;  // buffers handed back
+  std::size_t ready_at = 0;  // of ready.front(), handed over already (a read smaller than the chunk)
+  bool end = false, stop = false;
   bool started = false;  // the reader runs (from the first read or rewind on)
-  std::exception_ptr error;
   std::thread reader;
   Impl(ReturnStream& s, std::size_t c) : inner(s), chunk(std::max<std::size_t>(c, 1)) {}
   void start() {
     started = true;
-    have = end = stop = false;
-    error = nullptr;
+    end = stop = false;
+    ready_at = 0;
+    for (Chunk& c : ready) spare.push_back(std::move(c.rows));
+    ready.clear();
     reader = std::thread([this] {
       pthread_setname_np(pthread_self(), "calmon-read");  // for top -H and perf
-      std::vector<ReturnSample> buf(chunk);
       for (;;) {
-        std::size_t n = 0;
-        std::exception_ptr e;
-        try {
-          n = inner.read(buf);
-        } catch (...) {
-          e = std::current_exception();
+        Chunk c;
+        {
+          std::unique_lock lock(m);
+          cv.wait(lock, [&] { return ready.size() < kAhead || stop; });
+          if (stop) return;
+          if (!spare.empty()) {
+            c.rows = std::move(spare.back());
+            spare.pop_back();
+          }
         }
-        std::unique_lock lock(m);
-        cv.wait(lock, [&] { return !have || stop; });
-        if (stop) return;
-        ready.swap(buf);
-        buf.resize(chunk);
-        ready_n = n;
-        error = e;
-        have = true;
+        c.rows.resize(chunk);
+        try {
+          c.n = inner.read(c.rows);
+        } catch (...) {
+          c.error = std::current_exception();
+        }
+        const bool last = c.n == 0 || c.error;
+        std::lock_guard lock(m);
+        ready.push_back(std::move(c));
         cv.notify_all();
-        if (n == 0 || e) return;
+        if (last) return;
       }
     });
   }
@@ -647,25 +662,34 @@ void PrefetchingReturnStream::rewind() {
   impl_->start();
 }
 std::size_t PrefetchingReturnStream::read(std::span<ReturnSample> out) {
-  // Whole chunks are handed over: `out` must hold one (StreamingPreparation reads in chunks).
+  // A chunk is handed over whole where `out` holds it (StreamingPreparation reads chunks of its
+  // own size), or in parts over as many reads.
   Impl& p = *impl_;
   if (!p.started) p.start();
   std::unique_lock lock(p.m);
   if (p.end) return 0;
-  p.cv.wait(lock, [&] { return p.have; });
-  if (p.error) {
+  p.cv.wait(lock, [&] { return !p.ready.empty(); });
+  Impl::Chunk& c = p.ready.front();
+  if (c.error) {
     p.end = true;
-    std::rethrow_exception(p.error);
+    std::rethrow_exception(c.error);
   }
-  if (p.ready_n > out.size()) throw std::logic_error("PrefetchingReturnStream::read: buffer smaller than the chunk");
-  const std::size_t n = p.ready_n;
-  std::copy_n(p.ready.begin(), n, out.begin());
-  // The reader fills this buffer again next, on its own core: evicted, its writes go to memory
-  // instead of taking each line back from this core (as the batch's chunks, run_pass).
-  evict_from_cache(p.ready.data(), n * sizeof(ReturnSample));
-  p.have = false;
-  if (n == 0) p.end = true;
-  p.cv.notify_all();
+  if (c.n == 0) {
+    p.end = true;
+    return 0;
+  }
+  const std::size_t n = std::min(out.size(), c.n - p.ready_at);
+  std::copy_n(c.rows.begin() + static_cast<std::ptrdiff_t>(p.ready_at), n, out.begin());
+  p.ready_at += n;
+  if (p.ready_at == c.n) {
+    // The reader fills this buffer again, on its own core: evicted, its writes go to memory
+    // instead of taking each line back from this core (as the batch's chunks, run_pass).
+    evict_from_cache(c.rows.data(), c.n * sizeof(ReturnSample));
+    p.spare.push_back(std::move(c.rows));
+    p.ready.pop_front();
+    p.ready_at = 0;
+    p.cv.notify_all();
+  }
   return n;
 }
 

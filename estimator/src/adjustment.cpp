@@ -1608,7 +1608,7 @@ AdjustmentResult calibrate_batch(const SensorModel& sensor, ReturnStream& return
                                  std::int64_t ins_max_gap_ns, const PreparationOptions& preparation,
                                  const AdjustmentOptions& options, PreparationCounts* counts, int threads) {
   return latency_rounds(preparation, options, [&](const PreparationOptions& prep, const ParamVector& start) {
-    StreamingPreparation source(returns, ins, ins_max_gap_ns, prep, 65'536, threads);
+    StreamingPreparation source(returns, ins, ins_max_gap_ns, prep, StreamingPreparation::kDefaultChunk, threads);
     AdjustmentResult r = adjust(sensor, source, options, &start);
     if (counts != nullptr) *counts = source.counts();
     return r;

@@ -159,9 +159,10 @@ class InsSigmaStream final : public InsStream {
   std::size_t outside_ = 0, outside_pass_ = 0;
 };
 
-/// Reads the inner stream ahead on a second thread, one chunk while the caller works on the
-/// last (parsing CSV costs as much as adjusting the returns). Errors of the inner stream are
-/// rethrown by read().
+/// Reads the inner stream ahead on a second thread, up to three chunks while the caller works
+/// on the last (parsing CSV costs as much as adjusting the returns). A read smaller than the
+/// chunk takes part of it, the next read the rest. Errors of the inner stream are rethrown by
+/// read(), in their place in the stream.
 class PrefetchingReturnStream final : public ReturnStream {
  public:
   explicit PrefetchingReturnStream(ReturnStream& inner, std::size_t chunk = 65'536);

@@ -319,8 +319,13 @@ struct MappedChunk {
 
 class StreamingPreparation final : public ObservationSource {
  public:
+  /// Observations a chunk holds by default (6 MB of them). On two threads up to five chunks are
+  /// in flight, each first written by the preparing thread: at 65,536 (25 MB a chunk) zeroing
+  /// their fresh pages cost it 0.1-0.2 s of the 10-minute sortie's first two passes (perf), and
+  /// the peak RSS was 272 MB against 155 MB now. The chunk does not change what is computed.
+  static constexpr std::size_t kDefaultChunk = 16'384;
   StreamingPreparation(ReturnStream& returns, InsStream& ins, std::int64_t ins_max_gap_ns,
-                       const PreparationOptions& options, std::size_t chunk = 65'536, int threads = 1);
+                       const PreparationOptions& options, std::size_t chunk = kDefaultChunk, int threads = 1);
   void for_each(const std::function<void(std::span<const Observation>)>& chunk) override;
   /// With threads = 2, runs of 256 observations mapped on the preparing thread as soon as they
   /// are prepared (the run's observations never written into the chunk), as many of them as
