@@ -320,6 +320,42 @@ TEST(Adjustment, HonestSigmaMatchesTheSpreadUnderSharedAndSlowInsErrors) {
 }
 
 
+// The last step taken without the pass at its point (AdjustmentOptions::fuse_passes): a
+// calibration near its reference (the start at the truth, a first step of a few formal sigmas)
+// makes the honest covariance's sums in its second pass, with the first linearisation's gains,
+// and ends there when the step from that point is below 0.1 sigma. Against passes of their own
+// (fuse_passes off: the first linearisation, each trial point and the sums in passes of their
+// own, ending where a step is below 1e-4 sigma; five passes, three iterations here): two passes
+// and two iterations, the same estimate to rounding (both end at the second point; 1e-9 of a
+// formal sigma, measured 1e-14), the formal sigma to 1e-5 of itself (the covariance of a point
+// less than 0.1 sigma away; measured 1e-6) and the honest sigma to 3e-3 of itself (its gains one
+// step old; measured 2e-6 to 1.5e-3, a hundredth of the sigma's own uncertainty over 40 seeds).
+TEST(Adjustment, LastStepIsTakenWithoutItsPass) {
+  for (const std::uint64_t seed : {79u, 80u, 81u}) {
+    const sim::Scenario sc = slow_ins_production_line(seed);
+    AdjustmentOptions o = options_for(sc, kBoresight);
+    give_slow_ins_errors(sc, o);
+    o.initial = sc.truth;
+    const SimRun fused = run(sc, o, 5.0);
+    o.fuse_passes = false;
+    const SimRun separate = run(sc, o, 5.0);
+    ASSERT_EQ(fused.result.status, AdjustmentStatus::ok) << seed;
+    ASSERT_EQ(separate.result.status, AdjustmentStatus::ok) << seed;
+    EXPECT_EQ(fused.result.passes, 2) << seed;
+    EXPECT_EQ(fused.result.iterations, 2) << seed;
+    EXPECT_EQ(fused.result.iterations + 1, separate.result.iterations) << seed;
+    EXPECT_EQ(fused.result.returns_used, separate.result.returns_used) << seed;
+    for (Param p : fused.result.estimated) {
+      const double formal = separate.result.sigma_formal[index(p)];
+      EXPECT_NEAR(fused.result.estimate[index(p)], separate.result.estimate[index(p)], 1e-9 * formal)
+          << seed << " " << name(p);
+      EXPECT_NEAR(fused.result.sigma_formal[index(p)], formal, 1e-5 * formal) << seed << " " << name(p);
+      EXPECT_NEAR(fused.result.sigma[index(p)], separate.result.sigma[index(p)], 3e-3 * separate.result.sigma[index(p)])
+          << seed << " " << name(p);
+    }
+  }
+}
+
 // Passes made together against the same work in passes of their own (AdjustmentOptions::
 // fuse_passes). (1) The first linearisation in the pass that finds the start surfaces: the same
 // rows, added to the segments' sums in another order where a return's z was near the gate, so
@@ -399,7 +435,7 @@ namespace {
 // returns added there as well inside 0.75 of the gate by the robust scale so far (a rough first
 // quarter: range noise of 0.3 m) would not all pass the gate of the whole pass's scale. The
 // adjustment must then make it in a pass of its own, exactly as with fuse_passes off: estimates
-// equal to the bit, one pass fewer only for the honest covariance's sums.
+// equal to the bit, fewer passes only for the honest covariance's sums and the last step's.
 TEST(Adjustment, FirstLinearisationIsMadeApartWhenTheSeaCalms) {
   const sim::Scenario sc = slow_ins_production_line(78);
   AdjustmentOptions o = options_for(sc, kBoresight);
@@ -426,14 +462,20 @@ TEST(Adjustment, FirstLinearisationIsMadeApartWhenTheSeaCalms) {
   const AdjustmentResult fused = adjust(palmer, obs, segments, o);
   ASSERT_EQ(fused.status, AdjustmentStatus::ok);
   ASSERT_EQ(separate.status, AdjustmentStatus::ok);
-  EXPECT_EQ(fused.passes + 1, separate.passes);
-  EXPECT_EQ(fused.iterations, separate.iterations);
+  // Two passes fewer: the honest covariance's sums, and the pass at the last step's point (taken
+  // without it, LastStepIsTakenWithoutItsPass), which also ends one iteration sooner; the
+  // covariance is then the point's before, less than 0.1 sigma away.
+  EXPECT_EQ(fused.passes + 2, separate.passes);
+  EXPECT_EQ(fused.iterations + 1, separate.iterations);
   EXPECT_EQ(fused.returns_used, separate.returns_used);
   EXPECT_EQ(fused.returns_rejected, separate.returns_rejected);
   for (Param p : all_params()) {
     EXPECT_EQ(fused.estimate[index(p)], separate.estimate[index(p)]) << name(p);
-    EXPECT_EQ(fused.sigma_formal[index(p)], separate.sigma_formal[index(p)]) << name(p);
-    EXPECT_NEAR(fused.sigma[index(p)], separate.sigma[index(p)], 1e-4 * separate.sigma[index(p)]) << name(p);
+    EXPECT_NEAR(fused.sigma_formal[index(p)], separate.sigma_formal[index(p)], 1e-5 * separate.sigma_formal[index(p)])
+        << name(p);
+    // The honest sigma's gains are then one step older (as LastStepIsTakenWithoutItsPass):
+    // 3e-3 of itself, measured 1.9e-3 for yaw.
+    EXPECT_NEAR(fused.sigma[index(p)], separate.sigma[index(p)], 3e-3 * separate.sigma[index(p)]) << name(p);
   }
 }
 

@@ -945,14 +945,37 @@ AdjustmentResult Adjuster::run() {
       st[k].tilt_north_rad += ds[1];
       st[k].tilt_east_rad += ds[2];
     }
-    // A step this small is expected to be the last but one (Gauss-Newton's steps here shrink by
-    // a factor of 100-1000 each), so the point it tries is expected to be the solution: the
-    // honest covariance's sums are made in the same pass, with lin's gains (by default the step
-    // moves the geometry they depend on by less than a tenth of a sigma; the test
-    // Adjustment.FusedScorePassAgreesWithTheSeparatePass holds the result to the separate
-    // pass's). If it is not the solution they are dropped and a pass after convergence makes them.
+    // A step below 0.1 sigma (1000 times the convergence ratio) is expected to be the last but
+    // one: Gauss-Newton's steps here shrink by a factor of 60-1200 each (220, 1220, 850 and 1100,
+    // then 64, on the 1-minute to 5-hour sortie simulations of bench/batch_scale.sh). Where lin's
+    // point already has the honest covariance's sums, that step is the last: taken without the
+    // pass at its point, which would only confirm it. The estimate is the one that pass would
+    // have ended with where its step is below the convergence ratio (the same step from the same
+    // point), and otherwise within that step of it (below 0.1 sigma / 60); the covariance,
+    // weights and gate are lin's, of a point less than 0.1 sigma from the estimate. Estimates the
+    // same to the bit on 1 minute to 1 hour, 3e-4 sigma on 5 hours; sigmas within 2e-4 of
+    // themselves (bench/batch_scale.sh against the release before).
+    if (opt_.fuse_passes && lambda == 0.0 && score_at_lin && step_ratio < 1000.0 * opt_.convergence_sigma_ratio) {
+      x = xt;
+      s = std::move(st);
+      converged = true;
+      break;
+    }
+    // The point a step that small tries is expected to be the solution: the honest covariance's
+    // sums are made in the same pass, with lin's gains (by default the step moves the geometry
+    // they depend on by less than a tenth of a sigma; Adjustment.FusedPassesAgreeWithSeparate-
+    // Passes holds the result to the separate pass's). So is the first step from the start where
+    // it is below 50 sigma (a calibration near its reference; 5-41 sigma on the sortie
+    // simulations): its point is expected to be within 0.1 sigma of the solution, and the step
+    // above then ends the adjustment there after two passes. Its gains are one step of up to 50
+    // sigma old (the honest sigma moves by 1e-5 to 2e-4 of itself on the sortie simulations, by
+    // 6e-4 for 70 sigma in the test). If the point is not the solution the sums are dropped and
+    // a later pass makes them.
     std::optional<ScoreSums> sums;
-    if (opt_.fuse_passes && step_ratio < 1000.0 * opt_.convergence_sigma_ratio) sums.emplace(n_, opt_, lin);
+    if (opt_.fuse_passes &&
+        (step_ratio < 1000.0 * opt_.convergence_sigma_ratio || (it == 1 && lambda == 0.0 && step_ratio < 50.0))) {
+      sums.emplace(n_, opt_, lin);
+    }
     linearise(xt, st, scale, trial, sums ? &*sums : nullptr);
     if (trial.cost <= lin.cost * (1.0 + 1e-12)) {
       x = xt;
