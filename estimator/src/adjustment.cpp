@@ -967,10 +967,10 @@ AdjustmentResult Adjuster::run() {
     // Passes holds the result to the separate pass's). So is the first step from the start where
     // it is below 50 sigma (a calibration near its reference; 5-41 sigma on the sortie
     // simulations): its point is expected to be within 0.1 sigma of the solution, and the step
-    // above then ends the adjustment there after two passes. Its gains are one step of up to 50
-    // sigma old (the honest sigma moves by 1e-5 to 2e-4 of itself on the sortie simulations, by
-    // 6e-4 for 70 sigma in the test). If the point is not the solution the sums are dropped and
-    // a later pass makes them.
+    // above then ends the adjustment there after two passes. Its gains are then one step of up to
+    // 50 sigma older than the estimate's point: the honest sigma moves by 1e-5 to 2e-4 of itself
+    // on the sortie simulations, up to 1.9e-3 in the tests (LastStepIsTakenWithoutItsPass). If
+    // the point is not the solution the sums are dropped and a later pass makes them.
     std::optional<ScoreSums> sums;
     if (opt_.fuse_passes &&
         (step_ratio < 1000.0 * opt_.convergence_sigma_ratio || (it == 1 && lambda == 0.0 && step_ratio < 50.0))) {

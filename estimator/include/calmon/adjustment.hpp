@@ -103,9 +103,11 @@ struct AdjustmentOptions {
   double gate_sigma = 4.0;
   std::size_t min_returns_per_segment = 20;
   // Make the first linearisation in the pass that finds the start surfaces, and the honest
-  // covariance's sums in the pass that linearises the expected solution (the default: two passes
-  // fewer), instead of each in a pass of its own; the results agree to rounding and the last
-  // step's effect on the gains (see Adjuster::run and initial_surfaces).
+  // covariance's sums in the pass that linearises the expected solution, and take a last step
+  // below 0.1 sigma without the pass that would confirm it (the default: two or three passes
+  // fewer), instead of each in a pass of its own; the estimates agree to rounding (or within that
+  // last step's successor), the sigmas to the effect of a step or two on the gains (see
+  // Adjuster::run and initial_surfaces).
   bool fuse_passes = true;
   ObservabilityOptions observability;
   // Called after every pass over the returns with the passes made so far (progress on a
