@@ -973,7 +973,7 @@ AdjustmentResult Adjuster::run() {
     // the point is not the solution the sums are dropped and a later pass makes them.
     std::optional<ScoreSums> sums;
     if (opt_.fuse_passes &&
-        (step_ratio < 1000.0 * opt_.convergence_sigma_ratio || (it == 1 && lambda == 0.0 && step_ratio < 50.0))) {
+        (step_ratio < 1000.0 * opt_.convergence_sigma_ratio || (it == 1 && step_ratio < 50.0))) {
       sums.emplace(n_, opt_, lin);
     }
     linearise(xt, st, scale, trial, sums ? &*sums : nullptr);
