@@ -526,6 +526,38 @@ TEST(Adjustment, SlowShareOfOneReturnEqualsTheSixComponentForm) {
   }
 }
 
+// The white INS columns and the score of an interval's returns summed by white_share_single
+// (the fixed kernel for three parameters, the loop for the others) against the outer products
+// written out with Eigen: Ta = sum (1 - f) h d^T, Tb = sum f h d^T, score = sum g h. Fifty
+// returns of realistic scale, as an interval at 10 kHz and 200 Hz has. Tolerance 1e-13 of the
+// largest entry: the same products, summed in the same order but for the Eigen expression's.
+TEST(Adjustment, WhiteShareOfReturnsEqualsTheirOuterProducts) {
+  std::mt19937_64 rng(12);
+  std::normal_distribution<double> n01;
+  std::uniform_real_distribution<double> u01(0.0, 1.0);
+  for (const int n : {3, 9, 13}) {
+    using MatN6 = Eigen::Matrix<double, Eigen::Dynamic, 6>;
+    MatN6 Ta = MatN6::Zero(n, 6), Tb = MatN6::Zero(n, 6), Ra = Ta, Rb = Tb;
+    Eigen::VectorXd score = Eigen::VectorXd::Zero(n), rscore = score;
+    for (int r = 0; r < 50; ++r) {
+      Eigen::VectorXd h(n);
+      for (int i = 0; i < n; ++i) h[i] = 1e3 * n01(rng);
+      Eigen::Matrix<double, 6, 1> d;
+      for (int c = 0; c < 6; ++c) d[c] = (c < 3 ? 400.0 : 1.0) * n01(rng);
+      const double f = u01(rng), g = 0.2 * n01(rng);
+      white_share_single(Ta.data(), Tb.data(), score.data(), h.data(), d.data(), f, g, n);
+      Ra += (1.0 - f) * h * d.transpose();
+      Rb += f * h * d.transpose();
+      rscore += g * h;
+    }
+    const double largest = std::max(Ra.cwiseAbs().maxCoeff(), Rb.cwiseAbs().maxCoeff());
+    ASSERT_GT(largest, 0.0);
+    EXPECT_LE((Ta - Ra).cwiseAbs().maxCoeff(), 1e-13 * largest) << "n " << n;
+    EXPECT_LE((Tb - Rb).cwiseAbs().maxCoeff(), 1e-13 * largest) << "n " << n;
+    EXPECT_LE((score - rscore).cwiseAbs().maxCoeff(), 1e-13 * rscore.cwiseAbs().maxCoeff()) << "n " << n;
+  }
+}
+
 // The Woodbury reduction of one INS group equals the dense generalised least squares of the
 // same rows: V^T (W^-1 + U S U^T)^-1 V with W the sensor weights, U the rows [(1 - f) d, f d] and
 // S the two solutions' white covariance. Random rows of realistic scale (partials of order 1 to

@@ -200,6 +200,7 @@ class ScoreSums {
   // The sums, with the tilt prior's share from lin's gains (the solution's).
   ScoreCovariance finish(const Linearisation& lin) {
     close_group();
+    flush_interval();
     for (const auto& rec : records_) record_flush(rec);
     records_.clear();
     out_.sensor = out_.sensor.selfadjointView<Eigen::Lower>();
@@ -262,6 +263,7 @@ class ScoreSums {
   }
   void close_group();
   void add_single(const ReturnKeys& o, const LinearisedReturn& lr);  // weighted as independent
+  void flush_interval();  // interval_'s sums to the solutions' records
   // The white INS share of a group (or one return) interpolated between the solutions at
   // start_ns and end_ns, its columns Ta and Tb split between them (an unknown interval: both 0).
   void add_white_ins(std::int64_t start_ns, std::int64_t end_ns, const MatN6& Ta, const MatN6& Tb,
@@ -282,6 +284,13 @@ class ScoreSums {
   MatNQ B_red_;
   std::int64_t group_time_ns_ = 0;
   std::vector<Record> records_;
+  // add_single's sums of the white INS columns of the returns of one interval so far.
+  struct OpenInterval {
+    bool open = false;
+    std::int64_t start_ns = 0, end_ns = 0;
+    Vec6 sigma;
+    MatN6 Ta, Tb;
+  } interval_;
   std::int64_t last_start_ns_ = std::numeric_limits<std::int64_t>::min();  // records older are flushed
   MatN6 F_;  // the slow errors' forward recursion
   double rho_dt_ = 0.0, rho_att_ = 1.0, rho_pos_ = 1.0;  // the correlation factors over rho_dt_
@@ -730,25 +739,38 @@ void ScoreSums::add_single(const ReturnKeys& o, const LinearisedReturn& lr) {
     h[static_cast<std::size_t>(i)] = lr.weight * a_red;
   }
   rank1_lower(out_.sensor.data(), h.data(), 1.0 / lr.weight_sensor, n);
-  VecN& score = seg_score_[k];
-  for (int i = 0; i < n; ++i) score[i] += lr.misclosure_m * h[static_cast<std::size_t>(i)];
-  const double f = o.ins_fraction;
   const Vec6& d = lr.d_ins;
-  MatN6 Ta(n, 6), Tb(n, 6);
-  for (int c = 0; c < 6; ++c) {
-    const double fa = (1.0 - f) * d[c], fb = f * d[c];
-    double* ta = Ta.col(c).data();
-    double* tb = Tb.col(c).data();
-    for (int i = 0; i < n; ++i) {
-      ta[i] = fa * h[static_cast<std::size_t>(i)];
-      tb[i] = fb * h[static_cast<std::size_t>(i)];
+  if (o.ins_start_ns == 0 && o.ins_end_ns == 0) {
+    // An unknown interval: the return's INS errors are its own.
+    MatN6 Ta = MatN6::Zero(n, 6), Tb = MatN6::Zero(n, 6);
+    white_share_single(Ta.data(), Tb.data(), seg_score_[k].data(), h.data(), d.data(), o.ins_fraction,
+                       lr.misclosure_m, n);
+    add_white_ins(0, 0, Ta, Tb, lr.sigma_ins, lr.sigma_ins);
+  } else {
+    // The interval's returns are summed together and meet the solutions' records once, when the
+    // next interval begins (at 10 kHz and 200 Hz, 50 returns an interval).
+    if (!interval_.open || o.ins_start_ns != interval_.start_ns || o.ins_end_ns != interval_.end_ns) {
+      flush_interval();
+      interval_.open = true;
+      interval_.start_ns = o.ins_start_ns;
+      interval_.end_ns = o.ins_end_ns;
+      interval_.sigma = lr.sigma_ins;  // a record keeps the sigmas of the first return that meets it
+      interval_.Ta.setZero(n, 6);
+      interval_.Tb.setZero(n, 6);
     }
+    white_share_single(interval_.Ta.data(), interval_.Tb.data(), seg_score_[k].data(), h.data(), d.data(),
+                       o.ins_fraction, lr.misclosure_m, n);
   }
-  add_white_ins(o.ins_start_ns, o.ins_end_ns, Ta, Tb, lr.sigma_ins, lr.sigma_ins);
   if (slow_) {
     step_correlation(o.time_ns);
     slow_share_single(out_.ins_slow.data(), F_.data(), h.data(), d.data(), slow_sigma_.data(), rho_att_, rho_pos_, n);
   }
+}
+
+void ScoreSums::flush_interval() {
+  if (!interval_.open) return;
+  add_white_ins(interval_.start_ns, interval_.end_ns, interval_.Ta, interval_.Tb, interval_.sigma, interval_.sigma);
+  interval_.open = false;
 }
 
 void ScoreSums::add_white_ins(std::int64_t start_ns, std::int64_t end_ns, const MatN6& Ta, const MatN6& Tb,

@@ -183,6 +183,49 @@ void slow_share_single(double* __restrict A, double* __restrict F, const double*
   }
 }
 
+namespace {
+
+// white_share_single's sums, the same products in the same order; N fixed, the inputs taken into
+// registers one by one (as slow_share_fixed: h was just stored entry by entry).
+template <int N>
+void white_share_fixed(double* __restrict Ta, double* __restrict Tb, double* __restrict score,
+                       const double* __restrict h_in, const double* __restrict d, double f, double g) {
+  double h[N];
+#pragma GCC unroll 16
+  for (int i = 0; i < N; ++i) h[i] = one_by_one(h_in[i]);
+#pragma GCC unroll 16
+  for (int i = 0; i < N; ++i) score[i] += g * h[i];
+#pragma GCC unroll 6
+  for (int c = 0; c < 6; ++c) {
+    const double dc = one_by_one(d[c]);
+    const double fa = (1.0 - f) * dc, fb = f * dc;
+    double* __restrict ta = Ta + c * N;
+    double* __restrict tb = Tb + c * N;
+#pragma GCC unroll 16
+    for (int i = 0; i < N; ++i) {
+      ta[i] += fa * h[i];
+      tb[i] += fb * h[i];
+    }
+  }
+}
+
+}  // namespace
+
+void white_share_single(double* __restrict Ta, double* __restrict Tb, double* __restrict score, const double* __restrict h,
+                        const double* __restrict d, double f, double g, int n) {
+  if (n == 3) return white_share_fixed<3>(Ta, Tb, score, h, d, f, g);  // boresight alone
+  for (int i = 0; i < n; ++i) score[i] += g * h[i];
+  for (int c = 0; c < 6; ++c) {
+    const double fa = (1.0 - f) * d[c], fb = f * d[c];
+    double* __restrict ta = Ta + c * n;
+    double* __restrict tb = Tb + c * n;
+    for (int i = 0; i < n; ++i) {
+      ta[i] += fa * h[i];
+      tb[i] += fb * h[i];
+    }
+  }
+}
+
 void SegmentNormals::reset(int n_params, bool consider) {
   n = n_params;
   with_consider = consider;

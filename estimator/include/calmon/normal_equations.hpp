@@ -155,6 +155,13 @@ void slow_share_lower(double* A, const double* u, const double* f, double v, int
 /// of slow_share_lower make six (the same to rounding; Adjustment.SlowShareOfOneReturnEquals...).
 void slow_share_single(double* A, double* F, const double* h, const double* d, const double* sigma, double rho_att,
                        double rho_pos, int n);
+/// A return's white INS columns and score in the same sums, for a return weighted as independent
+/// with influence h (n) and INS partials d (6) at fraction f of its interval and misclosure g:
+/// Ta += (1 - f) h d^T and Tb += f h d^T (column-major n x 6: its shares of the errors of the
+/// solutions before and after it), score += g h. Summed over an interval's returns before they
+/// meet the solutions' records (Adjustment.WhiteShareOfReturnsEqualsTheirOuterProducts).
+void white_share_single(double* Ta, double* Tb, double* score, const double* h, const double* d, double f, double g,
+                        int n);
 
 /// Directions that the data determine to within freeze_sigma_ratio times the bounds. A direction
 /// outside is not estimated: steps do not move along it and its covariance is the prior's.
