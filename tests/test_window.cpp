@@ -93,7 +93,7 @@ Fed feed(const sim::Scenario& sc, WindowedEstimator& w, double chunk_s = 1.0,
 TEST(BlockStatistics, Rank1KernelEqualsTheReference) {
   std::mt19937_64 rng(3);
   std::normal_distribution<double> n(0.0, 1.0);
-  for (int m : {7, 16, 25, 11}) {
+  for (int m : {3, 7, 16, 25, 11}) {
     Eigen::MatrixXd fast = Eigen::MatrixXd::Zero(m, m), batched = fast, ref = fast;
     Eigen::VectorXd v(m);
     std::vector<double> V, W;  // the rank-k kernel's queue (kRankBatch, and a short last one)

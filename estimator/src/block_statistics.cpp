@@ -101,11 +101,12 @@ inline void rankk_lower_fixed(double* __restrict A, const double* __restrict V, 
   }
 }
 
-// The batch's segment sums with three parameters ([a, c_s, g]: 7). Their row was just stored
-// entry by entry (SegmentNormals::add), so it is taken into registers one by one first: loaded
-// four at a time from memory it stalled (a fifth of rank1_lower_any's samples on that load).
-CALMON_CLONES void rank1_lower_7(double* __restrict A, const double* __restrict v_in, double w) {
-  constexpr int M = 7;
+// The batch's segment sums with three parameters ([a, c_s, g]: 7), and the honest covariance's
+// sensor share of three (ScoreSums::add_single). Their row was just stored entry by entry
+// (SegmentNormals::add, the influence h), so it is taken into registers one by one first:
+// loaded four at a time from memory it stalled (a fifth of rank1_lower_any's samples on that load).
+template <int M>
+inline void rank1_lower_registers(double* __restrict A, const double* __restrict v_in, double w) {
   double v[M];
 #pragma GCC unroll 8
   for (int i = 0; i < M; ++i) v[i] = one_by_one(v_in[i]);
@@ -117,6 +118,8 @@ CALMON_CLONES void rank1_lower_7(double* __restrict A, const double* __restrict 
     for (int i = j; i < M; ++i) col[i] += wv * v[i];
   }
 }
+CALMON_CLONES void rank1_lower_3(double* A, const double* v, double w) { rank1_lower_registers<3>(A, v, w); }
+CALMON_CLONES void rank1_lower_7(double* A, const double* v, double w) { rank1_lower_registers<7>(A, v, w); }
 CALMON_CLONES void rank1_lower_16(double* A, const double* v, double w) { rank1_lower_fixed<16>(A, v, w); }
 CALMON_CLONES void rank1_lower_25(double* A, const double* v, double w) { rank1_lower_fixed<25>(A, v, w); }
 CALMON_CLONES void rank1_lower_any(double* __restrict A, const double* __restrict v, double w, int m) {
@@ -137,6 +140,9 @@ CALMON_CLONES void rankk_lower_25(double* A, const double* V, const double* w) {
 
 void rank1_lower(double* A, const double* v, double w, int m) {
   switch (m) {
+    case 3:
+      rank1_lower_3(A, v, w);
+      break;
     case 7:
       rank1_lower_7(A, v, w);
       break;
