@@ -558,6 +558,40 @@ TEST(Adjustment, WhiteShareOfReturnsEqualsTheirOuterProducts) {
   }
 }
 
+// The honest covariance's white INS columns summed per INS interval (the default) against the
+// same columns added to the solutions' records return by return (sum_ins_intervals off, the
+// plain form), on production lines at 1 kHz under a 200 Hz INS (five returns an interval) with
+// slow INS errors modelled, boresight alone and with the lever arm and range bias (the fixed
+// kernel and the loop). The estimate does not depend on the sums: equal to the bit. The sigmas
+// to 1e-12 of themselves: the same products summed in another order (measured up to 1.6e-14).
+// A lost interval (the last one at the end of the pass, say) moves them by its share: by 1.2e-7
+// of roll's sigma here, tried.
+TEST(Adjustment, IntervalSumsEqualTheReturnByReturnSums) {
+  ParamMask seven = kBoresight;
+  for (const Param p : {Param::lever_arm_x, Param::lever_arm_y, Param::range_bias, Param::scan_azimuth_offset}) {
+    seven[static_cast<std::size_t>(index(p))] = true;
+  }
+  for (const ParamMask& mask : {kBoresight, seven}) {
+    for (const std::uint64_t seed : {91u, 92u}) {
+      const sim::Scenario sc = slow_ins_production_line(seed);
+      AdjustmentOptions o = options_for(sc, mask);
+      give_slow_ins_errors(sc, o);
+      const SimRun summed = run(sc, o, 5.0);
+      o.sum_ins_intervals = false;
+      const SimRun plain = run(sc, o, 5.0);
+      ASSERT_EQ(summed.result.status, AdjustmentStatus::ok) << seed;
+      ASSERT_EQ(plain.result.status, AdjustmentStatus::ok) << seed;
+      ASSERT_GE(summed.result.estimated.size(), 3u);
+      for (Param p : summed.result.estimated) {
+        EXPECT_EQ(summed.result.estimate[index(p)], plain.result.estimate[index(p)]) << seed << " " << name(p);
+        EXPECT_NEAR(summed.result.sigma[index(p)], plain.result.sigma[index(p)], 1e-12 * plain.result.sigma[index(p)])
+            << seed << " " << name(p);
+        EXPECT_EQ(summed.result.sigma_ins_slow[index(p)], plain.result.sigma_ins_slow[index(p)]) << seed << " " << name(p);
+      }
+    }
+  }
+}
+
 // The Woodbury reduction of one INS group equals the dense generalised least squares of the
 // same rows: V^T (W^-1 + U S U^T)^-1 V with W the sensor weights, U the rows [(1 - f) d, f d] and
 // S the two solutions' white covariance. Random rows of realistic scale (partials of order 1 to

@@ -740,12 +740,13 @@ void ScoreSums::add_single(const ReturnKeys& o, const LinearisedReturn& lr) {
   }
   rank1_lower(out_.sensor.data(), h.data(), 1.0 / lr.weight_sensor, n);
   const Vec6& d = lr.d_ins;
-  if (o.ins_start_ns == 0 && o.ins_end_ns == 0) {
-    // An unknown interval: the return's INS errors are its own.
+  if ((o.ins_start_ns == 0 && o.ins_end_ns == 0) || !opt_.sum_ins_intervals) {
+    // An unknown interval (the return's INS errors are its own), or the plain form: the return's
+    // columns meet the records by themselves.
     MatN6 Ta = MatN6::Zero(n, 6), Tb = MatN6::Zero(n, 6);
     white_share_single(Ta.data(), Tb.data(), seg_score_[k].data(), h.data(), d.data(), o.ins_fraction,
                        lr.misclosure_m, n);
-    add_white_ins(0, 0, Ta, Tb, lr.sigma_ins, lr.sigma_ins);
+    add_white_ins(o.ins_start_ns, o.ins_end_ns, Ta, Tb, lr.sigma_ins, lr.sigma_ins);
   } else {
     // The interval's returns are summed together and meet the solutions' records once, when the
     // next interval begins (at 10 kHz and 200 Hz, 50 returns an interval).

@@ -109,6 +109,11 @@ struct AdjustmentOptions {
   // last step's successor), the sigmas to the effect of a step or two on the gains (see
   // Adjuster::run and initial_surfaces).
   bool fuse_passes = true;
+  // The honest covariance's white INS columns of returns weighted as independent, summed per
+  // INS interval before they meet the two solutions' records (the default: once an interval),
+  // or added to the records return by return (the plain form the tests hold the first to; the
+  // same products, summed in another order).
+  bool sum_ins_intervals = true;
   ObservabilityOptions observability;
   // Called after every pass over the returns with the passes made so far (progress on a
   // terminal); nothing is done with its result.
