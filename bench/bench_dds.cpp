@@ -145,7 +145,7 @@ int main(int argc, char** argv) {
   {
     std::ofstream c(dir / "calmon.toml");
     c << "[sensor]\nid = \"lidar0\"\n[dds]\ndomain_id = " << domain << "\n[daemon]\nlog_dir = \"" << (dir / "logs").string()
-      << "\"\nqueue_returns = 10000000\nhealth_rate_hz = 20.0\nestimator_threads = " << threads << "\n[surface]\nroughness_m = 0.05\n";
+      << "\"\nqueue_returns = 10000000\nhealth_rate_hz = 100.0\nestimator_threads = " << threads << "\n[surface]\nroughness_m = 0.05\n";
     for (const char* p : {"boresight_roll", "boresight_pitch", "boresight_yaw"}) c << "[parameters." << p << "]\nsigma_deg = 0.001\n";
   }
   const pid_t daemon = fork();
@@ -183,8 +183,8 @@ int main(int argc, char** argv) {
   // with which each stream establishes its time).
   const std::size_t expected = sent - 9 * 1000;
   double done_s = 0;
-  for (int k = 0; k < 6000; ++k) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  for (int k = 0; k < 24000; ++k) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
     std::lock_guard lk(mu);
     if (health.returns_processed >= expected) {
       done_s = std::chrono::duration<double>(Clock::now() - t0).count();
@@ -196,8 +196,9 @@ int main(int argc, char** argv) {
     std::lock_guard lk(mu);
     h = health;
   }
-  // Health comes 20 times a second: the end is known to 50 ms; the publish time is exact.
-  std::printf("through calmond (daemon.estimator_threads = %d): %zu returns published in %.2f s (%.2f M returns/s), %llu taken and processed within %.1f s "
+  // Health comes 100 times a second: the end is known to 10 ms (polled every 5 ms); the publish
+  // time is exact.
+  std::printf("through calmond (daemon.estimator_threads = %d): %zu returns published in %.2f s (%.2f M returns/s), %llu taken and processed within %.2f s "
               "(%.2f M returns/s at least); refused %llu, DDS samples lost %llu, invalid %llu, aligner overflow %llu, "
               "outside INS %llu\n",
               threads, sent, publish_s, static_cast<double>(sent) / publish_s / 1e6, static_cast<unsigned long long>(h.returns_processed),
