@@ -8,6 +8,7 @@
 #include <Eigen/Cholesky>
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -15,6 +16,7 @@
 #include <numbers>
 #include <deque>
 #include <random>
+#include <string>
 
 namespace calmon {
 namespace {
@@ -163,6 +165,90 @@ TEST(BlockStatistics, SlowAttitudeKernelSumEqualsThePairByPairReference) {
   }
 }
 
+// The slow INS attitude error's effect on a response sum_k W_k e_k, by recursion, against the
+// double sum over every pair of blocks. Random W of spread over three decades, uneven block times
+// with gaps, rows for 3, 7 and 13 parameters, correlation times from a tenth of a block to far
+// longer than the window (a constant error). They differ only in the order of about K^2 additions:
+// 1e-12 of the largest entry is far above that rounding, and a mis-weighted pair (a step's decay
+// taken once too often, the diagonal counted twice) moves entries by order one of it.
+TEST(BlockStatistics, MarkovResponseCovarianceEqualsThePairByPairReference) {
+  std::mt19937_64 rng(12);
+  std::normal_distribution<double> nd(0.0, 1.0);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  for (int n : {3, 7, 13}) {
+    for (double tau : {0.1, 60.0, 1e9}) {
+      std::vector<MatN3> W;
+      std::vector<double> t;
+      double time = 1000.0;
+      for (int k = 0; k < 61; ++k) {
+        const double scale = std::pow(10.0, 3.0 * (u(rng) - 0.5));
+        MatN3 A(n, 3);
+        for (int i = 0; i < n; ++i)
+          for (int j = 0; j < 3; ++j) A(i, j) = scale * nd(rng);
+        W.push_back(A);
+        time += (u(rng) < 0.15 ? 3.0 : 1.0) * (0.9 + 0.2 * u(rng));
+        t.push_back(time);
+      }
+      const Eigen::Vector3d variance(1e-8, 2e-8, 5e-8);
+      const MatN fast = markov_response_covariance(W, t, variance, tau);
+      const MatN ref = markov_response_covariance_reference(W, t, variance, tau);
+      ASSERT_GT(ref.cwiseAbs().maxCoeff(), 0.0);
+      EXPECT_LT((fast - ref).cwiseAbs().maxCoeff(), 1e-12 * ref.cwiseAbs().maxCoeff()) << "n " << n << " tau " << tau;
+      EXPECT_EQ((fast - fast.transpose()).cwiseAbs().maxCoeff(), 0.0) << "symmetric";
+    }
+  }
+}
+
+// And against what it stands for: 20,000 first-order Gauss-Markov paths drawn exactly at uneven
+// block times (e_k = r e_{k-1} + sqrt(1 - r^2) sigma n_k, r = exp(-dt / tau)), their responses
+// sum_k W_k e_k, and the sample covariance's diagonal within 5 % of the formula (20,000 draws
+// estimate a variance to 1 %). W alternates in sign from block to block in one row, as yaw's
+// couplings do with the aircraft's oscillation, where the error's mean alone gives about zero.
+TEST(BlockStatistics, MarkovResponseCovarianceIsTheSpreadOfSimulatedPaths) {
+  std::mt19937_64 rng(13);
+  std::normal_distribution<double> nd(0.0, 1.0);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  const int n = 3, K = 60;
+  std::vector<MatN3> W;
+  std::vector<double> t;
+  double time = 0.0;
+  for (int k = 0; k < K; ++k) {
+    MatN3 A(n, 3);
+    for (int i = 0; i < n; ++i)
+      for (int j = 0; j < 3; ++j) A(i, j) = nd(rng);
+    A.row(2) = std::sin(2.0 * std::numbers::pi * k / 15.0) * Eigen::RowVector3d(1.0, -0.5, 0.2);
+    W.push_back(A);
+    time += 0.5 + u(rng);
+    t.push_back(time);
+  }
+  const Eigen::Vector3d sigma(1.0, 2.0, 0.5), variance = sigma.cwiseAbs2();
+  const double tau = 20.0;
+  const MatN C = markov_response_covariance(W, t, variance, tau);
+  constexpr int kDraws = 20000;
+  Eigen::VectorXd sum = Eigen::VectorXd::Zero(n), sum2 = Eigen::VectorXd::Zero(n);
+  for (int d = 0; d < kDraws; ++d) {
+    Eigen::Vector3d e;
+    for (int j = 0; j < 3; ++j) e[j] = sigma[j] * nd(rng);
+    Eigen::VectorXd r = W[0] * e;
+    for (int k = 1; k < K; ++k) {
+      const double rho = std::exp(-(t[k] - t[k - 1]) / tau);
+      for (int j = 0; j < 3; ++j) e[j] = rho * e[j] + std::sqrt(1.0 - rho * rho) * sigma[j] * nd(rng);
+      r += W[k] * e;
+    }
+    sum += r;
+    sum2 += r.cwiseAbs2();
+  }
+  for (int i = 0; i < n; ++i) {
+    const double mean = sum[i] / kDraws, var = sum2[i] / kDraws - mean * mean;
+    EXPECT_NEAR(var / C(i, i), 1.0, 0.05) << "row " << i;
+  }
+  // The error's mean over the window times the couplings' sum, the form this replaced, is far
+  // from the oscillating row's spread.
+  Eigen::Vector3d row_sum = Eigen::Vector3d::Zero();
+  for (const auto& A : W) row_sum += A.row(2).transpose();
+  EXPECT_LT(row_sum.cwiseAbs2().dot(variance), 0.1 * C(2, 2));
+}
+
 TEST(WindowedEstimator, EqualsTheBatchAdjustmentOnTheSameReturns) {
   sim::Scenario sc = production(1000.0, 40.0, 3);
   sc.ins = sim::InsErrors::pos_av_white();
@@ -200,44 +286,108 @@ TEST(WindowedEstimator, EqualsTheBatchAdjustmentOnTheSameReturns) {
   }
 }
 
-// Honesty on realistic INS errors: POS AV-class, correlated over a minute, shared by the returns
-// of each 200 Hz solution. The spread of the final 60 s window estimates over 80 seeds against
-// the mean reported sigma must lie in [0.8, 1.25] for all three angles; 80 seeds estimate a
-// spread to about 8 % (1/sqrt(2N)). (Yaw's error here comes mostly from the slow INS attitude
-// error, whose effect the aircraft's oscillations cancel over the window: the sandwich must not
-// count it twice.)
-TEST(WindowedEstimator, ReportedSigmaMatchesTheSpreadUnderCorrelatedErrors) {
-  constexpr int kSeeds = 80;
+// The final 60 s window's estimate of a production line with POS AV-class INS errors (slow,
+// correlated over a minute, and white, shared by the returns of each 200 Hz solution), or without
+// the slow attitude error (the same seed: every other draw is the same).
+struct HonestyRun {
+  Eigen::Vector3d error, sigma, sigma_formal, inflation;
+};
+HonestyRun honesty_run(double rate_hz, std::uint64_t seed, bool slow_attitude_error = true) {
   const PalmerScanner palmer(0.3490658503988659);
-  Eigen::Vector3d sum = Eigen::Vector3d::Zero(), sum2 = Eigen::Vector3d::Zero(), sig = Eigen::Vector3d::Zero();
-  Eigen::Vector3d formal = Eigen::Vector3d::Zero();
-  for (int k = 1; k <= kSeeds; ++k) {
-    sim::Scenario sc = production(1000.0, 60.0, static_cast<std::uint64_t>(k));
-    sc.ins = sim::InsErrors::pos_av_class();
-    sc.surface_white_noise_m = 0.05;
-    WindowOptions wo = window_options(sc, 0.05);
-    wo.adjustment.initial = sc.truth;
-    WindowedEstimator w(palmer, wo);
-    const Fed f = feed(sc, w);
-    ASSERT_TRUE(f.last.valid);
+  sim::Scenario sc = production(rate_hz, 60.0, seed);
+  sc.ins = sim::InsErrors::pos_av_class();
+  sc.surface_white_noise_m = 0.05;
+  WindowOptions wo = window_options(sc, 0.05);
+  if (!slow_attitude_error) sc.ins.markov_attitude_rad.setZero();  // the window still allows for it
+  wo.adjustment.initial = sc.truth;
+  WindowedEstimator w(palmer, wo);
+  const Fed f = feed(sc, w);
+  EXPECT_TRUE(f.last.valid);
+  HonestyRun r;
+  for (int i = 0; i < 3; ++i) {
+    r.error[i] = f.last.estimate[i] - sc.truth[i];
+    r.sigma[i] = f.last.sigma[i];
+    r.sigma_formal[i] = f.last.sigma_formal[i];
+    r.inflation[i] = f.last.inflation[i];
+  }
+  return r;
+}
+
+double spread(const std::vector<double>& x) {
+  double mean = 0.0;
+  for (double v : x) mean += v / static_cast<double>(x.size());
+  double ss = 0.0;
+  for (double v : x) ss += (v - mean) * (v - mean);
+  return std::sqrt(ss / static_cast<double>(x.size() - 1));
+}
+
+// The spread of the final window's estimates over seeds against the mean reported sigma, each
+// angle within [low, high] (yaw's lower bound apart).
+void expect_honest(double rate_hz, int seeds, double low, double high, double yaw_low) {
+  std::array<std::vector<double>, 3> err;
+  Eigen::Vector3d sig = Eigen::Vector3d::Zero(), formal = Eigen::Vector3d::Zero();
+  for (int k = 1; k <= seeds; ++k) {
+    const HonestyRun r = honesty_run(rate_hz, static_cast<std::uint64_t>(k));
     for (int i = 0; i < 3; ++i) {
-      const double e = f.last.estimate[i] - sc.truth[i];
-      sum[i] += e;
-      sum2[i] += e * e;
-      sig[i] += f.last.sigma[i] / kSeeds;
-      formal[i] += f.last.sigma_formal[i] / kSeeds;
+      err[static_cast<std::size_t>(i)].push_back(r.error[i]);
+      sig[i] += r.sigma[i] / seeds;
+      formal[i] += r.sigma_formal[i] / seeds;
     }
   }
   for (int i = 0; i < 3; ++i) {
-    const double mean = sum[i] / kSeeds;
-    const double spread = std::sqrt((sum2[i] - kSeeds * mean * mean) / (kSeeds - 1));
-    EXPECT_GT(spread / sig[i], 0.8) << name(param_at(i)) << " spread " << spread / kDeg << " sigma " << sig[i] / kDeg;
-    EXPECT_LT(spread / sig[i], 1.25) << name(param_at(i)) << " spread " << spread / kDeg << " sigma " << sig[i] / kDeg;
+    const double sp = spread(err[static_cast<std::size_t>(i)]);
+    std::printf("%s at %.0f Hz: spread / sigma %.3f (spread %.5f, sigma %.5f degree)\n", std::string(name(param_at(i))).c_str(),
+                rate_hz, sp / sig[i], sp / kDeg, sig[i] / kDeg);
+    EXPECT_GT(sp / sig[i], i == 2 ? yaw_low : low) << name(param_at(i)) << " spread " << sp / kDeg << " sigma " << sig[i] / kDeg;
+    EXPECT_LT(sp / sig[i], high) << name(param_at(i)) << " spread " << sp / kDeg << " sigma " << sig[i] / kDeg;
     // And for roll and pitch, which the slow INS attitude error moves one to one, the
     // least-squares sigma alone would have been far too small (what this guards against).
     if (i < 2) {
-      EXPECT_GT(spread / formal[i], 1.5) << name(param_at(i));
+      EXPECT_GT(sp / formal[i], 1.5) << name(param_at(i));
     }
+  }
+}
+
+// Honesty on realistic INS errors at 1 kHz: 80 seeds estimate a spread to about 8 %
+// (1/sqrt(2N)); [0.8, 1.25] for roll and pitch. Yaw's sigma is conservative here, measured 0.78:
+// pairing each seed with the same seed without the slow attitude error
+// (ConsiderCovarianceIsTheSlowInsErrorsEffect) puts the rest of yaw's error at 0.0037 degree
+// where the sandwich-scaled least-squares sigma says 0.0049. Until the slow error's share was
+// carried whole (yaw's part of it had been left out) the two mismatches hid each other (0.97).
+TEST(WindowedEstimator, ReportedSigmaMatchesTheSpreadUnderCorrelatedErrors) { expect_honest(1000.0, 80, 0.8, 1.25, 0.7); }
+
+// The same at 10 kHz, a production lidar's rate, where the returns' own noise averages down and
+// the INS errors dominate: 32 seeds estimate a spread to about 12.5 %, [0.75, 1.3]. Measured
+// roll 1.09, pitch 1.13, yaw 1.07; yaw was 1.54 (its sigma a third too small) when the window
+// took the slow error's effect as its mean over the window times the blocks' summed couplings.
+TEST(WindowedEstimator, ReportedSigmaMatchesTheSpreadAtTenKilohertz) { expect_honest(10000.0, 32, 0.75, 1.3, 0.75); }
+
+// The consider covariance of the slow INS attitude error is that error's effect: each seed run
+// with and without it (every other draw the same), the spread of the difference over 80 seeds
+// against the mean of the consider share of the reported variance (sigma^2 - (f sigma_formal)^2),
+// within [0.8, 1.25] for all three angles (80 seeds: about 8 %). Measured roll 0.99, pitch 1.06,
+// yaw 1.06. Yaw's share was about zero (its couplings, which change sign with the aircraft's
+// attitude, sum to nothing over the window), against an effect of 0.0037 degree.
+TEST(WindowedEstimator, ConsiderCovarianceIsTheSlowInsErrorsEffect) {
+  constexpr int kSeeds = 80;
+  std::array<std::vector<double>, 3> diff;
+  Eigen::Vector3d consider = Eigen::Vector3d::Zero();
+  for (int k = 1; k <= kSeeds; ++k) {
+    const HonestyRun with = honesty_run(1000.0, static_cast<std::uint64_t>(k), true);
+    const HonestyRun without = honesty_run(1000.0, static_cast<std::uint64_t>(k), false);
+    for (int i = 0; i < 3; ++i) {
+      diff[static_cast<std::size_t>(i)].push_back(with.error[i] - without.error[i]);
+      const double fs = with.inflation[i] * with.sigma_formal[i];
+      consider[i] += std::sqrt(std::max(0.0, with.sigma[i] * with.sigma[i] - fs * fs)) / kSeeds;
+    }
+  }
+  for (int i = 0; i < 3; ++i) {
+    const double effect = spread(diff[static_cast<std::size_t>(i)]);
+    ASSERT_GT(consider[i], 0.0) << name(param_at(i));
+    std::printf("%s: slow error's effect / consider sigma %.3f (%.5f, %.5f degree)\n", std::string(name(param_at(i))).c_str(),
+                effect / consider[i], effect / kDeg, consider[i] / kDeg);
+    EXPECT_GT(effect / consider[i], 0.8) << name(param_at(i)) << " effect " << effect / kDeg << " consider " << consider[i] / kDeg;
+    EXPECT_LT(effect / consider[i], 1.25) << name(param_at(i)) << " effect " << effect / kDeg << " consider " << consider[i] / kDeg;
   }
 }
 

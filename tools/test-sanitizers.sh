@@ -16,7 +16,8 @@ cmake --build build-asan -j"$(nproc)"
 export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1:strict_string_checks=1
 export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
 export LSAN_OPTIONS=suppressions=$here/tools/lsan.supp
-# The window's 80-seed honesty Monte Carlo takes 3-6 minutes under ASan and runs no code the other
+# The window's honesty Monte Carlo checks (80 seeds at 1 kHz, 32 at 10 kHz, 80 seed pairs for the slow
+# INS error's share) take minutes under ASan and run no code the other
 # window tests do not; so does assess's eight-sortie comparison (5.5 minutes; the same
 # assess_trajectory, realizations on two threads and Monitor run under ASan in cli_roundtrip's
 # `calmon assess`); so do the history's sixteen-sortie campaign (the monitor and the history
@@ -33,5 +34,5 @@ export LSAN_OPTIONS=suppressions=$here/tools/lsan.supp
 # adjustment test runs them under ASan.
 # tools/test.sh runs them all in the optimised build.
 (cd build-asan && ctest --output-on-failure -j"$(nproc)" --timeout 900 \
-  -E 'ReportedSigmaMatchesTheSpreadUnderCorrelatedErrors|PredictsTheMonitorsSigmaWithinTwentyPercent|ACreepIsFlaggedBeforeAnySortieAlerts|MonteCarloSpreadMatchesReportedSigma|HonestSigmaMatchesTheSpreadUnderSharedAndSlowInsErrors|MultibeamSeedRecoversTheMisalignmentWithAnHonestSigma|EqualsTheInMemoryAdjustmentBitForBit|TwoThreadsGiveTheOneThreadUpdates|FusedPassesAgreeWithSeparatePasses')
+  -E 'ReportedSigmaMatchesTheSpreadUnderCorrelatedErrors|ReportedSigmaMatchesTheSpreadAtTenKilohertz|ConsiderCovarianceIsTheSlowInsErrorsEffect|PredictsTheMonitorsSigmaWithinTwentyPercent|ACreepIsFlaggedBeforeAnySortieAlerts|MonteCarloSpreadMatchesReportedSigma|HonestSigmaMatchesTheSpreadUnderSharedAndSlowInsErrors|MultibeamSeedRecoversTheMisalignmentWithAnHonestSigma|EqualsTheInMemoryAdjustmentBitForBit|TwoThreadsGiveTheOneThreadUpdates|FusedPassesAgreeWithSeparatePasses')
 CALMON_FUZZ_BUILD=build-asan bash tools/fuzz.sh "${1:-15}"

@@ -431,4 +431,35 @@ MatN slow_attitude_kernel_sum(const KernelBlocks& b, const Eigen::Vector3d& atti
   return 0.5 * (sum + sum.transpose());
 }
 
+MatN markov_response_covariance_reference(const std::vector<MatN3>& W, const std::vector<double>& t,
+                                          const Eigen::Vector3d& attitude_variance, double tau_s) {
+  const std::size_t K = W.size();
+  const Eigen::Index n = K == 0 ? 0 : W.front().rows();
+  MatN sum = MatN::Zero(n, n);
+  for (std::size_t k = 0; k < K; ++k)
+    for (std::size_t l = 0; l < K; ++l)
+      sum += std::exp(-std::abs(t[k] - t[l]) / tau_s) * W[k] * attitude_variance.asDiagonal() * W[l].transpose();
+  return sum;
+}
+
+MatN markov_response_covariance(const std::vector<MatN3>& W, const std::vector<double>& t,
+                                const Eigen::Vector3d& attitude_variance, double tau_s) {
+  const std::size_t K = W.size();
+  const Eigen::Index n = K == 0 ? 0 : W.front().rows();
+  MatN sum = MatN::Zero(n, n);
+  if (K == 0) return sum;
+  // F_k = sum_{l <= k} rho_kl W_l, the pairs l < k of each k: F_k = W_k + rho_{k,k-1} F_{k-1}.
+  // sum_kl = sum_k W_k Ca (F_k + P_k)^T with P_k = sum_{l > k} rho_kl W_l the pairs after it,
+  // P_k = rho_{k+1,k} (W_{k+1} + P_{k+1}) (t ascending, so rho_kl factors along the chain).
+  std::vector<MatN3> F(K);
+  F[0] = W[0];
+  for (std::size_t k = 1; k < K; ++k) F[k] = W[k] + std::exp(-(t[k] - t[k - 1]) / tau_s) * F[k - 1];
+  MatN3 P = MatN3::Zero(n, 3);
+  for (std::size_t k = K; k-- > 0;) {
+    if (k + 1 < K) P = std::exp(-(t[k + 1] - t[k]) / tau_s) * (W[k + 1] + P);
+    sum.noalias() += W[k] * attitude_variance.asDiagonal() * (F[k] + P).transpose();
+  }
+  return 0.5 * (sum + sum.transpose());
+}
+
 }  // namespace calmon

@@ -20,13 +20,8 @@ double median_of(std::vector<double> v) {
   return v[v.size() / 2];
 }
 
-// Variance of the mean over T of a first-order Gauss-Markov process of unit variance and
-// correlation time tau.
-double markov_mean_variance(double T, double tau) {
-  if (!(T > 0) || !(tau > 0)) return 1.0;
-  const double r = T / tau;
-  return r < 1e-6 ? 1.0 : 2.0 * (r - 1.0 + std::exp(-r)) / (r * r);
-}
+// The slow INS attitude error's correlation time; none (or zero) is a constant error.
+double markov_tau(double tau_s) { return tau_s > 0 ? tau_s : kInf; }
 
 std::size_t status_index(BlockStatus s) { return static_cast<std::size_t>(s); }
 
@@ -441,11 +436,19 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
   const double third = std::max(1.0, std::round(static_cast<double>(K) / 3.0));
   const int lag = static_cast<int>(std::clamp(std::max(overlap, third), 1.0, third));
   est.correlation_lag_blocks = lag;
+  // Each block's coupling to a constant INS attitude error at the solution, and its mid-time:
+  // the slow error's consider covariance, its share of the kernel sum and the change test.
+  VecF z;
+  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxFeatures, kNumParams> J;
+  prob.features_at(xh, z, J);
+  const int pf = layout_.features(), g = pf + 3;
+  std::vector<MatN3> coupling(K);
+  std::vector<double> mid_s(K);
+  for (std::size_t k = 0; k < K; ++k) {
+    coupling[k] = J.transpose() * framed[k].Q.block(0, pf, pf, 3);
+    mid_s[k] = 0.5e-9 * static_cast<double>(blocks_[k].report.start_ns + blocks_[k].report.end_ns);
+  }
   if (opt_.honest_covariance && det.V.cols() > 0) {
-    VecF z;
-    Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxFeatures, kNumParams> J;
-    prob.features_at(xh, z, J);
-    const int pf = layout_.features(), g = pf + 3;
     std::vector<VecN> score(K);
     for (std::size_t k = 0; k < K; ++k) {
       score[k] = J.transpose() * (framed[k].Q.topLeftCorner(pf, pf) * z + framed[k].Q.block(0, g, pf, 1));
@@ -470,18 +473,16 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
       // consider covariance carries. With the block couplings H_k and the demeaning by the
       // solution, s_k = H_k e_k - N_k G sum_m H_m e_m, Cov(e_k, e_l) = C_a exp(-|t_k - t_l| / tau).
       KernelBlocks kb;
-      kb.A.resize(K);
+      kb.A = coupling;
       kb.N.resize(K);
-      kb.t.resize(K);
+      kb.t = mid_s;
       kb.index.resize(K);
       for (std::size_t k = 0; k < K; ++k) {
-        kb.A[k] = J.transpose() * framed[k].Q.block(0, pf, pf, 3);
         kb.N[k] = J.transpose() * framed[k].Q.topLeftCorner(pf, pf) * J;
-        kb.t[k] = 0.5e-9 * static_cast<double>(blocks_[k].report.start_ns + blocks_[k].report.end_ns);
         kb.index[k] = blocks_[k].report.block;
       }
       const MatN Bgm = slow_attitude_kernel_sum(kb, a.ins_correlated_attitude_sigma_rad.cwiseAbs2(),
-                                                opt_.ins_attitude_correlation_s, G, lag);
+                                                markov_tau(opt_.ins_attitude_correlation_s), G, lag);
       B -= Bgm;
     }
     // Demeaned scores (they sum to the prior's gradient, about zero) make a kernel estimate low
@@ -511,12 +512,20 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
     est.calibrated = K >= opt_.min_blocks_to_calibrate;
   }
 
-  // Consider covariance of the slow INS attitude error shared by the window's blocks.
+  // Consider covariance of the slow INS attitude error the window's blocks share: the estimate
+  // moves by -C_info sum_k A_k e_k, whose covariance over the error's correlation between blocks
+  // is C_info (sum_kl A_k Ca rho_kl A_l^T) C_info. Roll and pitch move with the error's mean
+  // over the window; yaw, whose couplings change sign with the aircraft's attitude, with its
+  // variation inside the window (taken as the mean alone, yaw's sigma was 1.5-2 times too small
+  // at 10 kHz).
   const double span_s = static_cast<double>(blocks_.back().report.end_ns - blocks_.front().report.start_ns) * 1e-9;
-  const Eigen::Matrix3d Ca_full = a.ins_correlated_attitude_sigma_rad.cwiseAbs2().asDiagonal();
-  const Eigen::Matrix3d Ca = Ca_full * markov_mean_variance(span_s, opt_.ins_attitude_correlation_s);
+  const Eigen::Vector3d attitude_variance = a.ins_correlated_attitude_sigma_rad.cwiseAbs2();
+  const Eigen::Matrix3d Ca_full = attitude_variance.asDiagonal();
   const MatN3 S = -(C_info * sol.at_solution.H);
-  const MatN C = f.asDiagonal() * C_formal * f.asDiagonal() + S * Ca * S.transpose();
+  const MatN C_slow =
+      C_info * markov_response_covariance(coupling, mid_s, attitude_variance, markov_tau(opt_.ins_attitude_correlation_s)) *
+      C_info;
+  const MatN C = f.asDiagonal() * C_formal * f.asDiagonal() + 0.5 * (C_slow + C_slow.transpose());
 
   est.valid = true;
   est.newest_used_ns = blocks_.back().report.end_ns;
@@ -569,7 +578,7 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
     const MatN3 Sf = S;
     const MatN consider_full = Sf * Ca_full * Sf.transpose();
     const auto m = detect_change(framed, xh, det, calibrated_ ? baseline_inflation_ : f,
-                                 std::max(1.0, est.sigma0_squared), consider_full);
+                                 std::max(1.0, est.sigma0_squared), consider_full, coupling, mid_s);
     if (suspected_ && !m) {
       if (suspected_since_ns_ < 0) suspected_since_ns_ = est.time_ns;
       est.change_suspected = static_cast<double>(est.time_ns - suspected_since_ns_) * 1e-9 <= opt_.max_suspicion_s;
@@ -619,7 +628,9 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
 std::optional<std::size_t> WindowedEstimator::detect_change(const std::vector<BlockQuadratic>& framed,
                                                             const ParamVector& xh, const DeterminedSubspace& det,
                                                             const VecN& f, double variance_factor,
-                                                            const MatN& consider_full) {
+                                                            const MatN& consider_full,
+                                                            const std::vector<MatN3>& coupling,
+                                                            const std::vector<double>& mid_s) {
   const std::size_t K = framed.size(), m_min = opt_.change_min_blocks;
   const int n = layout_.n(), nd = static_cast<int>(det.V.cols());
   if (nd == 0) return std::nullopt;
@@ -661,9 +672,29 @@ std::optional<std::size_t> WindowedEstimator::detect_change(const std::vector<Bl
     if (lr > best_lr) {
       best_lr = lr;
       best_m = m;
-      const MatN Cd = variance_factor * Fv * Cf * Fv.transpose() + 2.0 * Sv;
-      best = d.dot(Cd.ldlt().solve(d));
     }
+  }
+  if (best_m > 0) {
+    // Tested at the split located: the honest covariances, twice the slow INS error's floor (as if
+    // the two parts saw independent errors), and the difference that error's variation between
+    // and inside the parts makes: part j's estimate moves by -N_j^-1 sum_{k in j} A_k e_k, so the
+    // difference post - pre by sum_k W_k e_k with W_k = N_pre^-1 A_k before the split and
+    // -N_post^-1 A_k after it (in the determined basis). Yaw, which the floor does not reach
+    // (its couplings sum to about zero), differed between the parts by that variation, and
+    // restarted the window at changes that were not there (4.5 an hour at 10 kHz).
+    const MatN Npre = pre_N[best_m] + eps, Npost = pre_N[K] - pre_N[best_m] + eps;
+    const Eigen::LDLT<MatN> lpre(Npre), lpost(Npost);
+    const VecN d = -lpost.solve(pre_b[K] - pre_b[best_m]) + lpre.solve(pre_b[best_m]);
+    const MatN Cf = lpre.solve(MatN::Identity(nd, nd)) + lpost.solve(MatN::Identity(nd, nd));
+    std::vector<MatN3> W(K);
+    for (std::size_t k = 0; k < K; ++k) {
+      const MatN3 Ay = DV.transpose() * coupling[k];
+      W[k] = k < best_m ? MatN3(lpre.solve(Ay)) : MatN3(-lpost.solve(Ay));
+    }
+    const MatN Dgm = markov_response_covariance(W, mid_s, opt_.adjustment.ins_correlated_attitude_sigma_rad.cwiseAbs2(),
+                                                markov_tau(opt_.ins_attitude_correlation_s));
+    const MatN Cd = variance_factor * Fv * Cf * Fv.transpose() + 2.0 * Sv + Dgm;
+    best = d.dot(Cd.ldlt().solve(d));
   }
   (void)n;
   const double threshold = chi2_quantile(1.0 - opt_.change_alpha, nd);

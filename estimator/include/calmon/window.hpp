@@ -210,9 +210,12 @@ class WindowedEstimator {
   void slide(std::int64_t newest_ns);
   WindowEstimate estimate_window(bool detect);
   VecN history_inflation(bool median) const;
+  // coupling[k]: block k's coupling to a constant INS attitude error at the solution (J^T Q_ze),
+  // mid_s[k] its mid-time in seconds.
   std::optional<std::size_t> detect_change(const std::vector<BlockQuadratic>& in_frame, const ParamVector& xh,
                                            const DeterminedSubspace& det, const VecN& f, double variance_factor,
-                                           const MatN& consider_full);
+                                           const MatN& consider_full, const std::vector<MatN3>& coupling,
+                                           const std::vector<double>& mid_s);
 
   const SensorModel& sensor_;
   WindowOptions opt_;
