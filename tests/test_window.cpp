@@ -515,6 +515,46 @@ TEST(WindowedEstimator, AStraightLevelLineLeavesYawUnobservableWithAdvice) {
   EXPECT_EQ(manoeuvre_advice(Param::boresight_yaw, "multibeam_fan").find("aircraft"), std::string_view::npos);
 }
 
+// On a straight level line yaw is undetermined, and its couplings to the slow INS attitude error,
+// large block by block though they sum to about zero, must not reach roll's and pitch's slow-error
+// share (sigma^2 - (f sigma_formal)^2): with yaw estimated (and left undetermined) it equals the
+// share with yaw not estimated at all, to 5 % (0.1 % measured; the formal sigmas differ, pitch's
+// by eight times, through the correlation the undetermined yaw and its prior leave). Taken through
+// the inverse information with the yaw prior in it, the share came out 4.2 (roll) and 17.7
+// (pitch) times too large (tried).
+TEST(WindowedEstimator, AnUndeterminedYawDoesNotReachRollAndPitchSigma) {
+  auto run = [](const ParamMask& estimate) {
+    sim::Scenario sc = production(1000.0, 60.0, 17);
+    sc.lines[0].roll.clear();
+    sc.lines[0].pitch.clear();
+    sc.lines[0].yaw.clear();
+    sc.lines[0].heave.clear();
+    sc.ins = sim::InsErrors::pos_av_class();
+    sc.surface_white_noise_m = 0.05;
+    WindowOptions wo = window_options(sc, 0.05);
+    wo.adjustment.estimate = estimate;
+    wo.adjustment.initial = sc.truth;
+    const PalmerScanner palmer(sc.nadir_angle_rad);
+    WindowedEstimator w(palmer, wo);
+    return feed(sc, w).last;
+  };
+  const WindowEstimate three = run(kBoresight);
+  const WindowEstimate two = run(mask_of({Param::boresight_roll, Param::boresight_pitch}));
+  ASSERT_TRUE(three.valid && two.valid);
+  ASSERT_FALSE(three.observable(Param::boresight_yaw));
+  auto slow_share = [](const WindowEstimate& e, Param p) {
+    const double fs = e.inflation[index(p)] * e.sigma_formal[index(p)];
+    return std::sqrt(std::max(0.0, e.sigma[index(p)] * e.sigma[index(p)] - fs * fs));
+  };
+  for (Param p : {Param::boresight_roll, Param::boresight_pitch}) {
+    std::printf("%s: slow INS share %.5f degree with yaw estimated, %.5f without (sigma %.5f, %.5f)\n",
+                std::string(name(p)).c_str(), slow_share(three, p) / kDeg, slow_share(two, p) / kDeg,
+                three.sigma[index(p)] / kDeg, two.sigma[index(p)] / kDeg);
+    ASSERT_GT(slow_share(two, p), 0.0) << name(p);
+    EXPECT_NEAR(slow_share(three, p) / slow_share(two, p), 1.0, 0.05) << name(p);
+  }
+}
+
 TEST(WindowedEstimator, MemoryDoesNotGrowWithSortieLength) {
   sim::Scenario sc = production(500.0, 400.0, 13);
   WindowOptions wo = window_options(sc, 0.05);

@@ -417,7 +417,8 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
   }
   const std::size_t unknowns = static_cast<std::size_t>(n) + 3 * K;
   est.sigma0_squared = equations > unknowns ? omega / static_cast<double>(equations - unknowns) : 0.0;
-  const MatN C_info = pseudo_inverse(estimate_information(det, layout_.params, a.prior_sigma));
+  const MatN information = estimate_information(det, layout_.params, a.prior_sigma);
+  const MatN C_info = pseudo_inverse(information);
   const MatN C_formal = C_info * std::max(1.0, est.sigma0_squared);
   ParamMask determined{};
   for (int j = 0; j < n; ++j) {
@@ -522,9 +523,19 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
   const Eigen::Vector3d attitude_variance = a.ins_correlated_attitude_sigma_rad.cwiseAbs2();
   const Eigen::Matrix3d Ca_full = attitude_variance.asDiagonal();
   const MatN3 S = -(C_info * sol.at_solution.H);
+  // The solver steps in the determined directions only (D V z): a gradient g moves the estimate
+  // by -R g, R = D V (V^T D I D V)^-1 V^T D with I the information (prior included), which is
+  // C_info where every direction is determined. R keeps an undetermined yaw's couplings, large
+  // block by block on a straight level line, out of roll's and pitch's share (C_info would not:
+  // there the prior's inverse mixes them in).
+  MatN R = MatN::Zero(n, n);
+  if (det.V.cols() > 0) {
+    const MatN DV = det.scale.asDiagonal() * det.V;
+    R = DV * (DV.transpose() * information * DV).ldlt().solve(DV.transpose());
+  }
   const MatN C_slow =
-      C_info * markov_response_covariance(coupling, mid_s, attitude_variance, markov_tau(opt_.ins_attitude_correlation_s)) *
-      C_info;
+      R * markov_response_covariance(coupling, mid_s, attitude_variance, markov_tau(opt_.ins_attitude_correlation_s)) *
+      R.transpose();
   const MatN C = f.asDiagonal() * C_formal * f.asDiagonal() + 0.5 * (C_slow + C_slow.transpose());
 
   est.valid = true;
@@ -675,13 +686,14 @@ std::optional<std::size_t> WindowedEstimator::detect_change(const std::vector<Bl
     }
   }
   if (best_m > 0) {
-    // Tested at the split located: the honest covariances, twice the slow INS error's floor (as if
-    // the two parts saw independent errors), and the difference that error's variation between
-    // and inside the parts makes: part j's estimate moves by -N_j^-1 sum_{k in j} A_k e_k, so the
-    // difference post - pre by sum_k W_k e_k with W_k = N_pre^-1 A_k before the split and
-    // -N_post^-1 A_k after it (in the determined basis). Yaw, which the floor does not reach
-    // (its couplings sum to about zero), differed between the parts by that variation, and
-    // restarted the window at changes that were not there (4.5 an hour at 10 kHz).
+    // Tested at the split located: the honest covariances with twice the slow INS error's floor
+    // (as if the two parts saw independent errors), or with the difference that error's variation
+    // between and inside the parts makes, whichever is larger: part j's estimate moves by
+    // -N_j^-1 sum_{k in j} A_k e_k, so the difference post - pre by sum_k W_k e_k with
+    // W_k = N_pre^-1 A_k before the split and -N_post^-1 A_k after it (in the determined basis).
+    // Yaw, which the floor does not reach (its couplings sum to about zero), differed between the
+    // parts by that variation, and restarted the window at changes that were not there (4.5 an
+    // hour at 10 kHz).
     const MatN Npre = pre_N[best_m] + eps, Npost = pre_N[K] - pre_N[best_m] + eps;
     const Eigen::LDLT<MatN> lpre(Npre), lpost(Npost);
     const VecN d = -lpost.solve(pre_b[K] - pre_b[best_m]) + lpre.solve(pre_b[best_m]);
@@ -693,7 +705,24 @@ std::optional<std::size_t> WindowedEstimator::detect_change(const std::vector<Bl
     }
     const MatN Dgm = markov_response_covariance(W, mid_s, opt_.adjustment.ins_correlated_attitude_sigma_rad.cwiseAbs2(),
                                                 markov_tau(opt_.ins_attitude_correlation_s));
-    const MatN Cd = variance_factor * Fv * Cf * Fv.transpose() + 2.0 * Sv + Dgm;
+    // The larger of the two in every direction: the floor where it is the larger (roll and
+    // pitch, so that their steps are seen as before), the variation where the floor does not
+    // reach (yaw). With L L^T the floor's form, the eigenvalues of L^-1 (exact form) L^-T are
+    // raised to at least one.
+    const MatN white = variance_factor * Fv * Cf * Fv.transpose();
+    const MatN floor_form = white + 2.0 * Sv;
+    const MatN exact_form = white + Dgm;
+    MatN Cd = floor_form;
+    const Eigen::LLT<MatN> llt(floor_form);
+    if (llt.info() == Eigen::Success) {
+      const MatN L = llt.matrixL();
+      const MatN Li = L.triangularView<Eigen::Lower>().solve(MatN::Identity(nd, nd));
+      const Eigen::SelfAdjointEigenSolver<MatN> es(Li * exact_form * Li.transpose());
+      const VecN raised = es.eigenvalues().cwiseMax(1.0);
+      Cd = L * es.eigenvectors() * raised.asDiagonal() * es.eigenvectors().transpose() * L.transpose();
+    } else {
+      Cd += Dgm;  // not positive definite: both, which bounds either
+    }
     best = d.dot(Cd.ldlt().solve(d));
   }
   (void)n;
