@@ -119,6 +119,22 @@ TEST(BlockStatistics, Rank1KernelEqualsTheReference) {
   }
 }
 
+// An n x 3 block coupling of normal entries times scale.
+MatN3 random_coupling(int n, double scale, std::mt19937_64& rng, std::normal_distribution<double>& nd) {
+  MatN3 A(n, 3);
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j < 3; ++j) A(i, j) = scale * nd(rng);
+  return A;
+}
+
+// A fast kernel sum against its pair-by-pair reference: to 1e-12 of the largest entry, and
+// exactly symmetric.
+void expect_equals_reference(const MatN& fast, const MatN& ref, const std::string& what) {
+  ASSERT_GT(ref.cwiseAbs().maxCoeff(), 0.0) << what;
+  EXPECT_LT((fast - ref).cwiseAbs().maxCoeff(), 1e-12 * ref.cwiseAbs().maxCoeff()) << what;
+  EXPECT_EQ((fast - fast.transpose()).cwiseAbs().maxCoeff(), 0.0) << what << ": symmetric";
+}
+
 // The honest covariance's slow-INS kernel sum, computed with each block's pair sums first,
 // against the pair-by-pair derivation. Random couplings of realistic spread (A and N over six
 // orders of magnitude between blocks, as blocks of few and many returns), block numbers with
@@ -137,9 +153,7 @@ TEST(BlockStatistics, SlowAttitudeKernelSumEqualsThePairByPairReference) {
       double t = 5000.0;
       for (int k = 0; k < 59; ++k) {
         const double scale = std::pow(10.0, 3.0 * (u(rng) - 0.5));
-        MatN3 A(n, 3);
-        for (int i = 0; i < n; ++i)
-          for (int j = 0; j < 3; ++j) A(i, j) = scale * nd(rng);
+        const MatN3 A = random_coupling(n, scale, rng, nd);
         MatN M(n, n);
         for (int i = 0; i < n; ++i)
           for (int j = 0; j < n; ++j) M(i, j) = nd(rng);
@@ -156,11 +170,9 @@ TEST(BlockStatistics, SlowAttitudeKernelSumEqualsThePairByPairReference) {
       const MatN SPD = R * R.transpose() + MatN::Identity(n, n);
       const MatN G = SPD.ldlt().solve(MatN::Identity(n, n));
       const Eigen::Vector3d variance(1e-8, 2e-8, 5e-8);
-      const MatN fast = slow_attitude_kernel_sum(b, variance, 60.0, G, lag);
-      const MatN ref = slow_attitude_kernel_sum_reference(b, variance, 60.0, G, lag);
-      ASSERT_GT(ref.cwiseAbs().maxCoeff(), 0.0);
-      EXPECT_LT((fast - ref).cwiseAbs().maxCoeff(), 1e-12 * ref.cwiseAbs().maxCoeff()) << "n " << n << " lag " << lag;
-      EXPECT_EQ((fast - fast.transpose()).cwiseAbs().maxCoeff(), 0.0) << "symmetric";
+      expect_equals_reference(slow_attitude_kernel_sum(b, variance, 60.0, G, lag),
+                              slow_attitude_kernel_sum_reference(b, variance, 60.0, G, lag),
+                              "n " + std::to_string(n) + " lag " + std::to_string(lag));
     }
   }
 }
@@ -181,20 +193,14 @@ TEST(BlockStatistics, MarkovResponseCovarianceEqualsThePairByPairReference) {
       std::vector<double> t;
       double time = 1000.0;
       for (int k = 0; k < 61; ++k) {
-        const double scale = std::pow(10.0, 3.0 * (u(rng) - 0.5));
-        MatN3 A(n, 3);
-        for (int i = 0; i < n; ++i)
-          for (int j = 0; j < 3; ++j) A(i, j) = scale * nd(rng);
-        W.push_back(A);
+        W.push_back(random_coupling(n, std::pow(10.0, 3.0 * (u(rng) - 0.5)), rng, nd));
         time += (u(rng) < 0.15 ? 3.0 : 1.0) * (0.9 + 0.2 * u(rng));
         t.push_back(time);
       }
       const Eigen::Vector3d variance(1e-8, 2e-8, 5e-8);
-      const MatN fast = markov_response_covariance(W, t, variance, tau);
-      const MatN ref = markov_response_covariance_reference(W, t, variance, tau);
-      ASSERT_GT(ref.cwiseAbs().maxCoeff(), 0.0);
-      EXPECT_LT((fast - ref).cwiseAbs().maxCoeff(), 1e-12 * ref.cwiseAbs().maxCoeff()) << "n " << n << " tau " << tau;
-      EXPECT_EQ((fast - fast.transpose()).cwiseAbs().maxCoeff(), 0.0) << "symmetric";
+      expect_equals_reference(markov_response_covariance(W, t, variance, tau),
+                              markov_response_covariance_reference(W, t, variance, tau),
+                              "n " + std::to_string(n) + " tau " + std::to_string(tau));
     }
   }
 }
@@ -213,9 +219,7 @@ TEST(BlockStatistics, MarkovResponseCovarianceIsTheSpreadOfSimulatedPaths) {
   std::vector<double> t;
   double time = 0.0;
   for (int k = 0; k < K; ++k) {
-    MatN3 A(n, 3);
-    for (int i = 0; i < n; ++i)
-      for (int j = 0; j < 3; ++j) A(i, j) = nd(rng);
+    MatN3 A = random_coupling(n, 1.0, rng, nd);
     A.row(2) = std::sin(2.0 * std::numbers::pi * k / 15.0) * Eigen::RowVector3d(1.0, -0.5, 0.2);
     W.push_back(A);
     time += 0.5 + u(rng);
