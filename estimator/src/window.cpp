@@ -514,11 +514,10 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
   }
 
   // Consider covariance of the slow INS attitude error the window's blocks share: the estimate
-  // moves by -C_info sum_k A_k e_k, whose covariance over the error's correlation between blocks
-  // is C_info (sum_kl A_k Ca rho_kl A_l^T) C_info. Roll and pitch move with the error's mean
-  // over the window; yaw, whose couplings change sign with the aircraft's attitude, with its
-  // variation inside the window (taken as the mean alone, yaw's sigma was 1.5-2 times too small
-  // at 10 kHz).
+  // moves by -R sum_k A_k e_k (R below), whose covariance over the error's correlation between
+  // blocks is R (sum_kl A_k Ca rho_kl A_l^T) R^T. Roll and pitch move with the error's mean over
+  // the window; yaw, whose couplings change sign with the aircraft's attitude, with its variation
+  // inside the window (taken as the mean alone, yaw's sigma was 1.5-2 times too small at 10 kHz).
   const double span_s = static_cast<double>(blocks_.back().report.end_ns - blocks_.front().report.start_ns) * 1e-9;
   const Eigen::Vector3d attitude_variance = a.ins_correlated_attitude_sigma_rad.cwiseAbs2();
   const Eigen::Matrix3d Ca_full = attitude_variance.asDiagonal();

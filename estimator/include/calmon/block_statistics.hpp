@@ -190,8 +190,8 @@ MatN slow_attitude_kernel_sum_reference(const KernelBlocks& b, const Eigen::Vect
 /// exp(-|t_k - t_l| / tau), gives a response sum_k W[k] e_k:
 ///   sum over all k, l of W[k] diag(attitude_variance) exp(-|t_k - t_l| / tau) W[l]^T,
 /// with t ascending, by one forward and one backward recursion over the blocks (O(K)). The
-/// window's estimate moves by -C sum_k A_k e_k (C its inverse information, A_k the block
-/// couplings): where the A_k are alike from block to block (roll and pitch, which the error moves
+/// window's estimate moves by -R sum_k A_k e_k (R its response to a gradient, the inverse
+/// information where every direction is determined; A_k the block couplings): where the A_k are alike from block to block (roll and pitch, which the error moves
 /// one to one) that is the error's mean over the window times their sum, but yaw is seen only
 /// through the aircraft's attitude changes, its A_k change sign with them and sum to about zero,
 /// and the error's variation inside the window is what moves it.
