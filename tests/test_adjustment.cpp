@@ -286,8 +286,11 @@ void give_slow_ins_errors(const sim::Scenario& sc, AdjustmentOptions& o) {
 // Honest sigma where it matters: a production line (1 kHz returns, 5 per 200 Hz INS solution),
 // POS AV-class INS errors, most of them slow (Gauss-Markov, 60 s attitude, 300 s position), the
 // slow part given to calmon as a configuration would. Over 40 seeds the RMS error about the truth
-// divided by the mean reported sigma must lie in [0.7, 1.4] for roll and pitch: 40 seeds estimate
-// an RMS to about 11 % (1/sqrt(2N)), so the window is about 3 standard errors wide either side.
+// divided by the mean reported sigma must lie in [0.7, 1.4] for roll, pitch and yaw (measured
+// 0.81, 1.05 and 0.95; yaw's share of the slow error, which the aircraft's attitude changes carry,
+// was the window's blind spot, WindowedEstimator.ConsiderCovarianceIsTheSlowInsErrorsEffect): 40
+// seeds estimate an RMS to about 11 % (1/sqrt(2N)), so the window is about 3 standard errors wide
+// either side.
 // The formal sigma (what calmon reported before the honest one) fails the same check by far:
 // its ratio must exceed 3 (measured 10-20 at 50 seeds in bench_seed_table), so this test tells
 // an honest sigma from least squares' own.
@@ -309,13 +312,15 @@ TEST(Adjustment, HonestSigmaMatchesTheSpreadUnderSharedAndSlowInsErrors) {
       EXPECT_LE(r.result.sigma_ins_slow[k], r.result.sigma[k] * (1.0 + 1e-12));
     }
   }
-  for (int k = 0; k < 2; ++k) {
+  for (int k = 0; k < 3; ++k) {
     const double rms = std::sqrt(sum2[k] / kSeeds);
     std::printf("%s: RMS / honest sigma %.2f, RMS / formal sigma %.2f\n", std::string(name(param_at(k))).c_str(),
                 rms / sigma[k], rms / formal[k]);
     EXPECT_GT(rms / sigma[k], 0.7) << name(param_at(k)) << " sigma " << sigma[k] / kDeg << " deg, rms " << rms / kDeg;
     EXPECT_LT(rms / sigma[k], 1.4) << name(param_at(k)) << " sigma " << sigma[k] / kDeg << " deg, rms " << rms / kDeg;
-    EXPECT_GT(rms / formal[k], 3.0) << name(param_at(k));
+    // Yaw's error is not mostly the slow INS error (formal 2.4 times too small), so only roll's
+    // and pitch's formal sigma is far off.
+    if (k < 2) EXPECT_GT(rms / formal[k], 3.0) << name(param_at(k));
   }
 }
 
