@@ -668,17 +668,26 @@ std::optional<std::size_t> WindowedEstimator::detect_change(const std::vector<Bl
   // The change is located by the likelihood ratio (the split that most reduces the misfit,
   // formal covariances), and tested with the honest ones including the slow INS floor, which
   // does not depend on where the split is and would bias the location.
+  // The window split before block m: each part's normal matrix, the difference of the parts'
+  // estimates (post - pre) and its formal covariance.
+  struct Split {
+    Eigen::LDLT<MatN> pre, post;
+    VecN d;
+    MatN Cf;
+  };
+  auto split_at = [&](std::size_t m) {
+    Split sp{Eigen::LDLT<MatN>(pre_N[m] + eps), Eigen::LDLT<MatN>(pre_N[K] - pre_N[m] + eps), VecN(), MatN()};
+    const VecN ypre = -sp.pre.solve(pre_b[m]);
+    const VecN ypost = -sp.post.solve(pre_b[K] - pre_b[m]);
+    sp.d = ypost - ypre;
+    sp.Cf = sp.pre.solve(MatN::Identity(nd, nd)) + sp.post.solve(MatN::Identity(nd, nd));
+    return sp;
+  };
   double best_lr = 0.0, best = 0.0;
   std::size_t best_m = 0;
   for (std::size_t m = m_min; m + m_min <= K; ++m) {
-    const MatN Npre = pre_N[m] + eps, Npost = pre_N[K] - pre_N[m] + eps;
-    const Eigen::LDLT<MatN> lpre(Npre), lpost(Npost);
-    const VecN ypre = -lpre.solve(pre_b[m]);
-    const VecN ypost = -lpost.solve(pre_b[K] - pre_b[m]);
-    const VecN d = ypost - ypre;
-    const MatN Cf =
-        lpre.solve(MatN::Identity(nd, nd)) + lpost.solve(MatN::Identity(nd, nd));
-    const double lr = d.dot(Cf.ldlt().solve(d));
+    const Split sp = split_at(m);
+    const double lr = sp.d.dot(sp.Cf.ldlt().solve(sp.d));
     if (lr > best_lr) {
       best_lr = lr;
       best_m = m;
@@ -693,14 +702,13 @@ std::optional<std::size_t> WindowedEstimator::detect_change(const std::vector<Bl
     // Yaw, which the floor does not reach (its couplings sum to about zero), differed between the
     // parts by that variation, and restarted the window at changes that were not there (4.5 an
     // hour at 10 kHz).
-    const MatN Npre = pre_N[best_m] + eps, Npost = pre_N[K] - pre_N[best_m] + eps;
-    const Eigen::LDLT<MatN> lpre(Npre), lpost(Npost);
-    const VecN d = -lpost.solve(pre_b[K] - pre_b[best_m]) + lpre.solve(pre_b[best_m]);
-    const MatN Cf = lpre.solve(MatN::Identity(nd, nd)) + lpost.solve(MatN::Identity(nd, nd));
+    const Split sp = split_at(best_m);
+    const VecN& d = sp.d;
+    const MatN& Cf = sp.Cf;
     std::vector<MatN3> W(K);
     for (std::size_t k = 0; k < K; ++k) {
       const MatN3 Ay = DV.transpose() * coupling[k];
-      W[k] = k < best_m ? MatN3(lpre.solve(Ay)) : MatN3(-lpost.solve(Ay));
+      W[k] = k < best_m ? MatN3(sp.pre.solve(Ay)) : MatN3(-sp.post.solve(Ay));
     }
     const MatN Dgm = markov_response_covariance(W, mid_s, opt_.adjustment.ins_correlated_attitude_sigma_rad.cwiseAbs2(),
                                                 markov_tau(opt_.ins_attitude_correlation_s));
