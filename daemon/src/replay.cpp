@@ -97,6 +97,11 @@ double number(const char* text, const std::filesystem::path& f, unsigned line, s
 std::int64_t time_value(const char* text, const std::filesystem::path& f, unsigned line) {
   const auto t = parse_time_ns(text == nullptr ? "" : text);
   if (!t) fail(f, line, "time_s", "'" + std::string(text ? text : "") + "' is not a time in seconds");
+  // No sample is valid beyond +-kMaxAbsTimeNs (return_sample_problem, ins_sample_problem): said
+  // here with the line, not later (the fuzz harness found a return at 6.4e9 s read as valid).
+  if (*t > kMaxAbsTimeNs || *t < -kMaxAbsTimeNs) {
+    fail(f, line, "time_s", "'" + std::string(text) + "' is beyond +-4e9 s (126 years from the GPS epoch)");
+  }
   return *t;
 }
 
