@@ -577,6 +577,14 @@ TEST(Replay, ImpossibleValuesAndJunkAreRefusedClearly) {
   std::ofstream(d / "z.csv") << rhead << "1.0,0,10,1\n";
   EXPECT_NE(error_of([&] { read_returns_csv(d / "z.csv"); }).find(":2: column 'range_m': expected a range in (0, 1e9] m"),
             std::string::npos);
+  // A time the parser can hold but no sample may carry (beyond +-4e9 s) is refused here with the
+  // line, not later by the daemon's sample check (the fuzzer found a return at 6.4e9 s).
+  std::ofstream(d / "f.csv") << rhead << "1.0,500,10,1\n6400000000.1,500,10,1\n";
+  EXPECT_EQ(error_of([&] { read_returns_csv(d / "f.csv"); }),
+            (d / "f.csv").string() + ":3: column 'time_s': '6400000000.1' is beyond +-4e9 s (126 years from the GPS epoch)");
+  std::ofstream(d / "g.csv") << head << "-6400000000.1,10,20,30,1,2,3\n";
+  EXPECT_NE(error_of([&] { read_ins_csv(d / "g.csv", {}); }).find(":2: column 'time_s': '-6400000000.1' is beyond"),
+            std::string::npos);
   std::ofstream(d / "p.csv") << "time_s,ping,beam_angle_deg,range_m,flags\n1.0,0,1000,50,1\n";
   EXPECT_NE(error_of([&] { read_pings_csv(d / "p.csv"); }).find(":2: column 'beam_angle_deg'"), std::string::npos);
   std::string junk(3000, '\0');
