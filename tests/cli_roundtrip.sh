@@ -21,8 +21,10 @@ for key in ("sigma0_squared", "returns_used", "returns_rejected", "iterations", 
             "unobservable", "tpu_horizontal_m", "tpu_vertical_m"):
     assert key in r, key
 assert r["returns_used"] > 1800
-# Work counted honestly: every linearisation pass, at least one per step plus the two initial ones.
-assert r["passes"] >= r["iterations"] + 2 and r["seconds_per_pass"] > 0, (r["passes"], r["iterations"])
+# Work counted honestly: the initial surfaces' pass and one for every step tried but a last one
+# taken without its pass (a step tried is an iteration); the honest sums' bound within its limit.
+assert r["passes"] >= r["iterations"] and r["seconds_per_pass"] > 0, (r["passes"], r["iterations"])
+assert 0.0 <= r["covariance_gain_error"] <= 5e-3, r["covariance_gain_error"]
 # Each pass timed: as many times as passes, each positive, adding up to the whole adjustment's
 # time (passes x seconds_per_pass, within 5 %).
 ps = r["pass_seconds"]

@@ -247,16 +247,35 @@ TEST(Adjustment, MonteCarloSpreadMatchesReportedSigma) {
 // When every return has its own INS errors and none are slow, the honest covariance (the
 // sandwich of the noise model) must be the formal one exactly: the estimator is then the best
 // linear one and P Cov(score) P = P. Two opposite lines at 50 Hz under a 200 Hz INS: no two
-// returns share an INS solution. The tolerance is rounding in sums of 1,900 returns.
+// returns share an INS solution. With every pass apart (fuse_passes off) the sums are made with
+// the solution's own surface gains, and the tolerance is rounding in sums of 1,900 returns. By
+// default they are made in the pass that linearises the solution, with the gains of the point a
+// step before, and the reported bound on that (covariance_gain_error, 1.6e-4 here) must hold:
+// the sigmas measured 4e-8 to 1e-6 of themselves from the formal ones.
 TEST(Adjustment, HonestSigmaIsTheFormalOneWhenEveryReturnHasItsOwnErrors) {
   const sim::Scenario sc = sim::seed_two_opposite_lines(50.0);
-  const SimRun r = run(sc, options_for(sc, kBoresight));
-  ASSERT_EQ(r.result.status, AdjustmentStatus::ok);
-  for (Param p : r.result.estimated) {
-    EXPECT_NEAR(r.result.sigma[index(p)], r.result.sigma_formal[index(p)], 1e-9 * r.result.sigma_formal[index(p)]) << name(p);
-    EXPECT_EQ(r.result.sigma_ins_slow[index(p)], 0.0) << name(p);
+  AdjustmentOptions o = options_for(sc, kBoresight);
+  o.fuse_passes = false;
+  const SimRun apart = run(sc, o);
+  ASSERT_EQ(apart.result.status, AdjustmentStatus::ok);
+  EXPECT_EQ(apart.result.covariance_gain_error, 0.0);
+  for (Param p : apart.result.estimated) {
+    EXPECT_NEAR(apart.result.sigma[index(p)], apart.result.sigma_formal[index(p)],
+                1e-9 * apart.result.sigma_formal[index(p)]) << name(p);
+    EXPECT_EQ(apart.result.sigma_ins_slow[index(p)], 0.0) << name(p);
   }
-  ASSERT_EQ(r.result.floor_factor.size(), 3u);
+  ASSERT_EQ(apart.result.floor_factor.size(), 3u);
+  const SimRun fused = run(sc, options_for(sc, kBoresight));
+  ASSERT_EQ(fused.result.status, AdjustmentStatus::ok);
+  // Two passes fewer: the first linearisation's (made with the start surfaces) and the sums'.
+  EXPECT_EQ(fused.result.passes + 2, apart.result.passes);
+  const double bound = fused.result.covariance_gain_error;
+  EXPECT_GT(bound, 0.0);
+  EXPECT_LE(bound, 5e-3);
+  for (Param p : fused.result.estimated) {
+    EXPECT_NEAR(fused.result.sigma[index(p)], fused.result.sigma_formal[index(p)],
+                (1e-9 + bound) * fused.result.sigma_formal[index(p)]) << name(p);
+  }
 }
 
 // A 30 s production line at 1 kHz (5 returns per 200 Hz INS solution) over a 5 cm sea with a
@@ -320,7 +339,9 @@ TEST(Adjustment, HonestSigmaMatchesTheSpreadUnderSharedAndSlowInsErrors) {
     EXPECT_LT(rms / sigma[k], 1.4) << name(param_at(k)) << " sigma " << sigma[k] / kDeg << " deg, rms " << rms / kDeg;
     // Yaw's error is not mostly the slow INS error (formal 2.4 times too small), so only roll's
     // and pitch's formal sigma is far off.
-    if (k < 2) EXPECT_GT(rms / formal[k], 3.0) << name(param_at(k));
+    if (k < 2) {
+      EXPECT_GT(rms / formal[k], 3.0) << name(param_at(k));
+    }
   }
 }
 

@@ -65,6 +65,7 @@ nlohmann::json to_json(const AdjustmentResult& r, const PreparationCounts& d) {
   j["passes"] = r.passes;          // passes over every return: the initial surfaces', each linearisation and the honest covariance's
   j["seconds_per_pass"] = r.passes > 0 ? r.solve_seconds / r.passes : 0.0;
   j["pass_seconds"] = r.pass_seconds;  // each pass's wall time, in order (with the solve that follows it)
+  j["covariance_gain_error"] = r.covariance_gain_error;  // bound on the honest sums' error from one-step-old gains
   nlohmann::json names = nlohmann::json::array();
   for (Param p : r.estimated) names.push_back(std::string(name(p)));
   nlohmann::json matrix = nlohmann::json::array();

@@ -157,6 +157,33 @@ class ScoreSums {
     F_.setZero(n, 6);
   }
 
+  // A bound on how far these sums, made with the gains given to the constructor, can be from the
+  // same sums made with lin's gains (lin a linearisation at another point, the sums' own), as a
+  // fraction of themselves; infinite where the segments used differ. With the older gains a
+  // return's reduced row a - K c is off by dK c; over a segment's returns those errors'
+  // information is dK Nss dK^T (Nss = sum w c c^T), and over the segments it is E. With e the
+  // largest eigenvalue of E in the metric of lin's reduced normal matrix (with the priors, so that
+  // it is positive definite), the rows are off by sqrt(e) of themselves in that metric, and sums
+  // of their products by at most 2 sqrt(e) + e (Cauchy-Schwarz).
+  double gain_error(const Linearisation& lin) const {
+    constexpr double kNever = std::numeric_limits<double>::infinity();
+    if (!same_segments(lin)) return kNever;
+    MatN E = MatN::Zero(n_, n_);
+    for (std::size_t k = 0; k < lin.segments.size(); ++k) {
+      const SegmentNormals& seg = lin.segments[k];
+      if (!seg.usable) continue;
+      const MatN3 dK = seg.Nxs * seg.Nss_inv - K_[k];
+      E.noalias() += dK * seg.Nss * dK.transpose();
+    }
+    const Eigen::LLT<MatN> llt(lin.N);
+    if (llt.info() != Eigen::Success) return kNever;
+    const MatN L_inv = llt.matrixL().solve(MatN::Identity(n_, n_));
+    const Eigen::SelfAdjointEigenSolver<MatN> es(L_inv * E * L_inv.transpose(), Eigen::EigenvaluesOnly);
+    if (es.info() != Eigen::Success) return kNever;
+    const double e = std::max(es.eigenvalues().maxCoeff(), 0.0);
+    return 2.0 * std::sqrt(e) + e;
+  }
+
   // Whether the returns of segment k count (it was usable in the gains' linearisation).
   bool takes(std::int32_t k) const { return usable_[static_cast<std::size_t>(k)]; }
   const std::vector<bool>& usable() const { return usable_; }
@@ -935,8 +962,16 @@ AdjustmentResult Adjuster::run() {
   const bool first_made = initial_surfaces(x, s, scale, opt_.fuse_passes ? &lin : nullptr);
   if (count_ == 0) return r;
   if (!first_made) linearise(x, s, scale, lin);
-  // The honest covariance's sums at lin's point, when the pass that made lin made them too.
+  // The honest covariance's sums at lin's point, when the pass that made lin made them too, and
+  // the bound on their error from the older gains they were made with (ScoreSums::gain_error).
   std::optional<ScoreCovariance> score_at_lin;
+  double gain_error_at_lin = 0.0;
+  // Sums made with gains one step old are kept where their error bound is below kMaxGainError:
+  // half a percent of the sums, far below the honest sigma's own uncertainty (10 % over 40 seeds,
+  // Adjustment.HonestSigmaMatchesTheSpread...).
+  constexpr double kMaxGainError = 5e-3;
+  // The step into lin's point, in formal sigmas (none yet: infinite).
+  double step_before = std::numeric_limits<double>::infinity();
 
   double lambda = 0.0;
   bool converged = false;
@@ -968,44 +1003,51 @@ AdjustmentResult Adjuster::run() {
       st[k].tilt_north_rad += ds[1];
       st[k].tilt_east_rad += ds[2];
     }
-    // A step below 0.1 sigma (1000 times the convergence ratio) is expected to be the last but
-    // one: Gauss-Newton's steps here shrink by a factor of 60-1200 each (220, 1220, 850 and 1100,
-    // then 64, on the 1-minute to 5-hour sortie simulations of bench/batch_scale.sh). Where lin's
-    // point already has the honest covariance's sums, that step is the last: taken without the
-    // pass at its point, which would only confirm it. The estimate is the one that pass would
-    // have ended with where its step is below the convergence ratio (the same step from the same
-    // point), and otherwise within that step of it (below 0.1 sigma / 60); the covariance,
-    // weights and gate are lin's, of a point less than 0.1 sigma from the estimate. Estimates the
-    // same to the bit on 1 minute to 1 hour, 3e-4 sigma on 5 hours; sigmas within 2e-4 of
-    // themselves (bench/batch_scale.sh against the release before).
-    if (opt_.fuse_passes && lambda == 0.0 && score_at_lin && step_ratio < 1000.0 * opt_.convergence_sigma_ratio) {
+    // What the step after this one is expected to be, in formal sigmas: Gauss-Newton's steps
+    // shrink by their ratio before (s^2 / s_before); after the first, by 1000 (60-16,000 on the
+    // sortie simulations and bench_ceres' lines; under a gate moving returns across it on a rough
+    // sea, as little as 4).
+    const double step_after = std::isfinite(step_before) ? step_ratio * step_ratio / step_before : step_ratio / 1000.0;
+    // A step below 0.1 sigma (1000 times the convergence ratio) whose successor is expected below
+    // 0.01 sigma is the last where lin's point already has the honest covariance's sums: taken
+    // without the pass at its point, which would only confirm it. The estimate is the one that
+    // pass would have ended with where its step is below the convergence ratio (the same step from
+    // the same point), and otherwise within that successor of it; the covariance, weights and gate
+    // are lin's, of a point less than 0.1 sigma from the estimate. Estimates the same to the bit on
+    // 1 minute to 1 hour, 3e-4 sigma on 5 hours; sigmas within 2e-4 of themselves
+    // (bench/batch_scale.sh against the release before).
+    if (opt_.fuse_passes && lambda == 0.0 && score_at_lin && step_ratio < 1000.0 * opt_.convergence_sigma_ratio &&
+        step_after < 0.01) {
       x = xt;
       s = std::move(st);
       converged = true;
       break;
     }
-    // The point a step that small tries is expected to be the solution: the honest covariance's
-    // sums are made in the same pass, with lin's gains (by default the step moves the geometry
-    // they depend on by less than a tenth of a sigma; Adjustment.FusedPassesAgreeWithSeparate-
-    // Passes holds the result to the separate pass's). So is the first step from the start where
-    // it is below 50 sigma (a calibration near its reference; 5-41 sigma on the sortie
-    // simulations): its point is expected to be within 0.1 sigma of the solution, and the step
-    // above then ends the adjustment there after two passes. Its gains are then one step of up to
-    // 50 sigma older than the estimate's point: the honest sigma moves by 1e-5 to 2e-4 of itself
-    // on the sortie simulations, up to 1.9e-3 in the tests (LastStepIsTakenWithoutItsPass). If
-    // the point is not the solution the sums are dropped and a later pass makes them.
+    // The honest covariance's sums are made in the pass that linearises the point tried wherever
+    // the step from that point may be the last (expected below one sigma), with lin's gains: the
+    // point's own are known only at the end of that pass. They are kept when the pass's gains are
+    // near enough lin's for the sums to be within kMaxGainError of those its own gains give
+    // (ScoreSums::gain_error: a bound computed from both, not assumed), and dropped otherwise; a
+    // later pass then makes them. A first step of up to 0.05-0.1 degree from the start passes
+    // that bound (a calibration near its reference: bench_ceres' 0.036 degree, 128 formal sigmas,
+    // bounds the sums' error at 2.3e-3, and the honest sigma moves by 9e-4 of itself), and the
+    // step above then ends the adjustment after two passes.
     std::optional<ScoreSums> sums;
-    if (opt_.fuse_passes &&
-        (step_ratio < 1000.0 * opt_.convergence_sigma_ratio || (it == 1 && step_ratio < 50.0))) {
-      sums.emplace(n_, opt_, lin);
-    }
+    if (opt_.fuse_passes && step_after < 1.0) sums.emplace(n_, opt_, lin);
     linearise(xt, st, scale, trial, sums ? &*sums : nullptr);
     if (trial.cost <= lin.cost * (1.0 + 1e-12)) {
       x = xt;
       s = std::move(st);
       std::swap(lin, trial);
       score_at_lin.reset();
-      if (sums && sums->same_segments(lin)) score_at_lin = sums->finish(lin);
+      if (sums) {
+        const double e = sums->gain_error(lin);
+        if (e <= kMaxGainError) {
+          score_at_lin = sums->finish(lin);
+          gain_error_at_lin = e;
+        }
+      }
+      step_before = step_ratio;
       lambda = lambda < 1e-9 ? 0.0 : lambda * 0.1;
       const double new_scale = robust_scale();
       const bool scale_moved = std::abs(new_scale - scale) > 0.1 * scale;
@@ -1042,6 +1084,7 @@ AdjustmentResult Adjuster::run() {
   r.weighted_cost = lin.omega;
   r.sigma0_squared = lin.omega / static_cast<double>(equations - unknowns);
   r.residual_rms_m = std::sqrt(lin.sum_g2 / static_cast<double>(lin.used));
+  r.covariance_gain_error = score_at_lin ? gain_error_at_lin : 0.0;
   honest_covariance(score_at_lin ? *score_at_lin : score_covariance(x, s, scale, lin), lin, r);
   r.passes = passes_ + 1;
   time_passes(r, started);

@@ -106,7 +106,8 @@ struct AdjustmentOptions {
   // covariance's sums in the pass that linearises the expected solution, and take a last step
   // below 0.1 sigma without the pass that would confirm it (the default: two or three passes
   // fewer), instead of each in a pass of its own; the estimates agree to rounding (or within that
-  // last step's successor), the sigmas to the effect of a step or two on the gains (see
+  // last step's successor), the sigmas to the effect of one step on the surface gains, which is
+  // bounded as the sums are kept (AdjustmentResult::covariance_gain_error, at most 5e-3; see
   // Adjuster::run and initial_surfaces).
   bool fuse_passes = true;
   // The honest covariance's white INS columns of returns weighted as independent, summed per
@@ -181,6 +182,10 @@ struct AdjustmentResult {
   int passes = 0;                               // linearisation passes over all returns
   double solve_seconds = 0.0;                   // wall time of the adjustment (all its passes)
   std::vector<double> pass_seconds;             // each pass's wall time, in order (with the solve after it)
+  // A bound on the relative error of the honest covariance's sums where they were made in the
+  // pass that linearised the solution, with the surface gains of the point one step before
+  // (AdjustmentOptions::fuse_passes); 0 where they were made with the solution's own gains.
+  double covariance_gain_error = 0.0;
   std::vector<UnobservableParam> unobservable;
   double tpu_horizontal_m = 0.0;                // max over the scan of the calibration's 1-sigma
   double tpu_vertical_m = 0.0;
