@@ -49,27 +49,28 @@ void weigh(const Observation& obs, double dg_drange, double dg_dangle, const Adj
            LinearisedReturn& out) {
   const double var_sensor = dg_drange * dg_drange * opt.sigma_range_m * opt.sigma_range_m +
                             dg_dangle * dg_dangle * opt.sigma_scan_angle_rad * opt.sigma_scan_angle_rad;
-  if (opt.ins_correlated_attitude_sigma_rad.isZero() && opt.ins_correlated_position_sigma_m.isZero()) {
-    out.sigma_ins << obs.sigma_attitude_rad, obs.sigma_position_m;
-  } else {
-    // The white part of the reported INS sigmas, never below a tenth of them.
-    if (obs.sigma_attitude_rad != out.sigma_in_att || obs.sigma_position_m != out.sigma_in_pos) {
-      out.sigma_in_att = obs.sigma_attitude_rad;
-      out.sigma_in_pos = obs.sigma_position_m;
-      out.sigma_white_att = white_ins_sigma(obs.sigma_attitude_rad, opt.ins_correlated_attitude_sigma_rad);
-      out.sigma_white_pos = white_ins_sigma(obs.sigma_position_m, opt.ins_correlated_position_sigma_m);
-    }
-    out.sigma_ins << out.sigma_white_att, out.sigma_white_pos;
-  }
+  // The white part of the reported INS sigmas where a slow part is modelled, never below a tenth
+  // of them (white_ins_sigma, entry by entry in the same operations, so the same to the bit).
+  // Made here for every return: the sigmas of an interpolated pose differ from return to return
+  // in their last bits even where the INS reports the same ones, so a cache of the last ones
+  // missed at nearly every return and its stores and reloads cost a tenth of the pass.
+  const bool slow = !opt.ins_correlated_attitude_sigma_rad.isZero() || !opt.ins_correlated_position_sigma_m.isZero();
   // The INS errors of a pose interpolated between two solutions with independent white errors:
   // (1 - f) e_a + f e_b (the sandwich assumes the same).
-  // Entry by entry: d_ins and sigma_ins were just stored that way, and loading two of them at
-  // once (Eigen's squaredNorm, or g++'s vectoriser on a plain loop) stalls until both stores
-  // have reached the cache (a tenth of this function's samples on that one load, perf annotate).
+  // Entry by entry: d_ins was just stored that way, and loading two of them at once (Eigen's
+  // squaredNorm, or g++'s vectoriser on a plain loop) stalls until both stores have reached the
+  // cache (a tenth of this function's samples on that one load, perf annotate).
   double dsigma2 = 0.0;
   for (int c = 0; c < 6; ++c) {
-    const double t = one_by_one(out.d_ins[c]) * one_by_one(out.sigma_ins[c]);
-    dsigma2 += t * t;
+    const double total = c < 3 ? obs.sigma_attitude_rad[c] : obs.sigma_position_m[c - 3];
+    double var = total * total;
+    if (slow) {
+      const double s = c < 3 ? opt.ins_correlated_attitude_sigma_rad[c] : opt.ins_correlated_position_sigma_m[c - 3];
+      var = std::max(var - s * s, 0.01 * var);
+    }
+    out.sigma_ins[c] = slow ? std::sqrt(var) : total;
+    const double d = one_by_one(out.d_ins[c]);
+    dsigma2 += d * d * var;
   }
   const double var_ins = ins_interpolation_variance_factor(obs) * dsigma2;
   const double rough2 = opt.surface_roughness_m * opt.surface_roughness_m;
@@ -80,15 +81,18 @@ void weigh(const Observation& obs, double dg_drange, double dg_dangle, const Adj
 
 }  // namespace
 
-void linearise_return(const Geolocator& geo, const Observation& obs, const SurfaceSegment& surface,
-                      const Selection& sel, const AdjustmentOptions& opt, LinearisedReturn& out) {
+CALMON_CLONES void linearise_return(const Geolocator& geo, const Observation& obs, const SurfaceSegment& surface,
+                                    const Selection& sel, const AdjustmentOptions& opt, LinearisedReturn& out) {
   // The row is [A of the estimated parameters, c_s, d g / d(roll, pitch, heading), g].
   std::array<double, kNumParams + 7> row;
   WindowRowExtras extras;
   const int n = sel.n();
   out.misclosure_m = geo.window_row(obs, surface, sel.params, false, row.data(), extras);
   out.point_height_m = extras.point_height_m;
-  out.a = Eigen::Map<const VecN>(row.data(), n);
+  // Entry by entry into a vector of the right size already (Eigen's dynamic assignment calls
+  // memcpy: a tenth of this function's instructions).
+  if (out.a.size() != n) out.a.resize(n);
+  for (int j = 0; j < n; ++j) out.a[j] = row[static_cast<std::size_t>(j)];
   out.d_dsurface = {row[static_cast<std::size_t>(n)], row[static_cast<std::size_t>(n + 1)], row[static_cast<std::size_t>(n + 2)]};
   // Moving the INS reference point moves the footprint over the tilted surface and the height.
   out.d_ins << row[static_cast<std::size_t>(n + 3)], row[static_cast<std::size_t>(n + 4)], row[static_cast<std::size_t>(n + 5)],

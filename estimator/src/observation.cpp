@@ -356,12 +356,6 @@ void surface_condition(const SensorModel& sensor, const ParamVector& x, const Ob
   Geolocator(sensor, x).condition(obs, surface, needed, out, with_partials);
 }
 
-double ins_interpolation_variance_factor(const Observation& obs) {
-  if (obs.ins_start_ns == 0 && obs.ins_end_ns == 0) return 1.0;
-  const double f = obs.ins_fraction;
-  return (1.0 - f) * (1.0 - f) + f * f;
-}
-
 double condition_variance(const Condition& c, const Observation& obs, double sigma_range_m,
                           double sigma_scan_angle_rad) {
   return condition_variance(c, obs.sigma_attitude_rad, obs.sigma_position_m, sigma_range_m,

@@ -49,9 +49,6 @@ struct LinearisedReturn {
   Vec6 sigma_ins;        // the white INS sigmas those errors have (the weight's INS part)
   double z = 0.0;        // |g| sqrt(w)
   VecN a;                // A row of the estimated parameters
-  // White parts of the last INS sigmas seen (they rarely change from return to return).
-  Eigen::Vector3d sigma_in_att = Eigen::Vector3d::Constant(-1.0), sigma_in_pos = Eigen::Vector3d::Constant(-1.0);
-  Eigen::Vector3d sigma_white_att, sigma_white_pos;
 };
 /// The batch's linearisation of one return, from Geolocator::window_row (the condition's algebra
 /// written out in scalars, with fused multiply-adds where the CPU has them).

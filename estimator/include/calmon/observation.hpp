@@ -178,7 +178,11 @@ void surface_condition(const SensorModel& sensor, const ParamVector& x, const Ob
 /// The share of one INS solution's white error variance in a pose interpolated at fraction f
 /// between two solutions with independent errors: (1 - f)^2 + f^2 (1 when the interval is
 /// unknown). The weights and the honest covariance assume the same.
-double ins_interpolation_variance_factor(const Observation& obs);
+inline double ins_interpolation_variance_factor(const Observation& obs) {
+  if (obs.ins_start_ns == 0 && obs.ins_end_ns == 0) return 1.0;
+  const double f = obs.ins_fraction;
+  return (1.0 - f) * (1.0 - f) + f * f;
+}
 
 /// The white part of reported INS sigmas whose slow (correlated) part is modelled separately:
 /// sqrt(total^2 - slow^2), never below a tenth of the total. The batch and the window weight
