@@ -216,11 +216,18 @@ TEST_P(Jacobians, WindowRowEqualsTheCondition) {
         LinearisedReturn lr;
         linearise_return(geo, o, c.surface, select(estimate, *model), opt, lr);
         const bool slow = trial % 2;
-        const double var = window_row_variance(
-            x, row.data() + layout.features() + 3, c.surface,
-            slow ? white_ins_sigma(o.sigma_attitude_rad, opt.ins_correlated_attitude_sigma_rad) : o.sigma_attitude_rad,
-            slow ? white_ins_sigma(o.sigma_position_m, opt.ins_correlated_position_sigma_m) : o.sigma_position_m,
-            opt.sigma_range_m, opt.sigma_scan_angle_rad, ins_interpolation_variance_factor(o));
+        const Eigen::Vector3d sigma_att =
+            slow ? white_ins_sigma(o.sigma_attitude_rad, opt.ins_correlated_attitude_sigma_rad) : o.sigma_attitude_rad;
+        const Eigen::Vector3d sigma_pos =
+            slow ? white_ins_sigma(o.sigma_position_m, opt.ins_correlated_position_sigma_m) : o.sigma_position_m;
+        const double var = window_row_variance(x, row.data() + layout.features() + 3, c.surface, sigma_att.cwiseAbs2(),
+                                               sigma_pos.cwiseAbs2(), opt.sigma_range_m, opt.sigma_scan_angle_rad,
+                                               ins_interpolation_variance_factor(o));
+        // The sigmas the honest sums take are the white ones (to rounding of their square root).
+        for (int j = 0; j < 3; ++j) {
+          EXPECT_NEAR(lr.sigma_ins[j], sigma_att[j], 1e-15 * sigma_att[j]) << model->name() << " trial " << trial;
+          EXPECT_NEAR(lr.sigma_ins[3 + j], sigma_pos[j], 1e-15 * sigma_pos[j]) << model->name() << " trial " << trial;
+        }
         EXPECT_NEAR(var, 1.0 / lr.weight, 1e-12 * var) << model->name() << " trial " << trial;
       }
     }

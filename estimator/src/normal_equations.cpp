@@ -63,11 +63,9 @@ void weigh(const Observation& obs, double dg_drange, double dg_dangle, const Adj
   double dsigma2 = 0.0;
   for (int c = 0; c < 6; ++c) {
     const double total = c < 3 ? obs.sigma_attitude_rad[c] : obs.sigma_position_m[c - 3];
-    double var = total * total;
-    if (slow) {
-      const double s = c < 3 ? opt.ins_correlated_attitude_sigma_rad[c] : opt.ins_correlated_position_sigma_m[c - 3];
-      var = std::max(var - s * s, 0.01 * var);
-    }
+    const double var = slow ? white_ins_variance(total, c < 3 ? opt.ins_correlated_attitude_sigma_rad[c]
+                                                               : opt.ins_correlated_position_sigma_m[c - 3])
+                            : total * total;
     out.sigma_ins[c] = slow ? std::sqrt(var) : total;
     const double d = one_by_one(out.d_ins[c]);
     dsigma2 += d * d * var;

@@ -133,21 +133,21 @@ std::size_t WindowedEstimator::stored_bytes() const {
 
 double WindowedEstimator::weight_variance(const WindowRowExtras& x, const double* attitude_row, const Observation& obs) {
   const AdjustmentOptions& a = opt_.adjustment;
-  const Eigen::Vector3d* att = &obs.sigma_attitude_rad;
-  const Eigen::Vector3d* pos = &obs.sigma_position_m;
+  // The white part of the reported INS sigmas where a slow part is modelled, made for every
+  // return as linearise_return makes it (an interpolated pose's sigmas differ from return to
+  // return in their last bits, so a cache of the last ones missed at nearly every return).
+  Eigen::Vector3d var_att, var_pos;
   if (!a.ins_correlated_attitude_sigma_rad.isZero() || !a.ins_correlated_position_sigma_m.isZero()) {
-    // The white part of the reported INS sigmas (kept while the INS reports the same sigmas).
-    if (obs.sigma_attitude_rad != sigma_in_att_ || obs.sigma_position_m != sigma_in_pos_) {
-      sigma_in_att_ = obs.sigma_attitude_rad;
-      sigma_in_pos_ = obs.sigma_position_m;
-      sigma_white_att_ = white_ins_sigma(obs.sigma_attitude_rad, a.ins_correlated_attitude_sigma_rad);
-      sigma_white_pos_ = white_ins_sigma(obs.sigma_position_m, a.ins_correlated_position_sigma_m);
+    for (int c = 0; c < 3; ++c) {
+      var_att[c] = white_ins_variance(obs.sigma_attitude_rad[c], a.ins_correlated_attitude_sigma_rad[c]);
+      var_pos[c] = white_ins_variance(obs.sigma_position_m[c], a.ins_correlated_position_sigma_m[c]);
     }
-    att = &sigma_white_att_;
-    pos = &sigma_white_pos_;
+  } else {
+    var_att = obs.sigma_attitude_rad.cwiseAbs2();
+    var_pos = obs.sigma_position_m.cwiseAbs2();
   }
   // As linearise_return: a pose interpolated between two solutions has part of their variance.
-  return window_row_variance(x, attitude_row, cur_.surface, *att, *pos, a.sigma_range_m, a.sigma_scan_angle_rad,
+  return window_row_variance(x, attitude_row, cur_.surface, var_att, var_pos, a.sigma_range_m, a.sigma_scan_angle_rad,
                              ins_interpolation_variance_factor(obs));
 }
 

@@ -13,6 +13,8 @@
 // metres in the segment's tangent frame, tilts in radians of slope).
 #pragma once
 
+#include <algorithm>
+
 #include "calmon/geodesy.hpp"
 #include "calmon/params.hpp"
 #include "calmon/rotation.hpp"
@@ -190,20 +192,25 @@ inline double ins_interpolation_variance_factor(const Observation& obs) {
 inline Eigen::Vector3d white_ins_sigma(const Eigen::Vector3d& total, const Eigen::Vector3d& slow) {
   return (total.array().square() - slow.array().square()).max(0.01 * total.array().square()).sqrt().matrix();
 }
+/// Its square, entry by entry, without the square root (what the weights use).
+inline double white_ins_variance(double total, double slow) {
+  const double v = total * total;
+  return std::max(v - slow * slow, 0.01 * v);
+}
 
 /// The variance a return is weighted with, from its window row (Geolocator::window_row) instead
 /// of a Condition: D C_l D^T with the D row's attitude entries `attitude_row` (the row's three
 /// after d_dsurface), its position part (-tilt_n, -tilt_e, -1), and the INS part scaled by
 /// `ins_factor` (ins_interpolation_variance_factor), as linearise_return weights the batch's
-/// returns (tested equal). The INS sigmas are those the weight uses (white_ins_sigma when the
-/// slow part is modelled).
+/// returns (tested equal). The INS variances are those the weight uses (white_ins_variance when
+/// the slow part is modelled, the reported sigmas squared otherwise).
 inline double window_row_variance(const WindowRowExtras& x, const double* attitude_row, const SurfaceSegment& s,
-                                  const Eigen::Vector3d& sigma_attitude_rad, const Eigen::Vector3d& sigma_position_m,
+                                  const Eigen::Vector3d& var_attitude_rad2, const Eigen::Vector3d& var_position_m2,
                                   double sigma_range_m, double sigma_scan_angle_rad, double ins_factor) {
   auto sq = [](double v) { return v * v; };
-  const double ins = sq(attitude_row[0] * sigma_attitude_rad.x()) + sq(attitude_row[1] * sigma_attitude_rad.y()) +
-                     sq(attitude_row[2] * sigma_attitude_rad.z()) + sq(s.tilt_north_rad * sigma_position_m.x()) +
-                     sq(s.tilt_east_rad * sigma_position_m.y()) + sq(sigma_position_m.z());
+  const double ins = sq(attitude_row[0]) * var_attitude_rad2.x() + sq(attitude_row[1]) * var_attitude_rad2.y() +
+                     sq(attitude_row[2]) * var_attitude_rad2.z() + sq(s.tilt_north_rad) * var_position_m2.x() +
+                     sq(s.tilt_east_rad) * var_position_m2.y() + var_position_m2.z();
   return sq(x.dg_drange * sigma_range_m) + sq(x.dg_dangle * sigma_scan_angle_rad) + ins_factor * ins;
 }
 

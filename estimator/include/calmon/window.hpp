@@ -244,9 +244,6 @@ class WindowedEstimator {
   std::int64_t change_candidate_ns_ = 0;
   bool suspected_ = false;                // set by detect_change
   std::int64_t suspected_since_ns_ = -1;
-  // White parts of the last INS sigmas seen (they rarely change from return to return).
-  Eigen::Vector3d sigma_in_att_ = Eigen::Vector3d::Constant(-1.0), sigma_in_pos_ = Eigen::Vector3d::Constant(-1.0);
-  Eigen::Vector3d sigma_white_att_, sigma_white_pos_;
   std::array<double, kMaxAccumulation> row_{};  // the return being accumulated
 };
 
