@@ -588,8 +588,11 @@ TEST(Adjustment, WhiteShareOfReturnsEqualsTheirOuterProducts) {
 // same columns added to the solutions' records return by return (sum_ins_intervals off, the
 // plain form), on production lines at 1 kHz under a 200 Hz INS (five returns an interval) with
 // slow INS errors modelled, boresight alone and with the lever arm and range bias (the fixed
-// kernel and the loop). The estimate does not depend on the sums: equal to the bit. The sigmas
-// to 1e-12 of themselves: the same products summed in another order (measured up to 1.6e-14).
+// kernel and the loop). With three parameters the summed form is also the fixed 4-lane kernel
+// (honest_sums3_add), the plain one the per-parameter-count kernels (rank1_lower,
+// white_share_single, slow_share_single). The estimate does not depend on the sums: equal to
+// the bit. The sigmas, and their slow INS part, to 1e-12 of themselves: the same products
+// summed in another order and with fused multiply-adds (measured up to 1.4e-13).
 // A lost interval (the last one at the end of the pass, say) moves them by its share: by 1.2e-7
 // of roll's sigma here, tried.
 TEST(Adjustment, IntervalSumsEqualTheReturnByReturnSums) {
@@ -612,7 +615,8 @@ TEST(Adjustment, IntervalSumsEqualTheReturnByReturnSums) {
         EXPECT_EQ(summed.result.estimate[index(p)], plain.result.estimate[index(p)]) << seed << " " << name(p);
         EXPECT_NEAR(summed.result.sigma[index(p)], plain.result.sigma[index(p)], 1e-12 * plain.result.sigma[index(p)])
             << seed << " " << name(p);
-        EXPECT_EQ(summed.result.sigma_ins_slow[index(p)], plain.result.sigma_ins_slow[index(p)]) << seed << " " << name(p);
+        EXPECT_NEAR(summed.result.sigma_ins_slow[index(p)], plain.result.sigma_ins_slow[index(p)],
+                    1e-12 * plain.result.sigma_ins_slow[index(p)]) << seed << " " << name(p);
       }
     }
   }

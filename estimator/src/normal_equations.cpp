@@ -228,6 +228,51 @@ void white_share_single(double* __restrict Ta, double* __restrict Tb, double* __
   }
 }
 
+namespace {
+// GCC's vector extension: four doubles, one AVX register in the x86-64-v3 clone, two SSE2 ones
+// in the generic one. The helpers below and the kernel's values are inlined and never cross an
+// ABI boundary, so g++'s note that a 32-byte vector is passed differently without AVX does not
+// apply (-Wpsabi, ignored to the end of honest_sums3_add).
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wpsabi"
+using V4 = double __attribute__((vector_size(32)));
+inline V4 load4(const double* p) {
+  V4 v;
+  __builtin_memcpy(&v, p, sizeof v);
+  return v;
+}
+inline void store4(double* p, V4 v) { __builtin_memcpy(p, &v, sizeof v); }
+}  // namespace
+
+CALMON_CLONES void honest_sums3_add(HonestSums3& s, double (*Ta)[4], double (*Tb)[4], const double* a,
+                                    const double (*K)[4], const double* c, double w, double w_sensor, const double* d,
+                                    double f, double g, double* score, bool slow, const double* sigma, double rho_att,
+                                    double rho_pos) {
+  // h = w (a - K c); a is taken entry by entry (it was just stored so), the fourth lane zero.
+  const V4 av = {one_by_one(a[0]), one_by_one(a[1]), one_by_one(a[2]), 0.0};
+  const V4 h = w * (av - (load4(K[0]) * c[0] + load4(K[1]) * c[1] + load4(K[2]) * c[2]));
+  const double inv_ws = 1.0 / w_sensor;
+  for (int j = 0; j < 3; ++j) store4(s.sensor[j], load4(s.sensor[j]) + h * (h[j] * inv_ws));
+  for (int i = 0; i < 3; ++i) score[i] += g * h[i];
+  for (int k = 0; k < 6; ++k) {
+    store4(Ta[k], load4(Ta[k]) + ((1.0 - f) * d[k]) * h);
+    store4(Tb[k], load4(Tb[k]) + (f * d[k]) * h);
+  }
+  if (!slow) return;
+  V4 q = {0.0, 0.0, 0.0, 0.0};
+  double sum = 0.0;
+  for (int k = 0; k < 6; ++k) {
+    const V4 F = (k < 3 ? rho_att : rho_pos) * load4(s.F[k]) + d[k] * h;
+    store4(s.F[k], F);
+    const double vd = sigma[k] * sigma[k] * d[k];
+    q += vd * F;
+    sum += vd * d[k];
+  }
+  // h q^T + q h^T - s h h^T = h (q - s h)^T + q h^T, by columns
+  for (int j = 0; j < 3; ++j) store4(s.slow[j], load4(s.slow[j]) + h * (q[j] - sum * h[j]) + q * h[j]);
+}
+#pragma GCC diagnostic pop
+
 void SegmentNormals::reset(int n_params, bool consider) {
   n = n_params;
   with_consider = consider;

@@ -160,6 +160,26 @@ void slow_share_single(double* A, double* F, const double* h, const double* d, c
 void white_share_single(double* Ta, double* Tb, double* score, const double* h, const double* d, double f, double g,
                         int n);
 
+/// The honest covariance's sums of returns weighted as independent with three parameters (the
+/// boresight alone, the common case), kept in columns of four whose fourth entry stays zero, so
+/// that one return's work is a few dozen 4-lane operations (AVX2 where the CPU has it):
+/// `sensor` and `slow` are the full 3 x 3 sensor and slow INS shares by columns, `F` the slow
+/// recursion per INS component, `Ta` and `Tb` the open INS interval's white columns.
+struct alignas(32) HonestSums3 {
+  double sensor[3][4] = {};
+  double slow[3][4] = {};
+  double F[6][4] = {};
+  double Ta[6][4] = {}, Tb[6][4] = {};
+};
+/// One return into them: h = w (a - K c) with K's three columns K[m] (3 entries and a zero), then
+/// what rank1_lower (h h^T / w_sensor), white_share_single (into Ta and Tb, and g h into score)
+/// and, with `slow`, slow_share_single add, the same products in the same order but for fused
+/// multiply-adds and full columns for lower triangles (Adjustment.IntervalSumsEqualTheReturnBy-
+/// ReturnSums holds the sigmas to 1e-12 of the per-parameter-count kernels').
+void honest_sums3_add(HonestSums3& s, double (*Ta)[4], double (*Tb)[4], const double* a, const double (*K)[4],
+                      const double* c, double w, double w_sensor, const double* d, double f, double g, double* score,
+                      bool slow, const double* sigma, double rho_att, double rho_pos);
+
 /// Directions that the data determine to within freeze_sigma_ratio times the bounds. A direction
 /// outside is not estimated: steps do not move along it and its covariance is the prior's.
 struct DeterminedSubspace {
