@@ -284,7 +284,7 @@ TEST_P(Jacobians, BatchLinearisationEqualsItsReference) {
         EXPECT_PRED2(near, fast.point_height_m, plain.point_height_m) << what;
         EXPECT_NEAR(fast.weight, plain.weight, 1e-12 * plain.weight) << what;
         EXPECT_NEAR(fast.weight_sensor, plain.weight_sensor, 1e-12 * plain.weight_sensor) << what;
-        EXPECT_PRED2(near, fast.z, plain.z) << what;
+        EXPECT_PRED2(near, fast.z2, plain.z2) << what;
       }
     }
   }

@@ -45,11 +45,12 @@ struct Linearisation {
   std::size_t prior_equations = 0;
 };
 
-// The median of the returns' |normalised misclosure| in one pass, from a histogram of their
-// float bit patterns: 2^20 bins of 12 mantissa bits each (relative width 2.4e-4), linear within
-// the bin. Memory does not grow with the returns, so the in-memory and streaming adjustments
-// share it and agree exactly; the robust scale it gives moves the 4-sigma gate by at most
-// 2.4e-4 of itself.
+// The median of the returns' squared normalised misclosures in one pass, from a histogram of
+// their float bit patterns: 2^20 bins of 12 mantissa bits each (relative width 2.4e-4), linear
+// within the bin. Memory does not grow with the returns, so the in-memory and streaming
+// adjustments share it and agree exactly; the robust scale (its square root: the median of
+// |z|) moves the 4-sigma gate by at most 1.2e-4 of itself. Squares, so that no return's z needs
+// a square root (its latency was a twentieth of a pass).
 class MedianHistogram {
  public:
   MedianHistogram() : counts_(std::size_t{1} << kBits, 0) {}
@@ -369,7 +370,7 @@ struct LinearisedRecord {
     r[7] = lr->misclosure_m;
     r[8] = lr->weight;
     r[9] = lr->weight_sensor;
-    r[10] = lr->z;
+    r[10] = lr->z2;
     for (int c = 0; c < 3; ++c) r[11 + c] = lr->d_dsurface[c];
     for (int c = 0; c < 6; ++c) r[14 + c] = lr->d_ins[c];
     for (int c = 0; c < 6; ++c) r[20 + c] = lr->sigma_ins[c];
@@ -387,7 +388,7 @@ struct LinearisedRecord {
     lr.misclosure_m = r[7];
     lr.weight = r[8];
     lr.weight_sensor = r[9];
-    lr.z = r[10];
+    lr.z2 = r[10];
     // Copied as Eigen copies them elsewhere (whole packets): the sums load these vectors a
     // packet at a time, and a packet loaded from entries stored one by one just before waits
     // until every one of those stores has reached the cache (scalar copies here made the
@@ -562,7 +563,7 @@ bool Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment
   // contiguous, or INS errors are weighted in groups, lin0 is not made here (false) and a pass of
   // its own makes it.
   struct Open {
-    std::vector<double> height, root_weight;
+    std::vector<double> height, weight;
     std::vector<double> rows;  // with lin0: a, c, w, range per return
   };
   begin_pass();
@@ -576,7 +577,7 @@ bool Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment
   const bool contiguous = src_.segments_contiguous();
   bool fusing = lin0 != nullptr && contiguous && !opt_.ins_shared_weighting;
   const std::size_t stride = static_cast<std::size_t>(n_) + 5;
-  // Returns whose z at their segment's median exceeds the bound: a, c, w, range, g, z, segment.
+  // Returns whose z at their segment's median exceeds the bound: a, c, w, range, g, z^2, segment.
   std::vector<double> late;
   constexpr std::size_t kMaxLateBytes = std::size_t{256} << 20;
   double highest_bound = 0.0;
@@ -601,20 +602,21 @@ bool Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment
     const double median = scratch[scratch.size() / 2];
     s[k].height_m = median;
     for (std::size_t i = 0; i < h.height.size(); ++i) {
-      z_.add(static_cast<float>(std::abs(h.height[i] - median) * h.root_weight[i]));
+      const double g = h.height[i] - median;
+      z_.add(static_cast<float>(g * g * h.weight[i]));
     }
     if (fusing) {
-      const double bound = 0.75 * opt_.gate_sigma * robust_scale();
+      const double bound = 0.75 * opt_.gate_sigma * robust_scale(), bound2 = bound * bound;
       highest_bound = std::max(highest_bound, bound);
       auto& seg = lin0->segments[k];
       for (std::size_t i = 0; i < h.height.size(); ++i) {
         const double* r = h.rows.data() + i * stride;
         const double g = h.height[i] - median;
-        const double z = std::abs(g) * h.root_weight[i];
-        if (z > bound) {
+        const double z2 = g * g * h.weight[i];
+        if (z2 > bound2) {
           late.insert(late.end(), r, r + stride);
           late.push_back(g);
-          late.push_back(z);
+          late.push_back(z2);
           late.push_back(static_cast<double>(k));
           continue;
         }
@@ -629,7 +631,7 @@ bool Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment
       }
     }
     h.height.clear();
-    h.root_weight.clear();
+    h.weight.clear();
     h.rows.clear();
     if (contiguous) {
       std::swap(spare, h);
@@ -660,7 +662,7 @@ bool Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment
     auto& h = open_seg[static_cast<std::size_t>(o.segment)];
     if (h.height.empty() && h.height.capacity() < spare.height.capacity()) std::swap(h, spare);
     h.height.push_back(lr.point_height_m);
-    h.root_weight.push_back(std::sqrt(lr.weight));
+    h.weight.push_back(lr.weight);
     if (fusing) {
       h.rows.insert(h.rows.end(), lr.a.data(), lr.a.data() + n_);
       h.rows.insert(h.rows.end(), {lr.d_dsurface[0], lr.d_dsurface[1], lr.d_dsurface[2], lr.weight, o.range_m});
@@ -680,7 +682,7 @@ bool Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment
   for (std::size_t i = 0; i < late.size(); i += stride + 3) {
     const double* r = late.data() + i;
     auto& seg = lin0->segments[static_cast<std::size_t>(r[stride + 2])];
-    if (r[stride + 1] > gate) {
+    if (r[stride + 1] > gate * gate) {
       ++seg.gated;
       continue;
     }
@@ -695,7 +697,7 @@ bool Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment
 
 double Adjuster::robust_scale() const {
   if (z_.size() == 0) return 1.0;
-  return std::max(kMadToSigma * z_.median(), 1e-6);
+  return std::max(kMadToSigma * std::sqrt(z_.median()), 1e-6);
 }
 
 void Adjuster::linearise(const ParamVector& x, const std::vector<SurfaceSegment>& s, double scale,
@@ -705,15 +707,15 @@ void Adjuster::linearise(const ParamVector& x, const std::vector<SurfaceSegment>
   if (opt_.on_pass) opt_.on_pass(passes_ + 1);
   lin.segments.resize(static_cast<std::size_t>(num_segments_));
   for (auto& seg : lin.segments) seg.reset(n_);
-  const double gate = opt_.gate_sigma * scale;
+  const double gate = opt_.gate_sigma * scale, gate2 = gate * gate;
   lin.sum_g2 = 0.0;
   lin.sum_range = 0.0;
   InsShare share;
   z_.clear();
   auto take = [&](const ReturnKeys& o, LinearisedReturn& lr) {
     auto& seg = lin.segments[static_cast<std::size_t>(o.segment)];
-    z_.add(static_cast<float>(lr.z));
-    if (lr.z > gate) {
+    z_.add(static_cast<float>(lr.z2));
+    if (lr.z2 > gate2) {
       ++seg.gated;
       return;
     }
@@ -963,7 +965,7 @@ ScoreCovariance Adjuster::score_covariance(const ParamVector& x, const std::vect
   ScoreSums sums(n_, opt_, lin);
   const double gate = opt_.gate_sigma * scale;
   linearised_pass(x, s, &sums.usable(), [&](const ReturnKeys& o, const LinearisedReturn& lr) {
-    if (lr.z <= gate) sums.add(o, lr);
+    if (lr.z2 <= gate * gate) sums.add(o, lr);
   });
   return sums.finish(lin);
 }

@@ -74,7 +74,7 @@ void weigh(const Observation& obs, double dg_drange, double dg_dangle, const Adj
   const double rough2 = opt.surface_roughness_m * opt.surface_roughness_m;
   out.weight = 1.0 / (var_sensor + var_ins + rough2);
   out.weight_sensor = 1.0 / (var_sensor + rough2);
-  out.z = std::abs(out.misclosure_m) * std::sqrt(out.weight);
+  out.z2 = out.misclosure_m * out.misclosure_m * out.weight;
 }
 
 }  // namespace

@@ -47,7 +47,7 @@ struct LinearisedReturn {
   double weight_sensor = 0.0;  // 1 / (range and scan-angle part of D C_l D^T + roughness^2)
   Vec6 d_ins;            // partials by the INS observables: roll, pitch, heading, north, east, down
   Vec6 sigma_ins;        // the white INS sigmas those errors have (the weight's INS part)
-  double z = 0.0;        // |g| sqrt(w)
+  double z2 = 0.0;       // g^2 w, the squared normalised misclosure (gated as z2 > gate^2)
   VecN a;                // A row of the estimated parameters
 };
 /// The batch's linearisation of one return, from Geolocator::window_row (the condition's algebra
