@@ -158,11 +158,11 @@ class ScoreSums {
     F_.setZero(n, 6);
     fixed3_ = n == 3 && !opt_.ins_shared_weighting && opt_.sum_ins_intervals;
     if (fixed3_) {
-      K4_.assign(K_.size(), {});
+      K4_.assign(K_.size(), Gains4{});
       for (std::size_t k = 0; k < K_.size(); ++k) {
         if (!usable_[k]) continue;
         for (int m = 0; m < 3; ++m) {
-          for (int i = 0; i < 3; ++i) K4_[k][static_cast<std::size_t>(m)][static_cast<std::size_t>(i)] = K_[k](i, m);
+          for (int i = 0; i < 3; ++i) K4_[k].K[m][i] = K_[k](i, m);
         }
       }
     }
@@ -344,7 +344,10 @@ class ScoreSums {
   // instead of out_.sensor, out_.ins_slow, F_ and interval_.Ta/Tb; the gains by columns of four.
   bool fixed3_ = false;
   HonestSums3 s3_;
-  std::vector<std::array<std::array<double, 4>, 3>> K4_;
+  struct Gains4 {
+    alignas(32) double K[3][4] = {};
+  };
+  std::vector<Gains4> K4_;
   MatN6 F_;  // the slow errors' forward recursion
   double rho_dt_ = 0.0, rho_att_ = 1.0, rho_pos_ = 1.0;  // the correlation factors over rho_dt_
   bool have_previous_ = false;
@@ -782,41 +785,6 @@ void Adjuster::eliminate_segments(const ParamVector& x, const std::vector<Surfac
 // Weighted as independent, every group is one return and nothing of the INS share is
 // eliminated: its influence is h = w a_red, and its INS columns U = h d^T are of rank one, so
 // the slow errors' share is one rank-2 update (slow_share_single) instead of close_group's six.
-void ScoreSums::add_single3(const ReturnKeys& o, const LinearisedReturn& lr) {
-  const auto k = static_cast<std::size_t>(o.segment);
-  const double(*K)[4] = reinterpret_cast<const double(*)[4]>(K4_[k].data());
-  if (o.ins_start_ns == 0 && o.ins_end_ns == 0) {
-    // An unknown interval: the return's INS errors are its own, its columns meet the records alone.
-    alignas(32) double Ta[6][4] = {}, Tb[6][4] = {};
-    if (slow_) step_correlation(o.time_ns);
-    honest_sums3_add(s3_, Ta, Tb, lr.a.data(), K, lr.d_dsurface.data(), lr.weight, lr.weight_sensor, lr.d_ins.data(),
-                     o.ins_fraction, lr.misclosure_m, seg_score_[k].data(), slow_, slow_sigma_.data(), rho_att_, rho_pos_);
-    MatN6 ta(3, 6), tb(3, 6);
-    for (int c = 0; c < 6; ++c) {
-      for (int i = 0; i < 3; ++i) {
-        ta(i, c) = Ta[c][i];
-        tb(i, c) = Tb[c][i];
-      }
-    }
-    add_white_ins(o.ins_start_ns, o.ins_end_ns, ta, tb, lr.sigma_ins, lr.sigma_ins);
-    return;
-  }
-  if (!interval_.open || o.ins_start_ns != interval_.start_ns || o.ins_end_ns != interval_.end_ns) {
-    flush_interval();
-    interval_.open = true;
-    interval_.start_ns = o.ins_start_ns;
-    interval_.end_ns = o.ins_end_ns;
-    interval_.sigma = lr.sigma_ins;  // a record keeps the sigmas of the first return that meets it
-    for (int c = 0; c < 6; ++c) {
-      for (int i = 0; i < 4; ++i) s3_.Ta[c][i] = s3_.Tb[c][i] = 0.0;
-    }
-  }
-  if (slow_) step_correlation(o.time_ns);
-  honest_sums3_add(s3_, s3_.Ta, s3_.Tb, lr.a.data(), K, lr.d_dsurface.data(), lr.weight, lr.weight_sensor,
-                   lr.d_ins.data(), o.ins_fraction, lr.misclosure_m, seg_score_[k].data(), slow_, slow_sigma_.data(),
-                   rho_att_, rho_pos_);
-}
-
 void ScoreSums::add_single(const ReturnKeys& o, const LinearisedReturn& lr) {
   if (fixed3_) {
     add_single3(o, lr);
@@ -859,6 +827,43 @@ void ScoreSums::add_single(const ReturnKeys& o, const LinearisedReturn& lr) {
     step_correlation(o.time_ns);
     slow_share_single(out_.ins_slow.data(), F_.data(), h.data(), d.data(), slow_sigma_.data(), rho_att_, rho_pos_, n);
   }
+}
+
+// The same with three parameters and the white columns summed per interval (fixed3_): one
+// fixed kernel, honest_sums3_add, for the sensor, white and slow shares.
+void ScoreSums::add_single3(const ReturnKeys& o, const LinearisedReturn& lr) {
+  const auto k = static_cast<std::size_t>(o.segment);
+  const double(*K)[4] = K4_[k].K;
+  if (o.ins_start_ns == 0 && o.ins_end_ns == 0) {
+    // An unknown interval: the return's INS errors are its own, its columns meet the records alone.
+    alignas(32) double Ta[6][4] = {}, Tb[6][4] = {};
+    if (slow_) step_correlation(o.time_ns);
+    honest_sums3_add(s3_, Ta, Tb, lr.a.data(), K, lr.d_dsurface.data(), lr.weight, lr.weight_sensor, lr.d_ins.data(),
+                     o.ins_fraction, lr.misclosure_m, seg_score_[k].data(), slow_, slow_sigma_.data(), rho_att_, rho_pos_);
+    MatN6 ta(3, 6), tb(3, 6);
+    for (int c = 0; c < 6; ++c) {
+      for (int i = 0; i < 3; ++i) {
+        ta(i, c) = Ta[c][i];
+        tb(i, c) = Tb[c][i];
+      }
+    }
+    add_white_ins(o.ins_start_ns, o.ins_end_ns, ta, tb, lr.sigma_ins, lr.sigma_ins);
+    return;
+  }
+  if (!interval_.open || o.ins_start_ns != interval_.start_ns || o.ins_end_ns != interval_.end_ns) {
+    flush_interval();
+    interval_.open = true;
+    interval_.start_ns = o.ins_start_ns;
+    interval_.end_ns = o.ins_end_ns;
+    interval_.sigma = lr.sigma_ins;  // a record keeps the sigmas of the first return that meets it
+    for (int c = 0; c < 6; ++c) {
+      for (int i = 0; i < 4; ++i) s3_.Ta[c][i] = s3_.Tb[c][i] = 0.0;
+    }
+  }
+  if (slow_) step_correlation(o.time_ns);
+  honest_sums3_add(s3_, s3_.Ta, s3_.Tb, lr.a.data(), K, lr.d_dsurface.data(), lr.weight, lr.weight_sensor,
+                   lr.d_ins.data(), o.ins_fraction, lr.misclosure_m, seg_score_[k].data(), slow_, slow_sigma_.data(),
+                   rho_att_, rho_pos_);
 }
 
 void ScoreSums::flush_interval() {
