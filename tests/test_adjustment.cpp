@@ -591,8 +591,11 @@ TEST(Adjustment, WhiteShareOfReturnsEqualsTheirOuterProducts) {
 // kernel and the loop). With three parameters the summed form is also the fixed 4-lane kernel
 // (honest_sums3_add), the plain one the per-parameter-count kernels (rank1_lower,
 // white_share_single, slow_share_single). The estimate does not depend on the sums: equal to
-// the bit. The sigmas, and their slow INS part, to 1e-12 of themselves: the same products
-// summed in another order and with fused multiply-adds (measured up to 1.4e-13).
+// the bit. The sigmas, and their slow INS part, to 1e-11 of themselves: the same products
+// summed in another order and with fused multiply-adds (measured up to 1.4e-13 in the release
+// build; 1.7e-12 in the sanitizers' build, without the AVX2 clone, for seed 92's weakly
+// determined yaw, whose sigma of 0.38 rad is mostly the prior's and amplifies the sums'
+// rounding).
 // A lost interval (the last one at the end of the pass, say) moves them by its share: by 1.2e-7
 // of roll's sigma here, tried.
 TEST(Adjustment, IntervalSumsEqualTheReturnByReturnSums) {
@@ -613,10 +616,10 @@ TEST(Adjustment, IntervalSumsEqualTheReturnByReturnSums) {
       ASSERT_GE(summed.result.estimated.size(), 3u);
       for (Param p : summed.result.estimated) {
         EXPECT_EQ(summed.result.estimate[index(p)], plain.result.estimate[index(p)]) << seed << " " << name(p);
-        EXPECT_NEAR(summed.result.sigma[index(p)], plain.result.sigma[index(p)], 1e-12 * plain.result.sigma[index(p)])
+        EXPECT_NEAR(summed.result.sigma[index(p)], plain.result.sigma[index(p)], 1e-11 * plain.result.sigma[index(p)])
             << seed << " " << name(p);
         EXPECT_NEAR(summed.result.sigma_ins_slow[index(p)], plain.result.sigma_ins_slow[index(p)],
-                    1e-12 * plain.result.sigma_ins_slow[index(p)]) << seed << " " << name(p);
+                    1e-11 * plain.result.sigma_ins_slow[index(p)]) << seed << " " << name(p);
       }
     }
   }

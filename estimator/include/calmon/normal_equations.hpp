@@ -175,7 +175,7 @@ struct alignas(32) HonestSums3 {
 /// what rank1_lower (h h^T / w_sensor), white_share_single (into Ta and Tb, and g h into score)
 /// and, with `slow`, slow_share_single add, the same products in the same order but for fused
 /// multiply-adds and full columns for lower triangles (Adjustment.IntervalSumsEqualTheReturnBy-
-/// ReturnSums holds the sigmas to 1e-12 of the per-parameter-count kernels').
+/// ReturnSums holds the sigmas to 1e-11 of the per-parameter-count kernels').
 void honest_sums3_add(HonestSums3& s, double (*Ta)[4], double (*Tb)[4], const double* a, const double (*K)[4],
                       const double* c, double w, double w_sensor, const double* d, double f, double g, double* score,
                       bool slow, const double* sigma, double rho_att, double rho_pos);
