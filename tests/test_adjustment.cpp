@@ -660,7 +660,7 @@ TEST(InsShare, WoodburyReductionEqualsTheDenseWeightedNormalMatrix) {
     lr.weight = lr.weight_sensor;
     ASSERT_TRUE(i == 0 || share.holds(keys_of(o)));
     seg[0].add(lr);
-    share.add(keys_of(o), seg[0].v, lr);
+    share.add(keys_of(o), seg[0].augmented(lr), lr);
     V.row(i) = seg[0].v.transpose();
     U.row(i) = InsShare::columns(keys_of(o), lr).transpose();
     w[i] = lr.weight_sensor;

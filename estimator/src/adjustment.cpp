@@ -729,7 +729,7 @@ void Adjuster::linearise(const ParamVector& x, const std::vector<SurfaceSegment>
       const double w_total = lr.weight;
       lr.weight = lr.weight_sensor;
       seg.add(lr);
-      share.add(o, seg.v, lr);
+      share.add(o, seg.augmented(lr), lr);
       lr.weight = w_total;
     } else {
       seg.add(lr);

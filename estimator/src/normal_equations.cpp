@@ -271,6 +271,20 @@ CALMON_CLONES void honest_sums3_add(HonestSums3& s, double (*Ta)[4], double (*Tb
   // h q^T + q h^T - s h h^T = h (q - s h)^T + q h^T, by columns
   for (int j = 0; j < 3; ++j) store4(s.slow[j], load4(s.slow[j]) + h * (q[j] - sum * h[j]) + q * h[j]);
 }
+
+namespace {
+// P[j] += (w v_j) v for the seven entries of v = [a, c_s, g] (padded with a zero), full columns.
+CALMON_CLONES void rank1_padded7(double (*P)[8], const double* a, const double* c, double g, double w) {
+  const double v[7] = {one_by_one(a[0]), one_by_one(a[1]), one_by_one(a[2]), one_by_one(c[0]),
+                       one_by_one(c[1]),  one_by_one(c[2]), g};
+  const V4 lo = {v[0], v[1], v[2], v[3]}, hi = {v[4], v[5], v[6], 0.0};
+  for (int j = 0; j < 7; ++j) {
+    const double wv = w * v[j];
+    store4(P[j], load4(P[j]) + wv * lo);
+    store4(P[j] + 4, load4(P[j] + 4) + wv * hi);
+  }
+}
+}  // namespace
 #pragma GCC diagnostic pop
 
 void SegmentNormals::reset(int n_params, bool consider) {
@@ -279,21 +293,40 @@ void SegmentNormals::reset(int n_params, bool consider) {
   const int m = n + 3 + (consider ? 3 : 0) + 1;
   M.setZero(m, m);
   v.resize(m);
+  padded = m == 7;
+  if (padded) {
+    for (auto& col : P) std::fill(std::begin(col), std::end(col), 0.0);
+  }
   used = gated = 0;
   cost = 0.0;
   usable = false;
 }
 
-void SegmentNormals::add(const LinearisedReturn& r) {
+const SegmentNormals::AugmentedVec& SegmentNormals::augmented(const LinearisedReturn& r) {
   v.head(n) = r.a;
   v.segment<3>(n) = r.d_dsurface;
   if (with_consider) v.segment<3>(n + 3) = r.d_ins.head<3>();
   v[v.size() - 1] = r.misclosure_m;
-  rank1_lower(M.data(), v.data(), r.weight, static_cast<int>(M.rows()));
+  return v;
+}
+
+void SegmentNormals::add(const LinearisedReturn& r) {
+  if (padded) {
+    rank1_padded7(P, r.a.data(), r.d_dsurface.data(), r.misclosure_m, r.weight);
+  } else {
+    rank1_lower(M.data(), augmented(r).data(), r.weight, static_cast<int>(M.rows()));
+  }
   ++used;
 }
 
 void SegmentNormals::finalize() {
+  if (padded) {
+    // The padded columns' lower triangle into M (once: P is emptied).
+    for (int j = 0; j < 7; ++j) {
+      for (int i = j; i < 7; ++i) M(i, j) += P[j][i];
+      std::fill(std::begin(P[j]), std::end(P[j]), 0.0);
+    }
+  }
   const int g = static_cast<int>(M.rows()) - 1;
   Nxx = M.topLeftCorner(n, n).selfadjointView<Eigen::Lower>();
   Nxs = M.block(n, 0, 3, n).transpose();

@@ -69,6 +69,11 @@ struct SegmentNormals {
   AugmentedVec v;
   int n = 0;
   bool with_consider = false;
+  // Three parameters without the consider columns (m = 7, the common case): the returns' rank-1
+  // updates go to P, full columns of eight (two 4-lane registers each, rank1_padded7), and are
+  // added to M's lower triangle by finalize(): the same products as rank1_lower_7's.
+  bool padded = false;
+  alignas(32) double P[7][8];
   MatN3 Hx;                  // sum w a d_att^T (with_consider)
   Eigen::Matrix3d Hs;        // sum w c_s d_att^T (with_consider)
   MatN Nxx;
@@ -86,6 +91,8 @@ struct SegmentNormals {
 
   void reset(int n, bool with_consider = false);
   void add(const LinearisedReturn& r);
+  /// The return's augmented vector [a, c_s, (d_att,) g], in v.
+  const AugmentedVec& augmented(const LinearisedReturn& r);
   void finalize();
   /// Adds the tilt prior (weight wt, residual = current tilts) and eliminates the surface:
   /// N += Nxx - Nxs Nss^-1 Nsx, b += bx - Nxs Nss^-1 bs. Returns false (segment unusable) when
