@@ -241,7 +241,7 @@ inline V4 load4(const double* p) {
   __builtin_memcpy(&v, p, sizeof v);
   return v;
 }
-inline void store4(double* p, V4 v) { __builtin_memcpy(p, &v, sizeof v); }
+inline void store4(double* p, const V4& v) { __builtin_memcpy(p, &v, sizeof v); }
 }  // namespace
 
 CALMON_CLONES void honest_sums3_add(HonestSums3& s, double (*Ta)[4], double (*Tb)[4], const double* a,
