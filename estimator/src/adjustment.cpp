@@ -311,6 +311,11 @@ class ScoreSums {
   void add_single(const ReturnKeys& o, const LinearisedReturn& lr);  // weighted as independent
   void add_single3(const ReturnKeys& o, const LinearisedReturn& lr);  // the same, fixed3_
   void flush_interval();  // interval_'s sums to the solutions' records
+  // The return's INS interval becomes interval_, the one before flushed, where it is another;
+  // true when it was (the caller zeroes the interval's columns).
+  bool open_interval(const ReturnKeys& o, const LinearisedReturn& lr);
+  // s3_'s padded columns (six of four) as a 3 x 6 matrix.
+  static void columns_of(const double (*T)[4], MatN6& out);
   // The white INS share of a group (or one return) interpolated between the solutions at
   // start_ns and end_ns, its columns Ta and Tb split between them (an unknown interval: both 0).
   void add_white_ins(std::int64_t start_ns, std::int64_t end_ns, const MatN6& Ta, const MatN6& Tb,
@@ -811,12 +816,7 @@ void ScoreSums::add_single(const ReturnKeys& o, const LinearisedReturn& lr) {
   } else {
     // The interval's returns are summed together and meet the solutions' records once, when the
     // next interval begins (at 10 kHz and 200 Hz, 50 returns an interval).
-    if (!interval_.open || o.ins_start_ns != interval_.start_ns || o.ins_end_ns != interval_.end_ns) {
-      flush_interval();
-      interval_.open = true;
-      interval_.start_ns = o.ins_start_ns;
-      interval_.end_ns = o.ins_end_ns;
-      interval_.sigma = lr.sigma_ins;  // a record keeps the sigmas of the first return that meets it
+    if (open_interval(o, lr)) {
       interval_.Ta.setZero(n, 6);
       interval_.Tb.setZero(n, 6);
     }
@@ -840,22 +840,13 @@ void ScoreSums::add_single3(const ReturnKeys& o, const LinearisedReturn& lr) {
     if (slow_) step_correlation(o.time_ns);
     honest_sums3_add(s3_, Ta, Tb, lr.a.data(), K, lr.d_dsurface.data(), lr.weight, lr.weight_sensor, lr.d_ins.data(),
                      o.ins_fraction, lr.misclosure_m, seg_score_[k].data(), slow_, slow_sigma_.data(), rho_att_, rho_pos_);
-    MatN6 ta(3, 6), tb(3, 6);
-    for (int c = 0; c < 6; ++c) {
-      for (int i = 0; i < 3; ++i) {
-        ta(i, c) = Ta[c][i];
-        tb(i, c) = Tb[c][i];
-      }
-    }
+    MatN6 ta, tb;
+    columns_of(Ta, ta);
+    columns_of(Tb, tb);
     add_white_ins(o.ins_start_ns, o.ins_end_ns, ta, tb, lr.sigma_ins, lr.sigma_ins);
     return;
   }
-  if (!interval_.open || o.ins_start_ns != interval_.start_ns || o.ins_end_ns != interval_.end_ns) {
-    flush_interval();
-    interval_.open = true;
-    interval_.start_ns = o.ins_start_ns;
-    interval_.end_ns = o.ins_end_ns;
-    interval_.sigma = lr.sigma_ins;  // a record keeps the sigmas of the first return that meets it
+  if (open_interval(o, lr)) {
     for (int c = 0; c < 6; ++c) {
       for (int i = 0; i < 4; ++i) s3_.Ta[c][i] = s3_.Tb[c][i] = 0.0;
     }
@@ -866,17 +857,28 @@ void ScoreSums::add_single3(const ReturnKeys& o, const LinearisedReturn& lr) {
                    rho_att_, rho_pos_);
 }
 
+bool ScoreSums::open_interval(const ReturnKeys& o, const LinearisedReturn& lr) {
+  if (interval_.open && o.ins_start_ns == interval_.start_ns && o.ins_end_ns == interval_.end_ns) return false;
+  flush_interval();
+  interval_.open = true;
+  interval_.start_ns = o.ins_start_ns;
+  interval_.end_ns = o.ins_end_ns;
+  interval_.sigma = lr.sigma_ins;  // a record keeps the sigmas of the first return that meets it
+  return true;
+}
+
+void ScoreSums::columns_of(const double (*T)[4], MatN6& out) {
+  out.resize(3, 6);
+  for (int c = 0; c < 6; ++c) {
+    for (int i = 0; i < 3; ++i) out(i, c) = T[c][i];
+  }
+}
+
 void ScoreSums::flush_interval() {
   if (!interval_.open) return;
   if (fixed3_) {
-    interval_.Ta.resize(3, 6);
-    interval_.Tb.resize(3, 6);
-    for (int c = 0; c < 6; ++c) {
-      for (int i = 0; i < 3; ++i) {
-        interval_.Ta(i, c) = s3_.Ta[c][i];
-        interval_.Tb(i, c) = s3_.Tb[c][i];
-      }
-    }
+    columns_of(s3_.Ta, interval_.Ta);
+    columns_of(s3_.Tb, interval_.Tb);
   }
   add_white_ins(interval_.start_ns, interval_.end_ns, interval_.Ta, interval_.Tb, interval_.sigma, interval_.sigma);
   interval_.open = false;
