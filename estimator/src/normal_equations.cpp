@@ -49,9 +49,9 @@ void weigh(const Observation& obs, double dg_drange, double dg_dangle, const Adj
            LinearisedReturn& out) {
   const double var_sensor = dg_drange * dg_drange * opt.sigma_range_m * opt.sigma_range_m +
                             dg_dangle * dg_dangle * opt.sigma_scan_angle_rad * opt.sigma_scan_angle_rad;
-  // The white part of the reported INS sigmas where a slow part is modelled, never below a tenth
-  // of them (white_ins_sigma, entry by entry in the same operations, so the same to the bit).
-  // Made here for every return: the sigmas of an interpolated pose differ from return to return
+  // The white part of the reported INS variances where a slow part is modelled
+  // (white_ins_variance; its root, white_ins_sigma's, kept for the honest sums), made here for
+  // every return: the sigmas of an interpolated pose differ from return to return
   // in their last bits even where the INS reports the same ones, so a cache of the last ones
   // missed at nearly every return and its stores and reloads cost a tenth of the pass.
   const bool slow = !opt.ins_correlated_attitude_sigma_rad.isZero() || !opt.ins_correlated_position_sigma_m.isZero();

@@ -186,16 +186,17 @@ inline double ins_interpolation_variance_factor(const Observation& obs) {
   return (1.0 - f) * (1.0 - f) + f * f;
 }
 
-/// The white part of reported INS sigmas whose slow (correlated) part is modelled separately:
-/// sqrt(total^2 - slow^2), never below a tenth of the total. The batch and the window weight
-/// with it.
-inline Eigen::Vector3d white_ins_sigma(const Eigen::Vector3d& total, const Eigen::Vector3d& slow) {
-  return (total.array().square() - slow.array().square()).max(0.01 * total.array().square()).sqrt().matrix();
-}
-/// Its square, entry by entry, without the square root (what the weights use).
+/// The white variance of a reported INS sigma whose slow (correlated) part is modelled
+/// separately: total^2 - slow^2, never below a hundredth of total^2 (a tenth of the sigma). The
+/// batch and the window weight with it, without a square root.
 inline double white_ins_variance(double total, double slow) {
   const double v = total * total;
   return std::max(v - slow * slow, 0.01 * v);
+}
+/// Its square root for three components: the white sigmas the honest sums take.
+inline Eigen::Vector3d white_ins_sigma(const Eigen::Vector3d& total, const Eigen::Vector3d& slow) {
+  return {std::sqrt(white_ins_variance(total.x(), slow.x())), std::sqrt(white_ins_variance(total.y(), slow.y())),
+          std::sqrt(white_ins_variance(total.z(), slow.z()))};
 }
 
 /// The variance a return is weighted with, from its window row (Geolocator::window_row) instead
