@@ -505,6 +505,52 @@ TEST(Adjustment, FirstLinearisationIsMadeApartWhenTheSeaCalms) {
   }
 }
 
+// adjust() on observations in memory scans them once to learn two things: whether they are in
+// time order (if not, it adjusts a sorted copy) and whether every segment's observations follow
+// one another (only then is the first linearisation made in the start surfaces' pass). Out of
+// time order: the sorted observations' result to the bit. Segments interleaved: no first pass
+// fused (one pass fewer than with fusing off, where contiguous segments give two), and the
+// estimates those of fusing off to 1e-6 sigma (as FusedPassesAgreeWithSeparatePasses).
+TEST(Adjustment, ObservationsOutOfTimeOrderOrWithInterleavedSegments) {
+  const sim::Scenario sc = slow_ins_production_line(78);
+  AdjustmentOptions o = options_for(sc, kBoresight);
+  give_slow_ins_errors(sc, o);
+  const SimRun prepared = run(sc, o, 5.0);
+  std::vector<Observation> obs = prepared.data.observations;
+  ASSERT_GT(obs.size(), 1000u);
+  int segments = 0;
+  for (const Observation& ob : obs) segments = std::max(segments, ob.segment + 1);
+  ASSERT_GE(segments, 4);
+  const PalmerScanner palmer(sc.nadir_angle_rad);
+  const AdjustmentResult sorted = adjust(palmer, obs, segments, o);
+  ASSERT_EQ(sorted.status, AdjustmentStatus::ok);
+  ASSERT_TRUE(std::adjacent_find(obs.begin(), obs.end(), [](const Observation& a, const Observation& b) {
+                return a.time_ns >= b.time_ns;
+              }) == obs.end());  // distinct times: sorting the rotated copy restores this order
+  std::vector<Observation> rotated = obs;
+  std::rotate(rotated.begin(), rotated.begin() + static_cast<std::ptrdiff_t>(rotated.size() / 3), rotated.end());
+  const AdjustmentResult resorted = adjust(palmer, rotated, segments, o);
+  EXPECT_EQ(resorted.passes, sorted.passes);
+  for (Param p : all_params()) {
+    EXPECT_EQ(resorted.estimate[index(p)], sorted.estimate[index(p)]) << name(p);
+    EXPECT_EQ(resorted.sigma[index(p)], sorted.sigma[index(p)]) << name(p);
+  }
+  // Two surfaces in each segment's stretch, every other return on each: segments 2k and 2k + 1
+  // interleave.
+  std::vector<Observation> interleaved = obs;
+  for (std::size_t i = 0; i < interleaved.size(); ++i) interleaved[i].segment = 2 * obs[i].segment + static_cast<int>(i % 2);
+  const AdjustmentResult fused = adjust(palmer, interleaved, 2 * segments, o);
+  o.fuse_passes = false;
+  const AdjustmentResult apart = adjust(palmer, interleaved, 2 * segments, o);
+  ASSERT_EQ(fused.status, AdjustmentStatus::ok);
+  ASSERT_EQ(apart.status, AdjustmentStatus::ok);
+  EXPECT_EQ(fused.passes + 1, apart.passes);
+  EXPECT_EQ(fused.returns_used, apart.returns_used);
+  for (Param p : all_params()) {
+    EXPECT_NEAR(fused.estimate[index(p)], apart.estimate[index(p)], 1e-6 * apart.sigma[index(p)]) << name(p);
+  }
+}
+
 // The slow INS share of a group of one return in one rank-2 update (slow_share_single, the
 // default weighting's honest covariance) against the general form, one slow_share_lower per
 // INS component with u_c = d_c h. Random influences, partials and recursions of realistic scale

@@ -94,21 +94,41 @@ class MedianHistogram {
   std::size_t lo_ = (std::size_t{1} << kBits) - 1, hi_ = 0;
 };
 
+// How observations held in memory are laid out, from one scan of them: in time order, and every
+// segment's observations following one another. (The scan reads a line or two of each record:
+// on bench_ceres' 2 M returns about 5 % of adjust()'s samples, the same as the two scans it
+// replaced, one for each, in paired runs.)
+struct SpanLayout {
+  bool sorted = true;
+  bool contiguous = true;
+};
+
+SpanLayout layout_of(std::span<const Observation> obs, int num_segments) {
+  SpanLayout l;
+  std::vector<bool> ended(static_cast<std::size_t>(std::max(num_segments, 0)), false);
+  for (std::size_t i = 1; i < obs.size(); ++i) {
+    const Observation& a = obs[i - 1];
+    const Observation& b = obs[i];
+    if (b.time_ns < a.time_ns) {
+      l.sorted = false;  // the contiguity that matters is the sorted observations'
+      return l;
+    }
+    if (!l.contiguous || b.segment == a.segment) continue;
+    if (std::max(b.segment, a.segment) >= num_segments || std::min(b.segment, a.segment) < 0) {
+      l.contiguous = false;  // adjust() names the observation
+      continue;
+    }
+    ended[static_cast<std::size_t>(a.segment)] = true;
+    l.contiguous = !ended[static_cast<std::size_t>(b.segment)];
+  }
+  return l;
+}
+
 // Observations held in memory, in time order, as one chunk.
 class SpanSource final : public ObservationSource {
  public:
-  SpanSource(std::span<const Observation> obs, int num_segments) : obs_(obs), num_segments_(num_segments) {
-    std::vector<bool> ended(static_cast<std::size_t>(std::max(num_segments, 0)), false);
-    for (std::size_t i = 1; i < obs.size() && contiguous_; ++i) {
-      if (obs[i].segment == obs[i - 1].segment) continue;
-      if (std::max(obs[i].segment, obs[i - 1].segment) >= num_segments || std::min(obs[i].segment, obs[i - 1].segment) < 0) {
-        contiguous_ = false;  // adjust() names the observation
-        break;
-      }
-      ended[static_cast<std::size_t>(obs[i - 1].segment)] = true;
-      contiguous_ = !ended[static_cast<std::size_t>(obs[i].segment)];
-    }
-  }
+  SpanSource(std::span<const Observation> obs, int num_segments, bool contiguous)
+      : obs_(obs), num_segments_(num_segments), contiguous_(contiguous) {}
   void for_each(const std::function<void(std::span<const Observation>)>& chunk) override {
     if (!obs_.empty()) chunk(obs_);
   }
@@ -118,7 +138,7 @@ class SpanSource final : public ObservationSource {
  private:
   std::span<const Observation> obs_;
   int num_segments_;
-  bool contiguous_ = true;
+  bool contiguous_;
 };
 
 // The honest covariance's sums: the covariance of the reduced gradient's score under the noise
@@ -1215,15 +1235,16 @@ AdjustmentResult adjust(const SensorModel& sensor, std::span<const Observation> 
                         int num_segments, const AdjustmentOptions& options,
                         const ParamVector* start) {
   const ParamVector& x0 = start != nullptr ? *start : options.initial;
-  auto earlier = [](const Observation& a, const Observation& b) { return a.time_ns < b.time_ns; };
-  if (!std::is_sorted(observations.begin(), observations.end(), earlier)) {
+  const SpanLayout layout = layout_of(observations, num_segments);
+  if (!layout.sorted) {
     // The INS groups and the slow errors' recursion walk the returns in time order.
+    auto earlier = [](const Observation& a, const Observation& b) { return a.time_ns < b.time_ns; };
     std::vector<Observation> sorted(observations.begin(), observations.end());
     std::stable_sort(sorted.begin(), sorted.end(), earlier);
-    SpanSource src(sorted, num_segments);
+    SpanSource src(sorted, num_segments, layout_of(sorted, num_segments).contiguous);
     return Adjuster(sensor, src, options, x0).run();
   }
-  SpanSource src(observations, num_segments);
+  SpanSource src(observations, num_segments, layout.contiguous);
   return Adjuster(sensor, src, options, x0).run();
 }
 
