@@ -1,7 +1,5 @@
 #include "calmon/monitor.hpp"
 
-#include "calmon/memory.hpp"
-
 #include <algorithm>
 #include <condition_variable>
 #include <cstdio>
@@ -42,7 +40,29 @@ struct Monitor::Worker {
   std::mutex m;
   std::condition_variable work, room;  // the worker waits on `work`, the caller on `room`
   std::deque<Batch> queued;
-  std::vector<Batch> spare;  // batches handed back, reused for their capacity
+  // A batch the worker has read goes back to the aligner for reuse, oldest first, and only once
+  // the batches handed back after it hold kReuseDistanceBytes: the worker has read that much
+  // since, so the batch's lines have left its core's cache (1 MB of L2 a core on the 2-core
+  // test machine), and the aligner's writes into it do not take each line back from the other
+  // core. Reused at once (the last one handed back) without more, the two-thread monitor
+  // measured x0.7-1.1 of one thread in half of its runs; with each batch's lines flushed
+  // (clflush, the release before) the flush took a seventh of the window thread's time (perf)
+  // and the monitor x1.62-1.69 (medians of 8-10 runs, bench_monitor --throughput), against
+  // x1.81-1.87 reused at this distance, in turn with it (README, Speed of the monitor).
+  static constexpr std::size_t kReuseDistanceBytes = std::size_t{4} << 20;
+  std::deque<Batch> spare;      // batches handed back, oldest first, reused for their capacity
+  std::size_t spare_bytes = 0;  // their capacity
+  static std::size_t bytes_of(const Batch& b) {
+    return b.obs.capacity() * sizeof(Observation) + b.block.capacity() * sizeof(std::int64_t);
+  }
+  // The oldest batch handed back, emptied, if enough has been handed back after it (m held).
+  void take_spare(Batch& out) {
+    if (spare.empty() || spare_bytes - bytes_of(spare.front()) < kReuseDistanceBytes) return;
+    spare_bytes -= bytes_of(spare.front());
+    out = std::move(spare.front());
+    spare.pop_front();
+    out.clear();
+  }
   bool busy = false, stop = false, worker_waiting = false, caller_waiting = false;
   std::vector<MonitorUpdate> results;
   std::exception_ptr error;
@@ -69,7 +89,8 @@ void Monitor::start_worker() {
     for (;;) {
       {
         std::unique_lock lock(w.m);
-        if (!job.obs.empty() || job.advance_to) {
+        if (!job.empty()) {
+          w.spare_bytes += Worker::bytes_of(job);
           w.spare.push_back(std::move(job));
           job = Batch{};
         }
@@ -90,13 +111,6 @@ void Monitor::start_worker() {
       } catch (...) {
         e = std::current_exception();
       }
-      // The batch goes back to the aligner for reuse: unevicted, the aligner's writes into it
-      // must first take each line back from this core's cache, which measured (bench_monitor
-      // --throughput) made the two-thread monitor slower than one thread (x0.8); evicted, the
-      // aligner's writes go to memory, and the pipeline gained x1.4-1.5 over one thread on the
-      // 2-core test machine (README, Speed of the monitor).
-      evict_from_cache(job.obs.data(), job.obs.size() * sizeof(Observation));
-      evict_from_cache(job.block.data(), job.block.size() * sizeof(std::int64_t));
       std::lock_guard lock(w.m);
       for (auto& u : out) w.results.push_back(std::move(u));
       if (e && !w.error) w.error = e;
@@ -116,6 +130,7 @@ Monitor::~Monitor() {
 
 void Monitor::wait() const {
   if (!worker_) return;
+  hand_over();
   Worker& w = *worker_;
   std::unique_lock lock(w.m);
   w.caller_waiting = true;
@@ -246,29 +261,34 @@ std::optional<std::int64_t> Monitor::blocks_done() const {
 }
 
 void Monitor::align(Batch& b) {
-  b.obs.clear();
-  b.block.clear();
-  b.origins.clear();
   aligner_.release([&](const Observation& o, std::int64_t block) {
-    if (b.origins.empty() || b.origins.back().first != block) b.origins.emplace_back(block, aligner_.block_origin());
+    if (b.obs.empty() || b.block.back() != block) b.origins.emplace_back(block, aligner_.block_origin());
     b.obs.push_back(o);
     b.block.push_back(block);
   });
-  b.advance_to = blocks_done();
-  b.counters = aligner_.counters();
+  Release r;
+  r.end = b.obs.size();
+  r.advance_to = blocks_done();
+  r.counters = aligner_.counters();
+  // A release of nothing, not advancing, leaves the window as it is (one thread: poll() adds
+  // nothing and calls no advance_to).
+  const std::size_t begin = b.releases.empty() ? 0 : b.releases.back().end;
+  if (r.end > begin || r.advance_to) b.releases.push_back(r);
 }
 
 void Monitor::estimate(const Batch& b, std::vector<MonitorUpdate>& out) {
-  std::size_t origin = 0;
-  for (std::size_t i = 0; i < b.obs.size(); ++i) {
-    if (auto rep = window_.add(b.obs[i], b.block[i])) on_block(*rep, out, b.counters);
-    if (i == 0 || b.block[i] != b.block[i - 1]) {
-      note_block_position(b.block[i], b.origins[origin].second);
-      ++origin;
+  std::size_t origin = 0, i = 0;
+  for (const Release& r : b.releases) {
+    for (; i < r.end; ++i) {
+      if (auto rep = window_.add(b.obs[i], b.block[i])) on_block(*rep, out, r.counters);
+      if (i == 0 || b.block[i] != b.block[i - 1]) {
+        note_block_position(b.block[i], b.origins[origin].second);
+        ++origin;
+      }
     }
-  }
-  if (b.advance_to) {
-    if (auto rep = window_.advance_to(*b.advance_to)) on_block(*rep, out, b.counters);
+    if (r.advance_to) {
+      if (auto rep = window_.advance_to(*r.advance_to)) on_block(*rep, out, r.counters);
+    }
   }
 }
 
@@ -284,30 +304,27 @@ std::vector<MonitorUpdate> Monitor::poll() {
     }
     return out;
   }
-  // Align on this thread and queue the batch for the window's thread; hand back the updates it
-  // has made so far.
-  Worker& w = *worker_;
-  {
-    std::lock_guard lock(w.m);
-    if (!w.spare.empty()) {
-      next_ = std::move(w.spare.back());
-      w.spare.pop_back();
-    }
-  }
+  // Align on this thread into the releases gathered for the window's thread, hand them over once
+  // they hold enough, and hand back the updates it has made by then.
   align(next_);
-  std::unique_lock lock(w.m);
-  if (!next_.empty()) {
-    if (w.queued.size() >= Worker::kMaxQueued) {
-      w.caller_waiting = true;
-      w.room.wait(lock, [&] { return w.queued.size() < Worker::kMaxQueued; });
-      w.caller_waiting = false;
-    }
-    w.queued.push_back(std::move(next_));
-    next_ = Batch{};
-    if (w.worker_waiting) w.work.notify_one();
-  }
-  w.take_results(out);
+  if (next_.obs.size() >= kHandOverReturns) hand_over(&out);
   return out;
+}
+
+void Monitor::hand_over(std::vector<MonitorUpdate>* results) const {
+  if (!worker_ || next_.empty()) return;
+  Worker& w = *worker_;
+  std::unique_lock lock(w.m);
+  if (w.queued.size() >= Worker::kMaxQueued) {
+    w.caller_waiting = true;
+    w.room.wait(lock, [&] { return w.queued.size() < Worker::kMaxQueued; });
+    w.caller_waiting = false;
+  }
+  w.queued.push_back(std::move(next_));
+  next_ = Batch{};
+  w.take_spare(next_);
+  if (w.worker_waiting) w.work.notify_one();
+  if (results != nullptr) w.take_results(*results);
 }
 
 std::vector<MonitorUpdate> Monitor::collect() {

@@ -54,8 +54,10 @@ struct MonitorUpdate {
 
 /// With options.threads = 2 the monitor is a two-stage pipeline: poll() aligns the returns
 /// received so far on the caller's thread (INS interpolation, georeferencing) and queues them for
-/// a worker thread that feeds the window and solves; poll() returns the updates the worker has
-/// made so far, so they can come some polls later than with one thread (collect() waits for all).
+/// a worker thread that feeds the window and solves, in batches of at least kHandOverReturns
+/// returns; poll() returns the updates the worker has made by a batch's hand-over, so they can
+/// come some polls later than with one thread (collect() hands over what is gathered and waits
+/// for all).
 /// The updates are the one-thread monitor's, bit for bit, in the same order (tested).
 /// With time_latency estimated it runs on one thread: each block's returns must be interpolated
 /// at the latency the block before it left, which the aligner cannot know ahead of the window.
@@ -96,19 +98,33 @@ class Monitor {
   const MonitorOptions& options() const { return opt_; }
 
  private:
-  // What the aligner released in one poll, for the window's stage.
+  // What the aligner released in one or more polls, for the window's stage: the window is fed
+  // each release's observations, then advanced as that poll would have advanced it.
+  struct Release {
+    std::size_t end = 0;  // its observations end here in obs
+    std::optional<std::int64_t> advance_to;
+    AlignerCounters counters;  // the aligner's, after the release
+  };
   struct Batch {
     std::vector<Observation> obs;
     std::vector<std::int64_t> block;
     std::vector<std::pair<std::int64_t, GeodeticPoint>> origins;  // a block's origin, as it began
-    std::optional<std::int64_t> advance_to;
-    AlignerCounters counters;  // the aligner's, after the release
-    bool empty() const { return obs.empty() && !advance_to; }
+    std::vector<Release> releases;
+    bool empty() const { return releases.empty(); }
+    void clear() {
+      obs.clear();
+      block.clear();
+      origins.clear();
+      releases.clear();
+    }
   };
   void align(Batch& b);
   void estimate(const Batch& b, std::vector<MonitorUpdate>& out);
   std::optional<std::int64_t> blocks_done() const;
-  void wait() const;  // for the worker's batch, if any
+  // Queues the releases gathered in next_ for the worker, if any, taking the updates it has
+  // made into *results.
+  void hand_over(std::vector<MonitorUpdate>* results = nullptr) const;
+  void wait() const;       // for the worker's batches (those gathered first handed over)
   void start_worker();
   void on_block(const BlockReport& rep, std::vector<MonitorUpdate>& out, const AlignerCounters& counters);
   DataProblem data_problem(const WindowEstimate& e, const BlockReport& rep, const AlignerCounters& counters);
@@ -128,7 +144,12 @@ class Monitor {
   // The pipeline (threads = 2).
   struct Worker;
   std::unique_ptr<Worker> worker_;
-  Batch next_;  // reused between polls
+  // The releases gathered for the worker: handed over once they hold kHandOverReturns
+  // observations, and by collect(), finish() and whatever waits for the worker. Calmond polls
+  // after every DDS sample, INS ones included: handed over at every poll, its batches held 47
+  // returns on average (bench_dds), and each hand-over costs two locks and a wake-up.
+  static constexpr std::size_t kHandOverReturns = 1000;
+  mutable Batch next_;
   double latency_s_ = 0.0;  // the window's linearisation latency after its last batch
 };
 
