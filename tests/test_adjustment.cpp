@@ -457,22 +457,38 @@ TEST(Adjustment, FusedPassesAgreeWithSeparatePasses) {
 namespace calmon {
 namespace {
 
+// A slow-INS production line in 5 s segments, prepared: its options (boresight, slow INS
+// errors), observations and segment count.
+struct PreparedSlowInsLine {
+  sim::Scenario sc;
+  AdjustmentOptions o;
+  std::vector<Observation> obs;
+  int segments = 0;
+};
+
+PreparedSlowInsLine prepared_slow_ins_line(std::uint64_t seed) {
+  PreparedSlowInsLine l;
+  l.sc = slow_ins_production_line(seed);
+  l.o = options_for(l.sc, kBoresight);
+  give_slow_ins_errors(l.sc, l.o);
+  l.obs = run(l.sc, l.o, 5.0).data.observations;
+  for (const Observation& ob : l.obs) l.segments = std::max(l.segments, ob.segment + 1);
+  return l;
+}
+
 // The first linearisation cannot be made in the start surfaces' pass when the sea calms: the
 // returns added there as well inside 0.75 of the gate by the robust scale so far (a rough first
 // quarter: range noise of 0.3 m) would not all pass the gate of the whole pass's scale. The
 // adjustment must then make it in a pass of its own, exactly as with fuse_passes off: estimates
 // equal to the bit, fewer passes only for the honest covariance's sums and the last step's.
 TEST(Adjustment, FirstLinearisationIsMadeApartWhenTheSeaCalms) {
-  const sim::Scenario sc = slow_ins_production_line(78);
-  AdjustmentOptions o = options_for(sc, kBoresight);
-  give_slow_ins_errors(sc, o);
-  const SimRun prepared = run(sc, o, 5.0);
-  std::vector<Observation> obs = prepared.data.observations;
-  ASSERT_GT(obs.size(), 1000u);
-  int segments = 0;
-  for (const Observation& ob : obs) segments = std::max(segments, ob.segment + 1);
-  ASSERT_GE(segments, 4);
-  const PalmerScanner palmer(sc.nadir_angle_rad);
+  PreparedSlowInsLine line = prepared_slow_ins_line(78);
+  ASSERT_GT(line.obs.size(), 1000u);
+  ASSERT_GE(line.segments, 4);
+  AdjustmentOptions& o = line.o;
+  std::vector<Observation>& obs = line.obs;
+  const int segments = line.segments;
+  const PalmerScanner palmer(line.sc.nadir_angle_rad);
   // The same sea throughout: both parts are made together (two passes fewer).
   const AdjustmentResult steady = adjust(palmer, obs, segments, o);
   o.fuse_passes = false;
@@ -512,16 +528,13 @@ TEST(Adjustment, FirstLinearisationIsMadeApartWhenTheSeaCalms) {
 // fused (one pass fewer than with fusing off, where contiguous segments give two), and the
 // estimates those of fusing off to 1e-6 sigma (as FusedPassesAgreeWithSeparatePasses).
 TEST(Adjustment, ObservationsOutOfTimeOrderOrWithInterleavedSegments) {
-  const sim::Scenario sc = slow_ins_production_line(78);
-  AdjustmentOptions o = options_for(sc, kBoresight);
-  give_slow_ins_errors(sc, o);
-  const SimRun prepared = run(sc, o, 5.0);
-  std::vector<Observation> obs = prepared.data.observations;
-  ASSERT_GT(obs.size(), 1000u);
-  int segments = 0;
-  for (const Observation& ob : obs) segments = std::max(segments, ob.segment + 1);
-  ASSERT_GE(segments, 4);
-  const PalmerScanner palmer(sc.nadir_angle_rad);
+  PreparedSlowInsLine line = prepared_slow_ins_line(78);
+  ASSERT_GT(line.obs.size(), 1000u);
+  ASSERT_GE(line.segments, 4);
+  AdjustmentOptions& o = line.o;
+  std::vector<Observation>& obs = line.obs;
+  const int segments = line.segments;
+  const PalmerScanner palmer(line.sc.nadir_angle_rad);
   const AdjustmentResult sorted = adjust(palmer, obs, segments, o);
   ASSERT_EQ(sorted.status, AdjustmentStatus::ok);
   ASSERT_TRUE(std::adjacent_find(obs.begin(), obs.end(), [](const Observation& a, const Observation& b) {
