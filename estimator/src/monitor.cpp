@@ -1,6 +1,7 @@
 #include "calmon/monitor.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <condition_variable>
 #include <cstdio>
 #include <exception>
@@ -66,10 +67,13 @@ struct Monitor::Worker {
   bool busy = false, stop = false, worker_waiting = false, caller_waiting = false;
   std::vector<MonitorUpdate> results;
   std::exception_ptr error;
+  // Whether results or error hold anything: poll() looks without taking the lock.
+  std::atomic<bool> pending{false};
   std::thread thread;
   // The updates made so far, or the worker's error (m held).
   void take_results(std::vector<MonitorUpdate>& out) {
     out.swap(results);
+    pending.store(false, std::memory_order_relaxed);
     if (error) {
       const std::exception_ptr e = error;
       error = nullptr;
@@ -114,6 +118,7 @@ void Monitor::start_worker() {
       std::lock_guard lock(w.m);
       for (auto& u : out) w.results.push_back(std::move(u));
       if (e && !w.error) w.error = e;
+      if (!w.results.empty() || w.error) w.pending.store(true, std::memory_order_release);
     }
   });
 }
@@ -305,9 +310,18 @@ std::vector<MonitorUpdate> Monitor::poll() {
     return out;
   }
   // Align on this thread into the releases gathered for the window's thread, hand them over once
-  // they hold enough, and hand back the updates it has made by then.
+  // they hold enough or advance the window past a block (so that without returns, in an INS
+  // outage say, the empty blocks' updates do not wait for collect()), and hand back the updates
+  // it has made so far.
   align(next_);
-  if (next_.obs.size() >= kHandOverReturns) hand_over(&out);
+  const auto& rel = next_.releases;
+  const bool advances = !rel.empty() && rel.back().advance_to != rel.front().advance_to;
+  if (next_.obs.size() >= kHandOverReturns || advances) {
+    hand_over(&out);
+  } else if (worker_->pending.load(std::memory_order_acquire)) {
+    std::lock_guard lock(worker_->m);
+    worker_->take_results(out);
+  }
   return out;
 }
 

@@ -55,7 +55,7 @@ struct MonitorUpdate {
 /// With options.threads = 2 the monitor is a two-stage pipeline: poll() aligns the returns
 /// received so far on the caller's thread (INS interpolation, georeferencing) and queues them for
 /// a worker thread that feeds the window and solves, in batches of at least kHandOverReturns
-/// returns; poll() returns the updates the worker has made by a batch's hand-over, so they can
+/// returns or one block's advance; poll() returns the updates the worker has made by a batch's hand-over, so they can
 /// come some polls later than with one thread (collect() hands over what is gathered and waits
 /// for all).
 /// The updates are the one-thread monitor's, bit for bit, in the same order (tested).
@@ -145,7 +145,8 @@ class Monitor {
   struct Worker;
   std::unique_ptr<Worker> worker_;
   // The releases gathered for the worker: handed over once they hold kHandOverReturns
-  // observations, and by collect(), finish() and whatever waits for the worker. Calmond polls
+  // observations or advance the window past a block, and by collect(), finish() and whatever
+  // waits for the worker. Calmond polls
   // after every DDS sample, INS ones included: handed over at every poll, its batches held 47
   // returns on average (bench_dds), and each hand-over costs two locks and a wake-up.
   static constexpr std::size_t kHandOverReturns = 1000;
