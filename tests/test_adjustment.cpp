@@ -458,7 +458,7 @@ namespace calmon {
 namespace {
 
 // A slow-INS production line in 5 s segments, prepared: its options (boresight, slow INS
-// errors), observations and segment count.
+// errors), observations (over 1000) and segment count (4 or more).
 struct PreparedSlowInsLine {
   sim::Scenario sc;
   AdjustmentOptions o;
@@ -466,14 +466,14 @@ struct PreparedSlowInsLine {
   int segments = 0;
 };
 
-PreparedSlowInsLine prepared_slow_ins_line(std::uint64_t seed) {
-  PreparedSlowInsLine l;
+void prepare_slow_ins_line(std::uint64_t seed, PreparedSlowInsLine& l) {
   l.sc = slow_ins_production_line(seed);
   l.o = options_for(l.sc, kBoresight);
   give_slow_ins_errors(l.sc, l.o);
   l.obs = run(l.sc, l.o, 5.0).data.observations;
   for (const Observation& ob : l.obs) l.segments = std::max(l.segments, ob.segment + 1);
-  return l;
+  ASSERT_GT(l.obs.size(), 1000u);
+  ASSERT_GE(l.segments, 4);
 }
 
 // The first linearisation cannot be made in the start surfaces' pass when the sea calms: the
@@ -482,13 +482,10 @@ PreparedSlowInsLine prepared_slow_ins_line(std::uint64_t seed) {
 // adjustment must then make it in a pass of its own, exactly as with fuse_passes off: estimates
 // equal to the bit, fewer passes only for the honest covariance's sums and the last step's.
 TEST(Adjustment, FirstLinearisationIsMadeApartWhenTheSeaCalms) {
-  PreparedSlowInsLine line = prepared_slow_ins_line(78);
-  ASSERT_GT(line.obs.size(), 1000u);
-  ASSERT_GE(line.segments, 4);
-  AdjustmentOptions& o = line.o;
-  std::vector<Observation>& obs = line.obs;
-  const int segments = line.segments;
-  const PalmerScanner palmer(line.sc.nadir_angle_rad);
+  PreparedSlowInsLine line;
+  ASSERT_NO_FATAL_FAILURE(prepare_slow_ins_line(78, line));
+  auto& [sc, o, obs, segments] = line;
+  const PalmerScanner palmer(sc.nadir_angle_rad);
   // The same sea throughout: both parts are made together (two passes fewer).
   const AdjustmentResult steady = adjust(palmer, obs, segments, o);
   o.fuse_passes = false;
@@ -528,13 +525,10 @@ TEST(Adjustment, FirstLinearisationIsMadeApartWhenTheSeaCalms) {
 // fused (one pass fewer than with fusing off, where contiguous segments give two), and the
 // estimates those of fusing off to 1e-6 sigma (as FusedPassesAgreeWithSeparatePasses).
 TEST(Adjustment, ObservationsOutOfTimeOrderOrWithInterleavedSegments) {
-  PreparedSlowInsLine line = prepared_slow_ins_line(78);
-  ASSERT_GT(line.obs.size(), 1000u);
-  ASSERT_GE(line.segments, 4);
-  AdjustmentOptions& o = line.o;
-  std::vector<Observation>& obs = line.obs;
-  const int segments = line.segments;
-  const PalmerScanner palmer(line.sc.nadir_angle_rad);
+  PreparedSlowInsLine line;
+  ASSERT_NO_FATAL_FAILURE(prepare_slow_ins_line(78, line));
+  auto& [sc, o, obs, segments] = line;
+  const PalmerScanner palmer(sc.nadir_angle_rad);
   const AdjustmentResult sorted = adjust(palmer, obs, segments, o);
   ASSERT_EQ(sorted.status, AdjustmentStatus::ok);
   ASSERT_TRUE(std::adjacent_find(obs.begin(), obs.end(), [](const Observation& a, const Observation& b) {
