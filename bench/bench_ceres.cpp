@@ -264,7 +264,7 @@ int main(int argc, char** argv) {
                        std::abs(c64.estimate[j] - r.estimate[j]) / r.sigma_formal[j]});
     }
     const double tc = median(t_calmon), t1 = median(t_c1), t64 = median(t_c64);
-    std::printf("| %.2f M | %d | %.2f | %d | %d | %.2f | %d%s | %.2f | %d%s | %d, %d | %.2f | %.2f | %.1e |\n",
+    std::printf("| %.2f M | %d | %.3f | %d | %d | %.3f | %d%s | %.3f | %d%s | %d, %d | %.2f | %.2f | %.1e |\n",
                 static_cast<double>(prep.observations.size()) / 1e6, prep.num_segments, tc, r.passes, r.iterations, t1,
                 c1.iterations, c1.converged ? "" : " (not converged)", t64, c64.iterations,
                 c64.converged ? "" : " (not converged)", c64.residual_evaluations, c64.jacobian_evaluations, tc / t1,

@@ -290,6 +290,88 @@ TEST_P(Jacobians, BatchLinearisationEqualsItsReference) {
   }
 }
 
+// The batch's four-lane linearisation (linearise_returns4, on Geolocator::window_rows4) against
+// linearise_return on each of its returns: the same operations in the same order, lane by lane
+// (g++ contracts them to fused multiply-adds alike in the scalar and the vector code), so every
+// entry is equal to the bit. Each lane has its own return and surface, so a lane's value taken
+// from another's, or a row entry misplaced, fails it. Where the four-lane form does not apply
+// (a sensor without an inline beam, a stale cosine), it says so and writes nothing.
+TEST_P(Jacobians, FourLanesEqualOneByOne) {
+  const PalmerScanner palmer(20 * kDeg);
+  const MultibeamFan fan;
+  const WrappedPalmer wrapped(20 * kDeg);
+  const SensorModel& sensor = GetParam() == 0 ? static_cast<const SensorModel&>(palmer) : fan;
+  std::mt19937_64 rng(400 + static_cast<unsigned>(GetParam()));
+  ParamMask boresight{}, all{}, linear{};
+  for (Param p : {Param::boresight_roll, Param::boresight_pitch, Param::boresight_yaw}) boresight[static_cast<std::size_t>(index(p))] = true;
+  all.fill(true);
+  for (Param p : {Param::lever_arm_x, Param::range_bias, Param::time_latency, Param::ins_vessel_yaw}) linear[static_cast<std::size_t>(index(p))] = true;
+  for (const ParamMask& estimate : {boresight, all, linear}) {
+    const Selection sel = select(estimate, sensor);
+    ASSERT_GT(sel.n(), 0);
+    for (int trial = 0; trial < 50; ++trial) {
+      const Case c = random_case(rng);  // its parameters; the four returns are drawn below
+      const Geolocator geo(sensor, c.x);
+      AdjustmentOptions opt;
+      opt.sigma_range_m = 0.02;
+      opt.sigma_scan_angle_rad = 1e-4;
+      opt.surface_roughness_m = trial % 3 ? 0.25 : 0.0;
+      if (trial % 2) {
+        opt.ins_correlated_attitude_sigma_rad = {0.003 * kDeg, 0.003 * kDeg, 0.008 * kDeg};
+        opt.ins_correlated_position_sigma_m = {0.05, 0.05, 0.08};
+      }
+      std::array<Observation, 4> obs;
+      std::array<SurfaceSegment, 4> surfaces;
+      for (int l = 0; l < 4; ++l) {
+        const Case r = random_case(rng);
+        Observation& o = obs[static_cast<std::size_t>(l)];
+        o = r.obs;
+        o.latency_lin_s = c.x[index(Param::time_latency)] + (r.obs.latency_lin_s - r.x[index(Param::time_latency)]);
+        set_scan_angle(o, r.obs.scan_angle_rad);
+        o.sigma_attitude_rad = {0.005 * kDeg * (1 + l), 0.006 * kDeg, 0.02 * kDeg};
+        o.sigma_position_m = {0.1, 0.12 + 0.01 * l, 0.2};
+        o.ins_start_ns = l == 3 ? 0 : 1'000'000'000;  // lane 3: the interval unknown
+        o.ins_end_ns = l == 3 ? 0 : 1'005'000'000;
+        o.ins_fraction = ((trial + l) % 7) / 6.0;
+        surfaces[static_cast<std::size_t>(l)] = r.surface;
+        surfaces[static_cast<std::size_t>(l)].height_m += l;
+      }
+      const Observation* op[4] = {&obs[0], &obs[1], &obs[2], &obs[3]};
+      const SurfaceSegment* sp[4] = {&surfaces[0], &surfaces[1], &surfaces[2], &surfaces[3]};
+      LinearisedReturn lanes[4];
+      LinearisedReturn* out[4] = {&lanes[0], &lanes[1], &lanes[2], &lanes[3]};
+      ASSERT_TRUE(linearise_returns4(geo, op, sp, sel, opt, out)) << sensor.name();
+      for (int l = 0; l < 4; ++l) {
+        LinearisedReturn one;
+        linearise_return(geo, obs[static_cast<std::size_t>(l)], surfaces[static_cast<std::size_t>(l)], sel, opt, one);
+        const LinearisedReturn& v = lanes[l];
+        const std::string what = std::string(sensor.name()) + " trial " + std::to_string(trial) + " lane " + std::to_string(l);
+        ASSERT_EQ(v.a.size(), sel.n()) << what;
+        for (int j = 0; j < sel.n(); ++j) EXPECT_EQ(v.a[j], one.a[j]) << what << " A entry " << j;
+        for (int j = 0; j < 3; ++j) EXPECT_EQ(v.d_dsurface[j], one.d_dsurface[j]) << what;
+        for (int j = 0; j < 6; ++j) EXPECT_EQ(v.d_ins[j], one.d_ins[j]) << what << " INS column " << j;
+        for (int j = 0; j < 6; ++j) EXPECT_EQ(v.sigma_ins[j], one.sigma_ins[j]) << what;
+        EXPECT_EQ(v.misclosure_m, one.misclosure_m) << what;
+        EXPECT_EQ(v.point_height_m, one.point_height_m) << what;
+        EXPECT_EQ(v.weight, one.weight) << what;
+        EXPECT_EQ(v.weight_sensor, one.weight_sensor) << what;
+        EXPECT_EQ(v.z2, one.z2) << what;
+      }
+      if (trial == 0) {
+        // Where it does not apply: nothing written.
+        LinearisedReturn untouched[4];
+        LinearisedReturn* u[4] = {&untouched[0], &untouched[1], &untouched[2], &untouched[3]};
+        EXPECT_FALSE(linearise_returns4(Geolocator(wrapped, c.x), op, sp, select(estimate, wrapped), opt, u));
+        std::array<Observation, 4> stale = obs;
+        stale[2].scan_angle_rad += 0.3;  // the cached cosine and sine are another angle's
+        const Observation* st[4] = {&stale[0], &stale[1], &stale[2], &stale[3]};
+        EXPECT_FALSE(linearise_returns4(geo, st, sp, sel, opt, u));
+        for (const auto& lr : untouched) EXPECT_EQ(lr.misclosure_m, 0.0);
+      }
+    }
+  }
+}
+
 INSTANTIATE_TEST_SUITE_P(SensorModels, Jacobians, ::testing::Values(0, 1));
 
 TEST(SensorModels, BeamsFollowTheConventions) {

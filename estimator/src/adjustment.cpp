@@ -2,6 +2,7 @@
 #include "calmon/memory.hpp"
 
 #include "calmon/block_statistics.hpp"
+#include "calmon/median_histogram.hpp"
 #include "calmon/normal_equations.hpp"
 #include "calmon/stream.hpp"
 
@@ -45,54 +46,11 @@ struct Linearisation {
   std::size_t prior_equations = 0;
 };
 
-// The median of the returns' squared normalised misclosures in one pass, from a histogram of
-// their float bit patterns: 2^20 bins of 12 mantissa bits each (relative width 2.4e-4), linear
-// within the bin. Memory does not grow with the returns, so the in-memory and streaming
-// adjustments share it and agree exactly; the robust scale (its square root: the median of
-// |z|) moves the 4-sigma gate by at most 1.2e-4 of itself. Squares, so that no return's z needs
-// a square root (its latency was a twentieth of a pass).
-class MedianHistogram {
- public:
-  MedianHistogram() : counts_(std::size_t{1} << kBits, 0) {}
-  void clear() {
-    if (n_ > 0) std::fill(counts_.begin() + lo_, counts_.begin() + hi_ + 1, std::uint64_t{0});
-    n_ = 0;
-    lo_ = counts_.size() - 1;
-    hi_ = 0;
-  }
-  void add(float z) {
-    // Non-negative floats order as their bit patterns; NaN and infinity go to the top bins.
-    const std::uint32_t bits = std::bit_cast<std::uint32_t>(std::abs(z));
-    const std::size_t b = std::min<std::size_t>(bits >> kShift, counts_.size() - 1);
-    ++counts_[b];
-    lo_ = std::min(lo_, b);
-    hi_ = std::max(hi_, b);
-    ++n_;
-  }
-  std::uint64_t size() const { return n_; }
-  // The value of rank n/2 (0-based), as nth_element's middle element of the same values.
-  double median() const {
-    const std::uint64_t k = n_ / 2;
-    std::uint64_t below = 0;
-    for (std::size_t b = lo_; b <= hi_; ++b) {
-      if (below + counts_[b] > k) {
-        const double lo = std::bit_cast<float>(static_cast<std::uint32_t>(b << kShift));
-        const double hi = std::bit_cast<float>(static_cast<std::uint32_t>((b + 1) << kShift));
-        const double frac = (static_cast<double>(k - below) + 0.5) / static_cast<double>(counts_[b]);
-        return std::isfinite(hi) ? lo + (hi - lo) * frac : lo;
-      }
-      below += counts_[b];
-    }
-    return 0.0;
-  }
-
- private:
-  static constexpr int kShift = 11;        // of the 31 bits of a non-negative float
-  static constexpr int kBits = 31 - kShift;
-  std::vector<std::uint64_t> counts_;
-  std::uint64_t n_ = 0;
-  std::size_t lo_ = (std::size_t{1} << kBits) - 1, hi_ = 0;
-};
+// The robust scale is the square root of the median of the returns' squared normalised
+// misclosures (MedianHistogram: memory does not grow with the returns, so the in-memory and
+// streaming adjustments share it and agree exactly); its bins move the 4-sigma gate by at most
+// 1.2e-4 of itself. Squares, so that no return's z needs a square root (its latency was a
+// twentieth of a pass).
 
 // How observations held in memory are laid out, from one scan of them: in time order, and every
 // segment's observations following one another. (The scan reads a line or two of each record:
@@ -379,6 +337,58 @@ class ScoreSums {
   std::int64_t previous_ns_ = 0;
 };
 
+// Linearises the returns of `run` in order, four at a time where linearise_returns4 applies (the
+// same values as linearise_return one by one, to the bit: the tests hold them to it), one by one
+// otherwise. surface_of(o): the surface o is linearised at, or null where it is not linearised;
+// each(o, lr) is called for every return in order, lr null where it was not linearised.
+//
+// The records some returns ahead are asked for from memory as a group starts: four returns'
+// kernel is longer than the out-of-order window, so the next group's loads did not start before
+// this one's work was done, and without the prefetch the four lanes were slower than one by one
+// (48 against 35 ns a return; 27 against 35 with it, on the 0.6 M returns of bench_ceres).
+struct LinearisedQuad {
+  LinearisedReturn lr[4];
+};
+
+template <class SurfaceOf, class Each>
+void linearise_run(const Geolocator& geo, std::span<const Observation> run, const Selection& sel,
+                   const AdjustmentOptions& opt, LinearisedQuad& q, SurfaceOf&& surface_of, Each&& each) {
+  constexpr std::size_t kAhead = 16;  // returns
+  const std::size_t n = run.size();
+  LinearisedReturn* const out[4] = {&q.lr[0], &q.lr[1], &q.lr[2], &q.lr[3]};
+  std::size_t i = 0;
+  for (; i + 4 <= n; i += 4) {
+    if (i + kAhead + 4 <= n) {
+      const char* ahead = reinterpret_cast<const char*>(run.data() + i + kAhead);
+      for (std::size_t b = 0; b < 4 * sizeof(Observation); b += 64) __builtin_prefetch(ahead + b);
+    }
+    const Observation* o[4] = {&run[i], &run[i + 1], &run[i + 2], &run[i + 3]};
+    const SurfaceSegment* s[4] = {surface_of(*o[0]), surface_of(*o[1]), surface_of(*o[2]), surface_of(*o[3])};
+    if (s[0] != nullptr && s[1] != nullptr && s[2] != nullptr && s[3] != nullptr &&
+        linearise_returns4(geo, o, s, sel, opt, out)) {
+      for (int l = 0; l < 4; ++l) each(*o[l], &q.lr[l]);
+      continue;
+    }
+    for (int l = 0; l < 4; ++l) {
+      if (s[l] == nullptr) {
+        each(*o[l], static_cast<LinearisedReturn*>(nullptr));
+        continue;
+      }
+      linearise_return(geo, *o[l], *s[l], sel, opt, q.lr[0]);
+      each(*o[l], &q.lr[0]);
+    }
+  }
+  for (; i < n; ++i) {
+    const SurfaceSegment* s = surface_of(run[i]);
+    if (s == nullptr) {
+      each(run[i], static_cast<LinearisedReturn*>(nullptr));
+      continue;
+    }
+    linearise_return(geo, run[i], *s, sel, opt, q.lr[0]);
+    each(run[i], &q.lr[0]);
+  }
+}
+
 // A linearised return as a pass hands it from the thread that prepares and linearises it to the
 // one that sums it (ObservationSource::for_each_mapped): its keys and what the sums read of its
 // linearisation, 26 + n doubles (29 with three parameters, 232 bytes; the observation is 384).
@@ -457,9 +467,10 @@ class Adjuster {
   // Refuses an observation earlier than the last or with a segment out of range (naming it
   // by `count`, the observations before it in the pass); counts it.
   void check_next(std::int64_t time_ns, std::int32_t segment, std::int64_t& last, std::size_t& count);
-  // One pass over the observations, checking their time order.
-  template <class F>
-  void pass(F&& f);
+  // One pass over the observations, checking their time order, each linearised at x (geo) and
+  // surface_of(o) (never null here) and f(o, lr) called for it.
+  template <class SurfaceOf, class F>
+  void pass(const Geolocator& geo, SurfaceOf&& surface_of, F&& f);
   // The same, each return linearised at x and its segment's surface in s (those of the segments
   // `wanted` holds, or all) where the source prepares it, on its preparing thread if it has one,
   // and take(keys, lr) called here for each linearised return in time order: the sums' work
@@ -503,15 +514,16 @@ void Adjuster::check_next(std::int64_t time_ns, std::int32_t segment, std::int64
   if (segment >= num_segments_) num_segments_ = segment + 1;
 }
 
-template <class F>
-void Adjuster::pass(F&& f) {
+template <class SurfaceOf, class F>
+void Adjuster::pass(const Geolocator& geo, SurfaceOf&& surface_of, F&& f) {
   std::int64_t last = std::numeric_limits<std::int64_t>::min();
   std::size_t count = 0;
+  LinearisedQuad quad;
   src_.for_each([&](std::span<const Observation> chunk) {
-    for (const Observation& o : chunk) {
+    linearise_run(geo, chunk, sel_, opt_, quad, surface_of, [&](const Observation& o, LinearisedReturn* lr) {
       check_next(o.time_ns, o.segment, last, count);
-      f(o);
-    }
+      f(o, *lr);
+    });
   });
   count_ = count;
 }
@@ -531,23 +543,25 @@ void Adjuster::linearised_pass(const ParamVector& x, const std::vector<SurfaceSe
     std::vector<SurfaceSegment> surfaces;
     std::vector<bool> wanted;
     int n;
-    LinearisedReturn made;  // runs are mapped one at a time
+    LinearisedQuad made;  // runs are mapped one at a time
   };
   const auto side = std::make_unique<MapSide>(
       MapSide{Geolocator(sensor_, x), sel_, opt_,
               std::vector<SurfaceSegment>(s.begin(), s.begin() + std::min<std::ptrdiff_t>(static_cast<std::ptrdiff_t>(s.size()), num_segments_)),
-              wanted != nullptr ? *wanted : std::vector<bool>(), n_, LinearisedReturn{}});
+              wanted != nullptr ? *wanted : std::vector<bool>(), n_, LinearisedQuad{}});
   side->opt.on_pass = nullptr;
   auto map = [m = side.get(), stride](std::span<const Observation> run, double* out) {
     const auto segments = static_cast<std::int32_t>(m->surfaces.size());
-    for (const Observation& o : run) {
-      // A segment out of range is not linearised here; the check below names the observation.
+    // A segment out of range is not linearised here; the check below names the observation.
+    auto surface_of = [m, segments](const Observation& o) -> const SurfaceSegment* {
       const bool linearised = o.segment >= 0 && o.segment < segments &&
                               (m->wanted.empty() || m->wanted[static_cast<std::size_t>(o.segment)]);
-      if (linearised) linearise_return(m->geo, o, m->surfaces[static_cast<std::size_t>(o.segment)], m->sel, m->opt, m->made);
-      LinearisedRecord::pack(o, linearised ? &m->made : nullptr, m->n, out);
+      return linearised ? &m->surfaces[static_cast<std::size_t>(o.segment)] : nullptr;
+    };
+    linearise_run(m->geo, run, m->sel, m->opt, m->made, surface_of, [&](const Observation& o, const LinearisedReturn* lr) {
+      LinearisedRecord::pack(o, lr, m->n, out);
       out += stride;
-    }
+    });
   };
   std::int64_t last = std::numeric_limits<std::int64_t>::min();
   std::size_t count = 0;
@@ -555,18 +569,23 @@ void Adjuster::linearised_pass(const ParamVector& x, const std::vector<SurfaceSe
   LinearisedReturn lr;
   lr.a.resize(n_);
   const Geolocator geo(sensor_, x);
+  LinearisedQuad quad;
   auto consume = [&](std::span<const double> records, std::span<const Observation> observations) {
     for (std::size_t at = 0; at < records.size(); at += stride) {
       const bool linearised = LinearisedRecord::unpack(records.data() + at, n_, k, lr);
       check_next(k.time_ns, k.segment, last, count);
       if (linearised) take(static_cast<const ReturnKeys&>(k), lr);
     }
-    for (const Observation& o : observations) {
+    // A segment out of range is not linearised; check_next names the observation.
+    auto surface_of = [&](const Observation& o) -> const SurfaceSegment* {
+      if (o.segment < 0 || o.segment >= num_segments_) return nullptr;
+      if (wanted != nullptr && !(*wanted)[static_cast<std::size_t>(o.segment)]) return nullptr;
+      return &s[static_cast<std::size_t>(o.segment)];
+    };
+    linearise_run(geo, observations, sel_, opt_, quad, surface_of, [&](const Observation& o, LinearisedReturn* l) {
       check_next(o.time_ns, o.segment, last, count);
-      if (wanted != nullptr && !(*wanted)[static_cast<std::size_t>(o.segment)]) continue;
-      linearise_return(geo, o, s[static_cast<std::size_t>(o.segment)], sel_, opt_, lr);
-      take(keys_of(o), lr);
-    }
+      if (l != nullptr) take(keys_of(o), *l);
+    });
   };
   src_.for_each_mapped(stride, map, consume);
   count_ = count;
@@ -669,10 +688,9 @@ bool Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment
   };
   const Geolocator geo(sensor_, x);
   const SurfaceSegment level{};
-  LinearisedReturn lr;
   std::int32_t last = -1;
   growing_ = true;
-  pass([&](const Observation& o) {
+  pass(geo, [&](const Observation&) { return &level; }, [&](const Observation& o, const LinearisedReturn& lr) {
     if (open_seg.size() < static_cast<std::size_t>(num_segments_)) {
       open_seg.resize(static_cast<std::size_t>(num_segments_));
       s.resize(static_cast<std::size_t>(num_segments_));
@@ -686,7 +704,6 @@ bool Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment
       if (last >= 0) finish(static_cast<std::size_t>(last));
       last = o.segment;
     }
-    linearise_return(geo, o, level, sel_, opt_, lr);
     auto& h = open_seg[static_cast<std::size_t>(o.segment)];
     if (h.height.empty() && h.height.capacity() < spare.height.capacity()) std::swap(h, spare);
     h.height.push_back(lr.point_height_m);

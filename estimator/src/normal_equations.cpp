@@ -98,6 +98,27 @@ CALMON_CLONES void linearise_return(const Geolocator& geo, const Observation& ob
   weigh(obs, extras.dg_drange, extras.dg_dangle, opt, out);
 }
 
+CALMON_CLONES bool linearise_returns4(const Geolocator& geo, const Observation* const obs[4],
+                                      const SurfaceSegment* const surface[4], const Selection& sel,
+                                      const AdjustmentOptions& opt, LinearisedReturn* const out[4]) {
+  std::array<double, 4 * (kNumParams + 7)> rows;
+  WindowRowExtras extras[4];
+  if (!geo.window_rows4(obs, surface, sel.params, rows.data(), extras)) return false;
+  const int n = sel.n();
+  for (int l = 0; l < 4; ++l) {
+    LinearisedReturn& o = *out[l];
+    auto r = [&](int k) { return rows[static_cast<std::size_t>(4 * k + l)]; };
+    o.misclosure_m = r(n + 6);
+    o.point_height_m = extras[l].point_height_m;
+    if (o.a.size() != n) o.a.resize(n);
+    for (int j = 0; j < n; ++j) o.a[j] = r(j);
+    o.d_dsurface = {r(n), r(n + 1), r(n + 2)};
+    o.d_ins << r(n + 3), r(n + 4), r(n + 5), -surface[l]->tilt_north_rad, -surface[l]->tilt_east_rad, -1.0;
+    weigh(*obs[l], extras[l].dg_drange, extras[l].dg_dangle, opt, o);
+  }
+  return true;
+}
+
 void linearise_return_reference(const Geolocator& geo, const Observation& obs, const SurfaceSegment& surface,
                                 const Selection& sel, const AdjustmentOptions& opt, LinearisedReturn& out) {
   Condition c;

@@ -345,6 +345,193 @@ CALMON_CLONES double Geolocator::window_row(const Observation& obs, const Surfac
   return misclosure;
 }
 
+// Four lanes of doubles (GCC's vector extension: AVX2 registers in the x86-64-v3 clone, pairs of
+// SSE2 registers in the generic one). The kernel's values are inlined and never cross an ABI
+// boundary, so g++'s note that a 32-byte vector is passed differently without AVX does not apply
+// (-Wpsabi, ignored from here on: g++ reports it for the helpers' template instances at the
+// end of the unit, after any pop).
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wpsabi"
+using Lanes4 = double __attribute__((vector_size(32)));
+
+namespace {
+
+using V3 = std::array<Lanes4, 3>;
+using M3 = std::array<Lanes4, 9>;  // column-major 3x3 by lanes
+using S3 = std::array<double, 3>;
+
+inline Lanes4 splat(double v) { return Lanes4{v, v, v, v}; }
+// One value of each of four records, into the lanes.
+template <class T, class F>
+inline Lanes4 lanes(const T* const r[4], F&& field) {
+  return Lanes4{field(*r[0]), field(*r[1]), field(*r[2]), field(*r[3])};
+}
+template <class F>
+inline V3 vec3(const Observation* const o[4], F&& field) {
+  return {lanes(o, [&](const Observation& b) { return field(b).x(); }), lanes(o, [&](const Observation& b) { return field(b).y(); }),
+          lanes(o, [&](const Observation& b) { return field(b).z(); })};
+}
+template <class F>
+inline M3 matrix(const Observation* const o[4], F&& field) {
+  M3 m;
+  for (int i = 0; i < 9; ++i) m[static_cast<std::size_t>(i)] = lanes(o, [&](const Observation& b) { return field(b).data()[i]; });
+  return m;
+}
+inline V3 mul(const M3& m, const V3& v) {
+  return {m[0] * v[0] + m[3] * v[1] + m[6] * v[2], m[1] * v[0] + m[4] * v[1] + m[7] * v[2],
+          m[2] * v[0] + m[5] * v[1] + m[8] * v[2]};
+}
+inline V3 mul_t(const M3& m, const V3& v) {
+  return {m[0] * v[0] + m[1] * v[1] + m[2] * v[2], m[3] * v[0] + m[4] * v[1] + m[5] * v[2],
+          m[6] * v[0] + m[7] * v[1] + m[8] * v[2]};
+}
+inline V3 mul(const Eigen::Matrix3d& M, const V3& v) {
+  const double* m = M.data();
+  return {m[0] * v[0] + m[3] * v[1] + m[6] * v[2], m[1] * v[0] + m[4] * v[1] + m[7] * v[2],
+          m[2] * v[0] + m[5] * v[1] + m[8] * v[2]};
+}
+inline V3 mul_t(const Eigen::Matrix3d& M, const V3& v) {
+  const double* m = M.data();
+  return {m[0] * v[0] + m[1] * v[1] + m[2] * v[2], m[3] * v[0] + m[4] * v[1] + m[5] * v[2],
+          m[6] * v[0] + m[7] * v[1] + m[8] * v[2]};
+}
+inline V3 cross(const V3& a, const V3& b) {
+  return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
+}
+inline Lanes4 dot(const V3& a, const V3& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+inline Lanes4 dot(const S3& a, const V3& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+inline S3 col(const Eigen::Matrix3d& M, int c) { return {M(0, c), M(1, c), M(2, c)}; }
+
+}  // namespace
+
+// window_row's algebra with each scalar a vector of four returns' values, in the same order.
+CALMON_CLONES bool Geolocator::window_rows4(const Observation* const obs[4], const SurfaceSegment* const surf[4],
+                                            std::span<const Param> linear, double* row,
+                                            WindowRowExtras extras[4]) const {
+  if (kind_ == Kind::other) return false;
+  for (int l = 0; l < 4; ++l) {
+    if (!(obs[l]->scan_trig_of_rad == obs[l]->scan_angle_rad)) return false;
+  }
+  using V = Lanes4;
+  auto store = [&](int k, const V& v) { __builtin_memcpy(row + 4 * k, &v, sizeof v); };
+
+  // ray(); the beam as beam_at makes it from the cached cosine and sine.
+  const V dt = at(x_, Param::time_latency) - lanes(obs, [](const Observation& o) { return o.latency_lin_s; });
+  const V cos_a = lanes(obs, [](const Observation& o) { return o.scan_cos; });
+  const V sin_a = lanes(obs, [](const Observation& o) { return o.scan_sin; });
+  const BeamTerms& t = beam_terms_;
+  const V ca = cos_a * t.cos_offset - sin_a * t.sin_offset, sa = sin_a * t.cos_offset + cos_a * t.sin_offset;
+  V3 u, du_dangle, du_dnadir;
+  if (kind_ == Kind::palmer) {  // PalmerScanner::cone_beam_of
+    const double cn = t.cos_nadir, sn = t.sin_nadir;
+    u = {sn * ca, sn * sa, splat(cn)};
+    du_dangle = {-sn * sa, sn * ca, splat(0.0)};
+    du_dnadir = {cn * ca, cn * sa, splat(-sn)};
+  } else {  // MultibeamFan::fan_beam_of
+    u = {splat(0.0), sa, ca};
+    du_dangle = {splat(0.0), ca, -sa};
+    du_dnadir = {splat(0.0), splat(0.0), splat(0.0)};
+  }
+  const V range = lanes(obs, [](const Observation& o) { return o.range_m; }) + at(x_, Param::range_bias);
+  const V3 beam_b = mul(boresight_.R, u);
+  const V3 q_b = {lever_b_.x() + range * beam_b[0], lever_b_.y() + range * beam_b[1], lever_b_.z() + range * beam_b[2]};
+  const V3 omega = vec3(obs, [](const Observation& o) -> const Eigen::Vector3d& { return o.omega_b_radps; });
+  const V3 rate_q_b = cross(omega, q_b);
+  const M3 R_n_b = matrix(obs, [](const Observation& o) -> const Eigen::Matrix3d& { return o.R_n_b; });
+  const V3 body_n = mul(R_n_b, V3{q_b[0] + dt * rate_q_b[0], q_b[1] + dt * rate_q_b[1], q_b[2] + dt * rate_q_b[2]});
+  const V3 vel = vec3(obs, [](const Observation& o) -> const Eigen::Vector3d& { return o.v_n_mps; });
+  const V3 d_n = {vel[0] * dt + body_n[0], vel[1] * dt + body_n[1], vel[2] * dt + body_n[2]};
+
+  // condition()
+  const V north = lanes(obs, [](const Observation& o) { return o.north_m; }) + d_n[0];
+  const V east = lanes(obs, [](const Observation& o) { return o.east_m; }) + d_n[1];
+  const V inv_m = lanes(obs, [](const Observation& o) { return o.radii.inv_meridian_plus_h; });
+  const V inv_p = lanes(obs, [](const Observation& o) { return o.radii.inv_prime_vertical_plus_h; });
+  const V point_height = lanes(obs, [](const Observation& o) { return o.height_m; }) - d_n[2] +
+                         0.5 * (d_n[0] * d_n[0] * inv_m + d_n[1] * d_n[1] * inv_p);
+  V along_sq;
+  {
+    const V speed_sq = vel[0] * vel[0] + vel[1] * vel[1];
+    const V along = d_n[0] * vel[0] + d_n[1] * vel[1];
+    along_sq = speed_sq > 0.01 ? along * along / speed_sq : d_n[0] * d_n[0] + d_n[1] * d_n[1];
+  }
+  const V height = lanes(surf, [](const SurfaceSegment& s) { return s.height_m; });
+  const V tilt_n = lanes(surf, [](const SurfaceSegment& s) { return s.tilt_north_rad; });
+  const V tilt_e = lanes(surf, [](const SurfaceSegment& s) { return s.tilt_east_rad; });
+  const V misclosure = point_height - (height + tilt_n * north + tilt_e * east);
+
+  const V3 G = {d_n[0] * inv_m - tilt_n, d_n[1] * inv_p - tilt_e, splat(-1.0)};
+  const V3 g_plain = mul_t(R_n_b, G);
+  const V3 wxg = cross(omega, g_plain);
+  const V3 g_b = {g_plain[0] - dt * wxg[0], g_plain[1] - dt * wxg[1], g_plain[2] - dt * wxg[2]};
+  const V3 g_s = mul_t(boresight_.R, g_b);
+  const V dg_drange = dot(g_b, beam_b);
+  const V dg_dangle = range * dot(g_s, du_dangle);
+  int k = 0;
+  const V3 ru = {range * u[0], range * u[1], range * u[2]};
+  for (const Param p : linear) {
+    V v{};
+    switch (p) {
+      case Param::lever_arm_x:
+        v = dot(col(vessel_.R, 0), g_b);
+        break;
+      case Param::lever_arm_y:
+        v = dot(col(vessel_.R, 1), g_b);
+        break;
+      case Param::lever_arm_z:
+        v = dot(col(vessel_.R, 2), g_b);
+        break;
+      case Param::range_bias:
+        v = dg_drange;
+        break;
+      case Param::scan_azimuth_offset:
+        v = dg_dangle;
+        break;
+      case Param::nadir_angle_offset:
+        v = range * dot(g_s, du_dnadir);
+        break;
+      case Param::ins_vessel_roll:
+        v = dot(g_b, V3{splat(d_lever_b_(0, 0)), splat(d_lever_b_(1, 0)), splat(d_lever_b_(2, 0))});
+        break;
+      case Param::ins_vessel_pitch:
+        v = dot(g_b, V3{splat(d_lever_b_(0, 1)), splat(d_lever_b_(1, 1)), splat(d_lever_b_(2, 1))});
+        break;
+      case Param::ins_vessel_yaw:
+        v = dot(g_b, V3{splat(d_lever_b_(0, 2)), splat(d_lever_b_(1, 2)), splat(d_lever_b_(2, 2))});
+        break;
+      case Param::time_latency:
+        v = dot(G, vel) + dot(g_plain, rate_q_b);
+        break;
+      case Param::boresight_roll:
+        v = dot(g_b, mul(boresight_.dR_droll, ru));
+        break;
+      case Param::boresight_pitch:
+        v = dot(g_b, mul(boresight_.dR_dpitch, ru));
+        break;
+      case Param::boresight_yaw:
+        v = dot(g_b, mul(boresight_.dR_dyaw, ru));
+        break;
+    }
+    store(k++, v);
+  }
+  store(k++, splat(-1.0));
+  store(k++, -north);
+  store(k++, -east);
+  const V3 bxg = cross(body_n, G);
+  const M3 E_n = matrix(obs, [](const Observation& o) -> const Eigen::Matrix3d& { return o.E_n; });
+  store(k++, bxg[0] * E_n[0] + bxg[1] * E_n[1] + bxg[2] * E_n[2]);
+  store(k++, bxg[0] * E_n[3] + bxg[1] * E_n[4] + bxg[2] * E_n[5]);
+  store(k++, bxg[0] * E_n[6] + bxg[1] * E_n[7] + bxg[2] * E_n[8]);
+  store(k, misclosure);
+  for (int l = 0; l < 4; ++l) {
+    extras[l].point_height_m = point_height[l];
+    extras[l].along_track_offset_sq_m2 = along_sq[l];
+    extras[l].dg_drange = dg_drange[l];
+    extras[l].dg_dangle = dg_dangle[l];
+  }
+  return true;
+}
+
 Eigen::Vector3d geolocate(const SensorModel& sensor, const ParamVector& x, const Observation& obs,
                           GeolocationJacobians* jac) {
   return Geolocator(sensor, x).offset(obs, jac);

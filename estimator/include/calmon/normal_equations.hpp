@@ -54,6 +54,10 @@ struct LinearisedReturn {
 /// written out in scalars, with fused multiply-adds where the CPU has them).
 void linearise_return(const Geolocator& geo, const Observation& obs, const SurfaceSegment& surface,
                       const Selection& sel, const AdjustmentOptions& opt, LinearisedReturn& out);
+/// linearise_return of four returns at once (Geolocator::window_rows4; the tests hold it to
+/// linearise_return). False, with nothing written, where window_rows4 does not apply.
+bool linearise_returns4(const Geolocator& geo, const Observation* const obs[4], const SurfaceSegment* const surface[4],
+                        const Selection& sel, const AdjustmentOptions& opt, LinearisedReturn* const out[4]);
 /// The same from Geolocator::condition (Eigen's vectors, the plain reference the tests hold the
 /// fast form to: 1e-12 relative).
 void linearise_return_reference(const Geolocator& geo, const Observation& obs, const SurfaceSegment& surface,

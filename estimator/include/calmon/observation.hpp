@@ -135,6 +135,13 @@ class Geolocator {
   /// condition is formed: no zeroed 13-wide row, no per-parameter test, no square roots.
   double window_row(const Observation& obs, const SurfaceSegment& surface, std::span<const Param> linear,
                     bool with_rotation, double* row, WindowRowExtras& extras) const;
+  /// window_row of four returns at once, each in a lane of 4-wide vectors: the same algebra in
+  /// the same order (the tests hold it to window_row), entry k of lane l's row at rows[4 k + l]
+  /// (4 (n + 7) entries, n the linear parameters), its extras in extras[l]. False, with nothing
+  /// written, where it does not apply: with_rotation, a sensor without an inline beam, or a
+  /// return whose cosine and sine are not its scan angle's (window_row then, one by one).
+  bool window_rows4(const Observation* const obs[4], const SurfaceSegment* const surface[4],
+                    std::span<const Param> linear, double* rows, WindowRowExtras extras[4]) const;
   /// R_s = R_b_s * offset_rotation(scan_azimuth_offset) at this parameter vector.
   const Eigen::Matrix3d& sensor_rotation() const { return R_s_; }
 
