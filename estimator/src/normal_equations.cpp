@@ -44,11 +44,16 @@ namespace {
 
 // A linearised return's INS sigmas, weights and z, from its D row's range and scan-angle
 // entries (its misclosure and INS columns already set).
-
-void weigh(const Observation& obs, double dg_drange, double dg_dangle, const AdjustmentOptions& opt,
+//
+// The same values to the bit as the four-lane form in linearise_returns4: every product that is
+// summed is rounded on its own in both (one_by_one here, opaque4 there), so that g++ fuses no
+// multiply into an add in either. Left to itself it fused differently in the two (a square of
+// a constant is folded in the lanes before it could be fused; the roughness' square was fused
+// into the sum here), and the weights differed in their last bits.
+[[gnu::always_inline]] inline void weigh(const Observation& obs, double dg_drange, double dg_dangle, const AdjustmentOptions& opt,
            LinearisedReturn& out) {
-  const double var_sensor = dg_drange * dg_drange * opt.sigma_range_m * opt.sigma_range_m +
-                            dg_dangle * dg_dangle * opt.sigma_scan_angle_rad * opt.sigma_scan_angle_rad;
+  const double var_sensor = one_by_one(dg_drange * dg_drange * opt.sigma_range_m * opt.sigma_range_m) +
+                            one_by_one(dg_dangle * dg_dangle * opt.sigma_scan_angle_rad * opt.sigma_scan_angle_rad);
   // The white part of the reported INS variances where a slow part is modelled
   // (white_ins_variance; its root, white_ins_sigma's, kept for the honest sums), made here for
   // every return: the sigmas of an interpolated pose differ from return to return
@@ -63,15 +68,15 @@ void weigh(const Observation& obs, double dg_drange, double dg_dangle, const Adj
   double dsigma2 = 0.0;
   for (int c = 0; c < 6; ++c) {
     const double total = c < 3 ? obs.sigma_attitude_rad[c] : obs.sigma_position_m[c - 3];
-    const double var = slow ? white_ins_variance(total, c < 3 ? opt.ins_correlated_attitude_sigma_rad[c]
-                                                               : opt.ins_correlated_position_sigma_m[c - 3])
-                            : total * total;
+    const double s = c < 3 ? opt.ins_correlated_attitude_sigma_rad[c] : opt.ins_correlated_position_sigma_m[c - 3];
+    // white_ins_variance
+    const double var = slow ? std::max(total * total - one_by_one(s * s), 0.01 * (total * total)) : total * total;
     out.sigma_ins[c] = slow ? std::sqrt(var) : total;
     const double d = one_by_one(out.d_ins[c]);
-    dsigma2 += d * d * var;
+    dsigma2 += one_by_one(d * d * var);
   }
-  const double var_ins = ins_interpolation_variance_factor(obs) * dsigma2;
-  const double rough2 = opt.surface_roughness_m * opt.surface_roughness_m;
+  const double var_ins = one_by_one(ins_interpolation_variance_factor(obs) * dsigma2);
+  const double rough2 = one_by_one(opt.surface_roughness_m * opt.surface_roughness_m);
   out.weight = 1.0 / (var_sensor + var_ins + rough2);
   out.weight_sensor = 1.0 / (var_sensor + rough2);
   out.z2 = out.misclosure_m * out.misclosure_m * out.weight;
@@ -96,27 +101,6 @@ CALMON_CLONES void linearise_return(const Geolocator& geo, const Observation& ob
   out.d_ins << row[static_cast<std::size_t>(n + 3)], row[static_cast<std::size_t>(n + 4)], row[static_cast<std::size_t>(n + 5)],
       -surface.tilt_north_rad, -surface.tilt_east_rad, -1.0;
   weigh(obs, extras.dg_drange, extras.dg_dangle, opt, out);
-}
-
-CALMON_CLONES bool linearise_returns4(const Geolocator& geo, const Observation* const obs[4],
-                                      const SurfaceSegment* const surface[4], const Selection& sel,
-                                      const AdjustmentOptions& opt, LinearisedReturn* const out[4]) {
-  std::array<double, 4 * (kNumParams + 7)> rows;
-  WindowRowExtras extras[4];
-  if (!geo.window_rows4(obs, surface, sel.params, rows.data(), extras)) return false;
-  const int n = sel.n();
-  for (int l = 0; l < 4; ++l) {
-    LinearisedReturn& o = *out[l];
-    auto r = [&](int k) { return rows[static_cast<std::size_t>(4 * k + l)]; };
-    o.misclosure_m = r(n + 6);
-    o.point_height_m = extras[l].point_height_m;
-    if (o.a.size() != n) o.a.resize(n);
-    for (int j = 0; j < n; ++j) o.a[j] = r(j);
-    o.d_dsurface = {r(n), r(n + 1), r(n + 2)};
-    o.d_ins << r(n + 3), r(n + 4), r(n + 5), -surface[l]->tilt_north_rad, -surface[l]->tilt_east_rad, -1.0;
-    weigh(*obs[l], extras[l].dg_drange, extras[l].dg_dangle, opt, o);
-  }
-  return true;
 }
 
 void linearise_return_reference(const Geolocator& geo, const Observation& obs, const SurfaceSegment& surface,
@@ -263,6 +247,12 @@ inline V4 load4(const double* p) {
   return v;
 }
 inline void store4(double* p, const V4& v) { __builtin_memcpy(p, &v, sizeof v); }
+// v, rounded and out of g++'s sight, so that it is fused into no later add (through memory: a
+// 32-byte vector has no register in the generic clone).
+inline V4 opaque4(V4 v) {
+  asm("" : "+m"(v));
+  return v;
+}
 }  // namespace
 
 CALMON_CLONES void honest_sums3_add(HonestSums3& s, double (*Ta)[4], double (*Tb)[4], const double* a,
@@ -306,6 +296,67 @@ CALMON_CLONES void rank1_padded7(double (*P)[8], const double* a, const double* 
   }
 }
 }  // namespace
+
+// linearise_return's weighing (weigh) of four returns in the lanes of vectors, in the same order.
+CALMON_CLONES bool linearise_returns4(const Geolocator& geo, const Observation* const obs[4],
+                                      const SurfaceSegment* const surface[4], const Selection& sel,
+                                      const AdjustmentOptions& opt, LinearisedReturn* const out[4]) {
+  std::array<double, 4 * (kNumParams + 7)> rows;
+  WindowRowExtras extras[4];
+  if (!geo.window_rows4(obs, surface, sel.params, rows.data(), extras)) return false;
+  const int n = sel.n();
+  auto row = [&](int k) { return load4(rows.data() + 4 * k); };
+  auto lanes = [&](auto&& field) -> V4 { return V4{field(0), field(1), field(2), field(3)}; };
+  const V4 dg_drange = lanes([&](int l) { return extras[l].dg_drange; });
+  const V4 dg_dangle = lanes([&](int l) { return extras[l].dg_dangle; });
+  // weigh's values, each summed product rounded on its own as there (opaque4).
+  const V4 var_sensor = opaque4(dg_drange * dg_drange * opt.sigma_range_m * opt.sigma_range_m) +
+                        opaque4(dg_dangle * dg_dangle * opt.sigma_scan_angle_rad * opt.sigma_scan_angle_rad);
+  const bool slow = !opt.ins_correlated_attitude_sigma_rad.isZero() || !opt.ins_correlated_position_sigma_m.isZero();
+  const V4 d_ins[6] = {row(n + 3), row(n + 4), row(n + 5),
+                       -lanes([&](int l) { return surface[l]->tilt_north_rad; }),
+                       -lanes([&](int l) { return surface[l]->tilt_east_rad; }), V4{-1.0, -1.0, -1.0, -1.0}};
+  V4 sigma_ins[6], terms[6];
+  for (int c = 0; c < 6; ++c) {
+    const V4 total = lanes([&](int l) { return c < 3 ? obs[l]->sigma_attitude_rad[c] : obs[l]->sigma_position_m[c - 3]; });
+    V4 var = total * total;
+    if (slow) {  // white_ins_variance: max(total^2 - slow^2, total^2 / 100)
+      const double s = c < 3 ? opt.ins_correlated_attitude_sigma_rad[c] : opt.ins_correlated_position_sigma_m[c - 3];
+      const V4 white = var - s * s, floor = 0.01 * var;
+      var = white < floor ? floor : white;
+      for (int l = 0; l < 4; ++l) sigma_ins[c][l] = std::sqrt(var[l]);
+    } else {
+      sigma_ins[c] = total;
+    }
+    terms[c] = d_ins[c] * d_ins[c] * var;
+  }
+  asm("" : "+m"(terms));  // opaque4 of all six at once
+  V4 dsigma2 = {0.0, 0.0, 0.0, 0.0};
+  for (const V4& t : terms) dsigma2 += t;
+  const V4 factor = lanes([&](int l) { return ins_interpolation_variance_factor(*obs[l]); });
+  const V4 var_ins = opaque4(factor * dsigma2);
+  const double rough2 = opt.surface_roughness_m * opt.surface_roughness_m;  // not fused: a scalar here
+  const V4 weight = 1.0 / (var_sensor + var_ins + rough2);
+  const V4 weight_sensor = 1.0 / (var_sensor + rough2);
+  const V4 misclosure = row(n + 6);
+  const V4 z2 = misclosure * misclosure * weight;
+  for (int l = 0; l < 4; ++l) {
+    LinearisedReturn& o = *out[l];
+    o.misclosure_m = misclosure[l];
+    o.point_height_m = extras[l].point_height_m;
+    if (o.a.size() != n) o.a.resize(n);
+    for (int j = 0; j < n; ++j) o.a[j] = rows[static_cast<std::size_t>(4 * j + l)];
+    for (int j = 0; j < 3; ++j) o.d_dsurface[j] = rows[static_cast<std::size_t>(4 * (n + j) + l)];
+    for (int c = 0; c < 6; ++c) {
+      o.d_ins[c] = d_ins[c][l];
+      o.sigma_ins[c] = sigma_ins[c][l];
+    }
+    o.weight = weight[l];
+    o.weight_sensor = weight_sensor[l];
+    o.z2 = z2[l];
+  }
+  return true;
+}
 #pragma GCC diagnostic pop
 
 void SegmentNormals::reset(int n_params, bool consider) {
