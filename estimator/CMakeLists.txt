@@ -24,5 +24,10 @@ target_include_directories(calmon_estimator SYSTEM PUBLIC ${GeographicLib_INCLUD
 target_compile_features(calmon_estimator PUBLIC cxx_std_20)
 # calmon never reads errno from maths functions; this lets sqrt inline and sin/cos fuse.
 target_compile_options(calmon_estimator PRIVATE -fno-math-errno)
+# The per-return kernels hold four doubles in GCC's 32-byte vectors (normal_equations.cpp,
+# observation.cpp); their helpers are inlined and never cross an ABI boundary, so g++'s note
+# that such a vector is passed differently without AVX (-Wpsabi) does not apply. It is reported
+# for their template instances after the end of the unit, where no pragma reaches.
+target_compile_options(calmon_estimator PRIVATE -Wno-psabi)
 target_link_libraries(calmon_estimator PUBLIC Eigen3::Eigen ${GeographicLib_LIBRARIES} Boost::headers
                                        PRIVATE calmon::warnings)

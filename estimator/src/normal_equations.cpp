@@ -237,9 +237,7 @@ namespace {
 // GCC's vector extension: four doubles, one AVX register in the x86-64-v3 clone, two SSE2 ones
 // in the generic one. The helpers below and the kernel's values are inlined and never cross an
 // ABI boundary, so g++'s note that a 32-byte vector is passed differently without AVX does not
-// apply (-Wpsabi, ignored to the end of honest_sums3_add).
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wpsabi"
+// apply (-Wpsabi, off for the estimator: its CMakeLists.txt).
 using V4 = double __attribute__((vector_size(32)));
 inline V4 load4(const double* p) {
   V4 v;
@@ -247,6 +245,11 @@ inline V4 load4(const double* p) {
   return v;
 }
 inline void store4(double* p, const V4& v) { __builtin_memcpy(p, &v, sizeof v); }
+// field(l) of the four lanes l.
+template <class F>
+inline V4 lanes4(F&& field) {
+  return V4{field(0), field(1), field(2), field(3)};
+}
 // v, rounded and out of g++'s sight, so that it is fused into no later add (through memory: a
 // 32-byte vector has no register in the generic clone).
 inline V4 opaque4(V4 v) {
@@ -301,24 +304,22 @@ CALMON_CLONES void rank1_padded7(double (*P)[8], const double* a, const double* 
 CALMON_CLONES bool linearise_returns4(const Geolocator& geo, const Observation* const obs[4],
                                       const SurfaceSegment* const surface[4], const Selection& sel,
                                       const AdjustmentOptions& opt, LinearisedReturn* const out[4]) {
-  std::array<double, 4 * (kNumParams + 7)> rows;
-  WindowRowExtras extras[4];
-  if (!geo.window_rows4(obs, surface, sel.params, rows.data(), extras)) return false;
+  WindowRows4 rows;
+  if (!geo.window_rows4(obs, surface, sel.params, rows)) return false;
   const int n = sel.n();
-  auto row = [&](int k) { return load4(rows.data() + 4 * k); };
-  auto lanes = [&](auto&& field) -> V4 { return V4{field(0), field(1), field(2), field(3)}; };
-  const V4 dg_drange = lanes([&](int l) { return extras[l].dg_drange; });
-  const V4 dg_dangle = lanes([&](int l) { return extras[l].dg_dangle; });
+  auto row = [&](int k) { return load4(rows.row + 4 * k); };
+  const V4 dg_drange = load4(rows.dg_drange);
+  const V4 dg_dangle = load4(rows.dg_dangle);
   // weigh's values, each summed product rounded on its own as there (opaque4).
   const V4 var_sensor = opaque4(dg_drange * dg_drange * opt.sigma_range_m * opt.sigma_range_m) +
                         opaque4(dg_dangle * dg_dangle * opt.sigma_scan_angle_rad * opt.sigma_scan_angle_rad);
   const bool slow = !opt.ins_correlated_attitude_sigma_rad.isZero() || !opt.ins_correlated_position_sigma_m.isZero();
   const V4 d_ins[6] = {row(n + 3), row(n + 4), row(n + 5),
-                       -lanes([&](int l) { return surface[l]->tilt_north_rad; }),
-                       -lanes([&](int l) { return surface[l]->tilt_east_rad; }), V4{-1.0, -1.0, -1.0, -1.0}};
+                       -lanes4([&](int l) { return surface[l]->tilt_north_rad; }),
+                       -lanes4([&](int l) { return surface[l]->tilt_east_rad; }), V4{-1.0, -1.0, -1.0, -1.0}};
   V4 sigma_ins[6], terms[6];
   for (int c = 0; c < 6; ++c) {
-    const V4 total = lanes([&](int l) { return c < 3 ? obs[l]->sigma_attitude_rad[c] : obs[l]->sigma_position_m[c - 3]; });
+    const V4 total = lanes4([&](int l) { return c < 3 ? obs[l]->sigma_attitude_rad[c] : obs[l]->sigma_position_m[c - 3]; });
     V4 var = total * total;
     if (slow) {  // white_ins_variance: max(total^2 - slow^2, total^2 / 100)
       const double s = c < 3 ? opt.ins_correlated_attitude_sigma_rad[c] : opt.ins_correlated_position_sigma_m[c - 3];
@@ -333,7 +334,7 @@ CALMON_CLONES bool linearise_returns4(const Geolocator& geo, const Observation* 
   asm("" : "+m"(terms));  // opaque4 of all six at once
   V4 dsigma2 = {0.0, 0.0, 0.0, 0.0};
   for (const V4& t : terms) dsigma2 += t;
-  const V4 factor = lanes([&](int l) { return ins_interpolation_variance_factor(*obs[l]); });
+  const V4 factor = lanes4([&](int l) { return ins_interpolation_variance_factor(*obs[l]); });
   const V4 var_ins = opaque4(factor * dsigma2);
   const double rough2 = opt.surface_roughness_m * opt.surface_roughness_m;  // not fused: a scalar here
   const V4 weight = 1.0 / (var_sensor + var_ins + rough2);
@@ -343,10 +344,10 @@ CALMON_CLONES bool linearise_returns4(const Geolocator& geo, const Observation* 
   for (int l = 0; l < 4; ++l) {
     LinearisedReturn& o = *out[l];
     o.misclosure_m = misclosure[l];
-    o.point_height_m = extras[l].point_height_m;
+    o.point_height_m = rows.point_height_m[l];
     if (o.a.size() != n) o.a.resize(n);
-    for (int j = 0; j < n; ++j) o.a[j] = rows[static_cast<std::size_t>(4 * j + l)];
-    for (int j = 0; j < 3; ++j) o.d_dsurface[j] = rows[static_cast<std::size_t>(4 * (n + j) + l)];
+    for (int j = 0; j < n; ++j) o.a[j] = rows.row[4 * j + l];
+    for (int j = 0; j < 3; ++j) o.d_dsurface[j] = rows.row[4 * (n + j) + l];
     for (int c = 0; c < 6; ++c) {
       o.d_ins[c] = d_ins[c][l];
       o.sigma_ins[c] = sigma_ins[c][l];
@@ -357,7 +358,6 @@ CALMON_CLONES bool linearise_returns4(const Geolocator& geo, const Observation* 
   }
   return true;
 }
-#pragma GCC diagnostic pop
 
 void SegmentNormals::reset(int n_params, bool consider) {
   n = n_params;

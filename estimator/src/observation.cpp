@@ -348,10 +348,7 @@ CALMON_CLONES double Geolocator::window_row(const Observation& obs, const Surfac
 // Four lanes of doubles (GCC's vector extension: AVX2 registers in the x86-64-v3 clone, pairs of
 // SSE2 registers in the generic one). The kernel's values are inlined and never cross an ABI
 // boundary, so g++'s note that a 32-byte vector is passed differently without AVX does not apply
-// (-Wpsabi, ignored from here on: g++ reports it for the helpers' template instances at the
-// end of the unit, after any pop).
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wpsabi"
+// (-Wpsabi, off for the estimator: its CMakeLists.txt).
 using Lanes4 = double __attribute__((vector_size(32)));
 
 namespace {
@@ -406,14 +403,14 @@ inline S3 col(const Eigen::Matrix3d& M, int c) { return {M(0, c), M(1, c), M(2, 
 
 // window_row's algebra with each scalar a vector of four returns' values, in the same order.
 CALMON_CLONES bool Geolocator::window_rows4(const Observation* const obs[4], const SurfaceSegment* const surf[4],
-                                            std::span<const Param> linear, double* row,
-                                            WindowRowExtras extras[4]) const {
+                                            std::span<const Param> linear, WindowRows4& out) const {
   if (kind_ == Kind::other) return false;
   for (int l = 0; l < 4; ++l) {
     if (!(obs[l]->scan_trig_of_rad == obs[l]->scan_angle_rad)) return false;
   }
   using V = Lanes4;
-  auto store = [&](int k, const V& v) { __builtin_memcpy(row + 4 * k, &v, sizeof v); };
+  auto store_to = [](double* p, const V& v) { __builtin_memcpy(p, &v, sizeof v); };
+  auto store = [&](int k, const V& v) { store_to(out.row + 4 * k, v); };
 
   // ray(); the beam as beam_at makes it from the cached cosine and sine.
   const V dt = at(x_, Param::time_latency) - lanes(obs, [](const Observation& o) { return o.latency_lin_s; });
@@ -523,12 +520,10 @@ CALMON_CLONES bool Geolocator::window_rows4(const Observation* const obs[4], con
   store(k++, bxg[0] * E_n[3] + bxg[1] * E_n[4] + bxg[2] * E_n[5]);
   store(k++, bxg[0] * E_n[6] + bxg[1] * E_n[7] + bxg[2] * E_n[8]);
   store(k, misclosure);
-  for (int l = 0; l < 4; ++l) {
-    extras[l].point_height_m = point_height[l];
-    extras[l].along_track_offset_sq_m2 = along_sq[l];
-    extras[l].dg_drange = dg_drange[l];
-    extras[l].dg_dangle = dg_dangle[l];
-  }
+  store_to(out.point_height_m, point_height);
+  store_to(out.along_track_offset_sq_m2, along_sq);
+  store_to(out.dg_drange, dg_drange);
+  store_to(out.dg_dangle, dg_dangle);
   return true;
 }
 

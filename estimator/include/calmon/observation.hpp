@@ -113,6 +113,17 @@ struct WindowRowExtras {
   double dg_dangle = 0.0;
 };
 
+/// Four returns' window rows and extras (Geolocator::window_rows4), by lanes: entry k of return
+/// l's row at row[4 k + l] (n + 7 entries a row, n the linear parameters), its extras at [l].
+/// Left uninitialised: the kernel writes what it is read for.
+struct WindowRows4 {
+  alignas(32) double row[4 * (kNumParams + 7)];
+  alignas(32) double point_height_m[4];
+  alignas(32) double along_track_offset_sq_m2[4];
+  alignas(32) double dg_drange[4];
+  alignas(32) double dg_dangle[4];
+};
+
 /// Geolocation at one parameter vector. The mounting rotations and their derivatives are
 /// computed once here, not per return.
 class Geolocator {
@@ -136,12 +147,11 @@ class Geolocator {
   double window_row(const Observation& obs, const SurfaceSegment& surface, std::span<const Param> linear,
                     bool with_rotation, double* row, WindowRowExtras& extras) const;
   /// window_row of four returns at once, each in a lane of 4-wide vectors: the same algebra in
-  /// the same order (the tests hold it to window_row), entry k of lane l's row at rows[4 k + l]
-  /// (4 (n + 7) entries, n the linear parameters), its extras in extras[l]. False, with nothing
-  /// written, where it does not apply: with_rotation, a sensor without an inline beam, or a
-  /// return whose cosine and sine are not its scan angle's (window_row then, one by one).
+  /// the same order (the tests hold it to window_row), without the rotation's entries. False,
+  /// with nothing written, where it does not apply: a sensor without an inline beam, or a return
+  /// whose cosine and sine are not its scan angle's (window_row then, one by one).
   bool window_rows4(const Observation* const obs[4], const SurfaceSegment* const surface[4],
-                    std::span<const Param> linear, double* rows, WindowRowExtras extras[4]) const;
+                    std::span<const Param> linear, WindowRows4& out) const;
   /// R_s = R_b_s * offset_rotation(scan_azimuth_offset) at this parameter vector.
   const Eigen::Matrix3d& sensor_rotation() const { return R_s_; }
 
