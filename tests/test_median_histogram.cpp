@@ -15,7 +15,9 @@
 namespace calmon {
 namespace {
 
-// The plain reference: all 2^20 bins in one table, the median found as the histogram finds it.
+constexpr int kMantissaBits = 23 - MedianHistogram::kShift;  // a bin's relative width: 2^-9
+
+// The plain reference: all 2^17 bins in one table, the median found as the histogram finds it.
 double median_of_full_table(const std::vector<float>& values) {
   std::vector<std::uint64_t> counts(MedianHistogram::kBins, 0);
   for (const float z : values) {
@@ -42,8 +44,8 @@ double exact_median(std::vector<float> v) {
 }
 
 // Squared normalised misclosures as the batch makes them: z^2 of a normal z times a scale, with
-// a tail of outliers and some exact zeros; 12 mantissa bits a bin, so the median is within
-// 2^-12 of itself of nth_element's, and equal to the full table's to the bit.
+// a tail of outliers and some exact zeros; 9 mantissa bits a bin, so the median is within
+// 2^-9 of itself of nth_element's (its bin's width), and equal to the full table's to the bit.
 TEST(MedianHistogram, EqualsTheFullTableAndNthElementToItsBin) {
   std::mt19937_64 rng(12);
   std::normal_distribution<double> z(0.0, 1.0);
@@ -61,14 +63,14 @@ TEST(MedianHistogram, EqualsTheFullTableAndNthElementToItsBin) {
       const double m = h.median();
       EXPECT_EQ(m, median_of_full_table(v)) << "scale " << scale << " n " << n;
       const double e = exact_median(v);
-      EXPECT_NEAR(m, e, std::ldexp(e, -12)) << "scale " << scale << " n " << n;
+      EXPECT_NEAR(m, e, std::ldexp(e, -kMantissaBits)) << "scale " << scale << " n " << n;
     }
   }
 }
 
 // A pass touches the blocks of the orders of magnitude its values span, not the whole table
-// (8 MiB): 200,000 squares of normal values (from about 1e-11 to 30, 40 binary orders of
-// magnitude of 32 KiB each at most) take under 1.5 MiB.
+// (1 MiB): 200,000 squares of normal values (from about 1e-11 to 30, 40 binary orders of
+// magnitude of 4 KiB each at most) take under 256 KiB.
 TEST(MedianHistogram, HoldsOnlyTheBlocksItsValuesFallIn) {
   std::mt19937_64 rng(13);
   std::normal_distribution<double> z(0.0, 1.0);
@@ -78,7 +80,7 @@ TEST(MedianHistogram, HoldsOnlyTheBlocksItsValuesFallIn) {
     h.add(static_cast<float>(zi * zi));
   }
   EXPECT_GT(h.block_bytes(), 0u);
-  EXPECT_LT(h.block_bytes(), std::size_t{3} << 19);
+  EXPECT_LT(h.block_bytes(), std::size_t{256} << 10);
 }
 
 TEST(MedianHistogram, EmptyNonFiniteAndReuse) {
@@ -96,11 +98,11 @@ TEST(MedianHistogram, EmptyNonFiniteAndReuse) {
   EXPECT_EQ(h.size(), 0u);
   EXPECT_EQ(h.median(), 0.0);
   for (int i = 0; i < 5; ++i) h.add(static_cast<float>(i));
-  EXPECT_NEAR(h.median(), 2.0, 2.0 * std::ldexp(1.0, -12));
+  EXPECT_NEAR(h.median(), 2.0, 2.0 * std::ldexp(1.0, -kMantissaBits));
   // Negative values count as their magnitude.
   h.clear();
   h.add(-4.0f);
-  EXPECT_NEAR(h.median(), 4.0, 4.0 * std::ldexp(1.0, -12));
+  EXPECT_NEAR(h.median(), 4.0, 4.0 * std::ldexp(1.0, -kMantissaBits));
 }
 
 }  // namespace

@@ -49,7 +49,7 @@ struct Linearisation {
 // The robust scale is the square root of the median of the returns' squared normalised
 // misclosures (MedianHistogram: memory does not grow with the returns, so the in-memory and
 // streaming adjustments share it and agree exactly); its bins move the 4-sigma gate by at most
-// 1.2e-4 of itself. Squares, so that no return's z needs a square root (its latency was a
+// 1.0e-3 of itself. Squares, so that no return's z needs a square root (its latency was a
 // twentieth of a pass).
 
 // How observations held in memory are laid out, from one scan of them: in time order, and every

@@ -3,13 +3,22 @@
 // scale (the median of its returns' squared normalised misclosures), the same in memory and
 // streamed.
 //
-// Bins are the values' float bit patterns less their low kShift bits: 2^20 bins of 12 mantissa
-// bits each (relative width 2.4e-4), the median linear within its bin. The bins are held in
-// blocks of 512 (4 KiB), made when a value first falls in them: the values of one pass fall in a
-// few tens of binary orders of magnitude, so a pass touches tens of blocks, where a table of all
-// 2^20 bins (8 MiB) had to be zeroed, and its pages faulted in, at every adjustment (11 ms of the
-// 27 of bench_ceres' 0.12 M returns, 2026-12-24). The blocks change no value: a bin's count is
-// the one a full table would hold (the tests hold it to one).
+// Bins are the values' float bit patterns less their low kShift bits: 2^17 bins of 9 mantissa
+// bits each (relative width 2^-9 = 2.0e-3), the median linear within its bin, so the robust
+// scale (its square root) moves the 4-sigma gate by at most 1.0e-3 of itself, about a quarter
+// of the scale's own sampling spread on 100,000 normal returns (1.2 / sqrt(n) of it). Each value is one
+// random access: at 12 mantissa bits (the first form) the bins near the median spanned about
+// 160 KB, which the observations streaming through the core's caches evicted between two visits,
+// and the increment was two thirds of the summing side's samples in bench_ceres (perf annotate,
+// 2026-12-24); at 9 bits they span a tenth of that, and adjust() on 0.6 M returns took 0.90 of
+// its time.
+//
+// The bins are held in blocks of 512 (one binary order of magnitude, 4 KiB), made when a value
+// first falls in them: the values of one pass fall in a few tens of orders of magnitude, so a
+// pass touches tens of blocks, where a table of all the bins of the first form (8 MiB) had to be
+// zeroed, and its pages faulted in, at every adjustment (11 ms of the 27 of bench_ceres' 0.12 M
+// returns when run alone). The blocks change no value: a bin's count is the one a full table
+// would hold (the tests hold it to one).
 #include <algorithm>
 #include <array>
 #include <bit>
@@ -23,7 +32,7 @@ namespace calmon {
 
 class MedianHistogram {
  public:
-  static constexpr int kShift = 11;  // of the 31 bits of a non-negative float
+  static constexpr int kShift = 14;  // of the 31 bits of a non-negative float: 9 mantissa bits kept
   static constexpr std::size_t kBins = std::size_t{1} << (31 - kShift);
   static constexpr int kBlockBits = 9;
   static constexpr std::size_t kBlockBins = std::size_t{1} << kBlockBits;
