@@ -345,7 +345,8 @@ class ScoreSums {
 // The records some returns ahead are asked for from memory as a group starts: four returns'
 // kernel is longer than the out-of-order window, so the next group's loads did not start before
 // this one's work was done, and without the prefetch the four lanes were slower than one by one
-// (48 against 35 ns a return; 27 against 35 with it, on the 0.6 M returns of bench_ceres).
+// (48 against 35 ns a return; 27 against 35 with it, in a micro-benchmark on bench_ceres' 0.6 M
+// returns).
 struct LinearisedQuad {
   LinearisedReturn lr[4];
 };
@@ -356,6 +357,14 @@ void linearise_run(const Geolocator& geo, std::span<const Observation> run, cons
   constexpr std::size_t kAhead = 16;  // returns
   const std::size_t n = run.size();
   LinearisedReturn* const out[4] = {&q.lr[0], &q.lr[1], &q.lr[2], &q.lr[3]};
+  auto alone = [&](const Observation& o, const SurfaceSegment* s) {
+    if (s == nullptr) {
+      each(o, static_cast<LinearisedReturn*>(nullptr));
+      return;
+    }
+    linearise_return(geo, o, *s, sel, opt, q.lr[0]);
+    each(o, &q.lr[0]);
+  };
   std::size_t i = 0;
   for (; i + 4 <= n; i += 4) {
     if (i + kAhead + 4 <= n) {
@@ -369,24 +378,9 @@ void linearise_run(const Geolocator& geo, std::span<const Observation> run, cons
       for (int l = 0; l < 4; ++l) each(*o[l], &q.lr[l]);
       continue;
     }
-    for (int l = 0; l < 4; ++l) {
-      if (s[l] == nullptr) {
-        each(*o[l], static_cast<LinearisedReturn*>(nullptr));
-        continue;
-      }
-      linearise_return(geo, *o[l], *s[l], sel, opt, q.lr[0]);
-      each(*o[l], &q.lr[0]);
-    }
+    for (int l = 0; l < 4; ++l) alone(*o[l], s[l]);
   }
-  for (; i < n; ++i) {
-    const SurfaceSegment* s = surface_of(run[i]);
-    if (s == nullptr) {
-      each(run[i], static_cast<LinearisedReturn*>(nullptr));
-      continue;
-    }
-    linearise_return(geo, run[i], *s, sel, opt, q.lr[0]);
-    each(run[i], &q.lr[0]);
-  }
+  for (; i < n; ++i) alone(run[i], surface_of(run[i]));
 }
 
 // A linearised return as a pass hands it from the thread that prepares and linearises it to the
@@ -522,7 +516,7 @@ void Adjuster::pass(const Geolocator& geo, SurfaceOf&& surface_of, F&& f) {
   src_.for_each([&](std::span<const Observation> chunk) {
     linearise_run(geo, chunk, sel_, opt_, quad, surface_of, [&](const Observation& o, LinearisedReturn* lr) {
       check_next(o.time_ns, o.segment, last, count);
-      f(o, *lr);
+      if (lr != nullptr) f(o, *lr);  // never null: surface_of gives every return a surface
     });
   });
   count_ = count;
