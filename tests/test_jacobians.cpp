@@ -145,6 +145,37 @@ class WrappedPalmer final : public SensorModel {
   PalmerScanner p_;
 };
 
+// The sensors the kernels' tests run on (the suite's parameter: 0 Palmer, 1 fan; and a Palmer
+// without an inline beam, which takes the kernels' general path) and the parameter sets they
+// are tried with: the boresight alone, all 13, and four that enter linearly.
+struct KernelCases {
+  PalmerScanner palmer{20 * kDeg};
+  MultibeamFan fan;
+  WrappedPalmer wrapped{20 * kDeg};
+  ParamMask boresight = mask_of({Param::boresight_roll, Param::boresight_pitch, Param::boresight_yaw});
+  ParamMask all = [] {
+    ParamMask m;
+    m.fill(true);
+    return m;
+  }();
+  ParamMask linear = mask_of({Param::lever_arm_x, Param::range_bias, Param::time_latency, Param::ins_vessel_yaw});
+  const SensorModel& sensor(int which) const { return which == 0 ? static_cast<const SensorModel&>(palmer) : fan; }
+};
+
+// The batch's weighing as the kernels' tests vary it by trial: a rough sea on two trials of
+// three, and the slow INS errors modelled on odd trials.
+AdjustmentOptions weighing_options(int trial) {
+  AdjustmentOptions opt;
+  opt.sigma_range_m = 0.02;
+  opt.sigma_scan_angle_rad = 1e-4;
+  opt.surface_roughness_m = trial % 3 ? 0.25 : 0.0;
+  if (trial % 2) {
+    opt.ins_correlated_attitude_sigma_rad = {0.003 * kDeg, 0.003 * kDeg, 0.008 * kDeg};
+    opt.ins_correlated_position_sigma_m = {0.05, 0.05, 0.08};
+  }
+  return opt;
+}
+
 // The window's fast per-return kernel against the plain condition() it shortcuts, for the
 // layouts of three boresight angles, of all parameters and of linear parameters only, on each
 // sensor model (and one reached only through its virtual beam), with the beam from the cached
@@ -153,15 +184,11 @@ class WrappedPalmer final : public SensorModel {
 // agreement to 1e-12 of max(1, |entry|) (the entries reach some 500 m; double rounding is 1e-16
 // of that). The weight's variance from the row against the batch's from the Condition: 1e-12 of it.
 TEST_P(Jacobians, WindowRowEqualsTheCondition) {
-  const PalmerScanner palmer(20 * kDeg);
-  const MultibeamFan fan;
-  const WrappedPalmer wrapped(20 * kDeg);
-  const SensorModel& sensor = GetParam() == 0 ? static_cast<const SensorModel&>(palmer) : fan;
+  const KernelCases cases;
+  const SensorModel& sensor = cases.sensor(GetParam());
+  const WrappedPalmer& wrapped = cases.wrapped;
   std::mt19937_64 rng(200 + static_cast<unsigned>(GetParam()));
-  ParamMask boresight{}, all{}, linear{};
-  for (Param p : {Param::boresight_roll, Param::boresight_pitch, Param::boresight_yaw}) boresight[static_cast<std::size_t>(index(p))] = true;
-  all.fill(true);
-  for (Param p : {Param::lever_arm_x, Param::range_bias, Param::time_latency, Param::ins_vessel_yaw}) linear[static_cast<std::size_t>(index(p))] = true;
+  const ParamMask &boresight = cases.boresight, &all = cases.all, &linear = cases.linear;
   for (const SensorModel* model : {&sensor, static_cast<const SensorModel*>(&wrapped)}) {
     for (const ParamMask& estimate : {boresight, all, linear}) {
       const ParameterLayout layout = make_layout(estimate, *model);
@@ -241,14 +268,11 @@ TEST_P(Jacobians, WindowRowEqualsTheCondition) {
 // swapped with another, a sign or a tilt left out of the INS columns fails it by orders of
 // magnitude more.
 TEST_P(Jacobians, BatchLinearisationEqualsItsReference) {
-  const PalmerScanner palmer(20 * kDeg);
-  const MultibeamFan fan;
-  const WrappedPalmer wrapped(20 * kDeg);
-  const SensorModel& sensor = GetParam() == 0 ? static_cast<const SensorModel&>(palmer) : fan;
+  const KernelCases cases;
+  const SensorModel& sensor = cases.sensor(GetParam());
+  const WrappedPalmer& wrapped = cases.wrapped;
   std::mt19937_64 rng(300 + static_cast<unsigned>(GetParam()));
-  ParamMask boresight{}, all{};
-  for (Param p : {Param::boresight_roll, Param::boresight_pitch, Param::boresight_yaw}) boresight[static_cast<std::size_t>(index(p))] = true;
-  all.fill(true);
+  const ParamMask &boresight = cases.boresight, &all = cases.all;
   auto near = [](double a, double b) { return std::abs(a - b) <= 1e-12 * std::max(1.0, std::abs(b)); };
   for (const SensorModel* model : {&sensor, static_cast<const SensorModel*>(&wrapped)}) {
     for (const ParamMask& estimate : {boresight, all}) {
@@ -257,14 +281,7 @@ TEST_P(Jacobians, BatchLinearisationEqualsItsReference) {
       for (int trial = 0; trial < 50; ++trial) {
         const Case c = random_case(rng);
         const Geolocator geo(*model, c.x);
-        AdjustmentOptions opt;
-        opt.sigma_range_m = 0.02;
-        opt.sigma_scan_angle_rad = 1e-4;
-        opt.surface_roughness_m = trial % 3 ? 0.25 : 0.0;
-        if (trial % 2) {
-          opt.ins_correlated_attitude_sigma_rad = {0.003 * kDeg, 0.003 * kDeg, 0.008 * kDeg};
-          opt.ins_correlated_position_sigma_m = {0.05, 0.05, 0.08};
-        }
+        const AdjustmentOptions opt = weighing_options(trial);
         Observation o = c.obs;
         o.sigma_attitude_rad = {0.005 * kDeg, 0.006 * kDeg, 0.02 * kDeg};
         o.sigma_position_m = {0.1, 0.12, 0.2};
@@ -297,29 +314,18 @@ TEST_P(Jacobians, BatchLinearisationEqualsItsReference) {
 // from another's, or a row entry misplaced, fails it. Where the four-lane form does not apply
 // (a sensor without an inline beam, a stale cosine), it says so and writes nothing.
 TEST_P(Jacobians, FourLanesEqualOneByOne) {
-  const PalmerScanner palmer(20 * kDeg);
-  const MultibeamFan fan;
-  const WrappedPalmer wrapped(20 * kDeg);
-  const SensorModel& sensor = GetParam() == 0 ? static_cast<const SensorModel&>(palmer) : fan;
+  const KernelCases cases;
+  const SensorModel& sensor = cases.sensor(GetParam());
+  const WrappedPalmer& wrapped = cases.wrapped;
   std::mt19937_64 rng(400 + static_cast<unsigned>(GetParam()));
-  ParamMask boresight{}, all{}, linear{};
-  for (Param p : {Param::boresight_roll, Param::boresight_pitch, Param::boresight_yaw}) boresight[static_cast<std::size_t>(index(p))] = true;
-  all.fill(true);
-  for (Param p : {Param::lever_arm_x, Param::range_bias, Param::time_latency, Param::ins_vessel_yaw}) linear[static_cast<std::size_t>(index(p))] = true;
+  const ParamMask &boresight = cases.boresight, &all = cases.all, &linear = cases.linear;
   for (const ParamMask& estimate : {boresight, all, linear}) {
     const Selection sel = select(estimate, sensor);
     ASSERT_GT(sel.n(), 0);
     for (int trial = 0; trial < 50; ++trial) {
       const Case c = random_case(rng);  // its parameters; the four returns are drawn below
       const Geolocator geo(sensor, c.x);
-      AdjustmentOptions opt;
-      opt.sigma_range_m = 0.02;
-      opt.sigma_scan_angle_rad = 1e-4;
-      opt.surface_roughness_m = trial % 3 ? 0.25 : 0.0;
-      if (trial % 2) {
-        opt.ins_correlated_attitude_sigma_rad = {0.003 * kDeg, 0.003 * kDeg, 0.008 * kDeg};
-        opt.ins_correlated_position_sigma_m = {0.05, 0.05, 0.08};
-      }
+      const AdjustmentOptions opt = weighing_options(trial);
       std::array<Observation, 4> obs;
       std::array<SurfaceSegment, 4> surfaces;
       for (int l = 0; l < 4; ++l) {
