@@ -69,7 +69,9 @@ namespace {
   for (int c = 0; c < 6; ++c) {
     const double total = c < 3 ? obs.sigma_attitude_rad[c] : obs.sigma_position_m[c - 3];
     const double s = c < 3 ? opt.ins_correlated_attitude_sigma_rad[c] : opt.ins_correlated_position_sigma_m[c - 3];
-    // white_ins_variance
+    // white_ins_variance, with the slow part's square rounded apart (one_by_one): so it is in
+    // the lanes, and so it is in linearise_return_reference, whose generic code fuses nothing
+    // (the white sigmas are held equal to it by a test).
     const double var = slow ? std::max(total * total - one_by_one(s * s), 0.01 * (total * total)) : total * total;
     out.sigma_ins[c] = slow ? std::sqrt(var) : total;
     const double d = one_by_one(out.d_ins[c]);
