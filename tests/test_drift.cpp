@@ -428,60 +428,54 @@ TEST(MonitorScenario, TwoThreadsGiveTheOneThreadUpdates) {
   sc.lines = {sim::production_line(0.0, 180.0, 0.3)};
   sc.changes = {{Param::boresight_roll, 90.0, 0.05 * kDeg, 0.0}};
   sc.truth[index(Param::time_latency)] = 0.004;
-  const auto none = [](double) { return false; };
   // Also polled every 20 ms (20 returns, as calmond polls after every DDS sample), with an INS
   // outage from 40 to 70 s: many polls' releases, and the empty stretch's advances, go to the
   // window's thread in one batch (Monitor::kHandOverReturns).
-  const auto outage = [](double t) { return t > 40.0 && t < 70.0; };
   for (const double poll_s : {0.5, 0.02}) {
-  for (bool latency : {false, true}) {
-    SCOPED_TRACE(std::string(latency ? "latency estimated" : "boresight only") + ", polled every " + std::to_string(poll_s) + " s");
-    MonitorOptions mo = options_for(sc, 0.05);
-    if (latency) mo.window.adjustment.estimate[static_cast<std::size_t>(index(Param::time_latency))] = true;
     const bool gap = poll_s < 0.1;
-    const SortieRun one = gap ? run_monitor(sc, mo, outage, poll_s) : run_monitor(sc, mo, none, poll_s);
-    mo.threads = 2;
-    const SortieRun two = gap ? run_monitor(sc, mo, outage, poll_s) : run_monitor(sc, mo, none, poll_s);
-    EXPECT_FALSE(one.pipelined);
-    EXPECT_EQ(two.pipelined, !latency);
-    ASSERT_EQ(one.updates.size(), two.updates.size());
-    ASSERT_GT(one.updates.size(), 150u);
-    for (std::size_t i = 0; i < one.updates.size(); ++i) {
-      const MonitorUpdate &a = one.updates[i], &b = two.updates[i];
-      ASSERT_EQ(a.block.block, b.block.block) << i;
-      ASSERT_EQ(a.estimate.valid, b.estimate.valid) << i;
-      for (Param p : a.estimate.estimated) {
-        EXPECT_EQ(a.estimate.estimate[index(p)], b.estimate.estimate[index(p)]) << i << " " << name(p);
-        EXPECT_EQ(a.estimate.sigma[index(p)], b.estimate.sigma[index(p)]) << i << " " << name(p);
-        EXPECT_EQ(a.status[static_cast<std::size_t>(index(p))].state, b.status[static_cast<std::size_t>(index(p))].state);
-      }
-    }
-    ASSERT_EQ(one.alerts.size(), two.alerts.size());
-    for (std::size_t i = 0; i < one.alerts.size(); ++i) {
-      EXPECT_EQ(one.alerts[i].param, two.alerts[i].param);
-      EXPECT_EQ(one.alerts[i].level, two.alerts[i].level);
-      EXPECT_EQ(one.alerts[i].time_ns, two.alerts[i].time_ns);
-      EXPECT_EQ(one.alerts[i].message, two.alerts[i].message);
-    }
-    // The step is found by both.
-    EXPECT_TRUE(std::any_of(two.alerts.begin(), two.alerts.end(), [](const Alert& a) {
-      return a.param == Param::boresight_roll && a.level == ParamState::drift;
-    }));
-    if (gap) {
-      // The outage's blocks are reported, without returns, by both.
-      const auto empty = [](const SortieRun& r) {
-        return std::count_if(r.updates.begin(), r.updates.end(),
-                             [](const MonitorUpdate& u) { return u.block.status == BlockStatus::no_returns; });
-      };
-      EXPECT_GT(empty(two), 0);
-      EXPECT_EQ(empty(one), empty(two));
+    const auto drop_ins = [gap](double t) { return gap && t > 40.0 && t < 70.0; };
+    for (bool latency : {false, true}) {
+      SCOPED_TRACE(std::string(latency ? "latency estimated" : "boresight only") + ", polled every " + std::to_string(poll_s) + " s");
+      MonitorOptions mo = options_for(sc, 0.05);
+      if (latency) mo.window.adjustment.estimate[static_cast<std::size_t>(index(Param::time_latency))] = true;
+      const SortieRun one = run_monitor(sc, mo, drop_ins, poll_s);
+      mo.threads = 2;
+      const SortieRun two = run_monitor(sc, mo, drop_ins, poll_s);
+      EXPECT_FALSE(one.pipelined);
+      EXPECT_EQ(two.pipelined, !latency);
+      ASSERT_EQ(one.updates.size(), two.updates.size());
+      ASSERT_GT(one.updates.size(), 150u);
       for (std::size_t i = 0; i < one.updates.size(); ++i) {
-        EXPECT_EQ(one.updates[i].block.status, two.updates[i].block.status) << i;
-        EXPECT_EQ(one.updates[i].data.kind, two.updates[i].data.kind) << i;
-        EXPECT_EQ(one.updates[i].data.reason, two.updates[i].data.reason) << i;
+        const MonitorUpdate &a = one.updates[i], &b = two.updates[i];
+        ASSERT_EQ(a.block.block, b.block.block) << i;
+        EXPECT_EQ(a.block.status, b.block.status) << i;
+        EXPECT_EQ(a.data.kind, b.data.kind) << i;
+        EXPECT_EQ(a.data.reason, b.data.reason) << i;
+        ASSERT_EQ(a.estimate.valid, b.estimate.valid) << i;
+        for (Param p : a.estimate.estimated) {
+          EXPECT_EQ(a.estimate.estimate[index(p)], b.estimate.estimate[index(p)]) << i << " " << name(p);
+          EXPECT_EQ(a.estimate.sigma[index(p)], b.estimate.sigma[index(p)]) << i << " " << name(p);
+          EXPECT_EQ(a.status[static_cast<std::size_t>(index(p))].state, b.status[static_cast<std::size_t>(index(p))].state);
+        }
+      }
+      ASSERT_EQ(one.alerts.size(), two.alerts.size());
+      for (std::size_t i = 0; i < one.alerts.size(); ++i) {
+        EXPECT_EQ(one.alerts[i].param, two.alerts[i].param);
+        EXPECT_EQ(one.alerts[i].level, two.alerts[i].level);
+        EXPECT_EQ(one.alerts[i].time_ns, two.alerts[i].time_ns);
+        EXPECT_EQ(one.alerts[i].message, two.alerts[i].message);
+      }
+      // The step is found by both.
+      EXPECT_TRUE(std::any_of(two.alerts.begin(), two.alerts.end(), [](const Alert& a) {
+        return a.param == Param::boresight_roll && a.level == ParamState::drift;
+      }));
+      if (gap) {
+        // The outage's blocks are reported, without returns, by both (equal block by block above).
+        const auto empty = std::count_if(two.updates.begin(), two.updates.end(),
+                                         [](const MonitorUpdate& u) { return u.block.status == BlockStatus::no_returns; });
+        EXPECT_GT(empty, 0);
       }
     }
-  }
   }
 }
 
