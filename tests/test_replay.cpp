@@ -252,8 +252,11 @@ TEST(Replay, ARewindAtTheStartReadsNothingTwice) {
   std::size_t ins_rows = 0;
   while (const std::size_t n = ins_file.read(ibuf)) ins_rows += n;
   EXPECT_EQ(ins_rows, ins.size());
-  EXPECT_THROW(prefetch.rewind(), ReplayError);
-  EXPECT_THROW(ins_file.rewind(), ReplayError);
+  // A rewind after reading opens the files again, at the next read (the files are gone now).
+  prefetch.rewind();
+  EXPECT_THROW(prefetch.read(buf), ReplayError);
+  ins_file.rewind();
+  EXPECT_THROW(ins_file.read(ibuf), ReplayError);
   fs::remove_all(d);
 }
 
@@ -330,6 +333,23 @@ TEST(Replay, ScratchCopyGivesTheSameReturnsAndIsGivenUpOnAFullDisk) {
     EXPECT_EQ(scratch.bytes(), ret.size() * sizeof(ReturnSample));
     // Unlinked at once: nothing in the directory but the CSV.
     EXPECT_EQ(std::distance(fs::directory_iterator(d), fs::directory_iterator()), 1);
+  }
+  {
+    // A first pass cut short (two reads, then a rewind) is written again from the start: the
+    // copy holds each return once, and the passes from it give the returns in order.
+    ReturnsCsvStream file(d / "returns.csv");
+    ScratchReturnStream scratch(file, d);
+    std::vector<ReturnSample> buf(5000);
+    ASSERT_EQ(scratch.read(buf), buf.size());
+    ASSERT_EQ(scratch.read(buf), buf.size());
+    EXPECT_FALSE(scratch.complete());
+    scratch.rewind();
+    EXPECT_TRUE(same(drain(scratch)));
+    EXPECT_TRUE(scratch.complete());
+    EXPECT_EQ(scratch.bytes(), ret.size() * sizeof(ReturnSample));
+    scratch.rewind();
+    EXPECT_TRUE(same(drain(scratch)));
+    EXPECT_TRUE(scratch.problem().empty()) << scratch.problem();
   }
   expect_scratch_given_up<ScratchReturnStream>(
       d, [&] { return std::make_unique<ReturnsCsvStream>(d / "returns.csv"); }, drain, same, "returns");

@@ -175,13 +175,22 @@ struct InsCsvStream::Impl {
   std::filesystem::path file;
   InsDefaults defaults;
   TimeSelection select;
-  std::unique_ptr<Reader13> in;
+  std::unique_ptr<io::ByteSourceBase> source;  // the file, opened (make_reader, below)
+  std::unique_ptr<Reader13> in;                // made at the first read
   bool done = false;
-  bool at_start = false;  // opened and nothing read since: a rewind has nothing to do
-  void open() {
+  bool at_start = true;  // nothing read since it was opened: a rewind has nothing to do
+  void open_file() {
     try {
-      in.reset();  // its 48 MB buffer freed before the next one is taken
-      in = std::make_unique<Reader13>(file.string(), HugePageFileSource::open(file.string()));
+      source = HugePageFileSource::open(file.string());
+    } catch (const io::error::base& e) {
+      rethrow_csv(file, e);
+    }
+  }
+  // As the returns' (ReturnsCsvStream::Impl::make_reader): on the thread that reads.
+  void make_reader() {
+    try {
+      if (!source) source = HugePageFileSource::open(file.string());
+      in = std::make_unique<Reader13>(file.string(), std::move(source));
       in->read_header(io::ignore_extra_column | io::ignore_missing_column, "time_s", "latitude_deg",
                       "longitude_deg", "height_m", "roll_deg", "pitch_deg", "heading_deg",
                       "sigma_roll_deg", "sigma_pitch_deg", "sigma_heading_deg", "sigma_north_m",
@@ -193,6 +202,10 @@ struct InsCsvStream::Impl {
                                  "pitch_deg", "heading_deg"}) {
       if (!in->has_column(required)) fail(file, 1, required, "missing from the header");
     }
+  }
+  void restart() {
+    in.reset();  // its 48 MB buffer freed before the next one is taken
+    source.reset();
     done = false;
     at_start = true;
   }
@@ -200,6 +213,7 @@ struct InsCsvStream::Impl {
   bool next(InsSample& s) {
     std::array<char*, 13> f{};
     at_start = false;
+    if (!in && !done) make_reader();
     try {
       while (!done) {
         if (!in->read_row(f[0], f[1], f[2], f[3], f[4], f[5], f[6], f[7], f[8], f[9], f[10], f[11], f[12])) {
@@ -248,14 +262,14 @@ struct InsCsvStream::Impl {
 };
 
 InsCsvStream::InsCsvStream(std::filesystem::path file, const InsDefaults& defaults, TimeSelection select)
-    : impl_(std::make_unique<Impl>(Impl{std::move(file), defaults, std::move(select), nullptr, false, false})) {
-  impl_->open();
+    : impl_(std::make_unique<Impl>(Impl{std::move(file), defaults, std::move(select), nullptr, nullptr, false, true})) {
+  impl_->open_file();
 }
 InsCsvStream::~InsCsvStream() = default;
-// At its start already (the first pass after construction): opening the file again would read
-// its first 32 MB a second time.
+// At its start already (the first pass after construction): nothing to do, the file is open and
+// its reader not made yet.
 void InsCsvStream::rewind() {
-  if (!impl_->at_start) impl_->open();
+  if (!impl_->at_start) impl_->restart();
 }
 std::size_t InsCsvStream::read(std::span<InsSample> out) {
   std::size_t n = 0;
@@ -297,18 +311,38 @@ using Reader4 = io::CSVReader<4, io::trim_chars<' ', '\t'>, io::double_quote_esc
 struct ReturnsCsvStream::Impl {
   std::filesystem::path file;
   TimeSelection select;
-  std::unique_ptr<Reader4> in;
+  std::unique_ptr<io::ByteSourceBase> source;  // the file, opened (make_reader, below)
+  std::unique_ptr<Reader4> in;                 // made at the first read
   std::uint64_t inside = 0;
   bool done = false;
-  bool at_start = false;  // opened and nothing read since: a rewind has nothing to do
-  void open() {
+  bool at_start = true;  // nothing read since it was opened: a rewind has nothing to do
+  // Opened when the stream is made (a file that cannot be opened is said there, with the
+  // reason); its reader is made at the first read, on the thread that reads. Making it reads
+  // the file's first 32 MB into the library's fresh 48 MB buffer, and on the 2-core test machine
+  // the kernel's zeroing of those pages took 0.1 s of each CSV file's opening (perf): made with
+  // the stream, it was the caller's, before anything else could start; made here, the streamed
+  // batch's reading thread (PrefetchingReturnStream) spends it while its preparing thread opens
+  // the INS file's (StreamingPreparation). A header without a required column is said at the
+  // first read.
+  void open_file() {
     try {
-      in.reset();  // its 48 MB buffer freed before the next one is taken
-      in = std::make_unique<Reader4>(file.string(), HugePageFileSource::open(file.string()));
+      source = HugePageFileSource::open(file.string());
+    } catch (const io::error::base& e) {
+      rethrow_csv(file, e);
+    }
+  }
+  void make_reader() {
+    try {
+      if (!source) source = HugePageFileSource::open(file.string());
+      in = std::make_unique<Reader4>(file.string(), std::move(source));
       in->read_header(io::ignore_extra_column, "time_s", "range_m", "scan_azimuth_deg", "flags");
     } catch (const io::error::base& e) {
       rethrow_csv(file, e);
     }
+  }
+  void restart() {
+    in.reset();  // its 48 MB buffer freed before the next one is taken
+    source.reset();
     inside = 0;
     done = false;
     at_start = true;
@@ -316,6 +350,7 @@ struct ReturnsCsvStream::Impl {
   bool next(ReturnSample& s) {
     char *t = nullptr, *r = nullptr, *a = nullptr, *fl = nullptr;
     at_start = false;
+    if (!in && !done) make_reader();
     try {
       while (!done) {
         if (!in->read_row(t, r, a, fl)) {
@@ -342,12 +377,12 @@ struct ReturnsCsvStream::Impl {
 };
 
 ReturnsCsvStream::ReturnsCsvStream(std::filesystem::path file, TimeSelection select)
-    : impl_(std::make_unique<Impl>(Impl{std::move(file), std::move(select), nullptr, 0, false, false})) {
-  impl_->open();
+    : impl_(std::make_unique<Impl>(Impl{std::move(file), std::move(select), nullptr, nullptr, 0, false, true})) {
+  impl_->open_file();
 }
 ReturnsCsvStream::~ReturnsCsvStream() = default;
 void ReturnsCsvStream::rewind() {
-  if (!impl_->at_start) impl_->open();  // as InsCsvStream::rewind
+  if (!impl_->at_start) impl_->restart();  // as InsCsvStream::rewind
 }
 std::size_t ReturnsCsvStream::read(std::span<ReturnSample> out) {
   std::size_t n = 0;
@@ -719,7 +754,13 @@ class ScratchCopy {
     if (file_ == nullptr) {
       close(fd);
       problem_ = "cannot open a scratch file in " + dir.string() + ": " + std::strerror(errno);
+      return;
     }
+    // Unbuffered: each write and read is one of buf_'s whole (page-aligned) blocks. Through
+    // stdio's 4 KiB buffer the writes alternated 4 KiB and 124 KiB, so the page cache held the
+    // file in small folios: with whole blocks a 192 MB copy was read again in half the time and
+    // freed in half the time (a probe of the same writes on the 2-core test machine's ext4).
+    std::setvbuf(file_, nullptr, _IONBF, 0);
   }
   ScratchCopy(const ScratchCopy&) = delete;
   ScratchCopy& operator=(const ScratchCopy&) = delete;
@@ -739,8 +780,12 @@ class ScratchCopy {
       give_up(std::string("cannot rewind the scratch file: ") + std::strerror(errno));
     }
     inner_.rewind();
-    if (file_ != nullptr) {
-      // A first pass cut short: written again from the start.
+    // A first pass cut short: written again from the start. An empty file (the first pass
+    // starting) is not truncated: ext4 takes a truncation to zero for a file about to be
+    // rewritten and writes it to disk when it is closed (auto_da_alloc), which made the closing
+    // of a 10-minute sortie's 192 MB copy take 0.12-0.15 s at the end of every calibration,
+    // where it now takes 0.01-0.03 s (that copy never reaches the disk).
+    if (file_ != nullptr && bytes_ > 0) {
       if (std::fflush(file_) != 0 || ftruncate(fileno(file_), 0) != 0 || std::fseek(file_, 0, SEEK_SET) != 0) {
         give_up(std::string("cannot reset the scratch file: ") + std::strerror(errno));
       }

@@ -1649,6 +1649,15 @@ void StreamingPreparation::run_pass(const std::function<void(std::span<const Obs
   PreparationCounts counts;
   // The next chunk of observations into `sink` (false at the end of the returns).
   auto produce = [&](auto& sink) -> bool {
+   // The INS stream's first solutions are read before the first returns, where the loop below
+   // would read them after: the same solutions, taken in the same order. On two threads a CSV
+   // file makes its reader at its first read (the returns' on the reading thread before they
+   // reach this one): so the two files' first 32 MB are read on both cores at once, not in turn.
+   if (ins_have == 0 && !ins_done) {
+     ins_have = ins_.read(ins_buf);
+     ins_next = 0;
+     ins_done = ins_have == 0;
+   }
    for (;;) {
     const std::size_t n = returns_.read(rbuf);
     if (n == 0) return false;
