@@ -84,6 +84,51 @@ class HugePageFileSource final : public io::ByteSourceBase {
   throw ReplayError(f.string() + ": " + e.what());
 }
 
+// A CSV stream's file and reader. The file is opened when the stream is made (a file that cannot
+// be opened is said there, with the reason); the reader is made at the first read, on the thread
+// that reads. Making it reads the file's first 32 MB into the library's fresh 48 MB buffer, and
+// on the 2-core test machine the kernel's zeroing of those pages took up to 0.1 s of each CSV
+// file's opening (perf): made with the stream, it was the caller's, before anything else could
+// start; made here, the streamed batch's reading thread (PrefetchingReturnStream) spends it while
+// its preparing thread makes the INS file's (StreamingPreparation). A header without a required
+// column is said at the first read.
+template <class Reader>
+class LazyCsvReader {
+ public:
+  explicit LazyCsvReader(const std::filesystem::path& file) : file_(file) {
+    try {
+      source_ = HugePageFileSource::open(file_.string());
+    } catch (const io::error::base& e) {
+      rethrow_csv(file_, e);
+    }
+  }
+  // The reader, made at the first call after construction or close(); read_header(reader) reads
+  // and checks its header.
+  template <class ReadHeader>
+  Reader& get(ReadHeader&& read_header) {
+    if (!in_) {
+      try {
+        auto in = std::make_unique<Reader>(file_.string(), source_ ? std::move(source_) : HugePageFileSource::open(file_.string()));
+        read_header(*in);
+        in_ = std::move(in);
+      } catch (const io::error::base& e) {
+        rethrow_csv(file_, e);
+      }
+    }
+    return *in_;
+  }
+  // The next get() opens the file again; the 48 MB buffer is freed here, before the next is taken.
+  void close() {
+    in_.reset();
+    source_.reset();
+  }
+
+ private:
+  std::filesystem::path file_;
+  std::unique_ptr<io::ByteSourceBase> source_;  // opened, its reader not made yet
+  std::unique_ptr<Reader> in_;
+};
+
 double number(const char* text, const std::filesystem::path& f, unsigned line, std::string_view col) {
   if (text == nullptr || *text == '\0') fail(f, line, col, "empty value");
   double v = 0.0;
@@ -175,37 +220,23 @@ struct InsCsvStream::Impl {
   std::filesystem::path file;
   InsDefaults defaults;
   TimeSelection select;
-  std::unique_ptr<io::ByteSourceBase> source;  // the file, opened (make_reader, below)
-  std::unique_ptr<Reader13> in;                // made at the first read
+  LazyCsvReader<Reader13> csv{file};
   bool done = false;
   bool at_start = true;  // nothing read since it was opened: a rewind has nothing to do
-  void open_file() {
-    try {
-      source = HugePageFileSource::open(file.string());
-    } catch (const io::error::base& e) {
-      rethrow_csv(file, e);
-    }
-  }
-  // As the returns' (ReturnsCsvStream::Impl::make_reader): on the thread that reads.
-  void make_reader() {
-    try {
-      if (!source) source = HugePageFileSource::open(file.string());
-      in = std::make_unique<Reader13>(file.string(), std::move(source));
-      in->read_header(io::ignore_extra_column | io::ignore_missing_column, "time_s", "latitude_deg",
-                      "longitude_deg", "height_m", "roll_deg", "pitch_deg", "heading_deg",
-                      "sigma_roll_deg", "sigma_pitch_deg", "sigma_heading_deg", "sigma_north_m",
-                      "sigma_east_m", "sigma_down_m");
-    } catch (const io::error::base& e) {
-      rethrow_csv(file, e);
-    }
-    for (const char* required : {"time_s", "latitude_deg", "longitude_deg", "height_m", "roll_deg",
-                                 "pitch_deg", "heading_deg"}) {
-      if (!in->has_column(required)) fail(file, 1, required, "missing from the header");
-    }
+  Reader13& reader() {
+    return csv.get([&](Reader13& in) {
+      in.read_header(io::ignore_extra_column | io::ignore_missing_column, "time_s", "latitude_deg",
+                     "longitude_deg", "height_m", "roll_deg", "pitch_deg", "heading_deg",
+                     "sigma_roll_deg", "sigma_pitch_deg", "sigma_heading_deg", "sigma_north_m",
+                     "sigma_east_m", "sigma_down_m");
+      for (const char* required : {"time_s", "latitude_deg", "longitude_deg", "height_m", "roll_deg",
+                                   "pitch_deg", "heading_deg"}) {
+        if (!in.has_column(required)) fail(file, 1, required, "missing from the header");
+      }
+    });
   }
   void restart() {
-    in.reset();  // its 48 MB buffer freed before the next one is taken
-    source.reset();
+    csv.close();
     done = false;
     at_start = true;
   }
@@ -213,14 +244,15 @@ struct InsCsvStream::Impl {
   bool next(InsSample& s) {
     std::array<char*, 13> f{};
     at_start = false;
-    if (!in && !done) make_reader();
+    if (done) return false;
+    Reader13& in = reader();
     try {
       while (!done) {
-        if (!in->read_row(f[0], f[1], f[2], f[3], f[4], f[5], f[6], f[7], f[8], f[9], f[10], f[11], f[12])) {
+        if (!in.read_row(f[0], f[1], f[2], f[3], f[4], f[5], f[6], f[7], f[8], f[9], f[10], f[11], f[12])) {
           done = true;
           break;
         }
-        const unsigned line = in->get_file_line();
+        const unsigned line = in.get_file_line();
         if (select.on_rows && (line & 0xFFFFu) == 0) select.on_rows(line);
         static constexpr std::array<std::string_view, 13> names = {
             "time_s", "latitude_deg", "longitude_deg", "height_m", "roll_deg", "pitch_deg", "heading_deg",
@@ -262,9 +294,7 @@ struct InsCsvStream::Impl {
 };
 
 InsCsvStream::InsCsvStream(std::filesystem::path file, const InsDefaults& defaults, TimeSelection select)
-    : impl_(std::make_unique<Impl>(Impl{std::move(file), defaults, std::move(select), nullptr, nullptr, false, true})) {
-  impl_->open_file();
-}
+    : impl_(std::make_unique<Impl>(Impl{std::move(file), defaults, std::move(select)})) {}
 InsCsvStream::~InsCsvStream() = default;
 // At its start already (the first pass after construction): nothing to do, the file is open and
 // its reader not made yet.
@@ -311,38 +341,15 @@ using Reader4 = io::CSVReader<4, io::trim_chars<' ', '\t'>, io::double_quote_esc
 struct ReturnsCsvStream::Impl {
   std::filesystem::path file;
   TimeSelection select;
-  std::unique_ptr<io::ByteSourceBase> source;  // the file, opened (make_reader, below)
-  std::unique_ptr<Reader4> in;                 // made at the first read
+  LazyCsvReader<Reader4> csv{file};
   std::uint64_t inside = 0;
   bool done = false;
   bool at_start = true;  // nothing read since it was opened: a rewind has nothing to do
-  // Opened when the stream is made (a file that cannot be opened is said there, with the
-  // reason); its reader is made at the first read, on the thread that reads. Making it reads
-  // the file's first 32 MB into the library's fresh 48 MB buffer, and on the 2-core test machine
-  // the kernel's zeroing of those pages took 0.1 s of each CSV file's opening (perf): made with
-  // the stream, it was the caller's, before anything else could start; made here, the streamed
-  // batch's reading thread (PrefetchingReturnStream) spends it while its preparing thread opens
-  // the INS file's (StreamingPreparation). A header without a required column is said at the
-  // first read.
-  void open_file() {
-    try {
-      source = HugePageFileSource::open(file.string());
-    } catch (const io::error::base& e) {
-      rethrow_csv(file, e);
-    }
-  }
-  void make_reader() {
-    try {
-      if (!source) source = HugePageFileSource::open(file.string());
-      in = std::make_unique<Reader4>(file.string(), std::move(source));
-      in->read_header(io::ignore_extra_column, "time_s", "range_m", "scan_azimuth_deg", "flags");
-    } catch (const io::error::base& e) {
-      rethrow_csv(file, e);
-    }
+  Reader4& reader() {
+    return csv.get([](Reader4& in) { in.read_header(io::ignore_extra_column, "time_s", "range_m", "scan_azimuth_deg", "flags"); });
   }
   void restart() {
-    in.reset();  // its 48 MB buffer freed before the next one is taken
-    source.reset();
+    csv.close();
     inside = 0;
     done = false;
     at_start = true;
@@ -350,14 +357,15 @@ struct ReturnsCsvStream::Impl {
   bool next(ReturnSample& s) {
     char *t = nullptr, *r = nullptr, *a = nullptr, *fl = nullptr;
     at_start = false;
-    if (!in && !done) make_reader();
+    if (done) return false;
+    Reader4& in = reader();
     try {
       while (!done) {
-        if (!in->read_row(t, r, a, fl)) {
+        if (!in.read_row(t, r, a, fl)) {
           done = true;
           break;
         }
-        const unsigned line = in->get_file_line();
+        const unsigned line = in.get_file_line();
         if (select.on_rows && (line & 0xFFFFu) == 0) select.on_rows(line);
         s.time_ns = time_value(t, file, line);
         s.range_m = positive_range(r, file, line, "range_m");
@@ -377,9 +385,7 @@ struct ReturnsCsvStream::Impl {
 };
 
 ReturnsCsvStream::ReturnsCsvStream(std::filesystem::path file, TimeSelection select)
-    : impl_(std::make_unique<Impl>(Impl{std::move(file), std::move(select), nullptr, nullptr, 0, false, true})) {
-  impl_->open_file();
-}
+    : impl_(std::make_unique<Impl>(Impl{std::move(file), std::move(select)})) {}
 ReturnsCsvStream::~ReturnsCsvStream() = default;
 void ReturnsCsvStream::rewind() {
   if (!impl_->at_start) impl_->restart();  // as InsCsvStream::rewind
