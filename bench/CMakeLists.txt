@@ -3,10 +3,15 @@ add_library(calmon_bench_common STATIC machine.cpp)
 target_include_directories(calmon_bench_common PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_features(calmon_bench_common PUBLIC cxx_std_20)
 
+find_package(Threads REQUIRED)
+target_link_libraries(calmon_bench_common PUBLIC Threads::Threads)
+
+add_executable(bench_host bench_host.cpp)
+target_link_libraries(bench_host PRIVATE calmon_bench_common calmon::warnings)
+
 add_executable(bench_seed_table bench_seed_table.cpp)
 target_link_libraries(bench_seed_table PRIVATE calmon::sim calmon_bench_common calmon::warnings)
 
-find_package(Threads REQUIRED)
 add_executable(bench_monitor bench_monitor.cpp)
 target_link_libraries(bench_monitor PRIVATE calmon::sim calmon_bench_common Threads::Threads calmon::warnings)
 

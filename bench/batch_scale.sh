@@ -28,6 +28,10 @@ work=${keep:-$(mktemp -d "${TMPDIR:-/tmp}/calmon-batch-scale.XXXXXX")}
 
 echo "machine: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), $(nproc) cores, $(awk '/MemTotal/ {printf "%.0f GiB", $2/1048576}' /proc/meminfo), $(date -u +%Y-%m-%dT%H:%MZ)"
 echo "calmon: $("$calmon" --version)"
+# How the shared host lets both cores work, before the runs and after each length: the
+# two-thread figures are only as good as its ratios are near 2.
+host() { [ -x "$build/bench/bench_host" ] && echo "$("$build/bench/bench_host") ($1)" || true; }
+host before
 printf '%-8s %-10s %12s %9s %7s %12s %10s %s\n' length path returns wall_s passes s_per_pass peak_MiB estimate
 for len in "${lengths[@]}"; do
   dir="$work/$len"
@@ -63,4 +67,5 @@ print(f"{length:<8} {label:<10} {int(returns):>12,} {float(wall):>9.1f} {j['pass
 EOF
   done
   [ -n "$keep" ] || rm -rf "$dir"
+  host "after ${len} s"
 done
