@@ -1719,11 +1719,12 @@ void StreamingPreparation::run_pass(const std::function<void(std::span<const Obs
       } else {
         (*consume)({}, obs);
       }
-      // Handed back to the preparing thread, which writes it next: evicted, its writes go to
-      // memory instead of taking each line back from this core first (as the monitor's batches,
-      // Monitor's worker). On two threads this took passes 2 and 3 of the 10-minute batch from
-      // 0.88-1.14 s to 0.55-0.67 s. One thread writes it next on this core: kept.
-      if (threads_ >= 2) evict_from_cache(obs.data(), obs.size() * sizeof(Observation));
+      // Not evicted: on two threads this path is the first pass's alone (the later ones are
+      // mapped, below, and evict their chunks), whose chunks are small enough to be handed over
+      // in the shared L3 cache (kDefaultChunk). Evicting them sent every chunk through memory
+      // and back, on a host where two threads reading memory get x0.7-1.4 of one thread's rate
+      // (bench_host). Keeping the eviction in the mapped passes measured better there: without
+      // it, four of sixteen runs took 0.55-1.03 s for the second pass instead of 0.34-0.39.
     };
     if (threads_ < 2) {
       in_turn(produce_chunk, consume_chunk, spare_);

@@ -331,11 +331,16 @@ struct MappedChunk {
 
 class StreamingPreparation final : public ObservationSource {
  public:
-  /// Observations a chunk holds by default (6 MB of them). On two threads up to five chunks are
-  /// in flight, each first written by the preparing thread: at 65,536 (25 MB a chunk) zeroing
-  /// their fresh pages cost it 0.1-0.2 s of the 10-minute sortie's first two passes (perf), and
-  /// the peak RSS was 272 MB against 155 MB now. The chunk does not change what is computed.
-  static constexpr std::size_t kDefaultChunk = 16'384;
+  /// Observations a chunk holds by default (1.4 MB of them). On two threads up to five chunks
+  /// are in flight, each written by the preparing thread and read by the caller's: at 4,096 all
+  /// five fit in the test machine's 32 MB L3 cache, and the first pass hands them over there
+  /// (it does not evict them, run_pass). On the 10-minute sortie, two threads, against 16,384
+  /// (6 MB a chunk) with that eviction: on a quiet host the first pass took 0.69-0.84 s against
+  /// 0.80-0.84 and the batch 0.90 of its time (six runs each in turn); on a busier one 0.99
+  /// (one thread 0.94), peak RSS 106 MB against 133. At 65,536 (25 MB) zeroing their fresh
+  /// pages cost 0.1-0.2 s of the first two passes (perf). The chunk does not change what is
+  /// computed.
+  static constexpr std::size_t kDefaultChunk = 4'096;
   StreamingPreparation(ReturnStream& returns, InsStream& ins, std::int64_t ins_max_gap_ns,
                        const PreparationOptions& options, std::size_t chunk = kDefaultChunk, int threads = 1);
   void for_each(const std::function<void(std::span<const Observation>)>& chunk) override;
