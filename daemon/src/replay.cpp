@@ -765,7 +765,7 @@ class ScratchCopy {
     // Unbuffered: each write and read is one of buf_'s whole (page-aligned) blocks. Through
     // stdio's 4 KiB buffer the writes alternated 4 KiB and 124 KiB, so the page cache held the
     // file in small folios: with whole blocks a 192 MB copy was read again in half the time and
-    // freed in half the time (a probe of the same writes on the 2-core test machine's ext4).
+    // freed in half the time (a test program writing it both ways on the test machine's ext4).
     std::setvbuf(file_, nullptr, _IONBF, 0);
   }
   ScratchCopy(const ScratchCopy&) = delete;
@@ -790,7 +790,7 @@ class ScratchCopy {
     // starting) is not truncated: ext4 takes a truncation to zero for a file about to be
     // rewritten and writes it to disk when it is closed (auto_da_alloc), which made the closing
     // of a 10-minute sortie's 192 MB copy take 0.12-0.15 s at the end of every calibration,
-    // where it now takes 0.01-0.03 s (that copy never reaches the disk).
+    // where it now takes 0.016-0.017 s (strace; that copy never reaches the disk).
     if (file_ != nullptr && bytes_ > 0) {
       if (std::fflush(file_) != 0 || ftruncate(fileno(file_), 0) != 0 || std::fseek(file_, 0, SEEK_SET) != 0) {
         give_up(std::string("cannot reset the scratch file: ") + std::strerror(errno));

@@ -1722,7 +1722,7 @@ void StreamingPreparation::run_pass(const std::function<void(std::span<const Obs
       // Not evicted: on two threads this path is the first pass's alone (the later ones are
       // mapped, below, and evict their chunks), whose chunks are small enough to be handed over
       // in the shared L3 cache (kDefaultChunk). Evicting them sent every chunk through memory
-      // and back, on a host where two threads reading memory get x0.7-1.4 of one thread's rate
+      // and back, on a host where two threads reading memory get x0.7-1.5 of one thread's rate
       // (bench_host). Keeping the eviction in the mapped passes measured better there: without
       // it, four of sixteen runs took 0.55-1.03 s for the second pass instead of 0.34-0.39.
     };
