@@ -37,6 +37,12 @@ std::string machine_description() {
 }
 
 double peak_rss_mib() {
+  // VmHWM, the process's peak resident set, which probe_host() resets after its own buffers
+  // (getrusage's maximum keeps the peak of every thread that has exited, the probe's too).
+  std::ifstream s("/proc/self/status");
+  for (std::string line; std::getline(s, line);) {
+    if (line.rfind("VmHWM:", 0) == 0) return std::stod(line.substr(6)) / 1024.0;
+  }
   rusage u{};
   getrusage(RUSAGE_SELF, &u);
   return static_cast<double>(u.ru_maxrss) / 1024.0;
@@ -133,6 +139,9 @@ HostState probe_host() {
   h.read_ratio = 2.0 * r1 / r2;
   h.checksum = x0 + x1;
   h.latency_ns = chase_latency_ns();
+  // The probe's 128 MiB of buffers are freed: the peak resident set starts again from here, so
+  // that a benchmark's peak RSS is its own (Linux: "5" in clear_refs resets VmHWM).
+  std::ofstream("/proc/self/clear_refs") << "5";
   return h;
 }
 
