@@ -72,14 +72,6 @@ std::size_t publish(transport::SensorPublisher& lidar, transport::SensorPublishe
   return sent;
 }
 
-double vm_hwm_mib(pid_t pid) {
-  std::ifstream s("/proc/" + std::to_string(pid) + "/status");
-  for (std::string line; std::getline(s, line);) {
-    if (line.rfind("VmHWM:", 0) == 0) return std::atof(line.c_str() + 6) / 1024.0;
-  }
-  return 0.0;
-}
-
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -232,7 +224,7 @@ int main(int argc, char** argv) {
                   latencies.front() * 1e3);
     }
   }
-  std::printf("calmond peak RSS: %.0f MiB\n", vm_hwm_mib(daemon));
+  std::printf("calmond peak RSS: %.0f MiB\n", bench::peak_rss_mib_of(daemon));
   kill(daemon, SIGTERM);
   waitpid(daemon, nullptr, 0);
   fs::remove_all(dir);

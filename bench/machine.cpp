@@ -36,13 +36,18 @@ std::string machine_description() {
   return os.str();
 }
 
-double peak_rss_mib() {
-  // VmHWM, the process's peak resident set, which probe_host() resets after its own buffers
-  // (getrusage's maximum keeps the peak of every thread that has exited, the probe's too).
-  std::ifstream s("/proc/self/status");
+double peak_rss_mib_of(long pid) {
+  std::ifstream s(pid > 0 ? "/proc/" + std::to_string(pid) + "/status" : std::string("/proc/self/status"));
   for (std::string line; std::getline(s, line);) {
     if (line.rfind("VmHWM:", 0) == 0) return std::stod(line.substr(6)) / 1024.0;
   }
+  return 0.0;
+}
+
+double peak_rss_mib() {
+  // VmHWM, the process's peak resident set, which probe_host() resets after its own buffers
+  // (getrusage's maximum keeps the peak of every thread that has exited, the probe's too).
+  if (const double hwm = peak_rss_mib_of(0); hwm > 0) return hwm;
   rusage u{};
   getrusage(RUSAGE_SELF, &u);
   return static_cast<double>(u.ru_maxrss) / 1024.0;

@@ -5,7 +5,8 @@
 
 namespace calmon::bench {
 std::string machine_description();  // CPU model, cores, memory, compiler, build type
-double peak_rss_mib();              // peak resident set size of this process
+double peak_rss_mib();              // peak resident set size of this process (since the last probe_host())
+double peak_rss_mib_of(long pid);    // VmHWM of another process (0: this one); 0 if unknown
 double current_rss_mib();
 
 // How this shared host lets the two cores work right now (about a second): a dependent
