@@ -1054,7 +1054,7 @@ TEST(StreamingBatch, PreparesTheSameObservations) {
       for (const Observation& o : chunk) {
         ASSERT_LT(i, d.observations.size());
         const Observation& e = d.observations[i++];
-        const bool same = o.time_ns == e.time_ns && o.range_m == e.range_m && o.R_n_b == e.R_n_b && o.E_n == e.E_n &&
+        const bool same = o.time_ns == e.time_ns && o.range_m == e.range_m && o.R_n_b == e.R_n_b && o.heading_cos == e.heading_cos && o.heading_sin == e.heading_sin &&
                           o.v_n_mps == e.v_n_mps && o.omega_b_radps == e.omega_b_radps && o.height_m == e.height_m &&
                           o.north_m == e.north_m && o.east_m == e.east_m && o.segment == e.segment &&
                           o.sigma_attitude_rad == e.sigma_attitude_rad && o.ins_start_ns == e.ins_start_ns &&

@@ -417,7 +417,7 @@ TEST(Observation, AttitudeFromTheRotationEqualsTheAnglesVersion) {
     set_attitude(a, roll, pitch, heading);
     set_attitude(b, a.R_n_b);
     EXPECT_LT((a.R_n_b - b.R_n_b).cwiseAbs().maxCoeff(), 1e-15);
-    EXPECT_LT((a.E_n - b.E_n).cwiseAbs().maxCoeff(), 1e-14) << roll << " " << pitch << " " << heading;
+    EXPECT_LT((attitude_axes_n(a) - attitude_axes_n(b)).cwiseAbs().maxCoeff(), 1e-14) << roll << " " << pitch << " " << heading;
   }
 }
 }  // namespace

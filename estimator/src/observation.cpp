@@ -25,9 +25,8 @@ void set_attitude(Observation& obs, double roll, double pitch, double heading) {
   const Eigen::Matrix3d Rz = rot_z(heading);
   const Eigen::Matrix3d RzRy = Rz * rot_y(pitch);
   obs.R_n_b = RzRy * rot_x(roll);
-  obs.E_n.col(0) = RzRy.col(0);  // roll axis: Rz Ry e_x
-  obs.E_n.col(1) = Rz.col(1);    // pitch axis: Rz e_y
-  obs.E_n.col(2) = Eigen::Vector3d::UnitZ();
+  obs.heading_cos = Rz(0, 0);  // Rz e_y = (-sin, cos, 0)
+  obs.heading_sin = Rz(1, 0);
 }
 
 void set_attitude(Observation& obs, const Eigen::Matrix3d& R) {
@@ -40,9 +39,8 @@ void set_attitude(Observation& obs, const Eigen::Matrix3d& R) {
     return;
   }
   obs.R_n_b = R;
-  obs.E_n.col(0) = R.col(0);
-  obs.E_n.col(1) = Eigen::Vector3d(-R(1, 0) / cp, R(0, 0) / cp, 0.0);
-  obs.E_n.col(2) = Eigen::Vector3d::UnitZ();
+  obs.heading_cos = R(0, 0) / cp;
+  obs.heading_sin = R(1, 0) / cp;
 }
 
 Geolocator::Geolocator(const SensorModel& sensor, const ParamVector& x)
@@ -138,7 +136,7 @@ Eigen::Vector3d Geolocator::offset_impl(const Observation& obs, const ParamMask&
   Jl.col(static_cast<int>(Observable::range)) = R_eff * beam_b;
   Jl.col(static_cast<int>(Observable::scan_angle)) = R_eff * d_dangle_b;
   // d R_n_b = [E_n d(angles)]x R_n_b, so d(R_n_b q) = -[R_n_b q]x E_n d(angles).
-  const Eigen::Matrix3d d_att = -skew(d_n - obs.v_n_mps * dt) * obs.E_n;
+  const Eigen::Matrix3d d_att = -skew(d_n - obs.v_n_mps * dt) * attitude_axes_n(obs);
   Jl.middleCols<3>(static_cast<int>(Observable::roll)) = d_att;
   Jl.middleCols<3>(static_cast<int>(Observable::north)).setIdentity();
   return d_n;
@@ -212,7 +210,7 @@ void Geolocator::condition(const Observation& obs, const SurfaceSegment& s,
   D[static_cast<int>(Observable::range)] = dg_drange;
   D[static_cast<int>(Observable::scan_angle)] = dg_dangle;
   // d(R_n_b q) = -[R_n_b q]x E_n d(angles), so G^T of it is (body_n x G)^T E_n.
-  D.segment<3>(static_cast<int>(Observable::roll)) = (body_n.cross(G)).transpose() * obs.E_n;
+  D.segment<3>(static_cast<int>(Observable::roll)) = (body_n.cross(G)).transpose() * attitude_axes_n(obs);
   // Moving the INS reference point moves the footprint over the tilted surface and the height.
   D[static_cast<int>(Observable::north)] = -s.tilt_north_rad;
   D[static_cast<int>(Observable::east)] = -s.tilt_east_rad;
@@ -338,9 +336,11 @@ CALMON_CLONES double Geolocator::window_row(const Observation& obs, const Surfac
   row[k++] = -east;
   // d(R_n_b q) = -[R_n_b q]x E_n d(angles), so G^T of it is (body_n x G)^T E_n.
   const V3 bxg = cross(body_n, G);
-  row[k++] = dot(bxg, v3(obs.E_n.col(0)));
-  row[k++] = dot(bxg, v3(obs.E_n.col(1)));
-  row[k++] = dot(bxg, v3(obs.E_n.col(2)));
+  // E_n's columns (attitude_axes_n): the roll axis R_n_b e_x, the pitch axis (-sin h, cos h, 0)
+  // and e_z, whose zeros and one leave the products exactly these.
+  row[k++] = bxg[0] * obs.R_n_b(0, 0) + bxg[1] * obs.R_n_b(1, 0) + bxg[2] * obs.R_n_b(2, 0);
+  row[k++] = bxg[0] * -obs.heading_sin + bxg[1] * obs.heading_cos;
+  row[k++] = bxg[2];
   row[k] = misclosure;
   return misclosure;
 }
@@ -515,10 +515,12 @@ CALMON_CLONES bool Geolocator::window_rows4(const Observation* const obs[4], con
   store(k++, -north);
   store(k++, -east);
   const V3 bxg = cross(body_n, G);
-  const M3 E_n = matrix(obs, [](const Observation& o) -> const Eigen::Matrix3d& { return o.E_n; });
-  store(k++, bxg[0] * E_n[0] + bxg[1] * E_n[1] + bxg[2] * E_n[2]);
-  store(k++, bxg[0] * E_n[3] + bxg[1] * E_n[4] + bxg[2] * E_n[5]);
-  store(k++, bxg[0] * E_n[6] + bxg[1] * E_n[7] + bxg[2] * E_n[8]);
+  // E_n's columns (attitude_axes_n), as in window_row.
+  const V heading_cos = lanes(obs, [](const Observation& o) { return o.heading_cos; });
+  const V heading_sin = lanes(obs, [](const Observation& o) { return o.heading_sin; });
+  store(k++, bxg[0] * R_n_b[0] + bxg[1] * R_n_b[1] + bxg[2] * R_n_b[2]);
+  store(k++, bxg[0] * -heading_sin + bxg[1] * heading_cos);
+  store(k++, bxg[2]);
   store(k, misclosure);
   store_to(out.point_height_m, point_height);
   store_to(out.along_track_offset_sq_m2, along_sq);

@@ -43,9 +43,10 @@ struct Observation {
   double scan_cos = 1.0, scan_sin = 0.0;
   double scan_trig_of_rad = std::numeric_limits<double>::quiet_NaN();
   Eigen::Matrix3d R_n_b = Eigen::Matrix3d::Identity();  // INS attitude at t + latency_lin_s
-  // Columns map small changes of (roll, pitch, heading) to a rotation vector in n:
-  // d R_n_b = [E_n * d(roll, pitch, heading)]x R_n_b.
-  Eigen::Matrix3d E_n = Eigen::Matrix3d::Identity();
+  // The INS heading's cosine and sine. With them the attitude's axes E_n (attitude_axes_n) are
+  // the roll axis R_n_b e_x, the pitch axis Rz(heading) e_y = (-sin, cos, 0) and the heading
+  // axis e_z; two numbers where the matrix took nine (the observation is 328 bytes, not 384).
+  double heading_cos = 1.0, heading_sin = 0.0;
   Eigen::Vector3d v_n_mps = Eigen::Vector3d::Zero();        // INS velocity, NED
   Eigen::Vector3d omega_b_radps = Eigen::Vector3d::Zero();  // INS angular rate in b
   double height_m = 0.0;           // INS reference point, ellipsoidal
@@ -71,12 +72,23 @@ inline void set_scan_angle(Observation& obs, double angle_rad) {
   obs.scan_trig_of_rad = angle_rad;
 }
 
-/// Fills R_n_b and E_n from INS angles (R_n_b = Rz(heading) Ry(pitch) Rx(roll)).
+/// Fills R_n_b and the heading's cosine and sine from INS angles (R_n_b = Rz(heading) Ry(pitch)
+/// Rx(roll)).
 void set_attitude(Observation& obs, double roll_rad, double pitch_rad, double heading_rad);
 /// The same from the rotation itself, without trigonometry (the aligner's path; tested against
-/// the angles' version): Rz Ry e_x is R_n_b e_x, and Rz e_y is (-sin h, cos h, 0) with
-/// (cos h, sin h) the horizontal direction of R_n_b e_x.
+/// the angles' version): (cos h, sin h) is the horizontal direction of R_n_b e_x.
 void set_attitude(Observation& obs, const Eigen::Matrix3d& R_n_b);
+
+/// The attitude's axes in n: columns that map small changes of (roll, pitch, heading) to a
+/// rotation vector, d R_n_b = [E_n d(roll, pitch, heading)]x R_n_b. They are Rz Ry e_x (which is
+/// R_n_b e_x, Rx leaving e_x alone), Rz e_y and e_z.
+inline Eigen::Matrix3d attitude_axes_n(const Observation& obs) {
+  Eigen::Matrix3d E_n;
+  E_n.col(0) = obs.R_n_b.col(0);
+  E_n.col(1) = Eigen::Vector3d(-obs.heading_sin, obs.heading_cos, 0.0);
+  E_n.col(2) = Eigen::Vector3d::UnitZ();
+  return E_n;
+}
 
 /// Surface of one segment: level in ellipsoidal height up to a small tilt.
 struct SurfaceSegment {
