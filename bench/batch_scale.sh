@@ -10,8 +10,8 @@
 #
 # Disk: about 43 bytes per return of returns.csv (7.7 GB for 5 h), in $TMPDIR, removed after
 # each length; with --data DIR the sorties are kept in DIR/LENGTH_S and reused by later runs
-# (simulating 5 h takes about 20 minutes and 9 GB). The in-memory path needs about 400 bytes per
-# return; it is run up to 10 minutes (2.4 GB).
+# (simulating 5 h takes about 20 minutes and 9 GB). The in-memory path needs about 370 bytes per
+# return; it is run up to 10 minutes (2.1 GB).
 set -euo pipefail
 build=$(cd "${1:?build directory}" && pwd)
 shift

@@ -80,7 +80,7 @@ void throughput(const char* label, const ParamMask& estimate) {
     al.release([&](const Observation& o, std::int64_t b) { obs.emplace_back(o, b); });
   }
   al.flush([&](const Observation& o, std::int64_t b) { obs.emplace_back(o, b); });
-  // The aligner alone, into a counting sink (storing 336-byte observations would time the page
+  // The aligner alone, into a counting sink (storing 328-byte observations would time the page
   // faults of the store): best of three.
   double align_s = 1e300;
   for (int rep = 0; rep < 3; ++rep) {

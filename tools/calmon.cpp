@@ -191,11 +191,11 @@ double estimated_rows(const fs::path& f) {
 }
 
 // Whether `calmon calibrate` streams returns.csv: "auto" streams when the selected returns would
-// take more than about 1 GB as observations (336 bytes each) in memory.
+// take more than about 1 GB as observations (328 bytes each) in memory.
 bool streams(const CalibrateArgs& a) {
   if (a.returns.empty()) return false;  // pings and LAS are adjusted in memory
   if (a.streaming != "auto") return a.streaming == "on";
-  constexpr double kObservationBytes = 400.0;  // an observation and its share of the containers
+  constexpr double kObservationBytes = 370.0;  // an observation and its share of the containers (10 min: 2.1 GB)
   return estimated_rows(a.returns) / std::max<std::uint32_t>(a.keep_every, 1) * kObservationBytes > 1e9;
 }
 

@@ -385,7 +385,7 @@ void linearise_run(const Geolocator& geo, std::span<const Observation> run, cons
 
 // A linearised return as a pass hands it from the thread that prepares and linearises it to the
 // one that sums it (ObservationSource::for_each_mapped): its keys and what the sums read of its
-// linearisation, 26 + n doubles (29 with three parameters, 232 bytes; the observation is 384).
+// linearisation, 26 + n doubles (29 with three parameters, 232 bytes; the observation is 328).
 struct LinearisedRecord {
   static constexpr std::size_t kFixed = 26;
   static std::size_t stride(int n) { return kFixed + static_cast<std::size_t>(n); }
