@@ -338,7 +338,7 @@ CALMON_CLONES double Geolocator::window_row(const Observation& obs, const Surfac
   const V3 bxg = cross(body_n, G);
   // E_n's columns (attitude_axes_n): the roll axis R_n_b e_x, the pitch axis (-sin h, cos h, 0)
   // and e_z, whose zeros and one leave the products exactly these.
-  row[k++] = bxg[0] * obs.R_n_b(0, 0) + bxg[1] * obs.R_n_b(1, 0) + bxg[2] * obs.R_n_b(2, 0);
+  row[k++] = dot(bxg, v3(obs.R_n_b.col(0)));
   row[k++] = bxg[0] * -obs.heading_sin + bxg[1] * obs.heading_cos;
   row[k++] = bxg[2];
   row[k] = misclosure;
@@ -518,7 +518,7 @@ CALMON_CLONES bool Geolocator::window_rows4(const Observation* const obs[4], con
   // E_n's columns (attitude_axes_n), as in window_row.
   const V heading_cos = lanes(obs, [](const Observation& o) { return o.heading_cos; });
   const V heading_sin = lanes(obs, [](const Observation& o) { return o.heading_sin; });
-  store(k++, bxg[0] * R_n_b[0] + bxg[1] * R_n_b[1] + bxg[2] * R_n_b[2]);
+  store(k++, dot(bxg, V3{R_n_b[0], R_n_b[1], R_n_b[2]}));
   store(k++, bxg[0] * -heading_sin + bxg[1] * heading_cos);
   store(k++, bxg[2]);
   store(k, misclosure);
