@@ -50,8 +50,18 @@ transport::TransportOptions options(std::uint32_t domain) {
   return o;
 }
 
+// The raw runs' own topics (the same types): the daemon, running during the second, never sees
+// them.
+transport::TransportOptions raw_options(std::uint32_t domain) {
+  transport::TransportOptions o = options(domain);
+  o.topics = transport::TopicNames::with_prefix("calmon_bench_raw");
+  return o;
+}
+
 // Publishes INS and 1000-return batches in time order; pace 0 = as fast as flow control allows.
-// on_batch(t_end_ns) is told the sensor time each batch completes.
+// on_batch(t_end_ns) is told the sensor time each batch completes, just before the batch is handed
+// to DDS: the daemon's answer can come back before publish() returns to a thread that a busy host
+// has descheduled, and the latency then counts the publish call too (conservative).
 template <class F>
 std::size_t publish(transport::SensorPublisher& lidar, transport::SensorPublisher& ins, const Data& d, double speed, F&& on_batch) {
   std::size_t i = 0, r = 0, sent = 0;
@@ -64,13 +74,87 @@ std::size_t publish(transport::SensorPublisher& lidar, transport::SensorPublishe
     const std::int64_t end = batch.back().time_ns;
     while (i < d.ins.size() && d.ins[i].time_ns <= end + 50'000'000) ins.publish(d.ins[i++]);
     if (speed > 0) std::this_thread::sleep_until(wall0 + std::chrono::nanoseconds(static_cast<std::int64_t>(static_cast<double>(end - t0) / speed)));
+    on_batch(end);
     lidar.publish(batch.front().time_ns, batch);
     sent += batch.size();
-    on_batch(end);
   }
   while (i < d.ins.size()) ins.publish(d.ins[i++]);
   return sent;
 }
+
+// Raw Cyclone: a subscriber process that only takes, validates and counts, fed by this process
+// as fast as flow control allows. The process is forked before this one starts DDS (Cyclone's
+// threads do not survive a fork) and measures `runs` times, each when told to.
+struct RawRun {
+  double rate = 0;
+  std::uint64_t got = 0;
+};
+
+class RawSubscriber {
+ public:
+  RawSubscriber(std::uint32_t domain, std::size_t returns, int runs) : domain_(domain) {
+    int res[2], go[2];
+    if (pipe(res) != 0 || pipe(go) != 0) return;
+    pid_ = fork();
+    if (pid_ == 0) {
+      close(res[0]);
+      close(go[1]);
+      for (int k = 0; k < runs; ++k) {
+        char c;
+        if (read(go[0], &c, 1) != 1) _exit(1);
+        const RawRun r = take(returns);
+        if (write(res[1], &r.rate, sizeof r.rate) < 0 || write(res[1], &r.got, sizeof r.got) < 0) _exit(1);
+      }
+      _exit(0);
+    }
+    close(res[1]);
+    close(go[0]);
+    result_fd_ = res[0];
+    go_fd_ = go[1];
+  }
+  ~RawSubscriber() {
+    if (go_fd_ >= 0) close(go_fd_);
+    if (result_fd_ >= 0) close(result_fd_);
+    if (pid_ > 0) waitpid(pid_, nullptr, 0);
+  }
+
+  RawRun run(const Data& data) {
+    RawRun r;
+    if (pid_ <= 0 || write(go_fd_, "g", 1) != 1) return r;
+    transport::Participant p(domain_);
+    transport::SensorPublisher lidar(p, raw_options(domain_), "lidar0", transport::Stream::returns),
+        ins(p, raw_options(domain_), "ins0", transport::Stream::ins);
+    lidar.wait_for_subscriber(10.0);
+    publish(lidar, ins, data, 0.0, [](std::int64_t) {});
+    if (read(result_fd_, &r.rate, sizeof r.rate) != sizeof r.rate || read(result_fd_, &r.got, sizeof r.got) != sizeof r.got) r = {};
+    return r;
+  }
+
+ private:
+  RawRun take(std::size_t returns) const {
+    transport::Participant p(domain_);
+    std::atomic<std::uint64_t> n{0};
+    Clock::time_point first{}, last{};
+    std::mutex mu;
+    transport::SensorSubscriber sub(p, raw_options(domain_), {nullptr, [&](const std::string&, std::vector<ReturnSample>& b) {
+                                                                std::lock_guard lk(mu);
+                                                                if (n == 0) first = Clock::now();
+                                                                n += b.size();
+                                                                last = Clock::now();
+                                                                return true;
+                                                              }});
+    const auto end = Clock::now() + std::chrono::seconds(120);
+    // All but the nine batches with which the stream establishes its time.
+    while (n < returns - 9 * 1000 && Clock::now() < end) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    std::lock_guard lk(mu);
+    const double secs = std::chrono::duration<double>(last - first).count();
+    return {secs > 0 ? static_cast<double>(n) / secs : 0.0, n};
+  }
+
+  std::uint32_t domain_;
+  pid_t pid_ = -1;
+  int result_fd_ = -1, go_fd_ = -1;
+};
 
 }  // namespace
 
@@ -91,46 +175,13 @@ int main(int argc, char** argv) {
   std::printf("data: %.0f s of a 10 kHz production line: %zu returns in 1000-return batches, %zu INS solutions\n\n", seconds,
               data.returns.size(), data.ins.size());
 
-  // 1. Raw Cyclone: a subscriber process that only takes, validates and counts.
-  int pipefd[2];
-  if (pipe(pipefd) != 0) return 1;
-  const pid_t raw = fork();
-  if (raw == 0) {
-    close(pipefd[0]);
-    transport::Participant p(domain);
-    std::atomic<std::uint64_t> n{0};
-    Clock::time_point first{}, last{};
-    std::mutex mu;
-    transport::SensorSubscriber sub(p, options(domain), {nullptr, [&](const std::string&, std::vector<ReturnSample>& b) {
-                                                          std::lock_guard lk(mu);
-                                                          if (n == 0) first = Clock::now();
-                                                          n += b.size();
-                                                          last = Clock::now();
-                                                          return true;
-                                                        }});
-    const auto end = Clock::now() + std::chrono::seconds(120);
-    // All but the nine batches with which the stream establishes its time.
-    while (n < data.returns.size() - 9 * 1000 && Clock::now() < end) std::this_thread::sleep_for(std::chrono::milliseconds(5));
-    const double secs = std::chrono::duration<double>(last - first).count();
-    const double rate = secs > 0 ? static_cast<double>(n) / secs : 0.0;
-    const std::uint64_t got = n;
-    if (write(pipefd[1], &rate, sizeof rate) < 0 || write(pipefd[1], &got, sizeof got) < 0) _exit(1);
-    _exit(0);
-  }
-  close(pipefd[1]);
-  double raw_rate = 0;
-  std::uint64_t raw_got = 0;
-  {
-    transport::Participant p(domain);
-    transport::SensorPublisher lidar(p, options(domain), "lidar0", transport::Stream::returns),
-        ins(p, options(domain), "ins0", transport::Stream::ins);
-    lidar.wait_for_subscriber(10.0);
-    publish(lidar, ins, data, 0.0, [](std::int64_t) {});
-    if (read(pipefd[0], &raw_rate, sizeof raw_rate) < 0 || read(pipefd[0], &raw_got, sizeof raw_got) < 0) return 1;
-    waitpid(raw, nullptr, 0);
-  }
-  std::printf("raw Cyclone, same sample type, two processes: %.2f M returns/s (%llu of %zu received)\n", raw_rate / 1e6,
-              static_cast<unsigned long long>(raw_got), data.returns.size());
+  // 1. Raw Cyclone; measured again right after the daemon's run (2.), since the host's hour moves
+  // both.
+  RawSubscriber raw(domain, data.returns.size(), 2);
+  const RawRun raw1 = raw.run(data);
+  if (raw1.rate <= 0) return 1;
+  std::printf("raw Cyclone, same sample type, two processes: %.2f M returns/s (%llu of %zu received)\n", raw1.rate / 1e6,
+              static_cast<unsigned long long>(raw1.got), data.returns.size());
 
   // 2. Through the daemon.
   const fs::path dir = fs::temp_directory_path() / ("calmon_bench_dds_" + std::to_string(getpid()));
@@ -152,12 +203,14 @@ int main(int argc, char** argv) {
   transport::HealthMessage health;
   std::map<std::int64_t, Clock::time_point> published_at;  // block end (sensor time) -> wall time
   std::vector<double> latencies;
+  std::size_t drift_alerts = 0;
   transport::CalibrationSubscriber mon(
       p, options(domain),
       {nullptr,
        [&](transport::AlertMessage&& a) {
          if (a.alert.level != ParamState::drift) return;
          std::lock_guard lk(mu);
+         ++drift_alerts;
          // The block that decided ends at the alert's time: its last return went out at...
          auto it = published_at.lower_bound(a.alert.time_ns);
          if (it != published_at.end()) latencies.push_back(std::chrono::duration<double>(Clock::now() - it->second).count());
@@ -200,8 +253,15 @@ int main(int argc, char** argv) {
               static_cast<unsigned long long>(h.dropped_decimated), static_cast<unsigned long long>(h.samples_lost),
               static_cast<unsigned long long>(h.dropped_invalid), static_cast<unsigned long long>(h.dropped_overflow),
               static_cast<unsigned long long>(h.dropped_outside_ins));
-  std::printf("ratio to raw Cyclone of the same type: %.2f end to end (processed), %.2f at the DDS intake (published)\n",
-              done_s > 0 ? static_cast<double>(sent) / done_s / raw_rate : 0.0, static_cast<double>(sent) / publish_s / raw_rate);
+  const RawRun raw2 = raw.run(data);
+  std::printf("raw Cyclone again, right after: %.2f M returns/s (%llu of %zu received)\n", raw2.rate / 1e6,
+              static_cast<unsigned long long>(raw2.got), data.returns.size());
+  // Against the mean of the two raw runs, and the range against each.
+  const double raw_mean = raw2.rate > 0 ? 0.5 * (raw1.rate + raw2.rate) : raw1.rate;
+  const double processed = done_s > 0 ? static_cast<double>(sent) / done_s : 0.0, published = static_cast<double>(sent) / publish_s;
+  std::printf("ratio to raw Cyclone of the same type (mean of the two runs): %.2f end to end (processed), %.2f at the DDS intake "
+              "(published); end to end against each run %.2f and %.2f\n",
+              processed / raw_mean, published / raw_mean, processed / raw1.rate, raw2.rate > 0 ? processed / raw2.rate : 0.0);
 
   // 3. Alert latency, in real time: a 0.1 degree roll step.
   const Data step = make_data(45.0, 10'000.0, 10.0, 0.1, 2);
@@ -218,7 +278,8 @@ int main(int argc, char** argv) {
   {
     std::lock_guard lk(mu);
     if (latencies.empty()) {
-      std::printf("latency: no drift alert in the real-time phase\n");
+      std::printf("latency: %s\n", drift_alerts == 0 ? "no drift alert in the real-time phase"
+                                                      : "a drift alert came, but no published batch holds its time");
     } else {
       std::printf("latency from the deciding block's last return to the drift alert on DDS (real time): %.0f ms\n",
                   latencies.front() * 1e3);
