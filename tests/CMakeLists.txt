@@ -19,6 +19,8 @@ calmon_add_test(test_sea calmon::sim)
 calmon_add_test(test_sound_speed calmon::estimator)
 calmon_add_test(test_config calmon::app)
 calmon_add_test(test_replay calmon::app calmon::sim)
+# Real files from other tools (tests/data/real/README.md).
+target_compile_definitions(test_replay PRIVATE CALMON_REAL_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data/real")
 
 add_test(NAME cli_roundtrip COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli_roundtrip.sh $<TARGET_FILE:calmon> $<TARGET_FILE:calmond>)
 set_tests_properties(cli_roundtrip PROPERTIES LABELS integration)

@@ -187,6 +187,15 @@ grep -q "multibeam_fan" "$dir/err"
 printf 'time_s,range_m,scan_azimuth_deg,flags\n1,x,0,1\n' >"$dir/bad.csv"
 if "$calmon" calibrate --ins "$dir/ins.csv" --returns "$dir/bad.csv" 2>"$dir/err"; then exit 1; fi
 grep -q "bad.csv:2: column 'range_m'" "$dir/err"
+# A real broken SBET (PDAL's badfile.sbet, tests/data/real): refused with the file and its size,
+# exit status 2 (the stream a replay reads refuses it before its first record: test_replay).
+real=$(cd "$(dirname "$0")" && pwd)/data/real
+set +e
+"$calmon" calibrate --config "$dir/calmon.toml" --sbet "$real/pdal-badfile.sbet" --returns "$dir/returns.csv" 2>"$dir/err"
+status=$?
+set -e
+[ "$status" -eq 2 ] || { echo "bad SBET: exit $status, not 2"; cat "$dir/err"; exit 1; }
+grep -q "pdal-badfile.sbet: 271 bytes is not a whole number of 136-byte SBET records (1 and 135 bytes over)" "$dir/err"
 # --check-config prints the warnings start-up would log (on stderr), and still exits 0.
 # LAS input: the returns as georeferenced points (LAS 1.4, format 6, UTM) give the estimate of
 # returns.csv; calmon's own writer (no independent LAS writer is packaged for Debian 12).

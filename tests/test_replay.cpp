@@ -1,5 +1,7 @@
 #include "calmon/replay.hpp"
+#include "calmon/rotation.hpp"
 #include "calmon/simulator.hpp"
+#include "calmon/trajectory.hpp"
 
 #include <gtest/gtest.h>
 
@@ -560,7 +562,7 @@ TEST(Replay, BadInputNamesFileLineAndColumn) {
                 "\" because \"No such file or directory\".");
   EXPECT_NE(error_of([&] { InsCsvStream s(d / "absent.csv", {}); }).find("Can not open file"), std::string::npos);
   std::ofstream(d / "t.sbet", std::ios::binary) << std::string(200, '\0');
-  EXPECT_NE(error_of([&] { read_sbet(d / "t.sbet", 0, {}); }).find("truncated record after record 1"),
+  EXPECT_NE(error_of([&] { read_sbet(d / "t.sbet", 0, {}); }).find("200 bytes is not a whole number of 136-byte SBET records"),
             std::string::npos);
   fs::remove_all(d);
 }
@@ -675,6 +677,116 @@ TEST(Replay, PingsRoundTripAndTheirErrors) {
   std::ofstream(d / "s.csv") << "depth_m,sound_speed_mps\n0,1500\n10,1490\n5,1480\n";
   EXPECT_NE(error_of([&] { read_svp_csv(d / "s.csv"); }).find(":4: column 'depth_m'"), std::string::npos);
   fs::remove_all(d);
+}
+
+// --- Real files from other tools (tests/data/real/README.md) -----------------------------------
+
+const fs::path kRealData = CALMON_REAL_DATA_DIR;
+
+// pdal-2-points.expected.csv: the two records as decoded with numpy, 17 fields, 17 significant
+// digits (which give back every double exactly).
+std::vector<std::array<double, 17>> expected_sbet_records() {
+  std::ifstream in(kRealData / "pdal-2-points.expected.csv");
+  std::string line;
+  std::getline(in, line);  // header
+  std::vector<std::array<double, 17>> out;
+  while (std::getline(in, line)) {
+    std::array<double, 17> r{};
+    const char* p = line.c_str();
+    for (double& v : r) {
+      char* end = nullptr;
+      v = std::strtod(p, &end);
+      p = *end == ',' ? end + 1 : end;
+    }
+    out.push_back(r);
+  }
+  return out;
+}
+
+// Every field calmon takes from a real Applanix SBET is the independently decoded value, to the
+// bit: time, position, roll, pitch, and the true heading, which is the platform heading minus
+// the wander angle.
+TEST(RealSbet, EveryFieldCalmonReadsIsTheDecodedValue) {
+  const auto want = expected_sbet_records();
+  ASSERT_EQ(want.size(), 2u);
+  const InsDefaults defaults{{1e-4, 2e-4, 3e-4}, {0.1, 0.2, 0.3}};
+  for (const int week : {0, 2345}) {
+    const std::int64_t offset = sbet_offset_ns(0.0, week);
+    const auto ins = read_sbet(kRealData / "pdal-2-points.sbet", offset, defaults);
+    ASSERT_EQ(ins.size(), 2u);
+    for (std::size_t i = 0; i < 2; ++i) {
+      const auto& w = want[i];
+      const InsSample& s = ins[i];
+      EXPECT_EQ(s.time_ns, std::llround(w[0] * 1e9) + offset);
+      EXPECT_EQ(s.position.latitude_rad, w[1]);
+      EXPECT_EQ(s.position.longitude_rad, w[2]);
+      EXPECT_EQ(s.position.height_m, w[3]);
+      EXPECT_EQ(s.roll_rad, w[7]);
+      EXPECT_EQ(s.pitch_rad, w[8]);
+      EXPECT_EQ(s.heading_rad, w[9] - w[10]);
+      // The file's README: a true heading near 175.83 degrees, the platform heading 174.57. The
+      // tolerance, 0.05 degree, holds both records (175.827 and 175.847: the vehicle turns at
+      // 4 degrees a second); the wander angle taken the wrong way or not at all is 1.26 degrees
+      // off.
+      EXPECT_NEAR(s.heading_rad * 180.0 / std::numbers::pi, 175.83, 0.05);
+      EXPECT_EQ(s.sigma_attitude_rad, defaults.sigma_attitude_rad);
+      EXPECT_EQ(s.sigma_position_m, defaults.sigma_position_m);
+    }
+  }
+  // The stream that the replay and the streamed batch use, one record at a time: the same.
+  SbetStream stream(kRealData / "pdal-2-points.sbet", 0, defaults);
+  std::array<InsSample, 1> one;
+  std::vector<InsSample> got;
+  while (stream.read(one) == 1) got.push_back(one[0]);
+  ASSERT_EQ(got.size(), 2u);
+  EXPECT_EQ(got[1].time_ns, std::llround(want[1][0] * 1e9));
+  EXPECT_EQ(got[1].heading_rad, want[1][9] - want[1][10]);
+}
+
+// PDAL's badfile.sbet: one whole record and 135 bytes. Refused, with the file, its size and what
+// is wrong, before the record that is whole is used (a replay publishes as it reads).
+TEST(RealSbet, ABadFileIsRefusedBeforeAnyRecordIsUsed) {
+  const fs::path bad = kRealData / "pdal-badfile.sbet";
+  const std::string why = bad.string() + ": 271 bytes is not a whole number of 136-byte SBET records (1 and 135 bytes over)";
+  EXPECT_NE(error_of([&] { read_sbet(bad, 0, {}); }).find(why), std::string::npos) << error_of([&] { read_sbet(bad, 0, {}); });
+  EXPECT_NE(error_of([&] { SbetStream s(bad, 0, {}); }).find(why), std::string::npos);
+}
+
+// R_n_b = Rz(heading) Ry(pitch) Rx(roll), against a real INS: the body rates that calmon's
+// trajectory derives from the two recorded attitudes (so3_log of R_a^T R_b over the 5 ms between
+// them) are the angular rates the INS itself recorded in the later record (x forward, y
+// starboard, z down, as calmon's b), which integrate the interval before it. They agree to 1.2e-6,
+// 4e-6 and 6.2e-5 rad/s; the tolerance, 1e-4 rad/s, is above that and far below what a wrong
+// convention gives: Rx Ry Rz instead moves a component by roll or pitch times the heading rate
+// (above 1.5e-3 rad/s here; checked below), and a sign taken the wrong way moves it by twice its
+// value (1.7e-3 rad/s at the least).
+TEST(RealSbet, TheTrajectorysBodyRatesAreTheOnesTheInsRecorded) {
+  const auto want = expected_sbet_records();
+  ASSERT_EQ(want.size(), 2u);
+  auto ins = read_sbet(kRealData / "pdal-2-points.sbet", 0, {});
+  const std::int64_t t0 = ins[0].time_ns, t1 = ins[1].time_ns;
+  const Trajectory traj(ins, 1'000'000'000);
+  InterpolatedPose mid;
+  ASSERT_EQ(traj.pose_at(t0 + (t1 - t0) / 2, mid, true), PoseStatus::ok);
+  const Eigen::Vector3d recorded(want[1][14], want[1][15], want[1][16]);
+  for (int k = 0; k < 3; ++k) EXPECT_NEAR(mid.omega_b_radps[k], recorded[k], 1e-4) << "axis " << k;
+
+  // The other rotation order on the same angles, to show the tolerance tells the two apart.
+  auto rx_ry_rz = [](double r, double p, double h) { return Eigen::Matrix3d(rot_x(r) * rot_y(p) * rot_z(h)); };
+  const Eigen::Matrix3d Ra = rx_ry_rz(ins[0].roll_rad, ins[0].pitch_rad, ins[0].heading_rad);
+  const Eigen::Matrix3d Rb = rx_ry_rz(ins[1].roll_rad, ins[1].pitch_rad, ins[1].heading_rad);
+  const Eigen::Vector3d wrong = so3_log(Ra.transpose() * Rb) / (static_cast<double>(t1 - t0) * 1e-9);
+  EXPECT_GT((wrong - recorded).cwiseAbs().maxCoeff(), 1.5e-3);
+
+  // At either record the interpolated attitude gives back its angles (1e-12 rad: the round
+  // trip through the rotation matrix).
+  for (std::size_t i = 0; i < 2; ++i) {
+    InterpolatedPose at;
+    ASSERT_EQ(traj.pose_at(ins[i].time_ns, at, true), PoseStatus::ok);
+    EXPECT_NEAR(at.roll_rad, want[i][7], 1e-12);
+    EXPECT_NEAR(at.pitch_rad, want[i][8], 1e-12);
+    EXPECT_NEAR(at.heading_rad, want[i][9] - want[i][10], 1e-12);
+  }
 }
 
 }  // namespace

@@ -501,6 +501,17 @@ struct SbetStream::Impl {
   void open() {
     in = std::ifstream(file, std::ios::binary);
     if (!in) throw ReplayError(file.string() + ": cannot open");
+    // A length that is not whole records is refused before any record is used: a replay
+    // publishes as it reads, and half a file must not go out before the error (PDAL's
+    // badfile.sbet, tests/data/real). A pipe has no size; its end is checked as it comes.
+    constexpr std::uintmax_t kRecord = kSbetFields * sizeof(double);
+    std::error_code ec;
+    const std::uintmax_t bytes = std::filesystem::is_regular_file(file, ec) ? std::filesystem::file_size(file, ec) : 0;
+    if (!ec && bytes % kRecord != 0) {
+      throw ReplayError(file.string() + ": " + std::to_string(bytes) + " bytes is not a whole number of " + std::to_string(kRecord) +
+                        "-byte SBET records (" + std::to_string(bytes / kRecord) + " and " + std::to_string(bytes % kRecord) +
+                        " bytes over): truncated, or not an SBET");
+    }
     n = 0;
     done = false;
   }
