@@ -238,6 +238,20 @@ status=$?
 set -e
 [ "$status" -eq 3 ] || { echo "calmon assess exited $status on 10 s of trajectory, expected 3"; cat "$dir/as.txt"; exit 1; }
 grep -q "nothing judged" "$dir/as.txt"
+# A real SBET of two records 5 ms apart (PDAL's, tests/data/real): its own span is reported, from
+# its first record's time, not the block that holds it; nothing judged, exit 3.
+set +e
+"$calmon" assess --sbet "$real/pdal-2-points.sbet" --json >"$dir/as_real.json"
+status=$?
+set -e
+[ "$status" -eq 3 ] || { echo "calmon assess exited $status on a 5 ms SBET, expected 3"; exit 1; }
+python3 - "$dir/as_real.json" <<'PY'
+import json, sys
+t = json.load(open(sys.argv[1]))["trajectory"]
+# The records' times of week (pdal-2-points.expected.csv), to the microsecond the JSON keeps.
+assert abs(t["start_time_s"] - 151631.00283607095) < 1e-6 and abs(t["end_time_s"] - 151631.00783186406) < 1e-6, t
+assert abs(t["duration_s"] - 0.004995793) < 1e-6, t
+PY
 
 if [ -n "$calmond" ]; then
   printf '[parameters.boresight_pitch]\nsigma_deg = 0.5\ntolerance_deg = 0.005\n' >"$dir/wide.toml"

@@ -37,8 +37,13 @@ double num(const nlohmann::json& j, const char* k) {
 
 nlohmann::json assess_json(const AssessResult& r, const AssessInfo& info) {
   nlohmann::json j;
-  const double t0 = r.rows.empty() ? 0.0 : static_cast<double>(r.rows.front().time_ns) * 1e-9 - info.block_s;
-  const double t1 = r.rows.empty() ? 0.0 : static_cast<double>(r.rows.back().time_ns) * 1e-9;
+  // The trajectory's own span (a 5 ms file is 5 ms of trajectory, not the block that holds it).
+  const double t0 = r.end_ns > r.start_ns ? static_cast<double>(r.start_ns) * 1e-9
+                    : r.rows.empty()       ? 0.0
+                                           : static_cast<double>(r.rows.front().time_ns) * 1e-9 - info.block_s;
+  const double t1 = r.end_ns > r.start_ns ? static_cast<double>(r.end_ns) * 1e-9
+                    : r.rows.empty()       ? 0.0
+                                           : static_cast<double>(r.rows.back().time_ns) * 1e-9;
   j["trajectory"] = {{"file", info.trajectory_file}, {"start_time_s", t0}, {"end_time_s", t1}, {"duration_s", t1 - t0}};
   const AssessOptions& o = info.options;
   j["assumptions"] = {
@@ -139,8 +144,9 @@ nlohmann::json assess_json(const AssessResult& r, const AssessInfo& info) {
 std::string assess_table(const nlohmann::json& j) {
   std::string s;
   const auto& as = j["assumptions"];
+  const double dur = num(j["trajectory"], "duration_s");
   s += "calmon assess: " + j["trajectory"].value("file", std::string()) + ", " +
-       clock_text(num(j["trajectory"], "duration_s")) + " of trajectory\n";
+       (dur < 10 ? fmt("%.3g s", dur) : clock_text(dur)) + " of trajectory\n";
   s += "  assumed: " + fmt("%.0f", num(as, "pulse_rate_hz")) + " Hz pulses, " + fmt("%g", num(as, "scan_rate_hz")) +
        " Hz scan, sea surface at " + fmt("%g", num(as, "sea_surface_height_m")) + " m ellipsoidal height, Hs " +
        fmt("%g", num(as, "sea_significant_height_m")) + " m wind sea (" +

@@ -175,6 +175,8 @@ AssessResult assess_trajectory(const Trajectory& traj, std::shared_ptr<const Sen
   const std::int64_t t0 = std::max(traj.start_ns(), ao.from_ns);
   const std::int64_t t1 = std::min(traj.end_ns(), ao.to_ns);
   if (t1 <= t0) return out;
+  out.start_ns = t0;
+  out.end_ns = t1;
   std::mt19937_64 rng(ao.seed);
   std::normal_distribution<double> n01;
 

@@ -110,6 +110,8 @@ struct AssessResult {
   std::size_t missed = 0;         // beams that did not reach the surface (above the horizon)
   std::size_t outside_trajectory = 0;  // pulse times the trajectory does not cover (gaps)
   ParamVector bound = ParamVector::Zero();  // the observability bound per parameter, SI
+  // The trajectory assessed (its first and last solution within from/to); zero when none.
+  std::int64_t start_ns = 0, end_ns = 0;
 };
 
 /// Runs the prediction; `progress(fraction)` is called now and then (may be empty).
