@@ -8,6 +8,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -88,7 +89,31 @@ std::size_t publish(transport::SensorPublisher& lidar, transport::SensorPublishe
 struct RawRun {
   double rate = 0;
   std::uint64_t got = 0;
+  std::map<std::string, double> subscriber_cpu, publisher_cpu;  // CPU seconds while it ran, by thread
 };
+
+double total(const std::map<std::string, double>& cpu) {
+  double t = 0;
+  for (const auto& [name, s] : cpu) t += s;
+  return t;
+}
+
+// "0.41 CPU s per M returns (calmond 0.30, recvUC 0.08)": the threads that took 1 % or more.
+std::string per_million(const std::map<std::string, double>& cpu, double returns) {
+  const double m = returns / 1e6, all = total(cpu);
+  char b[96];
+  std::snprintf(b, sizeof b, "%.3f CPU s per M returns", all / m);
+  std::string s = b, parts;
+  std::vector<std::pair<double, std::string>> by;
+  for (const auto& [name, t] : cpu) by.emplace_back(t, name);
+  std::sort(by.rbegin(), by.rend());
+  for (const auto& [t, name] : by) {
+    if (t < 0.01 * all) break;
+    std::snprintf(b, sizeof b, "%s%s %.3f", parts.empty() ? "" : ", ", name.c_str(), t / m);
+    parts += b;
+  }
+  return parts.empty() ? s : s + " (" + parts + ")";
+}
 
 class RawSubscriber {
  public:
@@ -103,7 +128,7 @@ class RawSubscriber {
         char c;
         if (read(go[0], &c, 1) != 1) _exit(1);
         const RawRun r = take(returns);
-        if (write(res[1], &r.rate, sizeof r.rate) < 0 || write(res[1], &r.got, sizeof r.got) < 0) _exit(1);
+        if (!send(res[1], r)) _exit(1);
       }
       _exit(0);
     }
@@ -125,13 +150,50 @@ class RawSubscriber {
     transport::SensorPublisher lidar(p, raw_options(domain_), "lidar0", transport::Stream::returns),
         ins(p, raw_options(domain_), "ins0", transport::Stream::ins);
     lidar.wait_for_subscriber(10.0);
+    const auto pub0 = bench::thread_cpu_seconds(0);
     publish(lidar, ins, data, 0.0, [](std::int64_t) {});
-    if (read(result_fd_, &r.rate, sizeof r.rate) != sizeof r.rate || read(result_fd_, &r.got, sizeof r.got) != sizeof r.got) r = {};
+    if (!receive(result_fd_, r)) return {};
+    r.publisher_cpu = bench::cpu_between(pub0, bench::thread_cpu_seconds(0));
     return r;
   }
 
  private:
+  // The result through the pipe: rate, count, and the subscriber's CPU by thread (names of up
+  // to 15 characters, as the kernel keeps them).
+  struct ThreadCpu {
+    char name[16];
+    double seconds;
+  };
+  static bool send(int fd, const RawRun& r) {
+    const std::uint32_t k = static_cast<std::uint32_t>(r.subscriber_cpu.size());
+    if (write(fd, &r.rate, sizeof r.rate) < 0 || write(fd, &r.got, sizeof r.got) < 0 || write(fd, &k, sizeof k) < 0) return false;
+    for (const auto& [name, t] : r.subscriber_cpu) {
+      ThreadCpu c{};
+      std::snprintf(c.name, sizeof c.name, "%s", name.c_str());
+      c.seconds = t;
+      if (write(fd, &c, sizeof c) < 0) return false;
+    }
+    return true;
+  }
+  static bool receive(int fd, RawRun& r) {
+    std::uint32_t k = 0;
+    if (read(fd, &r.rate, sizeof r.rate) != sizeof r.rate || read(fd, &r.got, sizeof r.got) != sizeof r.got ||
+        read(fd, &k, sizeof k) != sizeof k) {
+      return false;
+    }
+    for (std::uint32_t i = 0; i < k; ++i) {
+      ThreadCpu c{};
+      if (read(fd, &c, sizeof c) != sizeof c) return false;
+      c.name[15] = '\0';
+      r.subscriber_cpu[c.name] += c.seconds;
+    }
+    return true;
+  }
+
+  // In the child: the subscriber's CPU is taken while its threads live (Cyclone's go with the
+  // participant).
   RawRun take(std::size_t returns) const {
+    const auto cpu0 = bench::thread_cpu_seconds(0);
     transport::Participant p(domain_);
     std::atomic<std::uint64_t> n{0};
     Clock::time_point first{}, last{};
@@ -148,7 +210,9 @@ class RawSubscriber {
     while (n < returns - 9 * 1000 && Clock::now() < end) std::this_thread::sleep_for(std::chrono::milliseconds(5));
     std::lock_guard lk(mu);
     const double secs = std::chrono::duration<double>(last - first).count();
-    return {secs > 0 ? static_cast<double>(n) / secs : 0.0, n};
+    RawRun r{secs > 0 ? static_cast<double>(n) / secs : 0.0, n, {}, {}};
+    r.subscriber_cpu = bench::cpu_between(cpu0, bench::thread_cpu_seconds(0));
+    return r;
   }
 
   std::uint32_t domain_;
@@ -222,6 +286,7 @@ int main(int argc, char** argv) {
   transport::SensorPublisher lidar(p, options(domain), "lidar0", transport::Stream::returns),
         ins(p, options(domain), "ins0", transport::Stream::ins);
   lidar.wait_for_subscriber(10.0);
+  const auto daemon_cpu0 = bench::thread_cpu_seconds(daemon), self_cpu0 = bench::thread_cpu_seconds(0);
   const auto t0 = Clock::now();
   const std::size_t sent = publish(lidar, ins, data, 0.0, [](std::int64_t) {});
   const double publish_s = std::chrono::duration<double>(Clock::now() - t0).count();
@@ -237,6 +302,8 @@ int main(int argc, char** argv) {
       break;
     }
   }
+  const auto daemon_cpu = bench::cpu_between(daemon_cpu0, bench::thread_cpu_seconds(daemon));
+  const auto self_cpu = bench::cpu_between(self_cpu0, bench::thread_cpu_seconds(0));
   transport::HealthMessage h;
   {
     std::lock_guard lk(mu);
@@ -262,6 +329,16 @@ int main(int argc, char** argv) {
   std::printf("ratio to raw Cyclone of the same type (mean of the two runs): %.2f end to end (processed), %.2f at the DDS intake "
               "(published); end to end against each run %.2f and %.2f\n",
               processed / raw_mean, published / raw_mean, processed / raw1.rate, raw2.rate > 0 ? processed / raw2.rate : 0.0);
+  // CPU per return, which the host's other tenants move less than a rate: on two cores the
+  // publisher, Cyclone's threads and calmond share what there is.
+  const auto n = static_cast<double>(sent);
+  std::printf("CPU, the daemon's run: calmond %s; its publisher %s\n", per_million(daemon_cpu, n).c_str(),
+              per_million(self_cpu, n).c_str());
+  for (const RawRun* r : {&raw1, &raw2}) {
+    if (r->rate <= 0) continue;
+    std::printf("CPU, raw Cyclone's run %d: the subscriber %s; its publisher %s\n", r == &raw1 ? 1 : 2,
+                per_million(r->subscriber_cpu, n).c_str(), per_million(r->publisher_cpu, n).c_str());
+  }
 
   // 3. Alert latency, in real time: a 0.1 degree roll step.
   const Data step = make_data(45.0, 10'000.0, 10.0, 0.1, 2);

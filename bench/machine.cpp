@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cstdint>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 #include <thread>
@@ -58,6 +59,39 @@ double current_rss_mib() {
   long size = 0, resident = 0;
   s >> size >> resident;
   return static_cast<double>(resident) * static_cast<double>(sysconf(_SC_PAGE_SIZE)) / (1024.0 * 1024.0);
+}
+
+std::map<std::string, double> thread_cpu_seconds(long pid) {
+  std::map<std::string, double> out;
+  const std::string base = pid > 0 ? "/proc/" + std::to_string(pid) + "/task" : std::string("/proc/self/task");
+  const double tick = static_cast<double>(sysconf(_SC_CLK_TCK));
+  std::error_code ec;
+  for (const auto& task : std::filesystem::directory_iterator(base, ec)) {
+    std::string comm, stat;
+    std::getline(std::ifstream(task.path() / "comm"), comm);
+    std::getline(std::ifstream(task.path() / "stat"), stat);
+    // After the command's closing parenthesis: state (field 3) ... utime (14), stime (15).
+    const std::size_t close = stat.rfind(')');
+    if (close == std::string::npos) continue;
+    std::istringstream rest(stat.substr(close + 1));
+    std::string field;
+    double utime = 0, stime = 0;
+    for (int k = 3; k <= 15 && rest >> field; ++k) {
+      if (k == 14) utime = std::stod(field);
+      if (k == 15) stime = std::stod(field);
+    }
+    out[comm] += (utime + stime) / tick;
+  }
+  return out;
+}
+
+std::map<std::string, double> cpu_between(const std::map<std::string, double>& a, const std::map<std::string, double>& b) {
+  std::map<std::string, double> d;
+  for (const auto& [name, t] : b) {
+    const auto it = a.find(name);
+    d[name] = t - (it == a.end() ? 0.0 : it->second);
+  }
+  return d;
 }
 
 namespace {

@@ -1,6 +1,7 @@
 // What a benchmark ran on, and how much memory it took.
 #pragma once
 
+#include <map>
 #include <string>
 
 namespace calmon::bench {
@@ -8,6 +9,11 @@ std::string machine_description();  // CPU model, cores, memory, compiler, build
 double peak_rss_mib();              // peak resident set size of this process (since the last probe_host())
 double peak_rss_mib_of(long pid);    // VmHWM of another process (0: this one); 0 if unknown
 double current_rss_mib();
+// CPU seconds (user + system) so far of each thread of a process (0: this one), summed by thread
+// name; empty if unknown. From /proc/<pid>/task/*/stat, to the kernel's clock tick (10 ms).
+std::map<std::string, double> thread_cpu_seconds(long pid);
+// b - a, name by name (a thread that appeared in between counts from zero).
+std::map<std::string, double> cpu_between(const std::map<std::string, double>& a, const std::map<std::string, double>& b);
 
 // How this shared host lets the two cores work right now (about a second): a dependent
 // floating-point loop and reads through 64 MiB, each on one thread and then on two at once, and
