@@ -17,6 +17,7 @@ calmon_add_test(test_median_histogram calmon::estimator)
 calmon_add_test(test_simulator calmon::sim)
 calmon_add_test(test_sea calmon::sim)
 calmon_add_test(test_sound_speed calmon::estimator)
+target_compile_definitions(test_sound_speed PRIVATE CALMON_REAL_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data/real")
 calmon_add_test(test_config calmon::app)
 calmon_add_test(test_replay calmon::app calmon::sim)
 # Real files from other tools (tests/data/real/README.md).

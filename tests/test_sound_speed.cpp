@@ -6,7 +6,10 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <fstream>
 #include <numbers>
+#include <sstream>
+#include <string>
 
 namespace calmon {
 namespace {
@@ -108,6 +111,78 @@ TEST(SoundSpeed, TurningRaysAndBadProfilesAreRefused) {
   EXPECT_THROW(SoundSpeedProfile({{0.0, 1500.0}, {0.0, 1501.0}}), std::invalid_argument);
   EXPECT_THROW(SoundSpeedProfile({{0.0, 150.0}}), std::invalid_argument);
   EXPECT_THROW(SoundSpeedProfile(std::vector<SoundSpeedSample>{}), std::invalid_argument);
+}
+
+// --- A real cast (tests/data/real/cidco-SVP-0.svp) ---------------------------------------------
+
+// The CARIS SVP file's samples: after the version, name and "Section" lines, "depth speed" pairs.
+std::vector<SoundSpeedSample> read_caris_svp(const std::string& file) {
+  std::ifstream in(file);
+  std::string line;
+  std::vector<SoundSpeedSample> out;
+  while (std::getline(in, line)) {
+    if (line.empty() || line[0] == '[' || line.rfind("Section", 0) == 0 || line.find(".svp") != std::string::npos) continue;
+    std::istringstream f(line);
+    SoundSpeedSample s;
+    if (f >> s.depth_m >> s.speed_mps) out.push_back(s);
+  }
+  return out;
+}
+
+// A cast of 2018 (CIDCO's test data): 96 samples over 10.4 m, 1 to 22 cm apart, the speed
+// jumping up and down by up to 2.85 m/s between neighbours (gradients of -18 to +41 per second,
+// five layers of zero). Each layer's arc against Simpson's integration of the ray equations, with its own
+// linear interpolation of the samples (calmon's speed_at not used): x to 1e-9 m and t to 1e-13 s
+// over 10 m of depth (measured: 2e-11 m and 9e-15 s, Simpson's error with 4e5 steps of 2.5e-5 m,
+// most kinks between them); launch angles up to 80 degrees, where the ray runs 5.7 times further
+// than it sinks.
+TEST(SoundSpeed, ARealCastsManyLayersMatchTheIntegratedRay) {
+  const std::vector<SoundSpeedSample> cast = read_caris_svp(CALMON_REAL_DATA_DIR "/cidco-SVP-0.svp");
+  ASSERT_EQ(cast.size(), 96u);
+  EXPECT_DOUBLE_EQ(cast.front().depth_m, 0.03);
+  EXPECT_DOUBLE_EQ(cast.back().speed_mps, 1455.48);
+  const SoundSpeedProfile svp(cast);
+  auto speed = [&](double z) {
+    if (z <= cast.front().depth_m) return cast.front().speed_mps;
+    if (z >= cast.back().depth_m) return cast.back().speed_mps;
+    std::size_t k = 1;
+    while (cast[k].depth_m < z) ++k;
+    const SoundSpeedSample &a = cast[k - 1], &b = cast[k];
+    return a.speed_mps + (b.speed_mps - a.speed_mps) * (z - a.depth_m) / (b.depth_m - a.depth_m);
+  };
+  const double z0 = 0.3, z1 = 10.3;
+  for (double angle : {0.0, 20.0, 45.0, 65.0, 80.0}) {
+    const double p = std::sin(angle * kDeg) / speed(z0);
+    auto fx = [&](double z) {
+      const double s = p * speed(z);
+      return s / std::sqrt(1.0 - s * s);
+    };
+    auto ft = [&](double z) {
+      const double c = speed(z), s = p * c;
+      return 1.0 / (c * std::sqrt(1.0 - s * s));
+    };
+    constexpr int kSteps = 400'000;
+    const double h = (z1 - z0) / kSteps;
+    double x = fx(z0) + fx(z1), t = ft(z0) + ft(z1);
+    for (int i = 1; i < kSteps; ++i) {
+      const double w = (i % 2 == 1) ? 4.0 : 2.0;
+      x += w * fx(z0 + i * h);
+      t += w * ft(z0 + i * h);
+    }
+    x *= h / 3.0;
+    t *= h / 3.0;
+    const auto at = svp.trace_to_depth(z0, angle * kDeg, z1);
+    ASSERT_TRUE(at) << angle;
+    EXPECT_NEAR(at->horizontal_m, x, 1e-9) << angle;
+    EXPECT_NEAR(at->time_s, t, 1e-13) << angle;
+    EXPECT_NEAR(std::sin(at->angle_rad), p * speed(z1), 1e-14) << angle;  // Snell
+    // Traced for that time instead: the same place (the bisection stops at 1e-7 m of depth, 5.7
+    // times that across at 80 degrees; measured 1.2e-7 m).
+    const auto back = svp.trace_for_time(z0, angle * kDeg, t);
+    ASSERT_TRUE(back) << angle;
+    EXPECT_NEAR(back->depth_m, z1, 1e-6) << angle;
+    EXPECT_NEAR(back->horizontal_m, x, 1e-6) << angle;
+  }
 }
 
 }  // namespace
