@@ -178,6 +178,23 @@ p = r["parameters"]["boresight_roll"]
 assert abs(p["value"] - 5.0) < 4 * p["sigma"], p
 print("sound-speed fit ok:", s)
 PY
+# The same profile as a CARIS SVP file (one cast, CRLF line ends as CARIS writes them): the same
+# result to the last digit of the JSON but the time taken.
+{
+  printf '[SVP_VERSION_2]\r\nsvp.svp\r\nSection 2024-100 12:00:00 45:00:00 -64:00:00\r\n'
+  tail -n +2 "$dir/svp/svp.csv" | tr ',' ' ' | sed 's/$/\r/'
+} >"$dir/svp/svp.svp"
+"$calmon" calibrate --config "$dir/svp/calmon.toml" --ins "$dir/svp/ins.csv" --pings "$dir/svp/pings.csv" \
+  --svp "$dir/svp/svp.svp" --fit-sound-speed --json >"$dir/svp_caris.json"
+python3 - "$dir/svp.json" "$dir/svp_caris.json" <<'PY'
+import json, sys
+a, b = (json.load(open(f)) for f in sys.argv[1:3])
+for r in (a, b):
+    for k in ("pass_seconds", "seconds_per_pass", "wall_seconds", "seconds"):
+        r.pop(k, None)
+assert a["parameters"] == b["parameters"] and a["steering_sound_speed"] == b["steering_sound_speed"], "CARIS SVP differs"
+print("CARIS SVP ok")
+PY
 if "$calmon" calibrate --config "$dir/mb/calmon.toml" --ins "$dir/mb/ins.csv" --pings "$dir/mb/pings.csv" --fit-sound-speed 2>"$dir/err"; then exit 1; fi
 grep -q "needs two-way travel times" "$dir/err"
 # pings.csv needs the fan model; --returns and --pings exclude each other.

@@ -16,6 +16,7 @@
 #include <fstream>
 #include <memory>
 #include <numbers>
+#include <sstream>
 #include <thread>
 
 namespace calmon {
@@ -787,6 +788,79 @@ TEST(RealSbet, TheTrajectorysBodyRatesAreTheOnesTheInsRecorded) {
     EXPECT_NEAR(at.pitch_rad, want[i][8], 1e-12);
     EXPECT_NEAR(at.heading_rad, want[i][9] - want[i][10], 1e-12);
   }
+}
+
+// A real cast in CARIS SVP format (CIDCO's SVP-0.svp): read as its 96 depth/speed pairs, by
+// read_svp's detection too; the same bytes with CRLF line ends read the same.
+TEST(RealSvp, ACarisCastIsReadAsItsSamples) {
+  const fs::path file = kRealData / "cidco-SVP-0.svp";
+  // The pairs as the file's text gives them (this test's own reading: lines 4 on, two numbers).
+  std::vector<std::pair<double, double>> want;
+  {
+    std::ifstream in(file);
+    std::string line;
+    for (int n = 1; std::getline(in, line); ++n) {
+      if (n <= 3) continue;
+      std::istringstream f(line);
+      double d = 0, c = 0;
+      ASSERT_TRUE(f >> d >> c) << n;
+      want.emplace_back(d, c);
+    }
+  }
+  ASSERT_EQ(want.size(), 96u);
+  for (const SoundSpeedProfile& svp : {read_caris_svp(file), read_svp(file)}) {
+    ASSERT_EQ(svp.samples().size(), want.size());
+    for (std::size_t i = 0; i < want.size(); ++i) {
+      EXPECT_EQ(svp.samples()[i].depth_m, want[i].first) << i;
+      EXPECT_EQ(svp.samples()[i].speed_mps, want[i].second) << i;
+    }
+  }
+  const fs::path d = temp_dir();
+  {
+    std::ifstream in(file);
+    std::ofstream out(d / "crlf.svp", std::ios::binary);
+    for (std::string line; std::getline(in, line);) out << line << "\r\n";
+  }
+  const SoundSpeedProfile crlf = read_svp(d / "crlf.svp");
+  ASSERT_EQ(crlf.samples().size(), want.size());
+  EXPECT_EQ(crlf.samples().back().speed_mps, want.back().second);
+  fs::remove_all(d);
+}
+
+// A CARIS SVP file that calmon cannot use is refused with the file, the line and what is wrong;
+// one of several casts is not chosen silently.
+TEST(Replay, CarisSvpErrorsNameTheLineAndSeveralCastsAreRefused) {
+  const fs::path d = temp_dir();
+  auto write = [&](const char* name, const std::string& text) {
+    std::ofstream(d / name, std::ios::binary) << text;
+    return d / name;
+  };
+  const std::string head = "[SVP_VERSION_2]\ncast.svp\nSection 2018-298 15:12:46 0:0:0 0:0:0\n";
+  const auto two = write("two.svp", head + "0.5 1450\n10 1455\nSection 2018-298 18:40:02 0:0:0 0:0:0\n0.5 1451\n12 1456\n");
+  const std::string e2 = error_of([&] { read_svp(two); });
+  EXPECT_NE(e2.find("two.svp: 2 casts; calmon refracts a run through one profile"), std::string::npos) << e2;
+  EXPECT_NE(e2.find("line 3: Section 2018-298 15:12:46"), std::string::npos) << e2;
+  EXPECT_NE(e2.find("line 6: Section 2018-298 18:40:02"), std::string::npos) << e2;
+  const auto up = write("up.svp", head + "0.5 1450\n10 1455\n9.5 1455.1\n");
+  EXPECT_NE(error_of([&] { read_svp(up); }).find("up.svp:6: depths must increase"), std::string::npos);
+  const auto nan = write("nan.svp", head + "0.5 x1450\n");
+  EXPECT_NE(error_of([&] { read_svp(nan); }).find("nan.svp:4: sound speed 'x1450' is not a number"), std::string::npos);
+  const auto slow = write("slow.svp", head + "0.5 340\n");
+  EXPECT_NE(error_of([&] { read_svp(slow); }).find("slow.svp:4: speed: expected 1000 to 2000 m/s"), std::string::npos);
+  const auto one = write("one.svp", head + "0.5\n");
+  EXPECT_NE(error_of([&] { read_svp(one); }).find("one.svp:4: expected a depth and a sound speed"), std::string::npos);
+  const auto early = write("early.svp", "[SVP_VERSION_2]\ncast.svp\n0.5 1450\n");
+  EXPECT_NE(error_of([&] { read_svp(early); }).find("early.svp:3: samples before the first Section line"), std::string::npos);
+  const auto none = write("none.svp", head);
+  EXPECT_NE(error_of([&] { read_svp(none); }).find("none.svp: no sound-speed samples"), std::string::npos);
+  EXPECT_NE(error_of([&] { read_caris_svp(write("csv.svp", "depth_m,sound_speed_mps\n0,1500\n")); })
+                .find("csv.svp:1: expected [SVP_VERSION_1] or [SVP_VERSION_2]"),
+            std::string::npos);
+  // Without the CARIS header read_svp reads svp.csv.
+  const SoundSpeedProfile csv = read_svp(write("p.csv", "depth_m,sound_speed_mps\n0,1500\n20,1490\n"));
+  ASSERT_EQ(csv.samples().size(), 2u);
+  EXPECT_EQ(csv.samples()[1].speed_mps, 1490.0);
+  fs::remove_all(d);
 }
 
 }  // namespace

@@ -332,7 +332,7 @@ int calibrate(const CalibrateArgs& a) {
   if (pings.twtt_s.empty()) {
     r = calibrate_batch(*sensor, traj, pings.beams, preparation_options(cfg), options, &data);
   } else {
-    const SoundSpeedProfile svp = a.svp.empty() ? SoundSpeedProfile::uniform(cfg.sound_speed_mps) : read_svp_csv(a.svp);
+    const SoundSpeedProfile svp = a.svp.empty() ? SoundSpeedProfile::uniform(cfg.sound_speed_mps) : read_svp(a.svp);
     if (a.fit_sound_speed) {
       steering = fit_steering_error(*sensor, traj, pings.beams, pings.twtt_s, svp, cfg.transducer_draft_m,
                                     preparation_options(cfg), options, cfg.steering_sound_speed_error_mps, 1.0,
@@ -555,7 +555,7 @@ int main(int argc, char** argv) {
   cal->add_option("--las-epsg", ca.las_epsg, "The LAS file's CRS as an EPSG code, when it names none (4326, 4979, 326zz, 327zz)");
   cal->add_option("--las-height-offset-m", ca.las_height_offset_m,
                   "Added to the LAS heights to make them ellipsoidal (the geoid height for an orthometric file)");
-  cal->add_option("--svp", ca.svp, "Sound-velocity profile, svp.csv, to refract the pings' twtt_s")->check(CLI::ExistingFile);
+  cal->add_option("--svp", ca.svp, "Sound-velocity profile (svp.csv, or a CARIS .svp of one cast) to refract the pings' twtt_s")->check(CLI::ExistingFile);
   cal->add_option("--gps-week", ca.gps_week,
                   "GPS week of the SBET's time of week (added to ins.sbet_time_offset_s, exactly)")
       ->check(CLI::Range(0, 14000));

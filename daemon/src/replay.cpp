@@ -27,6 +27,7 @@
 #include <numbers>
 #include <string>
 #include <sstream>
+#include <tuple>
 
 namespace calmon {
 namespace {
@@ -474,6 +475,79 @@ SoundSpeedProfile read_svp_csv(const std::filesystem::path& file) {
   return SoundSpeedProfile(std::move(samples));
 }
 
+namespace {
+// The checks svp.csv makes, for a sample of either format.
+const char* svp_sample_problem(const SoundSpeedSample& s, const std::vector<SoundSpeedSample>& before) {
+  if (!(s.speed_mps > 1000.0 && s.speed_mps < 2000.0)) return "speed: expected 1000 to 2000 m/s";
+  if (!(s.depth_m > -100.0 && s.depth_m < 12000.0)) return "depth: expected -100 to 12000 m";
+  if (!before.empty() && !(s.depth_m > before.back().depth_m)) return "depths must increase (a cast's upcast: keep the downcast)";
+  return nullptr;
+}
+
+bool starts_caris(const std::string& line) { return line.rfind("[SVP_VERSION_", 0) == 0; }
+}  // namespace
+
+SoundSpeedProfile read_caris_svp(const std::filesystem::path& file) {
+  std::ifstream in(file, std::ios::binary);
+  if (!in) throw ReplayError(file.string() + ": cannot open");
+  auto bad = [&](unsigned line, const std::string& why) {
+    return ReplayError(file.string() + ":" + std::to_string(line) + ": " + why);
+  };
+  std::vector<SoundSpeedSample> samples;
+  std::vector<std::string> sections;  // "line N: Section ..."
+  std::string line;
+  unsigned n = 0;
+  while (std::getline(in, line)) {
+    ++n;
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (line.size() > 4096) throw bad(n, "a line of over 4096 characters: not a CARIS SVP file");
+    if (n == 1) {
+      if (!starts_caris(line)) throw bad(n, "expected [SVP_VERSION_1] or [SVP_VERSION_2], not a CARIS SVP file");
+      continue;
+    }
+    if (n == 2) continue;  // the file's own name
+    const std::size_t first = line.find_first_not_of(" \t");
+    if (first == std::string::npos) continue;
+    if (line.compare(first, 7, "Section") == 0) {
+      sections.push_back("line " + std::to_string(n) + ": " + line.substr(first, 80));
+      continue;
+    }
+    if (sections.empty()) throw bad(n, "samples before the first Section line");
+    if (sections.size() > 1) continue;  // refused below, with every cast's Section line
+    // "depth speed", separated by spaces or tabs (CARIS writes no more columns in these files).
+    std::istringstream fields(line);
+    std::string d, c, extra;
+    fields >> d >> c;
+    if (c.empty()) throw bad(n, "expected a depth and a sound speed, got '" + line.substr(0, 80) + "'");
+    double depth = 0, speed = 0;
+    for (auto [text, value, what] : {std::tuple{&d, &depth, "depth"}, std::tuple{&c, &speed, "sound speed"}}) {
+      const char* b = text->data();
+      const auto [p, ec] = std::from_chars(b, b + text->size(), *value);
+      if (ec != std::errc() || p != b + text->size() || !std::isfinite(*value)) {
+        throw bad(n, std::string(what) + " '" + text->substr(0, 40) + "' is not a number");
+      }
+    }
+    const SoundSpeedSample s{depth, speed};
+    if (const char* why = svp_sample_problem(s, samples)) throw bad(n, why);
+    samples.push_back(s);
+  }
+  if (n == 0) throw ReplayError(file.string() + ": empty, not a CARIS SVP file");
+  if (sections.size() > 1) {
+    std::string list;
+    for (const auto& x : sections) list += "\n  " + x;
+    throw ReplayError(file.string() + ": " + std::to_string(sections.size()) +
+                      " casts; calmon refracts a run through one profile: give a file of the one that fits the pings" + list);
+  }
+  if (samples.empty()) throw ReplayError(file.string() + ": no sound-speed samples");
+  return SoundSpeedProfile(std::move(samples));
+}
+
+SoundSpeedProfile read_svp(const std::filesystem::path& file) {
+  std::ifstream in(file, std::ios::binary);
+  std::string first;
+  if (in && std::getline(in, first) && starts_caris(first)) return read_caris_svp(file);
+  return read_svp_csv(file);
+}
 
 namespace {
 constexpr int kSbetFields = 17;

@@ -70,6 +70,13 @@ PingsFile read_pings_csv(const std::filesystem::path& file, const TimeSelection&
 /// svp.csv: depth_m (below the water surface, increasing), sound_speed_mps.
 SoundSpeedProfile read_svp_csv(const std::filesystem::path& file);
 void write_svp_csv(const std::filesystem::path& file, const SoundSpeedProfile& svp);
+/// A CARIS SVP file (`[SVP_VERSION_1]` or `[SVP_VERSION_2]`, then the file's name, then per cast
+/// a `Section` line followed by "depth speed" lines: depth in metres below the surface, speed in
+/// m/s). One cast: a run refracts through one profile, so a file of several is refused with
+/// their Section lines. Errors name the file and the line.
+SoundSpeedProfile read_caris_svp(const std::filesystem::path& file);
+/// svp.csv, or a CARIS SVP file when its first line says so.
+SoundSpeedProfile read_svp(const std::filesystem::path& file);
 /// SBET: 17 little-endian float64 per record (time of week s, lat, lon rad, height m, 3 velocities,
 /// roll, pitch, platform heading, wander angle rad, 3 accelerations, 3 angular rates). Heading is
 /// platform heading minus wander angle. time_offset_s is added to the time of week.
