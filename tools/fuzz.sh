@@ -9,7 +9,7 @@ here=$(cd "$(dirname "$0")/.." && pwd)
 seconds=${1:-30}
 shift || true
 harnesses=("$@")
-[ ${#harnesses[@]} -gt 0 ] || harnesses=(config ins_csv returns_csv pings_csv sbet las samples history)
+[ ${#harnesses[@]} -gt 0 ] || harnesses=(config ins_csv returns_csv pings_csv caris_svp sbet las samples history)
 cd "$here"
 b=${CALMON_FUZZ_BUILD:-build-fuzz}
 if [ ! -f "$b/CMakeCache.txt" ]; then
