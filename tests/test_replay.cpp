@@ -828,7 +828,7 @@ TEST(RealSvp, ACarisCastIsReadAsItsSamples) {
 }
 
 // A CARIS SVP file that calmon cannot use is refused with the file, the line and what is wrong;
-// one of several casts is not chosen silently.
+// one of several casts is not chosen silently, and each can be chosen.
 TEST(Replay, CarisSvpErrorsNameTheLineAndSeveralCastsAreRefused) {
   const fs::path d = temp_dir();
   auto write = [&](const char* name, const std::string& text) {
@@ -838,9 +838,19 @@ TEST(Replay, CarisSvpErrorsNameTheLineAndSeveralCastsAreRefused) {
   const std::string head = "[SVP_VERSION_2]\ncast.svp\nSection 2018-298 15:12:46 0:0:0 0:0:0\n";
   const auto two = write("two.svp", head + "0.5 1450\n10 1455\nSection 2018-298 18:40:02 0:0:0 0:0:0\n0.5 1451\n12 1456\n");
   const std::string e2 = error_of([&] { read_svp(two); });
-  EXPECT_NE(e2.find("two.svp: 2 casts; calmon refracts a run through one profile"), std::string::npos) << e2;
-  EXPECT_NE(e2.find("line 3: Section 2018-298 15:12:46"), std::string::npos) << e2;
-  EXPECT_NE(e2.find("line 6: Section 2018-298 18:40:02"), std::string::npos) << e2;
+  EXPECT_NE(e2.find("two.svp: 2 casts; calmon refracts a run through one profile: choose the one that fits the pings (--svp-cast K)"),
+            std::string::npos)
+      << e2;
+  EXPECT_NE(e2.find("cast 1, line 3: Section 2018-298 15:12:46"), std::string::npos) << e2;
+  EXPECT_NE(e2.find("cast 2, line 6: Section 2018-298 18:40:02"), std::string::npos) << e2;
+  // Chosen, each cast is read as its own samples; one beyond the file's is refused, listed.
+  const SoundSpeedProfile first = read_svp(two, 1), second = read_svp(two, 2);
+  ASSERT_EQ(first.samples().size(), 2u);
+  ASSERT_EQ(second.samples().size(), 2u);
+  EXPECT_EQ(first.samples()[1].depth_m, 10.0);
+  EXPECT_EQ(second.samples()[0].speed_mps, 1451.0);
+  EXPECT_EQ(second.samples()[1].depth_m, 12.0);
+  EXPECT_NE(error_of([&] { read_svp(two, 3); }).find("two.svp: 2 casts; no cast 3\n  cast 1, line 3"), std::string::npos);
   const auto up = write("up.svp", head + "0.5 1450\n10 1455\n9.5 1455.1\n");
   EXPECT_NE(error_of([&] { read_svp(up); }).find("up.svp:6: depths must increase"), std::string::npos);
   const auto nan = write("nan.svp", head + "0.5 x1450\n");
@@ -860,6 +870,7 @@ TEST(Replay, CarisSvpErrorsNameTheLineAndSeveralCastsAreRefused) {
   const SoundSpeedProfile csv = read_svp(write("p.csv", "depth_m,sound_speed_mps\n0,1500\n20,1490\n"));
   ASSERT_EQ(csv.samples().size(), 2u);
   EXPECT_EQ(csv.samples()[1].speed_mps, 1490.0);
+  EXPECT_NE(error_of([&] { read_svp(d / "p.csv", 2); }).find("p.csv: an svp.csv is one profile; no cast 2"), std::string::npos);
   fs::remove_all(d);
 }
 

@@ -38,6 +38,7 @@ namespace {
 
 struct CalibrateArgs {
   fs::path config, ins, sbet, returns, pings, svp, las, smrmsg;
+  int svp_cast = 0;  // a CARIS SVP file's cast, from 1 (0: its only one)
   std::optional<int> las_epsg;
   double las_height_offset_m = 0.0;
   bool json = false;
@@ -332,7 +333,7 @@ int calibrate(const CalibrateArgs& a) {
   if (pings.twtt_s.empty()) {
     r = calibrate_batch(*sensor, traj, pings.beams, preparation_options(cfg), options, &data);
   } else {
-    const SoundSpeedProfile svp = a.svp.empty() ? SoundSpeedProfile::uniform(cfg.sound_speed_mps) : read_svp(a.svp);
+    const SoundSpeedProfile svp = a.svp.empty() ? SoundSpeedProfile::uniform(cfg.sound_speed_mps) : read_svp(a.svp, a.svp_cast);
     if (a.fit_sound_speed) {
       steering = fit_steering_error(*sensor, traj, pings.beams, pings.twtt_s, svp, cfg.transducer_draft_m,
                                     preparation_options(cfg), options, cfg.steering_sound_speed_error_mps, 1.0,
@@ -555,7 +556,9 @@ int main(int argc, char** argv) {
   cal->add_option("--las-epsg", ca.las_epsg, "The LAS file's CRS as an EPSG code, when it names none (4326, 4979, 326zz, 327zz)");
   cal->add_option("--las-height-offset-m", ca.las_height_offset_m,
                   "Added to the LAS heights to make them ellipsoidal (the geoid height for an orthometric file)");
-  cal->add_option("--svp", ca.svp, "Sound-velocity profile (svp.csv, or a CARIS .svp of one cast) to refract the pings' twtt_s")->check(CLI::ExistingFile);
+  auto* svp_option =
+      cal->add_option("--svp", ca.svp, "Sound-velocity profile (svp.csv, or a CARIS .svp) to refract the pings' twtt_s")->check(CLI::ExistingFile);
+  cal->add_option("--svp-cast", ca.svp_cast, "Which cast of a CARIS .svp of several (from 1)")->check(CLI::PositiveNumber)->needs(svp_option);
   cal->add_option("--gps-week", ca.gps_week,
                   "GPS week of the SBET's time of week (added to ins.sbet_time_offset_s, exactly)")
       ->check(CLI::Range(0, 14000));

@@ -487,7 +487,8 @@ const char* svp_sample_problem(const SoundSpeedSample& s, const std::vector<Soun
 bool starts_caris(const std::string& line) { return line.rfind("[SVP_VERSION_", 0) == 0; }
 }  // namespace
 
-SoundSpeedProfile read_caris_svp(const std::filesystem::path& file) {
+SoundSpeedProfile read_caris_svp(const std::filesystem::path& file, int cast) {
+  if (cast < 0) throw ReplayError(file.string() + ": cast " + std::to_string(cast) + ": casts count from 1");
   std::ifstream in(file, std::ios::binary);
   if (!in) throw ReplayError(file.string() + ": cannot open");
   auto bad = [&](unsigned line, const std::string& why) {
@@ -513,7 +514,9 @@ SoundSpeedProfile read_caris_svp(const std::filesystem::path& file) {
       continue;
     }
     if (sections.empty()) throw bad(n, "samples before the first Section line");
-    if (sections.size() > 1) continue;  // refused below, with every cast's Section line
+    // Only the cast wanted is read (without a choice, the first: a file of several is refused
+    // below, with every cast's Section line).
+    if (static_cast<int>(sections.size()) != std::max(cast, 1)) continue;
     // "depth speed", separated by spaces or tabs (CARIS writes no more columns in these files).
     std::istringstream fields(line);
     std::string d, c, extra;
@@ -532,20 +535,23 @@ SoundSpeedProfile read_caris_svp(const std::filesystem::path& file) {
     samples.push_back(s);
   }
   if (n == 0) throw ReplayError(file.string() + ": empty, not a CARIS SVP file");
-  if (sections.size() > 1) {
+  if ((cast == 0 && sections.size() > 1) || cast > static_cast<int>(sections.size())) {
     std::string list;
-    for (const auto& x : sections) list += "\n  " + x;
-    throw ReplayError(file.string() + ": " + std::to_string(sections.size()) +
-                      " casts; calmon refracts a run through one profile: give a file of the one that fits the pings" + list);
+    for (std::size_t k = 0; k < sections.size(); ++k) list += "\n  cast " + std::to_string(k + 1) + ", " + sections[k];
+    throw ReplayError(file.string() + ": " + std::to_string(sections.size()) + (sections.size() == 1 ? " cast" : " casts") +
+                      (cast == 0 ? "; calmon refracts a run through one profile: choose the one that fits the pings (--svp-cast K)"
+                                 : "; no cast " + std::to_string(cast)) +
+                      list);
   }
   if (samples.empty()) throw ReplayError(file.string() + ": no sound-speed samples");
   return SoundSpeedProfile(std::move(samples));
 }
 
-SoundSpeedProfile read_svp(const std::filesystem::path& file) {
+SoundSpeedProfile read_svp(const std::filesystem::path& file, int cast) {
   std::ifstream in(file, std::ios::binary);
   std::string first;
-  if (in && std::getline(in, first) && starts_caris(first)) return read_caris_svp(file);
+  if (in && std::getline(in, first) && starts_caris(first)) return read_caris_svp(file, cast);
+  if (cast > 1) throw ReplayError(file.string() + ": an svp.csv is one profile; no cast " + std::to_string(cast));
   return read_svp_csv(file);
 }
 

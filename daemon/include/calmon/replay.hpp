@@ -72,11 +72,13 @@ SoundSpeedProfile read_svp_csv(const std::filesystem::path& file);
 void write_svp_csv(const std::filesystem::path& file, const SoundSpeedProfile& svp);
 /// A CARIS SVP file (`[SVP_VERSION_1]` or `[SVP_VERSION_2]`, then the file's name, then per cast
 /// a `Section` line followed by "depth speed" lines: depth in metres below the surface, speed in
-/// m/s). One cast: a run refracts through one profile, so a file of several is refused with
-/// their Section lines. Errors name the file and the line.
-SoundSpeedProfile read_caris_svp(const std::filesystem::path& file);
-/// svp.csv, or a CARIS SVP file when its first line says so.
-SoundSpeedProfile read_svp(const std::filesystem::path& file);
+/// m/s). A run refracts through one profile: `cast` (1-based) picks one of several; 0 takes the
+/// file's only cast and refuses a file of several, listing their Section lines. Errors name the
+/// file and the line.
+SoundSpeedProfile read_caris_svp(const std::filesystem::path& file, int cast = 0);
+/// svp.csv, or a CARIS SVP file when its first line says so (cast: as read_caris_svp; an svp.csv
+/// is one profile, cast 0 or 1).
+SoundSpeedProfile read_svp(const std::filesystem::path& file, int cast = 0);
 /// SBET: 17 little-endian float64 per record (time of week s, lat, lon rad, height m, 3 velocities,
 /// roll, pitch, platform heading, wander angle rad, 3 accelerations, 3 angular rates). Heading is
 /// platform heading minus wander angle. time_offset_s is added to the time of week.
