@@ -22,26 +22,32 @@ SoundSpeedProfile summer() {
 }
 
 // x(z) and t(z) by Simpson integration of dx/dz = tan(theta), dt/dz = 1 / (c cos(theta)) with
-// sin(theta) = p c(z): no closed form involved.
-RayPoint integrate(const SoundSpeedProfile& svp, double z0, double launch, double z1) {
-  const double p = std::sin(launch) / svp.speed_at(z0);
+// sin(theta) = p c(z): no closed form involved. `steps` even.
+template <class Speed>
+RayPoint integrate_ray(const Speed& speed, double z0, double launch, double z1, int steps) {
+  const double p = std::sin(launch) / speed(z0);
   auto fx = [&](double z) {
-    const double s = p * svp.speed_at(z);
+    const double s = p * speed(z);
     return s / std::sqrt(1.0 - s * s);
   };
   auto ft = [&](double z) {
-    const double c = svp.speed_at(z), s = p * c;
+    const double c = speed(z), s = p * c;
     return 1.0 / (c * std::sqrt(1.0 - s * s));
   };
-  constexpr int kSteps = 200'000;  // even; the profile's kinks fall on 1e-4 m steps or near them
-  const double h = (z1 - z0) / kSteps;
+  const double h = (z1 - z0) / steps;
   double x = fx(z0) + fx(z1), t = ft(z0) + ft(z1);
-  for (int i = 1; i < kSteps; ++i) {
+  for (int i = 1; i < steps; ++i) {
     const double w = (i % 2 == 1) ? 4.0 : 2.0;
     x += w * fx(z0 + i * h);
     t += w * ft(z0 + i * h);
   }
-  return {x * h / 3.0, z1, t * h / 3.0, std::asin(p * svp.speed_at(z1))};
+  return {x * h / 3.0, z1, t * h / 3.0, std::asin(p * speed(z1))};
+}
+
+// The same through a profile's own speeds, with 2e5 steps (the profile's kinks fall on 1e-4 m
+// steps or near them).
+RayPoint integrate(const SoundSpeedProfile& svp, double z0, double launch, double z1) {
+  return integrate_ray([&](double z) { return svp.speed_at(z); }, z0, launch, z1, 200'000);
 }
 
 TEST(SoundSpeed, UniformColumnIsAStraightRay) {
@@ -153,24 +159,8 @@ TEST(SoundSpeed, ARealCastsManyLayersMatchTheIntegratedRay) {
   const double z0 = 0.3, z1 = 10.3;
   for (double angle : {0.0, 20.0, 45.0, 65.0, 80.0}) {
     const double p = std::sin(angle * kDeg) / speed(z0);
-    auto fx = [&](double z) {
-      const double s = p * speed(z);
-      return s / std::sqrt(1.0 - s * s);
-    };
-    auto ft = [&](double z) {
-      const double c = speed(z), s = p * c;
-      return 1.0 / (c * std::sqrt(1.0 - s * s));
-    };
-    constexpr int kSteps = 400'000;
-    const double h = (z1 - z0) / kSteps;
-    double x = fx(z0) + fx(z1), t = ft(z0) + ft(z1);
-    for (int i = 1; i < kSteps; ++i) {
-      const double w = (i % 2 == 1) ? 4.0 : 2.0;
-      x += w * fx(z0 + i * h);
-      t += w * ft(z0 + i * h);
-    }
-    x *= h / 3.0;
-    t *= h / 3.0;
+    const RayPoint ref = integrate_ray(speed, z0, angle * kDeg, z1, 400'000);
+    const double x = ref.horizontal_m, t = ref.time_s;
     const auto at = svp.trace_to_depth(z0, angle * kDeg, z1);
     ASSERT_TRUE(at) << angle;
     EXPECT_NEAR(at->horizontal_m, x, 1e-9) << angle;
