@@ -476,7 +476,7 @@ SoundSpeedProfile read_svp_csv(const std::filesystem::path& file) {
 }
 
 namespace {
-// The checks svp.csv makes, for a sample of either format.
+// The checks read_svp_csv makes of each row, for a CARIS cast's sample.
 const char* svp_sample_problem(const SoundSpeedSample& s, const std::vector<SoundSpeedSample>& before) {
   if (!(s.speed_mps > 1000.0 && s.speed_mps < 2000.0)) return "speed: expected 1000 to 2000 m/s";
   if (!(s.depth_m > -100.0 && s.depth_m < 12000.0)) return "depth: expected -100 to 12000 m";
@@ -519,7 +519,7 @@ SoundSpeedProfile read_caris_svp(const std::filesystem::path& file, int cast) {
     if (static_cast<int>(sections.size()) != std::max(cast, 1)) continue;
     // "depth speed", separated by spaces or tabs (CARIS writes no more columns in these files).
     std::istringstream fields(line);
-    std::string d, c, extra;
+    std::string d, c;
     fields >> d >> c;
     if (c.empty()) throw bad(n, "expected a depth and a sound speed, got '" + line.substr(0, 80) + "'");
     double depth = 0, speed = 0;
