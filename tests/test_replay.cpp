@@ -852,11 +852,11 @@ TEST(Replay, CarisSvpErrorsNameTheLineAndSeveralCastsAreRefused) {
   EXPECT_EQ(second.samples()[1].depth_m, 12.0);
   EXPECT_NE(error_of([&] { read_svp(two, 3); }).find("two.svp: 2 casts; no cast 3\n  cast 1, line 3"), std::string::npos);
   const auto up = write("up.svp", head + "0.5 1450\n10 1455\n9.5 1455.1\n");
-  EXPECT_NE(error_of([&] { read_svp(up); }).find("up.svp:6: depths must increase"), std::string::npos);
+  EXPECT_NE(error_of([&] { read_svp(up); }).find("up.svp:6: depth: depths must increase (an upcast: keep the downcast)"), std::string::npos);
   const auto nan = write("nan.svp", head + "0.5 x1450\n");
   EXPECT_NE(error_of([&] { read_svp(nan); }).find("nan.svp:4: sound speed 'x1450' is not a number"), std::string::npos);
   const auto slow = write("slow.svp", head + "0.5 340\n");
-  EXPECT_NE(error_of([&] { read_svp(slow); }).find("slow.svp:4: speed: expected 1000 to 2000 m/s"), std::string::npos);
+  EXPECT_NE(error_of([&] { read_svp(slow); }).find("slow.svp:4: sound speed: expected 1000 to 2000 m/s"), std::string::npos);
   const auto one = write("one.svp", head + "0.5\n");
   EXPECT_NE(error_of([&] { read_svp(one); }).find("one.svp:4: expected a depth and a sound speed"), std::string::npos);
   const auto early = write("early.svp", "[SVP_VERSION_2]\ncast.svp\n0.5 1450\n");

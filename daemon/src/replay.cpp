@@ -454,6 +454,24 @@ PingsFile read_pings_csv(const std::filesystem::path& file, const TimeSelection&
   return out;
 }
 
+namespace {
+// What is wrong with a profile's next sample, or nullopt: svp.csv's column and a CARIS file's
+// name for the value, and why.
+struct SvpSampleProblem {
+  std::string_view column, name, why;
+};
+std::optional<SvpSampleProblem> svp_sample_problem(const SoundSpeedSample& s, const std::vector<SoundSpeedSample>& before) {
+  if (!(s.speed_mps > 1000.0 && s.speed_mps < 2000.0)) return SvpSampleProblem{"sound_speed_mps", "sound speed", "expected 1000 to 2000 m/s"};
+  if (!(s.depth_m > -100.0 && s.depth_m < 12000.0)) return SvpSampleProblem{"depth_m", "depth", "expected -100 to 12000 m"};
+  if (!before.empty() && !(s.depth_m > before.back().depth_m)) {
+    return SvpSampleProblem{"depth_m", "depth", "depths must increase (an upcast: keep the downcast)"};
+  }
+  return std::nullopt;
+}
+
+bool starts_caris(const std::string& line) { return line.rfind("[SVP_VERSION_", 0) == 0; }
+}  // namespace
+
 SoundSpeedProfile read_svp_csv(const std::filesystem::path& file) {
   std::vector<SoundSpeedSample> samples;
   try {
@@ -463,9 +481,7 @@ SoundSpeedProfile read_svp_csv(const std::filesystem::path& file) {
     while (in.read_row(d, c)) {
       const unsigned line = in.get_file_line();
       SoundSpeedSample s{number(d, file, line, "depth_m"), number(c, file, line, "sound_speed_mps")};
-      if (!(s.speed_mps > 1000.0 && s.speed_mps < 2000.0)) fail(file, line, "sound_speed_mps", "expected 1000 to 2000 m/s");
-      if (!(s.depth_m > -100.0 && s.depth_m < 12000.0)) fail(file, line, "depth_m", "expected -100 to 12000 m");
-      if (!samples.empty() && !(s.depth_m > samples.back().depth_m)) fail(file, line, "depth_m", "depths must increase");
+      if (const auto p = svp_sample_problem(s, samples)) fail(file, line, p->column, std::string(p->why));
       samples.push_back(s);
     }
   } catch (const io::error::base& e) {
@@ -475,17 +491,6 @@ SoundSpeedProfile read_svp_csv(const std::filesystem::path& file) {
   return SoundSpeedProfile(std::move(samples));
 }
 
-namespace {
-// The checks read_svp_csv makes of each row, for a CARIS cast's sample.
-const char* svp_sample_problem(const SoundSpeedSample& s, const std::vector<SoundSpeedSample>& before) {
-  if (!(s.speed_mps > 1000.0 && s.speed_mps < 2000.0)) return "speed: expected 1000 to 2000 m/s";
-  if (!(s.depth_m > -100.0 && s.depth_m < 12000.0)) return "depth: expected -100 to 12000 m";
-  if (!before.empty() && !(s.depth_m > before.back().depth_m)) return "depths must increase (a cast's upcast: keep the downcast)";
-  return nullptr;
-}
-
-bool starts_caris(const std::string& line) { return line.rfind("[SVP_VERSION_", 0) == 0; }
-}  // namespace
 
 SoundSpeedProfile read_caris_svp(const std::filesystem::path& file, int cast) {
   if (cast < 0) throw ReplayError(file.string() + ": cast " + std::to_string(cast) + ": casts count from 1");
@@ -531,7 +536,7 @@ SoundSpeedProfile read_caris_svp(const std::filesystem::path& file, int cast) {
       }
     }
     const SoundSpeedSample s{depth, speed};
-    if (const char* why = svp_sample_problem(s, samples)) throw bad(n, why);
+    if (const auto p = svp_sample_problem(s, samples)) throw bad(n, std::string(p->name) + ": " + std::string(p->why));
     samples.push_back(s);
   }
   if (n == 0) throw ReplayError(file.string() + ": empty, not a CARIS SVP file");
