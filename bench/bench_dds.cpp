@@ -83,9 +83,7 @@ std::size_t publish(transport::SensorPublisher& lidar, transport::SensorPublishe
   return sent;
 }
 
-// Raw Cyclone: a subscriber process that only takes, validates and counts, fed by this process
-// as fast as flow control allows. The process is forked before this one starts DDS (Cyclone's
-// threads do not survive a fork) and measures `runs` times, each when told to.
+// One raw run: its rate, what it took, and the CPU by thread of the subscriber and the publisher.
 struct RawRun {
   double rate = 0;
   std::uint64_t got = 0;
@@ -115,6 +113,9 @@ std::string per_million(const std::map<std::string, double>& cpu, double returns
   return parts.empty() ? s : s + " (" + parts + ")";
 }
 
+// Raw Cyclone: a subscriber process that only takes, validates and counts, fed by this process
+// as fast as flow control allows. The process is forked before this one starts DDS (Cyclone's
+// threads do not survive a fork) and measures `runs` times, each when told to.
 class RawSubscriber {
  public:
   RawSubscriber(std::uint32_t domain, std::size_t returns, int runs) : domain_(domain) {
