@@ -1,4 +1,4 @@
-// pings.csv and svp.csv (CONVENTIONS.md), and CARIS SVP files: any bytes are read or refused with a ReplayError naming
+// pings.csv and svp.csv (CONVENTIONS.md; CARIS SVP files: fuzz_caris_svp): any bytes are read or refused with a ReplayError naming
 // the line; never a crash. What is read keeps its promises: beams of one ping share its time,
 // travel times are positive, a profile's depths increase and its speeds lie in (1000, 2000) m/s.
 #include "calmon/replay.hpp"
@@ -14,9 +14,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     }
   } catch (const calmon::ReplayError&) {
   }
-  // svp.csv, and a CARIS SVP file when the bytes begin as one (read_svp decides).
   try {
-    const calmon::SoundSpeedProfile svp = calmon::read_svp(f.path());
+    const calmon::SoundSpeedProfile svp = calmon::read_svp_csv(f.path());
     const auto& s = svp.samples();
     for (std::size_t i = 0; i < s.size(); ++i) {
       if (!(s[i].speed_mps > 1000.0 && s[i].speed_mps < 2000.0)) __builtin_trap();

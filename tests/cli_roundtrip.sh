@@ -178,29 +178,28 @@ p = r["parameters"]["boresight_roll"]
 assert abs(p["value"] - 5.0) < 4 * p["sigma"], p
 print("sound-speed fit ok:", s)
 PY
-# The same profile as a CARIS SVP file (one cast, CRLF line ends as CARIS writes them): the same
-# result to the last digit of the JSON but the time taken.
+# The same profile as a CARIS SVP file (one cast, CRLF line ends as CARIS writes them), and as
+# the second cast of a day's file of two: the same parameters and steering fit as svp.csv, to the
+# last digit of the JSON. The day's file without a choice is refused (exit 2, both casts listed).
 {
   printf '[SVP_VERSION_2]\r\nsvp.svp\r\nSection 2024-100 12:00:00 45:00:00 -64:00:00\r\n'
   tail -n +2 "$dir/svp/svp.csv" | tr ',' ' ' | sed 's/$/\r/'
 } >"$dir/svp/svp.svp"
-"$calmon" calibrate --config "$dir/svp/calmon.toml" --ins "$dir/svp/ins.csv" --pings "$dir/svp/pings.csv" \
-  --svp "$dir/svp/svp.svp" --fit-sound-speed --json >"$dir/svp_caris.json"
-python3 - "$dir/svp.json" "$dir/svp_caris.json" <<'PY'
-import json, sys
-a, b = (json.load(open(f)) for f in sys.argv[1:3])
-for r in (a, b):
-    for k in ("pass_seconds", "seconds_per_pass", "wall_seconds", "seconds"):
-        r.pop(k, None)
-assert a["parameters"] == b["parameters"] and a["steering_sound_speed"] == b["steering_sound_speed"], "CARIS SVP differs"
-print("CARIS SVP ok")
-PY
-# A day's file of two casts, the pings' second: refused without a choice (exit 2, both casts
-# listed); --svp-cast 2 gives the same result again.
 {
   printf '[SVP_VERSION_2]\r\nday.svp\r\nSection 2024-100 08:00:00 45:00:00 -64:00:00\r\n0 1500\r\n50 1490\r\n'
   tail -n +3 "$dir/svp/svp.svp"
 } >"$dir/svp/day.svp"
+"$calmon" calibrate --config "$dir/svp/calmon.toml" --ins "$dir/svp/ins.csv" --pings "$dir/svp/pings.csv" \
+  --svp "$dir/svp/svp.svp" --fit-sound-speed --json >"$dir/svp_caris.json"
+"$calmon" calibrate --config "$dir/svp/calmon.toml" --ins "$dir/svp/ins.csv" --pings "$dir/svp/pings.csv" \
+  --svp "$dir/svp/day.svp" --svp-cast 2 --fit-sound-speed --json >"$dir/svp_cast2.json"
+python3 - "$dir/svp.json" "$dir/svp_caris.json" "$dir/svp_cast2.json" <<'PY'
+import json, sys
+a, *others = (json.load(open(f)) for f in sys.argv[1:])
+for f, b in zip(sys.argv[2:], others):
+    assert a["parameters"] == b["parameters"] and a["steering_sound_speed"] == b["steering_sound_speed"], f
+print("CARIS SVP ok (one cast, and cast 2 of two)")
+PY
 set +e
 "$calmon" calibrate --config "$dir/svp/calmon.toml" --ins "$dir/svp/ins.csv" --pings "$dir/svp/pings.csv" \
   --svp "$dir/svp/day.svp" --json >/dev/null 2>"$dir/err"
@@ -209,14 +208,6 @@ set -e
 [ "$status" -eq 2 ] || { echo "two casts without --svp-cast: exit $status, not 2"; cat "$dir/err"; exit 1; }
 grep -q "day.svp: 2 casts; calmon refracts a run through one profile" "$dir/err"
 grep -q "cast 2, line 6: Section 2024-100 12:00:00" "$dir/err"
-"$calmon" calibrate --config "$dir/svp/calmon.toml" --ins "$dir/svp/ins.csv" --pings "$dir/svp/pings.csv" \
-  --svp "$dir/svp/day.svp" --svp-cast 2 --fit-sound-speed --json >"$dir/svp_cast2.json"
-python3 - "$dir/svp.json" "$dir/svp_cast2.json" <<'PY'
-import json, sys
-a, b = (json.load(open(f)) for f in sys.argv[1:3])
-assert a["parameters"] == b["parameters"] and a["steering_sound_speed"] == b["steering_sound_speed"], "--svp-cast 2 differs"
-print("CARIS SVP cast 2 ok")
-PY
 if "$calmon" calibrate --config "$dir/mb/calmon.toml" --ins "$dir/mb/ins.csv" --pings "$dir/mb/pings.csv" --fit-sound-speed 2>"$dir/err"; then exit 1; fi
 grep -q "needs two-way travel times" "$dir/err"
 # pings.csv needs the fan model; --returns and --pings exclude each other.

@@ -121,8 +121,9 @@ TEST(SoundSpeed, TurningRaysAndBadProfilesAreRefused) {
 
 // --- A real cast (tests/data/real/cidco-SVP-0.svp) ---------------------------------------------
 
-// The CARIS SVP file's samples: after the version, name and "Section" lines, "depth speed" pairs.
-std::vector<SoundSpeedSample> read_caris_svp(const std::string& file) {
+// The CARIS SVP file's samples, read here on their own (calmon's reader, read_caris_svp, is held
+// to the file in test_replay): after the version, name and "Section" lines, "depth speed" pairs.
+std::vector<SoundSpeedSample> cast_samples(const std::string& file) {
   std::ifstream in(file);
   std::string line;
   std::vector<SoundSpeedSample> out;
@@ -143,7 +144,7 @@ std::vector<SoundSpeedSample> read_caris_svp(const std::string& file) {
 // most kinks between them); launch angles up to 80 degrees, where the ray runs 5.7 times further
 // than it sinks.
 TEST(SoundSpeed, ARealCastsManyLayersMatchTheIntegratedRay) {
-  const std::vector<SoundSpeedSample> cast = read_caris_svp(CALMON_REAL_DATA_DIR "/cidco-SVP-0.svp");
+  const std::vector<SoundSpeedSample> cast = cast_samples(CALMON_REAL_DATA_DIR "/cidco-SVP-0.svp");
   ASSERT_EQ(cast.size(), 96u);
   EXPECT_DOUBLE_EQ(cast.front().depth_m, 0.03);
   EXPECT_DOUBLE_EQ(cast.back().speed_mps, 1455.48);
