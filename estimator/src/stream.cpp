@@ -48,7 +48,8 @@ StreamAligner::StreamAligner(AlignerOptions o)
       // Returns may wait for the lag plus half the rate baseline; twice that, at the
       // configured rate, before the oldest are dropped.
       capacity_(static_cast<std::size_t>(
-          std::ceil(2.0 * o.return_rate_hz * static_cast<double>(o.max_lag_ns + o.rate_baseline_ns) * 1e-9)) + 64) {}
+          std::ceil(2.0 * o.return_rate_hz * static_cast<double>(o.max_lag_ns + o.rate_baseline_ns) * 1e-9)) + 64),
+      pending_(capacity_ + 1) {}
 
 void StreamAligner::push_ins(const InsSample& s) {
   switch (trajectory_.insert(s)) {

@@ -110,40 +110,64 @@ std::optional<double> tolerance_crossing(const Trend& trend, double reference, d
   return after + (bound - now) / trend.slope;
 }
 
+namespace {
+
+// What the creep test's power at n sorties needs that does not depend on the slope: the two
+// critical values and the midpoint rule's nodes over the chi2 tail. detectable_slope() asks for
+// the power at some 55 slopes; the 400 chi2 quantiles (inverse incomplete gamma, 95 % of the
+// time) are the same for all of them.
+struct CreepPowerNodes {
+  static constexpr int kNodes = 400;
+  int dof = 0;
+  double zc = 0.0, tc = 0.0, u0 = 0.0;
+  std::vector<double> widen;  // t_c sqrt(x / dof) at the nodes x = F^-1(u)
+
+  CreepPowerNodes(std::size_t n, const TrendOptions& options) : dof(static_cast<int>(n) - 2) {
+    const boost::math::normal_distribution<double> normal;
+    const boost::math::chi_squared_distribution<double> chi2(dof);
+    const boost::math::students_t_distribution<double> student(dof);
+    const double q = 1.0 - options.alpha / 2.0;
+    zc = boost::math::quantile(normal, q);
+    tc = boost::math::quantile(student, q);
+    u0 = boost::math::cdf(chi2, static_cast<double>(dof));
+    widen.reserve(kNodes);
+    for (int i = 0; i < kNodes; ++i) {
+      const double u = u0 + (1.0 - u0) * (i + 0.5) / kNodes;
+      widen.push_back(tc * std::sqrt(boost::math::quantile(chi2, u) / dof));
+    }
+  }
+
+  double power(double delta) const {
+    const boost::math::normal_distribution<double> normal;
+    const auto beyond = [&](double c) {
+      return boost::math::cdf(boost::math::complement(normal, c - delta)) + boost::math::cdf(normal, -c - delta);
+    };
+    double widened = 0.0;
+    for (const double c : widen) widened += beyond(c);
+    return u0 * beyond(zc) + (1.0 - u0) * widened / kNodes;
+  }
+};
+
+}  // namespace
+
 double creep_test_power(std::size_t n, double delta, const TrendOptions& options) {
   if (n < 3) return 0.0;
   // Under a slope delta sigma_b, the estimated slope over its formal sigma is Z + delta (Z
   // standard normal), independent of the residuals' chi2 ~ chi2(dof) (a normal linear model). The
   // test compares |Z + delta| with z_c when chi2 <= dof, else with t_c sqrt(chi2 / dof). So the
   // power is an integral over chi2, done by the midpoint rule over its probability u = F(chi2).
-  const int dof = static_cast<int>(n) - 2;
-  const boost::math::normal_distribution<double> normal;
-  const boost::math::chi_squared_distribution<double> chi2(dof);
-  const boost::math::students_t_distribution<double> student(dof);
-  const double q = 1.0 - options.alpha / 2.0;
-  const double zc = boost::math::quantile(normal, q), tc = boost::math::quantile(student, q);
-  const auto beyond = [&](double c) {
-    return boost::math::cdf(boost::math::complement(normal, c - delta)) + boost::math::cdf(normal, -c - delta);
-  };
-  const double u0 = boost::math::cdf(chi2, static_cast<double>(dof));
-  double widened = 0.0;
-  constexpr int kNodes = 400;
-  for (int i = 0; i < kNodes; ++i) {
-    const double u = u0 + (1.0 - u0) * (i + 0.5) / kNodes;
-    const double x = boost::math::quantile(chi2, u);
-    widened += beyond(tc * std::sqrt(x / dof));
-  }
-  return u0 * beyond(zc) + (1.0 - u0) * widened / kNodes;
+  return CreepPowerNodes(n, options).power(delta);
 }
 
 double detectable_slope(std::size_t n, double sigma, double spacing, const TrendOptions& options) {
   if (n < 3 || !(sigma > 0) || !(spacing > 0)) return std::numeric_limits<double>::infinity();
   // delta (slope over its formal sigma) at which the power is options.power, by bisection.
+  const CreepPowerNodes nodes(n, options);
   double lo = 0.0, hi = 1.0;
-  while (creep_test_power(n, hi, options) < options.power) hi *= 2.0;
+  while (nodes.power(hi) < options.power) hi *= 2.0;
   for (int it = 0; it < 50; ++it) {
     const double mid = 0.5 * (lo + hi);
-    (creep_test_power(n, mid, options) < options.power ? lo : hi) = mid;
+    (nodes.power(mid) < options.power ? lo : hi) = mid;
   }
   const double nn = static_cast<double>(n);
   return hi * sigma / (spacing * std::sqrt(nn * (nn * nn - 1.0) / 12.0));

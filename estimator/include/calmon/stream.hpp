@@ -13,8 +13,9 @@
 #include "calmon/observation.hpp"
 #include "calmon/trajectory.hpp"
 
+#include <boost/circular_buffer.hpp>
+
 #include <cstdint>
-#include <deque>
 #include <functional>
 #include <map>
 
@@ -75,8 +76,10 @@ class StreamAligner {
   void decide(const ReturnSample& r, const Sink& sink);
   AlignerOptions opt_;
   Trajectory trajectory_;
-  std::deque<ReturnSample> pending_;  // sorted by time
   std::size_t capacity_;
+  // Sorted by time. Room for capacity_ + 1, allocated once: a return beyond capacity_ drops the
+  // oldest (counted), and no return is a heap allocation (a deque took one per 16 returns).
+  boost::circular_buffer<ReturnSample> pending_;
   std::int64_t latency_ns_ = 0;
   double latency_s_ = 0.0;
   std::int64_t released_until_ns_ = std::numeric_limits<std::int64_t>::min();
