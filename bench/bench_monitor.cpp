@@ -145,7 +145,7 @@ void throughput(const char* label, const ParamMask& estimate) {
   const double n_ret = static_cast<double>(s.returns.size());
   std::printf("  %-26s       monitor end to end (align + window + solve + detect): 1 thread %.2f M returns/s, "
               "2 threads%s %.2f M returns/s (x%.2f); updates %zu / %zu\n",
-              "", n_ret / monitor_s[0] / 1e6, pipelined ? "" : " (not pipelined: latency estimated)",
+              "", n_ret / monitor_s[0] / 1e6, pipelined ? "" : " (not pipelined)",
               n_ret / monitor_s[1] / 1e6, monitor_s[0] / monitor_s[1], updates[0], updates[1]);
 }
 

@@ -418,8 +418,8 @@ TEST(MonitorScenario, DetectsABoresightStepAndNothingBefore) {
 
 // The two-thread monitor (window on a worker thread) against the one-thread one on the same
 // sortie, polled the same way: every update and alert the same, to the bit. With the latency
-// estimated the monitor keeps to one thread (a block's returns need the latency of the block
-// before), and the same holds.
+// estimated too: a block's returns are interpolated at the latency the window held after the
+// block before began, whichever thread the window is on.
 TEST(MonitorScenario, TwoThreadsGiveTheOneThreadUpdates) {
   sim::Scenario sc;
   sc.pulse_rate_hz = 1000.0;
@@ -442,7 +442,7 @@ TEST(MonitorScenario, TwoThreadsGiveTheOneThreadUpdates) {
       mo.threads = 2;
       const SortieRun two = run_monitor(sc, mo, drop_ins, poll_s);
       EXPECT_FALSE(one.pipelined);
-      EXPECT_EQ(two.pipelined, !latency);
+      EXPECT_TRUE(two.pipelined);
       ASSERT_EQ(one.updates.size(), two.updates.size());
       ASSERT_GT(one.updates.size(), 150u);
       for (std::size_t i = 0; i < one.updates.size(); ++i) {

@@ -7,7 +7,8 @@
 // it). Not under the sanitizers (their runtimes and clones do not mix) nor with clang.
 #pragma once
 
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(__SANITIZE_ADDRESS__)
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(__SANITIZE_ADDRESS__) && \
+    !defined(__SANITIZE_THREAD__)
 #define CALMON_CLONES __attribute__((target_clones("arch=x86-64-v3", "default")))
 #else
 #define CALMON_CLONES

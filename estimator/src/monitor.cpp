@@ -25,12 +25,11 @@ Monitor::Monitor(std::shared_ptr<const SensorModel> sensor, MonitorOptions optio
       detector_(opt_.reference, opt_.reference_sigma, opt_.tolerance, opt_.drift) {
   latency_s_ = window_.linearisation_point()[index(Param::time_latency)];
   aligner_.set_latency(latency_s_);
-  // A block's returns are interpolated at the latency the block before it left (serial order):
-  // with the latency estimated, the pipeline would interpolate some at an older one. It then runs
-  // on one thread.
-  if (opt_.threads > 1 && !opt_.window.adjustment.estimate[static_cast<std::size_t>(index(Param::time_latency))]) {
-    start_worker();
+  latency_estimated_ = opt_.window.adjustment.estimate[static_cast<std::size_t>(index(Param::time_latency))];
+  if (latency_estimated_) {
+    aligner_.set_block_latency([this](std::int64_t previous) { return block_latency(previous); });
   }
+  if (opt_.threads > 1) start_worker();
 }
 
 // The window's thread and the batches queued for it. The caller's thread waits only when
@@ -218,6 +217,40 @@ void Monitor::note_block_position(std::int64_t block, const GeodeticPoint& origi
   while (static_cast<std::int64_t>(block_positions_.size()) > keep) block_positions_.pop_front();
 }
 
+void Monitor::note_block_latency(std::int64_t block) {
+  if (!latency_estimated_) return;
+  std::unique_lock<std::mutex> lock;
+  if (worker_) lock = std::unique_lock(worker_->m);
+  if (!block_latencies_.empty() && block_latencies_.back().first == block) return;
+  block_latencies_.emplace_back(block, window_.linearisation_point()[index(Param::time_latency)]);
+  // The aligner asks for the block before the one it begins, at most a block ahead of the window.
+  while (block_latencies_.size() > 8) block_latencies_.pop_front();
+  if (worker_ && worker_->caller_waiting) worker_->room.notify_all();
+}
+
+std::optional<double> Monitor::block_latency(std::int64_t previous) const {
+  std::unique_lock<std::mutex> lock;
+  if (worker_) lock = std::unique_lock(worker_->m);
+  for (auto it = block_latencies_.rbegin(); it != block_latencies_.rend(); ++it) {
+    if (it->first == previous) return it->second;
+  }
+  // Not known: on one thread (or with the window's thread idle, nothing queued for it) it never
+  // will be, so the latest is taken; else the window has that block's first return still to add.
+  if (worker_ && (worker_->busy || !worker_->queued.empty())) return std::nullopt;
+  return block_latencies_.empty() ? latency_s_ : block_latencies_.back().second;
+}
+
+void Monitor::wait_for_latency(std::int64_t previous) const {
+  Worker& w = *worker_;
+  std::unique_lock lock(w.m);
+  const auto known = [&] {
+    return std::any_of(block_latencies_.begin(), block_latencies_.end(), [&](const auto& b) { return b.first == previous; });
+  };
+  w.caller_waiting = true;
+  w.room.wait(lock, [&] { return known() || w.error || (w.queued.empty() && !w.busy); });
+  w.caller_waiting = false;
+}
+
 void Monitor::on_block(const BlockReport& rep, std::vector<MonitorUpdate>& out, const AlignerCounters& counters) {
   MonitorUpdate u;
   u.block = rep;
@@ -249,9 +282,10 @@ void Monitor::on_block(const BlockReport& rep, std::vector<MonitorUpdate>& out, 
   u.reference_sigma = detector_.reference_sigma();
   u.tolerance = detector_.tolerance();
   // Later returns are interpolated at the latency the estimator now linearises at: at once with
-  // one thread, from the next batch on with two (poll()).
+  // one thread, from the next batch on with two (poll()). An estimated one follows the schedule
+  // of note_block_latency() instead.
   latency_s_ = window_.linearisation_point()[index(Param::time_latency)];
-  if (!worker_) aligner_.set_latency(latency_s_);
+  if (!worker_ && !latency_estimated_) aligner_.set_latency(latency_s_);
   out.push_back(std::move(u));
 }
 
@@ -273,7 +307,9 @@ void Monitor::align(Batch& b) {
   });
   Release r;
   r.end = b.obs.size();
-  r.advance_to = blocks_done();
+  // Stopped at a block whose latency the window has yet to give: the rest of this poll's
+  // releases, and its advance, follow once it has (poll()).
+  if (!aligner_.waiting_for_latency()) r.advance_to = blocks_done();
   r.counters = aligner_.counters();
   // A release of nothing, not advancing, leaves the window as it is (one thread: poll() adds
   // nothing and calls no advance_to).
@@ -288,6 +324,7 @@ void Monitor::estimate(const Batch& b, std::vector<MonitorUpdate>& out) {
       if (auto rep = window_.add(b.obs[i], b.block[i])) on_block(*rep, out, r.counters);
       if (i == 0 || b.block[i] != b.block[i - 1]) {
         note_block_position(b.block[i], b.origins[origin].second);
+        note_block_latency(b.block[i]);
         ++origin;
       }
     }
@@ -303,6 +340,7 @@ std::vector<MonitorUpdate> Monitor::poll() {
     aligner_.release([&](const Observation& o, std::int64_t block) {
       if (auto rep = window_.add(o, block)) on_block(*rep, out, aligner_.counters());
       note_block_position(block, aligner_.block_origin());
+      note_block_latency(block);
     });
     if (const auto done = blocks_done()) {
       if (auto rep = window_.advance_to(*done)) on_block(*rep, out, aligner_.counters());
@@ -314,6 +352,14 @@ std::vector<MonitorUpdate> Monitor::poll() {
   // outage say, the empty blocks' updates do not wait for collect()), and hand back the updates
   // it has made so far.
   align(next_);
+  // With the latency estimated the aligner stops at each block until the window has added the
+  // first return of the block before: hand that over and wait for it (the window is then at most
+  // a block behind, and the second core aligns the next block while the window estimates).
+  while (aligner_.waiting_for_latency()) {
+    hand_over(&out);
+    wait_for_latency(aligner_.last_block());
+    align(next_);
+  }
   const auto& rel = next_.releases;
   const bool advances = !rel.empty() && rel.back().advance_to != rel.front().advance_to;
   if (next_.obs.size() >= kHandOverReturns || advances) {
@@ -360,11 +406,12 @@ std::vector<MonitorUpdate> Monitor::finish() {
   // The rest on this thread (the worker is idle).
   auto direct = [&](const BlockReport& rep) {
     on_block(rep, out, aligner_.counters());
-    aligner_.set_latency(latency_s_);
+    if (!latency_estimated_) aligner_.set_latency(latency_s_);
   };
   aligner_.flush([&](const Observation& o, std::int64_t block) {
     if (auto rep = window_.add(o, block)) direct(*rep);
     note_block_position(block, aligner_.block_origin());
+    note_block_latency(block);
   });
   if (auto rep = window_.close_block()) direct(*rep);
   return out;

@@ -127,10 +127,26 @@ void StreamAligner::decide(const ReturnSample& r, const Sink& sink) {
   sink(o, block);
 }
 
+bool StreamAligner::latency_for(const ReturnSample& r) {
+  if (!block_latency_ || frame_block_ == std::numeric_limits<std::int64_t>::min()) return true;
+  const std::int64_t block = block_of(r.time_ns, opt_.block_ns);
+  if (block == frame_block_ || block == latency_block_) return true;
+  const std::optional<double> latency = block_latency_(frame_block_);
+  if (!latency) return false;
+  set_latency(*latency);
+  latency_block_ = block;
+  return true;
+}
+
 void StreamAligner::release(const Sink& sink) {
   const std::int64_t ins_end = trajectory_.empty() ? std::numeric_limits<std::int64_t>::min() : trajectory_.end_ns();
+  waiting_for_latency_ = false;
   while (!pending_.empty()) {
     const ReturnSample& r = pending_.front();
+    if (!latency_for(r)) {
+      waiting_for_latency_ = true;
+      break;
+    }
     const std::int64_t needed = r.time_ns + latency_ns_ + trajectory_.rate_half_baseline_ns();
     const bool covered = !trajectory_.empty() && ins_end >= needed;
     const bool waited_long_enough = newest_return_ns_ - r.time_ns > opt_.max_lag_ns;
@@ -152,7 +168,11 @@ void StreamAligner::release(const Sink& sink) {
 }
 
 void StreamAligner::flush(const Sink& sink) {
+  waiting_for_latency_ = false;
   while (!pending_.empty()) {
+    // At the end of data every block's latency is known (Monitor::finish() waits for the
+    // window first); one that is not keeps the latency of the block before.
+    (void)latency_for(pending_.front());
     const ReturnSample next = pending_.front();
     pending_.pop_front();
     decide(next, sink);

@@ -59,8 +59,9 @@ struct MonitorUpdate {
 /// come some polls later than with one thread (collect() hands over what is gathered and waits
 /// for all).
 /// The updates are the one-thread monitor's, bit for bit, in the same order (tested).
-/// With time_latency estimated it runs on one thread: each block's returns must be interpolated
-/// at the latency the block before it left, which the aligner cannot know ahead of the window.
+/// With time_latency estimated, a block's returns are interpolated at the latency the window
+/// linearised at right after the first return of the block before was added, on one thread or
+/// two: the aligner waits at each block for that, so it runs at most a block ahead.
 /// window(), detector() and set_reference() wait for the worker; finish() drains the pipeline.
 class Monitor {
  public:
@@ -82,7 +83,7 @@ class Monitor {
   /// New reference calibration and tolerances, keeping the window (SIGHUP).
   void set_reference(const ParamVector& value, const ParamVector& sigma, const ParamVector& tolerance);
 
-  /// Whether the window runs on its own thread (options.threads = 2 and no latency estimated).
+  /// Whether the window runs on its own thread (options.threads = 2).
   bool pipelined() const { return worker_ != nullptr; }
   const AlignerCounters& counters() const { return aligner_.counters(); }
   const StreamAligner& aligner() const { return aligner_; }
@@ -125,6 +126,8 @@ class Monitor {
   // made into *results.
   void hand_over(std::vector<MonitorUpdate>* results = nullptr) const;
   void wait() const;       // for the worker's batches (those gathered first handed over)
+  // For the window's latency after the first return of block `previous` (or its thread idle).
+  void wait_for_latency(std::int64_t previous) const;
   void start_worker();
   void on_block(const BlockReport& rep, std::vector<MonitorUpdate>& out, const AlignerCounters& counters);
   DataProblem data_problem(const WindowEstimate& e, const BlockReport& rep, const AlignerCounters& counters);
@@ -141,6 +144,15 @@ class Monitor {
   // window_position; as long as the window at most.
   void note_block_position(std::int64_t block, const GeodeticPoint& origin);
   std::deque<std::pair<std::int64_t, GeodeticPoint>> block_positions_;
+  // With the latency estimated, the latency schedule: a block's returns are interpolated at the
+  // latency the window linearised at right after the first return of the block before (the one
+  // the last released return came from) was added, on one thread or two. The window's thread
+  // is then at most a block behind the aligner, and both make the same updates to the bit. The
+  // window's latency after each recent block's first return (block index, latency):
+  void note_block_latency(std::int64_t block);
+  std::optional<double> block_latency(std::int64_t previous_block) const;
+  bool latency_estimated_ = false;
+  std::deque<std::pair<std::int64_t, double>> block_latencies_;
   // The pipeline (threads = 2).
   struct Worker;
   std::unique_ptr<Worker> worker_;

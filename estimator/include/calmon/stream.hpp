@@ -18,6 +18,7 @@
 #include <cstdint>
 #include <functional>
 #include <map>
+#include <optional>
 
 namespace calmon {
 
@@ -60,6 +61,16 @@ class StreamAligner {
   void push_return(const ReturnSample& sample);
   /// Latency at which the INS is interpolated (the estimator's current value).
   void set_latency(double latency_s) { latency_ns_ = static_cast<std::int64_t>(latency_s * 1e9); latency_s_ = latency_s; }
+  /// The latency a block's returns are interpolated at, asked for when the first return of a
+  /// block is next to be decided, given the block the last released return came from (the
+  /// latency schedule of an estimated latency, Monitor). nullopt: not known yet; the release
+  /// stops there (waiting_for_latency()) until it is. Without one, set_latency() rules.
+  using BlockLatency = std::function<std::optional<double>(std::int64_t previous_block)>;
+  void set_block_latency(BlockLatency f) { block_latency_ = std::move(f); }
+  /// Whether the last release() stopped at a block whose latency was not known yet.
+  bool waiting_for_latency() const { return waiting_for_latency_; }
+  /// The block of the last released return (min: none yet).
+  std::int64_t last_block() const { return frame_block_; }
   /// Releases every return that can be decided now, in time order.
   void release(const Sink& sink);
   /// End of stream: decides every pending return.
@@ -74,6 +85,9 @@ class StreamAligner {
 
  private:
   void decide(const ReturnSample& r, const Sink& sink);
+  // Sets the latency of the block of r, the front return, if it begins a block; false when
+  // block_latency_ does not know it yet.
+  bool latency_for(const ReturnSample& r);
   AlignerOptions opt_;
   Trajectory trajectory_;
   std::size_t capacity_;
@@ -85,6 +99,9 @@ class StreamAligner {
   std::int64_t released_until_ns_ = std::numeric_limits<std::int64_t>::min();
   std::int64_t newest_return_ns_ = std::numeric_limits<std::int64_t>::min();
   std::int64_t frame_block_ = std::numeric_limits<std::int64_t>::min();
+  BlockLatency block_latency_;
+  std::int64_t latency_block_ = std::numeric_limits<std::int64_t>::min();  // the block it was set for
+  bool waiting_for_latency_ = false;
   // Origin of the current block's north/east (its first return's INS position). The block's
   // coordinates only multiply the surface tilt (1e-5), so a first-order expansion about the
   // origin serves: its error, d^2 / 2R, is 8 cm at 1 km, under a micrometre of height.
