@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <limits>
 #include <random>
 
 namespace calmon {
@@ -118,6 +119,70 @@ TEST(StreamAligner, BuffersAreBoundedWhenAStreamIsMissing) {
   }
   // Two lags (1 s) plus the rate baseline at 200 Hz, and a few samples of margin.
   EXPECT_LT(no_returns.ins_buffered(), 260u);
+}
+
+// The latency schedule of an estimated latency (Monitor): a block's returns are interpolated at
+// the latency given for the block the last released return came from, and while it is not known
+// the release stops at the block's first return, loses nothing and goes on once it is.
+TEST(StreamAligner, ABlocksLatencyComesFromTheScheduleAndTheReleaseWaitsForIt) {
+  const auto s = sortie();
+  AlignerOptions o;
+  o.return_rate_hz = 500.0;
+  const std::int64_t first = block_of(s.returns.front().time_ns, o.block_ns);
+  // Block b's successors take (b - first + 1) ms; the "window" knows blocks up to known_through.
+  std::int64_t known_through = first - 1;
+  int asked_unknown = 0;
+  const auto latency_after = [&](std::int64_t b) { return 1e-3 * static_cast<double>(b - first + 1); };
+  StreamAligner al(o);
+  al.set_block_latency([&](std::int64_t previous) -> std::optional<double> {
+    if (previous > known_through) {
+      ++asked_unknown;
+      return std::nullopt;
+    }
+    return latency_after(previous);
+  });
+  Released out;
+  std::size_t k = 0, stalls = 0;
+  const auto release = [&] {
+    al.release(out.sink());
+    while (al.waiting_for_latency()) {
+      ++stalls;
+      // Stopped at the first return of a block after the last released one, which is unknown.
+      EXPECT_GT(al.last_block(), known_through);
+      ASSERT_FALSE(out.blocks.empty());
+      EXPECT_EQ(out.blocks.back(), al.last_block());
+      known_through = al.last_block();  // the window reaches that block
+      al.release(out.sink());
+    }
+  };
+  for (const auto& ins : s.ins) {
+    al.push_ins(ins);
+    while (k < s.returns.size() && s.returns[k].time_ns <= ins.time_ns) al.push_return(s.returns[k++]);
+    release();
+  }
+  known_through = std::numeric_limits<std::int64_t>::max();
+  al.flush(out.sink());
+  const std::int64_t last = out.blocks.back();
+  ASSERT_GT(last - first, 10);  // a 20 s line of 1 s blocks
+  // One stop at each block after the first, and nothing lost to them.
+  EXPECT_EQ(stalls, static_cast<std::size_t>(last - first));
+  EXPECT_EQ(asked_unknown, static_cast<int>(stalls));
+  EXPECT_EQ(al.counters().dropped(), 0u);
+  EXPECT_EQ(out.obs.size(), s.returns.size());
+  const Trajectory traj(s.ins, o.max_gap_ns);
+  for (std::size_t i = 0; i < out.obs.size(); ++i) {
+    const Observation& x = out.obs[i];
+    const std::int64_t b = out.blocks[i];
+    const double expected = b == first ? 0.0 : latency_after(b - 1);
+    ASSERT_EQ(x.latency_lin_s, expected) << "return " << i << " of block " << b - first;
+    if (i % 97 == 0) {
+      // Interpolated at that latency (as the aligner rounds it to nanoseconds).
+      InterpolatedPose p;
+      ASSERT_EQ(traj.pose_at(x.time_ns + static_cast<std::int64_t>(expected * 1e9), p, false), PoseStatus::ok);
+      EXPECT_TRUE(x.R_n_b.isApprox(p.R_n_b, 1e-12)) << i;
+      EXPECT_NEAR(x.height_m, p.position.height_m, 1e-9) << i;
+    }
+  }
 }
 
 // A stream's time: one sample stamped years away, first or in the middle, never becomes the
