@@ -431,7 +431,7 @@ TEST(MonitorScenario, TwoThreadsGiveTheOneThreadUpdates) {
   // Also polled every 20 ms (20 returns, as calmond polls after every DDS sample), with an INS
   // outage from 40 to 70 s: many polls' releases, and the empty stretch's advances, go to the
   // window's thread in one batch (Monitor::kHandOverReturns).
-  for (const double poll_s : {0.5, 0.02}) {
+  for (const double poll_s : {0.5, 0.02, 1.2}) {
     const bool gap = poll_s < 0.1;
     const auto drop_ins = [gap](double t) { return gap && t > 40.0 && t < 70.0; };
     for (bool latency : {false, true}) {

@@ -69,9 +69,14 @@ struct Monitor::Worker {
   // Whether results or error hold anything: poll() looks without taking the lock.
   std::atomic<bool> pending{false};
   std::thread thread;
-  // The updates made so far, or the worker's error (m held).
+  // The updates made so far, after those out holds, or the worker's error (m held).
   void take_results(std::vector<MonitorUpdate>& out) {
-    out.swap(results);
+    if (out.empty()) {
+      out.swap(results);
+    } else {
+      for (auto& u : results) out.push_back(std::move(u));
+      results.clear();
+    }
     pending.store(false, std::memory_order_relaxed);
     if (error) {
       const std::exception_ptr e = error;
@@ -234,9 +239,11 @@ std::optional<double> Monitor::block_latency(std::int64_t previous) const {
   for (auto it = block_latencies_.rbegin(); it != block_latencies_.rend(); ++it) {
     if (it->first == previous) return it->second;
   }
-  // Not known: on one thread (or with the window's thread idle, nothing queued for it) it never
-  // will be, so the latest is taken; else the window has that block's first return still to add.
-  if (worker_ && (worker_->busy || !worker_->queued.empty())) return std::nullopt;
+  // Not known. With two threads the block's first return is still to reach the window: in what
+  // this thread has gathered (next_, this thread's own), queued, or being added. With neither
+  // (one thread; or nothing gathered, queued or in hand) it never will be, and the latest is
+  // taken.
+  if (worker_ && (!next_.obs.empty() || worker_->busy || !worker_->queued.empty())) return std::nullopt;
   return block_latencies_.empty() ? latency_s_ : block_latencies_.back().second;
 }
 
