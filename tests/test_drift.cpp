@@ -252,6 +252,16 @@ SortieRun run_monitor(const sim::Scenario& sc, const MonitorOptions& mo, Filter&
   return r;
 }
 
+// One production line over a 5 cm sea with a POS AV-class INS.
+sim::Scenario production_sortie(double pulse_rate_hz, double duration_s) {
+  sim::Scenario sc;
+  sc.pulse_rate_hz = pulse_rate_hz;
+  sc.ins = sim::InsErrors::pos_av_class();
+  sc.surface_white_noise_m = 0.05;
+  sc.lines = {sim::production_line(0.0, duration_s, 0.3)};
+  return sc;
+}
+
 MonitorOptions options_for(const sim::Scenario& sc, double roughness_m) {
   AdjustmentOptions a;
   a.estimate = mask_of({Param::boresight_roll, Param::boresight_pitch, Param::boresight_yaw});
@@ -266,11 +276,7 @@ MonitorOptions options_for(const sim::Scenario& sc, double roughness_m) {
 // The INS stops for 150 s in mid-sortie: the returns keep coming, none can be georeferenced.
 // The monitor must go blind with the INS named as the reason, and clear when the INS is back.
 TEST(MonitorScenario, AnInsOutageMakesTheMonitorBlindAndItRecovers) {
-  sim::Scenario sc;
-  sc.pulse_rate_hz = 500.0;
-  sc.ins = sim::InsErrors::pos_av_class();
-  sc.surface_white_noise_m = 0.05;
-  sc.lines = {sim::production_line(0.0, 420.0, 0.3)};
+  sim::Scenario sc = production_sortie(500.0, 420.0);
   MonitorOptions mo = options_for(sc, 0.05);
   mo.window.min_returns_per_block = 100;
   mo.window.provisional_returns = 100;
@@ -342,11 +348,7 @@ TEST(MonitorScenario, DetectsAStepUnderAShortCrestedSea) {
 // A large step (0.1 degree in roll): the change is detected and the window restarts, so pitch
 // and yaw are not dragged into drift by a window that mixes two calibrations.
 TEST(MonitorScenario, ALargeStepRestartsTheWindowWithoutCrossTalk) {
-  sim::Scenario sc;
-  sc.pulse_rate_hz = 1000.0;
-  sc.ins = sim::InsErrors::pos_av_class();
-  sc.surface_white_noise_m = 0.05;
-  sc.lines = {sim::production_line(0.0, 300.0, 0.3)};
+  sim::Scenario sc = production_sortie(1000.0, 300.0);
   sc.changes = {{Param::boresight_roll, 150.0, 0.1 * kDeg, 0.0}};
   MonitorOptions mo = options_for(sc, 0.05);
   mo.window.provisional_returns = 250;
@@ -369,11 +371,7 @@ TEST(MonitorScenario, ALargeStepRestartsTheWindowWithoutCrossTalk) {
 // A 0.05 degree roll step in a production line with POS AV-class INS: nothing before it, drift
 // within a minute after it.
 TEST(MonitorScenario, DetectsABoresightStepAndNothingBefore) {
-  sim::Scenario sc;
-  sc.pulse_rate_hz = 1000.0;
-  sc.ins = sim::InsErrors::pos_av_class();
-  sc.surface_white_noise_m = 0.05;
-  sc.lines = {sim::production_line(0.0, 240.0, 0.3)};
+  sim::Scenario sc = production_sortie(1000.0, 240.0);
   sc.changes = {{Param::boresight_roll, 120.0, 0.05 * kDeg, 0.0}};
   AdjustmentOptions a;
   a.estimate = mask_of({Param::boresight_roll, Param::boresight_pitch, Param::boresight_yaw});
@@ -416,16 +414,34 @@ TEST(MonitorScenario, DetectsABoresightStepAndNothingBefore) {
 }
 
 
+// A conical scan determines boresight yaw and the scan azimuth offset only as their sum. With
+// both estimated and a 4 ms latency left unestimated (its errors follow the aircraft's motion),
+// the change test took that sum's least-squares covariance (a scaling of 1 for parameters not
+// determined on their own), and restarted the window 9-11 times on a 240 s line without any
+// change; with the sum's own sandwich scaling, none. Roll stays determined.
+TEST(MonitorScenario, AParameterDeterminedOnlyInASumRaisesNoFalseChange) {
+  sim::Scenario sc = production_sortie(2000.0, 240.0);
+  sc.truth[index(Param::time_latency)] = 0.004;
+  MonitorOptions mo = options_for(sc, 0.05);
+  mo.window.adjustment.estimate[static_cast<std::size_t>(index(Param::scan_azimuth_offset))] = true;
+  const SortieRun r = run_monitor(sc, mo, [](double) { return false; });
+  ASSERT_GT(r.updates.size(), 200u);
+  const WindowEstimate& last = r.updates.back().estimate;
+  ASSERT_TRUE(last.valid);
+  EXPECT_EQ(last.changes_detected, 0u);
+  // Not determined alone, as the test's premise says; roll is.
+  EXPECT_FALSE(last.determined[static_cast<std::size_t>(index(Param::scan_azimuth_offset))]);
+  EXPECT_FALSE(last.determined[static_cast<std::size_t>(index(Param::boresight_yaw))]);
+  EXPECT_TRUE(last.determined[static_cast<std::size_t>(index(Param::boresight_roll))]);
+  for (const Alert& a : r.alerts) EXPECT_NE(a.level, ParamState::drift) << a.message;
+}
+
 // The two-thread monitor (window on a worker thread) against the one-thread one on the same
 // sortie, polled the same way: every update and alert the same, to the bit. With the latency
 // estimated too: a block's returns are interpolated at the latency the window held after the
 // block before began, whichever thread the window is on.
 TEST(MonitorScenario, TwoThreadsGiveTheOneThreadUpdates) {
-  sim::Scenario sc;
-  sc.pulse_rate_hz = 1000.0;
-  sc.ins = sim::InsErrors::pos_av_class();
-  sc.surface_white_noise_m = 0.05;
-  sc.lines = {sim::production_line(0.0, 180.0, 0.3)};
+  sim::Scenario sc = production_sortie(1000.0, 180.0);
   sc.changes = {{Param::boresight_roll, 90.0, 0.05 * kDeg, 0.0}};
   sc.truth[index(Param::time_latency)] = 0.004;
   // Also polled every 20 ms (20 returns, as calmond polls after every DDS sample), with an INS

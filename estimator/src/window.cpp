@@ -353,15 +353,15 @@ void WindowedEstimator::slide(std::int64_t newest) {
 
 WindowEstimate WindowedEstimator::solve() { return estimate_window(opt_.detect_changes); }
 
-VecN WindowedEstimator::history_inflation(bool median) const {
+VecN WindowedEstimator::history_inflation(bool change_test) const {
   const int n = layout_.n();
   VecN f(n);
   std::vector<double> v;
   for (int j = 0; j < n; ++j) {
     v.clear();
-    for (const auto& [t, r] : inflation_history_) v.push_back(r[j]);
+    for (const auto& h : inflation_history_) v.push_back(change_test ? h.all[j] : h.determined[j]);
     double m = 0.0;
-    if (median) {
+    if (change_test) {
       m = median_of(v);
     } else {
       for (double x : v) m += x / static_cast<double>(v.size());
@@ -497,10 +497,28 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
       ratio[j] = C_hac(j, j) / C_formal(j, j);
       f[j] = std::sqrt(std::max(1.0, ratio[j]));
     }
+    // A parameter determined only in combination takes, for the change test, the ratio of the
+    // determined directions it lies in (y = V^T D^-1 x, weighted by its share of each).
+    VecN ratio_all = ratio;
+    {
+      const MatN Vi = det.scale.cwiseInverse().asDiagonal() * det.V;
+      const MatN Cy_hac = Vi.transpose() * C_hac * Vi, Cy_formal = Vi.transpose() * C_formal * Vi;
+      for (int j = 0; j < n; ++j) {
+        if (determined[static_cast<std::size_t>(index(layout_.params[static_cast<std::size_t>(j)]))]) continue;
+        double w = 0.0, r = 0.0;
+        for (int q = 0; q < det.V.cols(); ++q) {
+          if (!(Cy_formal(q, q) > 0)) continue;
+          const double share = det.V(j, q) * det.V(j, q);
+          w += share;
+          r += share * Cy_hac(q, q) / Cy_formal(q, q);
+        }
+        if (w > 1e-6) ratio_all[j] = r / w;
+      }
+    }
     // The sandwich needs several footprints' worth of blocks to be estimated at all.
     if (K >= std::max<std::size_t>(opt_.min_blocks_to_calibrate, 4 * static_cast<std::size_t>(overlap + 1))) {
-      inflation_history_.emplace_back(est.time_ns, ratio);
-      while (!inflation_history_.empty() && inflation_history_.front().first < est.time_ns - 2 * opt_.window_ns) {
+      inflation_history_.push_back({est.time_ns, ratio, ratio_all});
+      while (!inflation_history_.empty() && inflation_history_.front().t < est.time_ns - 2 * opt_.window_ns) {
         inflation_history_.pop_front();
       }
       inflation_ = history_inflation(false);
@@ -587,6 +605,10 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
   if (detect && est.calibrated && K >= 2 * opt_.change_min_blocks) {
     const MatN3 Sf = S;
     const MatN consider_full = Sf * Ca_full * Sf.transpose();
+    determined_alone_.assign(static_cast<std::size_t>(n), 0);
+    for (int j = 0; j < n; ++j) {
+      determined_alone_[static_cast<std::size_t>(j)] = determined[static_cast<std::size_t>(index(layout_.params[static_cast<std::size_t>(j)]))];
+    }
     const auto m = detect_change(framed, xh, det, calibrated_ ? baseline_inflation_ : f,
                                  std::max(1.0, est.sigma0_squared), consider_full, coupling, mid_s);
     if (suspected_ && !m) {
@@ -601,7 +623,7 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
       ++changes_;
       // The factors of windows that held the change describe a mixed window, not the sea:
       // keep those calibrated before it.
-      while (!inflation_history_.empty() && inflation_history_.back().first >= t_change) inflation_history_.pop_back();
+      while (!inflation_history_.empty() && inflation_history_.back().t >= t_change) inflation_history_.pop_back();
       if (!inflation_history_.empty()) {
         inflation_ = history_inflation(false);
         baseline_inflation_ = history_inflation(true);
@@ -661,7 +683,20 @@ std::optional<std::size_t> WindowedEstimator::detect_change(const std::vector<Bl
     pre_b[k + 1] = pre_b[k] + DV.transpose() * b;
     pre_N[k + 1] = pre_N[k] + DV.transpose() * N * DV;
   }
-  const MatN Fv = det.V.transpose() * f.asDiagonal() * det.V;  // f in the determined basis
+  MatN Fv = det.V.transpose() * f.asDiagonal() * det.V;  // f in the determined basis
+  // A direction made mostly of parameters not determined on their own is scaled by its own
+  // factor alone, not mixed with the others'.
+  for (int q = 0; q < nd; ++q) {
+    double undetermined = 0.0;
+    for (int j = 0; j < n; ++j) {
+      if (!determined_alone_[static_cast<std::size_t>(j)]) undetermined += det.V(j, q) * det.V(j, q);
+    }
+    if (undetermined <= 0.5) continue;
+    const double own = Fv(q, q);
+    Fv.row(q).setZero();
+    Fv.col(q).setZero();
+    Fv(q, q) = own;
+  }
   const MatN Sv = DV.transpose() * det.scale.cwiseInverse().cwiseAbs2().asDiagonal() * consider_full *
                   det.scale.cwiseInverse().cwiseAbs2().asDiagonal() * DV;
   const MatN eps = 1e-6 * MatN::Identity(nd, nd);

@@ -209,7 +209,9 @@ class WindowedEstimator {
   BlockReport finish_block();
   void slide(std::int64_t newest_ns);
   WindowEstimate estimate_window(bool detect);
-  VecN history_inflation(bool median) const;
+  // Root mean of the determined-only ratios (the reported sigma), or root median of all (the
+  // change test's baseline).
+  VecN history_inflation(bool change_test) const;
   // coupling[k]: block k's coupling to a constant INS attitude error at the solution (J^T Q_ze),
   // mid_s[k] its mid-time in seconds.
   std::optional<std::size_t> detect_change(const std::vector<BlockQuadratic>& in_frame, const ParamVector& xh,
@@ -237,7 +239,17 @@ class WindowedEstimator {
   bool calibrated_ = false;
   VecN inflation_;             // root mean variance ratio of the recent calibrations: the reported sigma
   VecN baseline_inflation_;    // root median: the sea's baseline, for the change test
-  std::deque<std::pair<std::int64_t, VecN>> inflation_history_;  // (time, sandwich / least-squares variance)
+  // Per calibration (time, sandwich / least-squares variance): of the parameters determined on
+  // their own (1 for the others), for the reported sigma; and for the change test, also of those
+  // determined only in a combination (boresight yaw with the scan azimuth offset of a conical
+  // scan: the combination's ratio), whose ratio 1 had left the test that combination's
+  // least-squares covariance (README, Known limitations).
+  struct InflationRatios {
+    std::int64_t t;
+    VecN determined, all;
+  };
+  std::deque<InflationRatios> inflation_history_;
+  std::vector<char> determined_alone_;  // per layout parameter, for the change test
   // Change detection
   std::size_t changes_ = 0;
   int change_count_ = 0;
