@@ -233,12 +233,17 @@ void Monitor::note_block_latency(std::int64_t block) {
   if (worker_ && worker_->caller_waiting) worker_->room.notify_all();
 }
 
+std::optional<double> Monitor::noted_latency(std::int64_t block) const {
+  for (auto it = block_latencies_.rbegin(); it != block_latencies_.rend(); ++it) {
+    if (it->first == block) return it->second;
+  }
+  return std::nullopt;
+}
+
 std::optional<double> Monitor::block_latency(std::int64_t previous) const {
   std::unique_lock<std::mutex> lock;
   if (worker_) lock = std::unique_lock(worker_->m);
-  for (auto it = block_latencies_.rbegin(); it != block_latencies_.rend(); ++it) {
-    if (it->first == previous) return it->second;
-  }
+  if (const auto noted = noted_latency(previous)) return noted;
   // Not known. With two threads the block's first return is still to reach the window: in what
   // this thread has gathered (next_, this thread's own), queued, or being added. With neither
   // (one thread; or nothing gathered, queued or in hand) it never will be, and the latest is
@@ -250,11 +255,8 @@ std::optional<double> Monitor::block_latency(std::int64_t previous) const {
 void Monitor::wait_for_latency(std::int64_t previous) const {
   Worker& w = *worker_;
   std::unique_lock lock(w.m);
-  const auto known = [&] {
-    return std::any_of(block_latencies_.begin(), block_latencies_.end(), [&](const auto& b) { return b.first == previous; });
-  };
   w.caller_waiting = true;
-  w.room.wait(lock, [&] { return known() || w.error || (w.queued.empty() && !w.busy); });
+  w.room.wait(lock, [&] { return noted_latency(previous) || w.error || (w.queued.empty() && !w.busy); });
   w.caller_waiting = false;
 }
 

@@ -605,12 +605,8 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
   if (detect && est.calibrated && K >= 2 * opt_.change_min_blocks) {
     const MatN3 Sf = S;
     const MatN consider_full = Sf * Ca_full * Sf.transpose();
-    determined_alone_.assign(static_cast<std::size_t>(n), 0);
-    for (int j = 0; j < n; ++j) {
-      determined_alone_[static_cast<std::size_t>(j)] = determined[static_cast<std::size_t>(index(layout_.params[static_cast<std::size_t>(j)]))];
-    }
     const auto m = detect_change(framed, xh, det, calibrated_ ? baseline_inflation_ : f,
-                                 std::max(1.0, est.sigma0_squared), consider_full, coupling, mid_s);
+                                 std::max(1.0, est.sigma0_squared), consider_full, coupling, mid_s, determined);
     if (suspected_ && !m) {
       if (suspected_since_ns_ < 0) suspected_since_ns_ = est.time_ns;
       est.change_suspected = static_cast<double>(est.time_ns - suspected_since_ns_) * 1e-9 <= opt_.max_suspicion_s;
@@ -662,7 +658,8 @@ std::optional<std::size_t> WindowedEstimator::detect_change(const std::vector<Bl
                                                             const VecN& f, double variance_factor,
                                                             const MatN& consider_full,
                                                             const std::vector<MatN3>& coupling,
-                                                            const std::vector<double>& mid_s) {
+                                                            const std::vector<double>& mid_s,
+                                                            const ParamMask& determined) {
   const std::size_t K = framed.size(), m_min = opt_.change_min_blocks;
   const int n = layout_.n(), nd = static_cast<int>(det.V.cols());
   if (nd == 0) return std::nullopt;
@@ -689,7 +686,9 @@ std::optional<std::size_t> WindowedEstimator::detect_change(const std::vector<Bl
   for (int q = 0; q < nd; ++q) {
     double undetermined = 0.0;
     for (int j = 0; j < n; ++j) {
-      if (!determined_alone_[static_cast<std::size_t>(j)]) undetermined += det.V(j, q) * det.V(j, q);
+      if (!determined[static_cast<std::size_t>(index(layout_.params[static_cast<std::size_t>(j)]))]) {
+        undetermined += det.V(j, q) * det.V(j, q);
+      }
     }
     if (undetermined <= 0.5) continue;
     const double own = Fv(q, q);

@@ -151,6 +151,7 @@ class Monitor {
   // window's latency after each recent block's first return (block index, latency):
   void note_block_latency(std::int64_t block);
   std::optional<double> block_latency(std::int64_t previous_block) const;
+  std::optional<double> noted_latency(std::int64_t block) const;  // (the worker's lock held, if any)
   bool latency_estimated_ = false;
   std::deque<std::pair<std::int64_t, double>> block_latencies_;
   // The pipeline (threads = 2).

@@ -217,7 +217,7 @@ class WindowedEstimator {
   std::optional<std::size_t> detect_change(const std::vector<BlockQuadratic>& in_frame, const ParamVector& xh,
                                            const DeterminedSubspace& det, const VecN& f, double variance_factor,
                                            const MatN& consider_full, const std::vector<MatN3>& coupling,
-                                           const std::vector<double>& mid_s);
+                                           const std::vector<double>& mid_s, const ParamMask& determined);
 
   const SensorModel& sensor_;
   WindowOptions opt_;
@@ -249,7 +249,6 @@ class WindowedEstimator {
     VecN determined, all;
   };
   std::deque<InflationRatios> inflation_history_;
-  std::vector<char> determined_alone_;  // per layout parameter, for the change test
   // Change detection
   std::size_t changes_ = 0;
   int change_count_ = 0;
