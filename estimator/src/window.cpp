@@ -497,26 +497,26 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
       ratio[j] = C_hac(j, j) / C_formal(j, j);
       f[j] = std::sqrt(std::max(1.0, ratio[j]));
     }
-    // A parameter determined only in combination takes, for the change test, the ratio of the
-    // determined directions it lies in (y = V^T D^-1 x, weighted by its share of each).
-    VecN ratio_all = ratio;
-    {
-      const MatN Vi = det.scale.cwiseInverse().asDiagonal() * det.V;
-      const MatN Cy_hac = Vi.transpose() * C_hac * Vi, Cy_formal = Vi.transpose() * C_formal * Vi;
-      for (int j = 0; j < n; ++j) {
-        if (determined[static_cast<std::size_t>(index(layout_.params[static_cast<std::size_t>(j)]))]) continue;
-        double w = 0.0, r = 0.0;
-        for (int q = 0; q < det.V.cols(); ++q) {
-          if (!(Cy_formal(q, q) > 0)) continue;
-          const double share = det.V(j, q) * det.V(j, q);
-          w += share;
-          r += share * Cy_hac(q, q) / Cy_formal(q, q);
-        }
-        if (w > 1e-6) ratio_all[j] = r / w;
-      }
-    }
     // The sandwich needs several footprints' worth of blocks to be estimated at all.
     if (K >= std::max<std::size_t>(opt_.min_blocks_to_calibrate, 4 * static_cast<std::size_t>(overlap + 1))) {
+      // A parameter determined only in combination takes, for the change test, the ratio of the
+      // determined directions it lies in (y = V^T D^-1 x, weighted by its share of each).
+      VecN ratio_all = ratio;
+      {
+        const MatN Vi = det.scale.cwiseInverse().asDiagonal() * det.V;
+        const MatN Cy_hac = Vi.transpose() * C_hac * Vi, Cy_formal = Vi.transpose() * C_formal * Vi;
+        for (int j = 0; j < n; ++j) {
+          if (determined[static_cast<std::size_t>(index(layout_.params[static_cast<std::size_t>(j)]))]) continue;
+          double w = 0.0, r = 0.0;
+          for (int q = 0; q < det.V.cols(); ++q) {
+            if (!(Cy_formal(q, q) > 0)) continue;
+            const double share = det.V(j, q) * det.V(j, q);
+            w += share;
+            r += share * Cy_hac(q, q) / Cy_formal(q, q);
+          }
+          if (w > 1e-6) ratio_all[j] = r / w;
+        }
+      }
       inflation_history_.push_back({est.time_ns, ratio, ratio_all});
       while (!inflation_history_.empty() && inflation_history_.front().t < est.time_ns - 2 * opt_.window_ns) {
         inflation_history_.pop_front();
