@@ -466,6 +466,44 @@ TEST(WindowedEstimator, HoldsEveryUsableBlockOfItsSpanWhateverTheEstimatesDo) {
   }
 }
 
+// A block hands its surface to the next one, which is linearised at the same point: the
+// surface it hands over is the one at that point. Handed over at the block's own fit instead,
+// which trades the surface's height for a range bias or a nadir angle offset when those are
+// estimated, the next block was gated around the wrong height and lost every return (a third
+// of the blocks excluded as rough_surface on a 1 m sea with all 13 parameters).
+TEST(WindowedEstimator, EveryBlockOfAnOrdinarySeaIsUsedWhateverIsEstimated) {
+  ParamMask all{};
+  all.fill(true);
+  const std::vector<std::pair<const char*, ParamMask>> cases = {
+      {"boresight", kBoresight},
+      {"boresight and range bias", mask_of({Param::boresight_roll, Param::boresight_pitch, Param::boresight_yaw,
+                                            Param::range_bias})},
+      {"boresight and nadir angle offset", mask_of({Param::boresight_roll, Param::boresight_pitch,
+                                                    Param::boresight_yaw, Param::nadir_angle_offset})},
+      {"all 13", all}};
+  for (const auto& [label, mask] : cases) {
+    sim::Scenario sc = production(2000.0, 40.0, 5);
+    sc.ins = sim::InsErrors::pos_av_class();
+    sc.sea = sim::SeaState::long_crested(1.0, 40.0);
+    WindowOptions wo = window_options(sc, 0.25);
+    wo.adjustment.estimate = mask;
+    wo.adjustment.initial = sc.truth;
+    const PalmerScanner palmer(sc.nadir_angle_rad);
+    WindowedEstimator w(palmer, wo);
+    const Fed f = feed(sc, w);
+    std::size_t used = 0, lost = 0;
+    for (const auto& r : f.blocks) {
+      used += r.status == BlockStatus::used;
+      lost += r.returns == 0;
+    }
+    // 40 one-second blocks of a 1 m sea under a 0.25 m roughness: no reason to exclude one
+    // (the first may be partial).
+    EXPECT_GE(f.blocks.size(), 40u) << label;
+    EXPECT_GE(used + 1, f.blocks.size()) << label;
+    EXPECT_EQ(lost, 0u) << label << ": blocks with every return gated out";
+  }
+}
+
 TEST(WindowedEstimator, BadSurfacesAreExcludedWithTheirReason) {
   sim::Scenario sc = production(1000.0, 30.0, 7);
   sc.outlier_fraction = 0.0;

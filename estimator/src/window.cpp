@@ -309,14 +309,12 @@ BlockReport WindowedEstimator::finish_block() {
       while (roughness_recent_.size() > opt_.roughness_history) roughness_recent_.pop_front();
       roughness_m_ = std::max(1e-3, median_of({roughness_recent_.begin(), roughness_recent_.end()}));
     }
-    // Hand the block's surface and misclosure scale to a contiguous successor.
-    VecF z;
-    Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxFeatures, kNumParams> J;
-    own.features_at(fit.x, z, J);
-    Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxQuadratic, 1> zz = Eigen::VectorXd::Zero(layout_.features() + 4);
-    zz.head(layout_.features()) = z;
-    zz[zz.size() - 1] = 1.0;
-    const Eigen::Vector3d ds = sb.q.surface_gain * zz;
+    // Hand the block's surface and misclosure scale to a contiguous successor. It starts at the
+    // same linearisation point, so the surface it needs is this block's at x_lin (z = 0), not at
+    // the block's own fit: that fit trades the surface's height for a range bias or a nadir angle
+    // offset, and a successor gated around it lost all its returns (all 13 parameters: a third
+    // of the blocks excluded as rough_surface on a 1 m sea).
+    const Eigen::Vector3d ds = sb.q.surface_gain.col(sb.q.surface_gain.cols() - 1);
     std::size_t seen = 0, half = (rep.returns + rep.rejected + 1) / 2;
     double median_g = cur_.gate_m;
     for (std::size_t i = 0; i < cur_.histogram.size(); ++i) {
