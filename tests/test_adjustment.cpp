@@ -17,6 +17,8 @@
 #include <string>
 #include <numbers>
 #include <random>
+#include <mutex>
+#include <thread>
 
 namespace calmon {
 namespace {
@@ -1261,4 +1263,55 @@ TEST(HugePages, ReserveHugeIsReserveAndTheAdviceReachesTheKernel) {
   if (huge_pages_never()) GTEST_SKIP() << "transparent huge pages are off on this kernel";
   // An address 4 MiB in is inside the advised, 2 MiB-aligned interior of the new room.
   EXPECT_EQ(thp_eligible(reinterpret_cast<const char*>(empty.data()) + (std::size_t{4} << 20)), 1);
+}
+
+// The two-thread monitor's batches (memory.hpp): observations written with non-temporal stores
+// read back as written, value for value, across the array's growth, its reuse after clear(), a
+// move, and on another thread after stream_fence() and a lock (as Monitor::hand_over does).
+TEST(StreamedArray, HoldsWhatWasPushedOnAnotherThreadToo) {
+  auto make = [](int i) {
+    calmon::Observation o;
+    o.time_ns = 1'000'000'000LL * i + 17;
+    o.range_m = 400.0 + 1e-3 * i;
+    calmon::set_scan_angle(o, 0.001 * i);
+    o.R_n_b(0, 1) = 1e-4 * i;
+    o.R_n_b(2, 1) = -1e-4 * i;
+    o.v_n_mps = Eigen::Vector3d(60.0, -0.5 * i, 1e-3 * i);
+    o.sigma_position_m = Eigen::Vector3d::Constant(0.01 * i);
+    o.segment = i;
+    return o;
+  };
+  // Every field the test set and some it did not, compared exactly (padding is not compared).
+  auto same_bytes = [](const calmon::Observation& a, const calmon::Observation& b) {
+    return a.time_ns == b.time_ns && a.range_m == b.range_m && a.scan_angle_rad == b.scan_angle_rad &&
+           a.scan_cos == b.scan_cos && a.scan_sin == b.scan_sin && a.scan_trig_of_rad == b.scan_trig_of_rad &&
+           a.R_n_b == b.R_n_b && a.v_n_mps == b.v_n_mps && a.omega_b_radps == b.omega_b_radps &&
+           a.sigma_position_m == b.sigma_position_m && a.segment == b.segment && a.height_m == b.height_m &&
+           a.latency_lin_s == b.latency_lin_s;
+  };
+  calmon::StreamedArray<calmon::Observation> a;
+  for (int round = 0; round < 2; ++round) {  // the second after clear(): the room reused
+    a.clear();
+    for (int i = 0; i < 1000; ++i) a.push_back(make(i + 7 * round));  // 64 -> 1024: four growths
+    ASSERT_EQ(a.size(), 1000u);
+    EXPECT_GE(a.capacity(), 1000u);
+    EXPECT_EQ(reinterpret_cast<std::uintptr_t>(&a[0]) % 64, 0u);
+    for (int i = 0; i < 1000; ++i) ASSERT_TRUE(same_bytes(a[static_cast<std::size_t>(i)], make(i + 7 * round))) << i;
+  }
+  const std::size_t capacity = a.capacity();
+  a.clear();
+  for (int i = 0; i < 500; ++i) a.push_back(make(-i));
+  EXPECT_EQ(a.capacity(), capacity);  // no new room for fewer than it has
+  calmon::StreamedArray<calmon::Observation> b = std::move(a);
+  EXPECT_EQ(a.size(), 0u);
+  ASSERT_EQ(b.size(), 500u);
+  calmon::stream_fence();
+  std::mutex m;
+  std::size_t wrong = 0;
+  std::thread reader([&] {
+    std::lock_guard lock(m);
+    for (int i = 0; i < 500; ++i) wrong += !same_bytes(b[static_cast<std::size_t>(i)], make(-i));
+  });
+  reader.join();
+  EXPECT_EQ(wrong, 0u);
 }

@@ -2,7 +2,7 @@
 # The estimator's threaded tests under ThreadSanitizer (g++, build-tsan/): the two-thread monitor
 # (its window's thread, and the aligner waiting for it at each block when the latency is
 # estimated), the aligner's latency schedule, and the streamed batch's reader and preparing
-# threads. Any data race fails the run. Not part of CI (a third build, about ten minutes here);
+# threads, and the monitor's non-temporal batches read on another thread. Any data race fails the run. Not part of CI (a third build, about ten minutes here);
 # run it after changing a thread's hand-over.
 #   tools/test-tsan.sh
 set -euo pipefail
@@ -16,4 +16,4 @@ cmake --build build-tsan -j"$(nproc)" --target test_drift test_stream test_adjus
 export TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1
 build-tsan/tests/test_drift --gtest_filter='MonitorScenario.*'
 build-tsan/tests/test_stream
-build-tsan/tests/test_adjustment --gtest_filter='StreamingBatch.*'
+build-tsan/tests/test_adjustment --gtest_filter='StreamingBatch.*:StreamedArray.*'

@@ -3,6 +3,7 @@
 #include <sys/mman.h>
 
 #include <cstdint>
+#include <cstring>
 #if defined(__x86_64__) || defined(__i386__)
 #include <emmintrin.h>  // _mm_clflush (SSE2, in every x86-64)
 #endif
@@ -31,6 +32,26 @@ void evict_from_cache(const void* p, std::size_t bytes) noexcept {
 #else
   (void)p;
   (void)bytes;
+#endif
+}
+
+void stream_copy(void* dst, const void* src, std::size_t bytes) noexcept {
+#if defined(__x86_64__) && !defined(__SANITIZE_THREAD__)
+  auto* d = static_cast<long long*>(dst);
+  const auto* s = static_cast<const char*>(src);
+  for (std::size_t i = 0; i < bytes / 8; ++i) {
+    long long w;
+    std::memcpy(&w, s + 8 * i, 8);
+    _mm_stream_si64(d + i, w);
+  }
+#else
+  std::memcpy(dst, src, bytes);
+#endif
+}
+
+void stream_fence() noexcept {
+#if defined(__x86_64__) || defined(__i386__)
+  _mm_sfence();
 #endif
 }
 

@@ -48,7 +48,9 @@ struct Monitor::Worker {
   // measured x0.7-1.1 of one thread in half of its runs; with each batch's lines flushed
   // (clflush, the release before) the flush took a seventh of the window thread's time (perf)
   // and the monitor x1.62-1.69 (medians of 8-10 runs, bench_monitor --throughput), against
-  // x1.81-1.87 reused at this distance, in turn with it (README, Speed of the monitor).
+  // x1.81-1.87 reused at this distance, in turn with it (README, Speed of the monitor). Since
+  // 2026-12-25 the observations are written with non-temporal stores (StreamedArray); reused at
+  // once, the monitor then gave x1.38-1.42 on that day's host, and x1.44-1.50 at this distance.
   static constexpr std::size_t kReuseDistanceBytes = std::size_t{4} << 20;
   std::deque<Batch> spare;      // batches handed back, oldest first, reused for their capacity
   std::size_t spare_bytes = 0;  // their capacity
@@ -389,6 +391,7 @@ void Monitor::hand_over(std::vector<MonitorUpdate>* results) const {
     w.room.wait(lock, [&] { return w.queued.size() < Worker::kMaxQueued; });
     w.caller_waiting = false;
   }
+  stream_fence();  // the batch's observations, written with non-temporal stores, before the hand-over
   w.queued.push_back(std::move(next_));
   next_ = Batch{};
   w.take_spare(next_);

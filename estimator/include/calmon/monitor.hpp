@@ -10,6 +10,7 @@
 #pragma once
 
 #include "calmon/drift.hpp"
+#include "calmon/memory.hpp"
 #include "calmon/stream.hpp"
 #include "calmon/window.hpp"
 
@@ -107,7 +108,7 @@ class Monitor {
     AlignerCounters counters;  // the aligner's, after the release
   };
   struct Batch {
-    std::vector<Observation> obs;
+    StreamedArray<Observation> obs;  // written with non-temporal stores (memory.hpp)
     std::vector<std::int64_t> block;
     std::vector<std::pair<std::int64_t, GeodeticPoint>> origins;  // a block's origin, as it began
     std::vector<Release> releases;
