@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # The estimator's threaded tests under ThreadSanitizer (g++, build-tsan/): the two-thread monitor
 # (its window's thread, and the aligner waiting for it at each block when the latency is
-# estimated), the aligner's latency schedule, and the streamed batch's reader and preparing
-# threads, and the monitor's non-temporal batches read on another thread. Any data race fails the run. Not part of CI (a third build, about ten minutes here);
-# run it after changing a thread's hand-over.
+# estimated), the aligner's latency schedule, the streamed batch's reader and preparing
+# threads, and the monitor's batch array read on another thread. Any data race fails the run.
+# Not part of CI (a third build, about ten minutes here); run it after changing a thread's
+# hand-over.
 #   tools/test-tsan.sh
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
