@@ -15,10 +15,8 @@
 // 2026-12-25's host, whose cores hand a line over in about 0.5-1 us, the monitor's batches
 // written with plain stores made two threads x0.65-0.70 of one, and with non-temporal ones
 // x1.40-1.56 (README, Speed of the monitor).
-#include <cstddef>
-#include <cstdlib>
 #include <algorithm>
-#include <cstring>
+#include <cstddef>
 #include <memory>
 #include <new>
 #include <type_traits>
