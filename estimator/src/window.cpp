@@ -764,7 +764,6 @@ std::optional<std::size_t> WindowedEstimator::detect_change(const std::vector<Bl
     }
     best = d.dot(Cd.ldlt().solve(d));
   }
-  (void)n;
   const double threshold = chi2_quantile(1.0 - opt_.change_alpha, nd);
   // A change is located once the statistic peaks inside the candidates: at the newest one it is
   // still growing, because the true boundary is not yet a candidate.
