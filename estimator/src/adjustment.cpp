@@ -1275,7 +1275,10 @@ void propagate_tpu(const SensorModel& sensor, const ParamVector& x,
   o.latency_lin_s = x[index(Param::time_latency)];
   GeolocationJacobians jac;
   const Geolocator geo(sensor, x);
-  Eigen::MatrixXd J(3, static_cast<Eigen::Index>(estimated.size()));
+  // Fixed-capacity matrices: no allocation in the loop (the window calls this after every solve).
+  const Eigen::Index m = static_cast<Eigen::Index>(estimated.size());
+  Eigen::Matrix<double, 3, Eigen::Dynamic, 0, 3, kNumParams> J(3, m), JC(3, m);
+  const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kNumParams, kNumParams> Cp = covariance;
   constexpr int kSteps = 72;
   for (int k = 0; k < kSteps; ++k) {
     o.scan_angle_rad = 2.0 * std::numbers::pi * k / kSteps - std::numbers::pi;
@@ -1283,7 +1286,8 @@ void propagate_tpu(const SensorModel& sensor, const ParamVector& x,
     for (std::size_t j = 0; j < estimated.size(); ++j) {
       J.col(static_cast<Eigen::Index>(j)) = jac.d_dparams.col(index(estimated[j]));
     }
-    const Eigen::Matrix3d C = J * covariance * J.transpose();
+    JC.noalias() = J.lazyProduct(Cp);
+    const Eigen::Matrix3d C = JC.lazyProduct(J.transpose());
     const Eigen::Matrix2d Ch = C.topLeftCorner<2, 2>();
     const double hmax = Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d>(Ch).eigenvalues().maxCoeff();
     horizontal_m = std::max(horizontal_m, std::sqrt(std::max(hmax, 0.0)));

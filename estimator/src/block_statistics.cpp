@@ -388,45 +388,77 @@ MatN slow_attitude_kernel_sum(const KernelBlocks& b, const Eigen::Vector3d& atti
   const Eigen::Index n = G.rows();
   MatN sum = MatN::Zero(n, n);
   if (K == 0) return sum;
-  // The correlation of every two blocks, exp(-|t_k - t_l| / tau), once (symmetric).
-  Eigen::MatrixXd w(K, K);
-  for (std::size_t k = 0; k < K; ++k) {
-    w(k, k) = 1.0;
-    for (std::size_t l = k + 1; l < K; ++l) w(k, l) = w(l, k) = std::exp(-std::abs(b.t[k] - b.t[l]) / tau_s);
+  const Eigen::DiagonalMatrix<double, 3> Ca(attitude_variance);
+  // rho_k = exp(-(t_{k+1} - t_k) / tau): the correlation of blocks k and l > k is the product of
+  // the steps between them (t ascending).
+  std::vector<double> rho(K, 0.0);
+  for (std::size_t k = 0; k + 1 < K; ++k) rho[k] = std::exp(-(b.t[k + 1] - b.t[k]) / tau_s);
+  // U_k = (sum_m w(m, k) A_m) Ca, the sum over every block m by two recursions (the pairs m <= k
+  // forward, m > k backward); G U_k; W = sum_k U_k A_k^T.
+  std::vector<MatN3> U(K), GU(K);
+  {
+    MatN3 F = MatN3::Zero(n, 3);
+    for (std::size_t k = 0; k < K; ++k) {
+      F = k == 0 ? b.A[0] : MatN3(b.A[k] + rho[k - 1] * F);
+      U[k] = F;
+    }
+    MatN3 P = MatN3::Zero(n, 3);
+    for (std::size_t k = K; k-- > 0;) {
+      if (k + 1 < K) P = rho[k] * (b.A[k + 1] + P);
+      U[k] = (U[k] + P) * Ca;
+    }
   }
-  // U_k = sum_m A_m Ca w(m, k) = (sum_m w(m, k) A_m) Ca, W = sum_k U_k A_k^T.
-  std::vector<MatN3> U(K);
-  std::vector<MatN> UA(K);
   MatN W = MatN::Zero(n, n);
-  // All K sums at once: the A_k as the columns vec(A_k) of one matrix, times w.
-  Eigen::MatrixXd A_cols(3 * n, K);
-  for (std::size_t k = 0; k < K; ++k) A_cols.col(static_cast<Eigen::Index>(k)) = b.A[k].reshaped();
-  const Eigen::MatrixXd sums = A_cols * w;
   for (std::size_t k = 0; k < K; ++k) {
-    U[k] = sums.col(static_cast<Eigen::Index>(k)).reshaped(n, 3) * attitude_variance.asDiagonal();
-    UA[k] = U[k] * b.A[k].transpose();
-    W += UA[k];
+    GU[k].noalias() = G.lazyProduct(U[k]);
+    W.noalias() += U[k].lazyProduct(b.A[k].transpose());
   }
   const MatN GWG = G * W * G;
   // E_kl = w_kl A_k Ca A_l^T - A_k U_k^T G N_l - N_k G U_l A_l^T + N_k G W G N_l: with the pair
-  // sums over l taken first,
-  //   sum_l kw E_kl = A_k Ca (sum_l kw w_kl A_l)^T - (A_k U_k^T G - N_k G W G) (sum_l kw N_l)
-  //                   - N_k G (sum_l kw U_l A_l^T).
+  // sums over l taken first (SA with the correlations w_kl, SN of N_l, SGUA of G U_l A_l^T),
+  //   sum_l kw E_kl = A_k (Ca SA^T - (G U_k)^T SN) + N_k (G W G SN - SGUA).
+  // The pairs of block k are l in [k, end) (index[l] - index[k] <= lag), with the Bartlett
+  // weights kw (twice off the diagonal). kw is linear in index[l], so the sums of N_l and of
+  // G U_l A_l^T are kept over the pair range as it slides (S0 = sum X_l, S1 = sum r_l X_l, r the
+  // block numbers from the first block): sum_l kw X_l = (1 + r_k / (lag + 1)) S0 - S1 / (lag + 1).
+  const double inv = 1.0 / (lag + 1.0);
+  auto r = [&](std::size_t l) { return static_cast<double>(b.index[l] - b.index[0]); };
+  MatN S0N = MatN::Zero(n, n), S1N = MatN::Zero(n, n), S0U = MatN::Zero(n, n), S1U = MatN::Zero(n, n);
+  MatN SN(n, n), SGUA(n, n), M(n, n), GUA(n, n);
+  MatN3 SA(n, 3);
+  Eigen::Matrix<double, 3, Eigen::Dynamic, 0, 3, kNumParams> T(3, n);
+  std::size_t end = 0;
   for (std::size_t k = 0; k < K; ++k) {
-    MatN3 SA = MatN3::Zero(n, 3);
-    MatN SN = MatN::Zero(n, n), SUA = MatN::Zero(n, n);
-    for (std::size_t l = k; l < K; ++l) {
-      const std::int64_t d = b.index[l] - b.index[k];
-      if (d > lag) break;
-      const double kw = bartlett_weight(d, lag) * (l == k ? 1.0 : 2.0);
-      SA += (kw * w(k, l)) * b.A[l];
-      SN += kw * b.N[l];
-      SUA += kw * UA[l];
+    if (k > 0) {  // block k - 1 leaves the range
+      GUA.noalias() = GU[k - 1].lazyProduct(b.A[k - 1].transpose());
+      S0N -= b.N[k - 1];
+      S1N -= r(k - 1) * b.N[k - 1];
+      S0U -= GUA;
+      S1U -= r(k - 1) * GUA;
     }
-    const MatN NG = b.N[k] * G;
-    const MatN E = b.A[k] * attitude_variance.asDiagonal() * SA.transpose() -
-                   (b.A[k] * U[k].transpose() * G - b.N[k] * GWG) * SN - NG * SUA;
-    sum += E;
+    for (; end < K && (end <= k || b.index[end] - b.index[k] <= lag); ++end) {
+      GUA.noalias() = GU[end].lazyProduct(b.A[end].transpose());
+      S0N += b.N[end];
+      S1N += r(end) * b.N[end];
+      S0U += GUA;
+      S1U += r(end) * GUA;
+    }
+    SA = b.A[k];
+    double w = 1.0;
+    for (std::size_t l = k + 1; l < end; ++l) {
+      w *= rho[l - 1];
+      SA += (2.0 * bartlett_weight(b.index[l] - b.index[k], lag) * w) * b.A[l];
+    }
+    const double c0 = 2.0 * (1.0 + r(k) * inv), c1 = 2.0 * inv;
+    SN = c0 * S0N - c1 * S1N - b.N[k];
+    GUA.noalias() = GU[k].lazyProduct(b.A[k].transpose());
+    SGUA = c0 * S0U - c1 * S1U - GUA;
+    T.noalias() = Ca * SA.transpose();
+    T.noalias() -= GU[k].transpose().lazyProduct(SN);
+    sum.noalias() += b.A[k].lazyProduct(T);
+    M.noalias() = GWG.lazyProduct(SN);
+    M -= SGUA;
+    sum.noalias() += b.N[k].lazyProduct(M);
   }
   return 0.5 * (sum + sum.transpose());
 }

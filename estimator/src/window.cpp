@@ -443,15 +443,26 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
   const int pf = layout_.features(), g = pf + 3;
   std::vector<MatN3> coupling(K);
   std::vector<double> mid_s(K);
+  // And, where the sandwich or the change test takes them, each block's score (its gradient at
+  // the solution) and normal matrix in the parameters, J^T Q_zz J.
+  std::vector<VecN> score;
+  std::vector<MatN> normal;
+  const bool sums = det.V.cols() > 0 && (opt_.honest_covariance || detect);
+  if (sums) {
+    score.resize(K);
+    normal.resize(K);
+  }
+  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxFeatures, kNumParams> QJ;
   for (std::size_t k = 0; k < K; ++k) {
-    coupling[k] = J.transpose() * framed[k].Q.block(0, pf, pf, 3);
+    coupling[k].noalias() = J.transpose().lazyProduct(framed[k].Q.block(0, pf, pf, 3));
     mid_s[k] = 0.5e-9 * static_cast<double>(blocks_[k].report.start_ns + blocks_[k].report.end_ns);
+    if (sums) {
+      QJ.noalias() = framed[k].Q.topLeftCorner(pf, pf).lazyProduct(J);
+      normal[k].noalias() = J.transpose().lazyProduct(QJ);
+      score[k].noalias() = J.transpose() * (framed[k].Q.topLeftCorner(pf, pf) * z + framed[k].Q.block(0, g, pf, 1));
+    }
   }
   if (opt_.honest_covariance && det.V.cols() > 0) {
-    std::vector<VecN> score(K);
-    for (std::size_t k = 0; k < K; ++k) {
-      score[k] = J.transpose() * (framed[k].Q.topLeftCorner(pf, pf) * z + framed[k].Q.block(0, g, pf, 1));
-    }
     // sum over pairs k <= l within the lag of kw (s_k s_l^T + s_l s_k^T) / 2, each block's pair
     // sum over l taken first.
     MatN B = MatN::Zero(n, n);
@@ -473,13 +484,10 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
       // solution, s_k = H_k e_k - N_k G sum_m H_m e_m, Cov(e_k, e_l) = C_a exp(-|t_k - t_l| / tau).
       KernelBlocks kb;
       kb.A = coupling;
-      kb.N.resize(K);
+      kb.N = normal;
       kb.t = mid_s;
       kb.index.resize(K);
-      for (std::size_t k = 0; k < K; ++k) {
-        kb.N[k] = J.transpose() * framed[k].Q.topLeftCorner(pf, pf) * J;
-        kb.index[k] = blocks_[k].report.block;
-      }
+      for (std::size_t k = 0; k < K; ++k) kb.index[k] = blocks_[k].report.block;
       const MatN Bgm = slow_attitude_kernel_sum(kb, a.ins_correlated_attitude_sigma_rad.cwiseAbs2(),
                                                 markov_tau(opt_.ins_attitude_correlation_s), G, lag);
       B -= Bgm;
@@ -603,7 +611,7 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
   if (detect && est.calibrated && K >= 2 * opt_.change_min_blocks) {
     const MatN3 Sf = S;
     const MatN consider_full = Sf * Ca_full * Sf.transpose();
-    const auto m = detect_change(framed, xh, det, calibrated_ ? baseline_inflation_ : f,
+    const auto m = detect_change(score, normal, det, calibrated_ ? baseline_inflation_ : f,
                                  std::max(1.0, est.sigma0_squared), consider_full, coupling, mid_s, determined);
     if (suspected_ && !m) {
       if (suspected_since_ns_ < 0) suspected_since_ns_ = est.time_ns;
@@ -651,32 +659,26 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
   return est;
 }
 
-std::optional<std::size_t> WindowedEstimator::detect_change(const std::vector<BlockQuadratic>& framed,
-                                                            const ParamVector& xh, const DeterminedSubspace& det,
+std::optional<std::size_t> WindowedEstimator::detect_change(const std::vector<VecN>& score,
+                                                            const std::vector<MatN>& normal,
+                                                            const DeterminedSubspace& det,
                                                             const VecN& f, double variance_factor,
                                                             const MatN& consider_full,
                                                             const std::vector<MatN3>& coupling,
                                                             const std::vector<double>& mid_s,
                                                             const ParamMask& determined) {
-  const std::size_t K = framed.size(), m_min = opt_.change_min_blocks;
+  const std::size_t K = score.size(), m_min = opt_.change_min_blocks;
   const int n = layout_.n(), nd = static_cast<int>(det.V.cols());
   if (nd == 0) return std::nullopt;
   // Per block, its half-gradient and normal matrix at the window solution: each part's estimate
   // is one Newton step from there (the parts differ by a change of the order of a tolerance).
-  QuadraticProblem frame(sensor_, layout_, x_lin_);
-  VecF z;
-  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxFeatures, kNumParams> J;
-  frame.features_at(xh, z, J);
-  const int p = layout_.features(), g = p + 3;
   // In the window's determined directions, scaled: y = V^T D^-1 x.
   const MatN DV = det.scale.asDiagonal() * det.V;  // n x nd
   std::vector<VecN> pre_b(K + 1, VecN::Zero(nd));
   std::vector<MatN> pre_N(K + 1, MatN::Zero(nd, nd));
   for (std::size_t k = 0; k < K; ++k) {
-    const VecN b = J.transpose() * (framed[k].Q.topLeftCorner(p, p) * z + framed[k].Q.block(0, g, p, 1));
-    const MatN N = J.transpose() * framed[k].Q.topLeftCorner(p, p) * J;
-    pre_b[k + 1] = pre_b[k] + DV.transpose() * b;
-    pre_N[k + 1] = pre_N[k] + DV.transpose() * N * DV;
+    pre_b[k + 1] = pre_b[k] + DV.transpose() * score[k];
+    pre_N[k + 1] = pre_N[k] + DV.transpose() * normal[k] * DV;
   }
   MatN Fv = det.V.transpose() * f.asDiagonal() * det.V;  // f in the determined basis
   // A direction made mostly of parameters not determined on their own is scaled by its own

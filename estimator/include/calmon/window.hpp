@@ -214,7 +214,8 @@ class WindowedEstimator {
   VecN history_inflation(bool change_test) const;
   // coupling[k]: block k's coupling to a constant INS attitude error at the solution (J^T Q_ze),
   // mid_s[k] its mid-time in seconds.
-  std::optional<std::size_t> detect_change(const std::vector<BlockQuadratic>& in_frame, const ParamVector& xh,
+  // score[k], normal[k]: block k's gradient and normal matrix in the parameters at the solution.
+  std::optional<std::size_t> detect_change(const std::vector<VecN>& score, const std::vector<MatN>& normal,
                                            const DeterminedSubspace& det, const VecN& f, double variance_factor,
                                            const MatN& consider_full, const std::vector<MatN3>& coupling,
                                            const std::vector<double>& mid_s, const ParamMask& determined);
