@@ -1533,11 +1533,28 @@ void in_turn(Produce&& produce, Consume&& consume, std::vector<Chunk>& spare) {
 // Where a pass's observations go as they are made: into the chunk itself, or, for a mapped
 // pass, run by run either mapped to records (through a run small enough to stay in the cache)
 // or into the chunk as they are.
+// Into a chunk's room (made for `size` observations, once per buffer): on two threads with
+// non-temporal stores, which the reading thread then takes from memory, and which take no line
+// back from its core when the buffer comes back (memory.hpp); on one, as they are.
+void make_room(ObservationChunk& c, std::size_t size) {
+  if (c.room.size() >= size) return;
+  reserve_huge(c.room, size);
+  c.room.resize(size);
+}
+inline void put_observation(ObservationChunk& c, const Observation& o, bool streamed) {
+  if (streamed) {
+    stream_copy(c.room.data() + c.used, &o, sizeof(Observation));
+  } else {
+    c.room[c.used] = o;
+  }
+  ++c.used;
+}
 struct ObservationSink {
-  std::vector<Observation>& out;
-  void begin() { out.clear(); }
-  void put(Observation&& o) { out.push_back(std::move(o)); }
-  bool any() const { return !out.empty(); }
+  ObservationChunk& out;
+  bool streamed;
+  void begin() { out.used = 0; }
+  void put(Observation&& o) { put_observation(out, o, streamed); }
+  bool any() const { return out.used > 0; }
 };
 struct MixedSink {
   static constexpr std::size_t kRun = 256;
@@ -1552,14 +1569,14 @@ struct MixedSink {
   bool mapping = false;
   void begin() {
     out.records_used = 0;
-    out.observations.clear();
+    out.observations.used = 0;
     out.runs.clear();
   }
   void put(Observation&& o) {
     if (in_run == kRun) start_run();
     ++in_run;
     if (!mapping) {
-      out.observations.push_back(std::move(o));
+      put_observation(out.observations, o, true);  // mapped passes run on two threads only
       return;
     }
     staged.push_back(std::move(o));
@@ -1711,22 +1728,28 @@ void StreamingPreparation::run_pass(const std::function<void(std::span<const Obs
     // The observation buffers of mapped passes before, their memory mapped already.
     for (auto& c : spare_mapped_) spare_.push_back(std::move(c.observations));
     spare_mapped_.clear();
-    auto produce_chunk = [&](std::vector<Observation>& obs, Balance) {
-      reserve_huge(obs, chunk_);
-      ObservationSink sink{obs};
-      return produce(sink);
+    const bool streamed = threads_ >= 2;
+    auto produce_chunk = [&](ObservationChunk& chunk, Balance) {
+      make_room(chunk, chunk_);
+      ObservationSink sink{chunk, streamed};
+      const bool more = produce(sink);
+      if (streamed) stream_fence();  // before the chunk is handed over (under the pipeline's lock)
+      return more;
     };
     // One thread maps nothing: mapping here would only add the records' writing and reading.
-    auto consume_chunk = [&](const std::vector<Observation>& obs) {
+    auto consume_chunk = [&](const ObservationChunk& chunk) {
       if (map == nullptr) {
-        (*chunk_fn)(obs);
+        (*chunk_fn)(chunk.observations());
       } else {
-        (*consume)({}, obs);
+        (*consume)({}, chunk.observations());
       }
       // Not evicted: on two threads this path is the first pass's alone (the later ones are
-      // mapped, below, and evict their chunks), whose chunks are small enough to be handed over
-      // in the shared L3 cache (kDefaultChunk). Evicting them sent every chunk through memory
-      // and back, on a host where two threads reading memory get x0.7-1.5 of one thread's rate
+      // mapped, below, and evict their chunks). Its chunks were handed over in the cache the
+      // cores share (kDefaultChunk) until they were written with non-temporal stores: on
+      // 2026-12-25's host, whose cores hand lines to each other slowly, the first pass of the
+      // 10-minute sortie took 0.99-1.04 s so against 1.00-1.18 s with plain stores (five runs
+      // each in turn). Evicting plain-stored chunks had sent every chunk through memory and back
+      // on a host where two threads reading memory get x0.7-1.5 of one thread's rate
       // (bench_host). Keeping the eviction in the mapped passes measured better there: without
       // it, four of sixteen runs took 0.55-1.03 s for the second pass instead of 0.34-0.39.
     };
@@ -1748,13 +1771,14 @@ void StreamingPreparation::run_pass(const std::function<void(std::span<const Obs
     auto produce_chunk = [&](MappedChunk& chunk, Balance balance) {
       if (balance == Balance::caller_behind) level = std::min(level + 1, MixedSink::kLevels);
       if (balance == Balance::caller_ahead) level = std::max(level - 1, 0);
-      reserve_huge(chunk.observations, chunk_);
+      make_room(chunk.observations, chunk_);
       if (chunk.records.size() < chunk_ * stride) {
         reserve_huge(chunk.records, chunk_ * stride);
         chunk.records.resize(chunk_ * stride);
       }
       MixedSink sink{chunk, staged, stride, *map, level, credit};
       const bool more = produce(sink);
+      stream_fence();  // the observations' non-temporal stores, before the chunk is handed over
       mapped_runs_ += static_cast<std::size_t>(std::count_if(chunk.runs.begin(), chunk.runs.end(), [](const MappedChunk::Run& r) { return r.mapped; }));
       runs_ += chunk.runs.size();
       return more;
@@ -1766,12 +1790,15 @@ void StreamingPreparation::run_pass(const std::function<void(std::span<const Obs
           (*consume)(std::span<const double>(chunk.records).subspan(record, r.count * stride), {});
           record += r.count * stride;
         } else {
-          (*consume)({}, std::span<const Observation>(chunk.observations).subspan(observation, r.count));
+          (*consume)({}, chunk.observations.observations().subspan(observation, r.count));
           observation += r.count;
         }
       }
-      // Handed back to the preparing thread, which writes it next (as the chunks above).
-      evict_from_cache(chunk.observations.data(), chunk.observations.size() * sizeof(Observation));
+      // Handed back to the preparing thread, which writes it next. The observations, written
+      // there with non-temporal stores, are evicted too: with them left in this core's cache the
+      // 10-minute sortie took 1.36-1.47 s on two threads, evicted 1.35-1.42 (eight runs each in
+      // turn; the plain stores before, evicted, 1.47-1.64).
+      evict_from_cache(chunk.observations.room.data(), chunk.observations.used * sizeof(Observation));
       evict_from_cache(chunk.records.data(), chunk.records_used * sizeof(double));
     };
     pipelined(produce_chunk, consume_chunk, spare_mapped_);

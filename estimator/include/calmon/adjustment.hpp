@@ -318,6 +318,13 @@ class InsStream {
 /// (for_each_mapped) also runs part of the caller's per-observation work on that thread.
 /// A chunk of a mapped pass (StreamingPreparation::for_each_mapped): its runs in order, each
 /// either records (stride doubles an observation) or observations.
+/// A chunk's observations: the first `used` of `room`, whose elements are made once per buffer
+/// and written over from chunk to chunk (on two threads with non-temporal stores).
+struct ObservationChunk {
+  std::vector<Observation> room;
+  std::size_t used = 0;
+  std::span<const Observation> observations() const { return {room.data(), used}; }
+};
 struct MappedChunk {
   struct Run {
     bool mapped = false;
@@ -325,7 +332,7 @@ struct MappedChunk {
   };
   std::vector<double> records;    // the first records_used hold records; the rest is room
   std::size_t records_used = 0;   // (kept from chunk to chunk, never zeroed again)
-  std::vector<Observation> observations;
+  ObservationChunk observations;
   std::vector<Run> runs;
 };
 
@@ -374,7 +381,7 @@ class StreamingPreparation final : public ObservationSource {
   std::vector<LocalTangentFrame> frames_;     // segment k's tangent frame, at its first return
   // Chunk buffers, kept from pass to pass: a new pass reuses their memory instead of mapping
   // and zeroing 25 MB a chunk again.
-  std::vector<std::vector<Observation>> spare_;
+  std::vector<ObservationChunk> spare_;
   std::vector<MappedChunk> spare_mapped_;
   int map_level_ = 8;  // of every 16 runs, how many the last mapped pass ended mapping
   std::size_t mapped_runs_ = 0, runs_ = 0;
