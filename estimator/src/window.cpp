@@ -25,6 +25,11 @@ double markov_tau(double tau_s) { return tau_s > 0 ? tau_s : kInf; }
 
 std::size_t status_index(BlockStatus s) { return static_cast<std::size_t>(s); }
 
+// Whether parameter j of the layout is among the determined.
+bool determined_at(const ParamMask& determined, const ParameterLayout& layout, int j) {
+  return determined[static_cast<std::size_t>(index(layout.params[static_cast<std::size_t>(j)]))];
+}
+
 // The data-only covariance in the determined directions: D V diag(1/lambda) V^T D.
 MatN determined_inverse(const DeterminedSubspace& d) {
   const VecN inv = d.eigenvalues.cwiseInverse();
@@ -512,7 +517,7 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
         const MatN Vi = det.scale.cwiseInverse().asDiagonal() * det.V;
         const MatN Cy_hac = Vi.transpose() * C_hac * Vi, Cy_formal = Vi.transpose() * C_formal * Vi;
         for (int j = 0; j < n; ++j) {
-          if (determined[static_cast<std::size_t>(index(layout_.params[static_cast<std::size_t>(j)]))]) continue;
+          if (determined_at(determined, layout_, j)) continue;
           double w = 0.0, r = 0.0;
           for (int q = 0; q < det.V.cols(); ++q) {
             if (!(Cy_formal(q, q) > 0)) continue;
@@ -596,7 +601,7 @@ WindowEstimate WindowedEstimator::estimate_window(bool detect) {
     std::vector<Param> det_params;
     std::vector<int> rows;
     for (int j = 0; j < n; ++j) {
-      if (determined[static_cast<std::size_t>(index(layout_.params[static_cast<std::size_t>(j)]))]) {
+      if (determined_at(determined, layout_, j)) {
         det_params.push_back(layout_.params[static_cast<std::size_t>(j)]);
         rows.push_back(j);
       }
@@ -686,7 +691,7 @@ std::optional<std::size_t> WindowedEstimator::detect_change(const std::vector<Ve
   for (int q = 0; q < nd; ++q) {
     double undetermined = 0.0;
     for (int j = 0; j < n; ++j) {
-      if (!determined[static_cast<std::size_t>(index(layout_.params[static_cast<std::size_t>(j)]))]) {
+      if (!determined_at(determined, layout_, j)) {
         undetermined += det.V(j, q) * det.V(j, q);
       }
     }
