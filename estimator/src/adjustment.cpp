@@ -1530,9 +1530,6 @@ void in_turn(Produce&& produce, Consume&& consume, std::vector<Chunk>& spare) {
   spare.push_back(std::move(chunk));
 }
 
-// Where a pass's observations go as they are made: into the chunk itself, or, for a mapped
-// pass, run by run either mapped to records (through a run small enough to stay in the cache)
-// or into the chunk as they are.
 // Into a chunk's room (made for `size` observations, once per buffer): on two threads with
 // non-temporal stores, which the reading thread then takes from memory, and which take no line
 // back from its core when the buffer comes back (memory.hpp); on one, as they are.
@@ -1549,6 +1546,10 @@ inline void put_observation(ObservationChunk& c, const Observation& o, bool stre
   }
   ++c.used;
 }
+
+// Where a pass's observations go as they are made: into the chunk itself, or, for a mapped
+// pass, run by run either mapped to records (through a run small enough to stay in the cache)
+// or into the chunk as they are.
 struct ObservationSink {
   ObservationChunk& out;
   bool streamed;

@@ -396,6 +396,7 @@ MatN slow_attitude_kernel_sum(const KernelBlocks& b, const Eigen::Vector3d& atti
   // U_k = (sum_m w(m, k) A_m) Ca, the sum over every block m by two recursions (the pairs m <= k
   // forward, m > k backward); G U_k; W = sum_k U_k A_k^T.
   std::vector<MatN3> U(K), GU(K);
+  std::vector<MatN> GUA(K);  // G U_k A_k^T
   {
     MatN3 F = MatN3::Zero(n, 3);
     for (std::size_t k = 0; k < K; ++k) {
@@ -411,6 +412,7 @@ MatN slow_attitude_kernel_sum(const KernelBlocks& b, const Eigen::Vector3d& atti
   MatN W = MatN::Zero(n, n);
   for (std::size_t k = 0; k < K; ++k) {
     GU[k].noalias() = G.lazyProduct(U[k]);
+    GUA[k].noalias() = GU[k].lazyProduct(b.A[k].transpose());
     W.noalias() += U[k].lazyProduct(b.A[k].transpose());
   }
   const MatN GWG = G * W * G;
@@ -424,24 +426,22 @@ MatN slow_attitude_kernel_sum(const KernelBlocks& b, const Eigen::Vector3d& atti
   const double inv = 1.0 / (lag + 1.0);
   auto r = [&](std::size_t l) { return static_cast<double>(b.index[l] - b.index[0]); };
   MatN S0N = MatN::Zero(n, n), S1N = MatN::Zero(n, n), S0U = MatN::Zero(n, n), S1U = MatN::Zero(n, n);
-  MatN SN(n, n), SGUA(n, n), M(n, n), GUA(n, n);
+  MatN SN(n, n), SGUA(n, n), M(n, n);
   MatN3 SA(n, 3);
   Eigen::Matrix<double, 3, Eigen::Dynamic, 0, 3, kNumParams> T(3, n);
   std::size_t end = 0;
   for (std::size_t k = 0; k < K; ++k) {
     if (k > 0) {  // block k - 1 leaves the range
-      GUA.noalias() = GU[k - 1].lazyProduct(b.A[k - 1].transpose());
       S0N -= b.N[k - 1];
       S1N -= r(k - 1) * b.N[k - 1];
-      S0U -= GUA;
-      S1U -= r(k - 1) * GUA;
+      S0U -= GUA[k - 1];
+      S1U -= r(k - 1) * GUA[k - 1];
     }
     for (; end < K && (end <= k || b.index[end] - b.index[k] <= lag); ++end) {
-      GUA.noalias() = GU[end].lazyProduct(b.A[end].transpose());
       S0N += b.N[end];
       S1N += r(end) * b.N[end];
-      S0U += GUA;
-      S1U += r(end) * GUA;
+      S0U += GUA[end];
+      S1U += r(end) * GUA[end];
     }
     SA = b.A[k];
     double w = 1.0;
@@ -451,8 +451,7 @@ MatN slow_attitude_kernel_sum(const KernelBlocks& b, const Eigen::Vector3d& atti
     }
     const double c0 = 2.0 * (1.0 + r(k) * inv), c1 = 2.0 * inv;
     SN = c0 * S0N - c1 * S1N - b.N[k];
-    GUA.noalias() = GU[k].lazyProduct(b.A[k].transpose());
-    SGUA = c0 * S0U - c1 * S1U - GUA;
+    SGUA = c0 * S0U - c1 * S1U - GUA[k];
     T.noalias() = Ca * SA.transpose();
     T.noalias() -= GU[k].transpose().lazyProduct(SN);
     sum.noalias() += b.A[k].lazyProduct(T);

@@ -316,8 +316,6 @@ class InsStream {
 /// chunks are prepared (streams read, INS interpolated) on a second thread while the caller's
 /// works on the last one; the same observations in the same order. A mapped pass
 /// (for_each_mapped) also runs part of the caller's per-observation work on that thread.
-/// A chunk of a mapped pass (StreamingPreparation::for_each_mapped): its runs in order, each
-/// either records (stride doubles an observation) or observations.
 /// A chunk's observations: the first `used` of `room`, whose elements are made once per buffer
 /// and written over from chunk to chunk (on two threads with non-temporal stores).
 struct ObservationChunk {
@@ -325,6 +323,8 @@ struct ObservationChunk {
   std::size_t used = 0;
   std::span<const Observation> observations() const { return {room.data(), used}; }
 };
+/// A chunk of a mapped pass (StreamingPreparation::for_each_mapped): its runs in order, each
+/// either records (stride doubles an observation) or observations.
 struct MappedChunk {
   struct Run {
     bool mapped = false;
