@@ -138,10 +138,12 @@ void expect_equals_reference(const MatN& fast, const MatN& ref, const std::strin
 // The honest covariance's slow-INS kernel sum, computed with each block's pair sums first,
 // against the pair-by-pair derivation. Random couplings of realistic spread (A and N over six
 // orders of magnitude between blocks, as blocks of few and many returns), block numbers with
-// gaps (excluded blocks), lags from one block to the whole window. The two differ only in the
-// order of about K * lag * n additions: 1e-12 of the largest entry is a thousand times their
-// rounding, and a dropped or mis-weighted term (the factor 2 of the off-diagonal pairs, the sign
-// of a cross term) moves entries by order one of it.
+// gaps (excluded blocks), lags from one block to the whole window. The two differ only in
+// rounding: the order of about K * lag * n additions, and the fast one's running sums over the
+// sliding pair range (each block's terms added once and taken out once, the Bartlett weight
+// split into two plain sums). Measured at 2e-15 to 1.7e-14 of the largest entry on these data;
+// 1e-12 is sixty times that, and a dropped or mis-weighted term (the factor 2 of the
+// off-diagonal pairs, the sign of a cross term) moves entries by order one of it.
 TEST(BlockStatistics, SlowAttitudeKernelSumEqualsThePairByPairReference) {
   std::mt19937_64 rng(11);
   std::normal_distribution<double> nd(0.0, 1.0);
