@@ -307,15 +307,6 @@ class InsStream {
   virtual std::size_t read(std::span<InsSample> out) = 0;
 };
 
-/// prepare_observations on every pass, chunk by chunk, from streams: memory holds one chunk of
-/// returns and observations, the INS solutions the chunk needs, and per segment its tangent
-/// frame, whatever the length of the sortie. Returns must come in time order (std::runtime_error
-/// naming the return otherwise); the INS in any order Trajectory::insert accepts. The first pass
-/// assigns segments and counts what is dropped; later passes repeat it exactly. The observations
-/// equal prepare_observations' on the same data bit for bit (tested). With threads = 2 the
-/// chunks are prepared (streams read, INS interpolated) on a second thread while the caller's
-/// works on the last one; the same observations in the same order. A mapped pass
-/// (for_each_mapped) also runs part of the caller's per-observation work on that thread.
 /// A chunk's observations: the first `used` of `room`, whose elements are made once per buffer
 /// and written over from chunk to chunk (on two threads with non-temporal stores).
 struct ObservationChunk {
@@ -336,13 +327,22 @@ struct MappedChunk {
   std::vector<Run> runs;
 };
 
+/// prepare_observations on every pass, chunk by chunk, from streams: memory holds one chunk of
+/// returns and observations, the INS solutions the chunk needs, and per segment its tangent
+/// frame, whatever the length of the sortie. Returns must come in time order (std::runtime_error
+/// naming the return otherwise); the INS in any order Trajectory::insert accepts. The first pass
+/// assigns segments and counts what is dropped; later passes repeat it exactly. The observations
+/// equal prepare_observations' on the same data bit for bit (tested). With threads = 2 the
+/// chunks are prepared (streams read, INS interpolated) on a second thread while the caller's
+/// works on the last one; the same observations in the same order. A mapped pass
+/// (for_each_mapped) also runs part of the caller's per-observation work on that thread.
 class StreamingPreparation final : public ObservationSource {
  public:
   /// Observations a chunk holds by default (1.4 MB of them). On two threads up to five chunks
   /// are in flight, each written by the preparing thread and read by the caller's: at 4,096 all
-  /// five fit in the test machine's 32 MB L3 cache, and the first pass hands them over there
-  /// (it does not evict them, run_pass). On the 10-minute sortie, two threads, against 16,384
-  /// (6 MB a chunk) with that eviction: on a quiet host the first pass took 0.69-0.84 s against
+  /// five fit in the test machine's 32 MB L3 cache, where the first pass handed them over (it
+  /// does not evict them, run_pass) until 753228e wrote them with non-temporal stores. On the
+  /// 10-minute sortie, two threads, against 16,384 (6 MB a chunk) with that eviction: on a quiet host the first pass took 0.69-0.84 s against
   /// 0.80-0.84 and the batch 0.90 of its time (six runs each in turn); on a busier one 0.99
   /// (one thread 0.94), peak RSS 106 MB against 133. At 65,536 (25 MB) zeroing their fresh
   /// pages cost 0.1-0.2 s of the first two passes (perf). The chunk does not change what is
