@@ -179,8 +179,8 @@ AdjustmentOptions weighing_options(int trial) {
 // The window's fast per-return kernel against the plain condition() it shortcuts, for the
 // layouts of three boresight angles, of all parameters and of linear parameters only, on each
 // sensor model (and one reached only through its virtual beam), with the beam from the cached
-// cosine and sine of the scan angle against the plain path's sine and cosine of the angle plus
-// its offset. The same algebra in another order and, on an AVX2 machine, with fused multiply-adds:
+// cosine and sine of the scan angle (on odd trials a stale cache, which the kernel must not
+// use). The same algebra in another order and, on an AVX2 machine, with fused multiply-adds:
 // agreement to 1e-12 of max(1, |entry|) (the entries reach some 500 m; double rounding is 1e-16
 // of that). The weight's variance from the row against the batch's from the Condition: 1e-12 of it.
 TEST_P(Jacobians, WindowRowEqualsTheCondition) {
@@ -257,6 +257,43 @@ TEST_P(Jacobians, WindowRowEqualsTheCondition) {
         }
         EXPECT_NEAR(var, 1.0 / lr.weight, 1e-12 * var) << model->name() << " trial " << trial;
       }
+    }
+  }
+}
+
+// The two-thread monitor leaves a batch's scan cosines and sines to the window's thread when the
+// aligner's thread is the slower (Monitor::hand_over), and the two threads must still make the
+// one-thread updates to the bit: the window's row, and the batch's condition, of a return whose
+// trigonometry the aligner left out equal those of the same return with it cached, exactly
+// (no tolerance: the geolocator takes the same functions of the same angle, then the same
+// algebra). Palmer and fan, three layouts, 200 returns each.
+TEST_P(Jacobians, WindowRowIsTheSameWhicheverThreadTookTheScanTrigonometry) {
+  const KernelCases cases;
+  const SensorModel& sensor = cases.sensor(GetParam());
+  std::mt19937_64 rng(300 + static_cast<unsigned>(GetParam()));
+  for (const ParamMask& estimate : {cases.boresight, cases.all, cases.linear}) {
+    const ParameterLayout layout = make_layout(estimate, sensor);
+    for (int trial = 0; trial < 200; ++trial) {
+      const Case c = random_case(rng);
+      const Geolocator geo(sensor, c.x);
+      Observation cached = c.obs;
+      set_scan_angle(cached, c.obs.scan_angle_rad);
+      Observation left = c.obs;
+      left.scan_angle_rad = c.obs.scan_angle_rad;
+      left.scan_trig_of_rad = std::numeric_limits<double>::quiet_NaN();
+      std::array<double, kMaxAccumulation> row_cached{}, row_left{};
+      WindowRowExtras x_cached, x_left;
+      const double g_cached = geo.window_row(cached, c.surface, layout.linear, layout.rotation, row_cached.data(), x_cached);
+      const double g_left = geo.window_row(left, c.surface, layout.linear, layout.rotation, row_left.data(), x_left);
+      EXPECT_EQ(g_cached, g_left) << sensor.name() << " trial " << trial;
+      for (int i = 0; i < layout.features() + 7; ++i) EXPECT_EQ(row_cached[i], row_left[i]) << sensor.name() << " entry " << i;
+      EXPECT_EQ(x_cached.point_height_m, x_left.point_height_m);
+      EXPECT_EQ(x_cached.dg_dangle, x_left.dg_dangle);
+      Condition a, b;
+      geo.condition(cached, c.surface, layout.needed, a, true, layout.rotation);
+      geo.condition(left, c.surface, layout.needed, b, true, layout.rotation);
+      EXPECT_EQ(a.misclosure_m, b.misclosure_m);
+      for (int i = 0; i < kNumParams; ++i) EXPECT_EQ(a.d_dparams[i], b.d_dparams[i]) << sensor.name() << " param " << i;
     }
   }
 }

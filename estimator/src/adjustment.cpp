@@ -1296,11 +1296,15 @@ void propagate_tpu(const SensorModel& sensor, const ParamVector& x,
 }
 
 Observation make_observation(const ReturnSample& r, const InterpolatedPose& pose, double latency_lin_s,
-                             double north_m, double east_m, std::int32_t segment) {
+                             double north_m, double east_m, std::int32_t segment, bool scan_trig) {
   Observation o;
   o.time_ns = r.time_ns;
   o.range_m = r.range_m;
-  set_scan_angle(o, r.scan_angle_rad);
+  if (scan_trig) {
+    set_scan_angle(o, r.scan_angle_rad);
+  } else {
+    o.scan_angle_rad = r.scan_angle_rad;
+  }
   set_attitude(o, pose.R_n_b);
   o.v_n_mps = pose.v_n_mps;
   o.omega_b_radps = pose.omega_b_radps;

@@ -257,8 +257,12 @@ std::optional<double> Monitor::block_latency(std::int64_t previous) const {
 void Monitor::wait_for_latency(std::int64_t previous) const {
   Worker& w = *worker_;
   std::unique_lock lock(w.m);
+  const auto known = [&] { return noted_latency(previous) || w.error || (w.queued.empty() && !w.busy); };
+  // Waiting here, this thread is ahead of the window's by more than a block: the window's is the
+  // slower stage, and this thread takes the scan trigonometry (hand_over).
+  if (!known()) scan_trig_on_aligner_ = true;
   w.caller_waiting = true;
-  w.room.wait(lock, [&] { return noted_latency(previous) || w.error || (w.queued.empty() && !w.busy); });
+  w.room.wait(lock, known);
   w.caller_waiting = false;
 }
 
@@ -311,6 +315,7 @@ std::optional<std::int64_t> Monitor::blocks_done() const {
 }
 
 void Monitor::align(Batch& b) {
+  aligner_.set_scan_trig(scan_trig_on_aligner_);
   aligner_.release([&](const Observation& o, std::int64_t block) {
     if (b.obs.empty() || b.block.back() != block) b.origins.emplace_back(block, aligner_.block_origin());
     b.obs.push_back(o);
@@ -395,6 +400,13 @@ void Monitor::hand_over(std::vector<MonitorUpdate>* results) const {
   w.queued.push_back(std::move(next_));
   next_ = Batch{};
   w.take_spare(next_);
+  // Which thread takes the scan angle's cosine and sine for the next batch: the window's, while
+  // it waits for work (this thread is the slower stage); this one, once batches queue up.
+  if (w.worker_waiting) {
+    scan_trig_on_aligner_ = false;
+  } else if (w.queued.size() > kTrigBackQueued) {
+    scan_trig_on_aligner_ = true;
+  }
   if (w.worker_waiting) w.work.notify_one();
   if (results != nullptr) w.take_results(*results);
 }

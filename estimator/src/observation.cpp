@@ -73,10 +73,10 @@ Beam Geolocator::beam_at(const Observation& obs) const {
   switch (kind_) {
     case Kind::palmer:
       return trig ? PalmerScanner::cone_beam_trig(obs.scan_cos, obs.scan_sin, beam_terms_)
-                  : PalmerScanner::cone_beam(obs.scan_angle_rad, beam_terms_);
+                  : PalmerScanner::cone_beam_trig(std::cos(obs.scan_angle_rad), std::sin(obs.scan_angle_rad), beam_terms_);
     case Kind::fan:
       return trig ? MultibeamFan::fan_beam_trig(obs.scan_cos, obs.scan_sin, beam_terms_)
-                  : MultibeamFan::fan_beam(obs.scan_angle_rad, beam_terms_);
+                  : MultibeamFan::fan_beam_trig(std::cos(obs.scan_angle_rad), std::sin(obs.scan_angle_rad), beam_terms_);
     case Kind::other:
       break;
   }

@@ -122,7 +122,7 @@ void StreamAligner::decide(const ReturnSample& r, const Sink& sink) {
   }
   const double north = (pose.position.latitude_rad - frame_origin_.latitude_rad) * frame_radii_.meridian_plus_h_m;
   const double east = wrap_pi(pose.position.longitude_rad - frame_origin_.longitude_rad) * frame_east_scale_;
-  const Observation o = make_observation(r, pose, latency_s_, north, east, 0);
+  const Observation o = make_observation(r, pose, latency_s_, north, east, 0, scan_trig_);
   ++counters_.returns_released;
   sink(o, block);
 }

@@ -279,7 +279,7 @@ struct PreparedData : PreparationCounts {
 /// One return with the INS pose it was interpolated at (t + latency_lin_s), its segment and
 /// its INS point's coordinates in the segment's frame.
 Observation make_observation(const ReturnSample& r, const InterpolatedPose& pose, double latency_lin_s,
-                             double north_m, double east_m, std::int32_t segment);
+                             double north_m, double east_m, std::int32_t segment, bool scan_trig = true);
 
 /// Georeferences returns with the trajectory and assigns surface segments (by time).
 PreparedData prepare_observations(const Trajectory& trajectory, std::span<const ReturnSample> returns,

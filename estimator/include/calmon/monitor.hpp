@@ -164,7 +164,18 @@ class Monitor {
   // after every DDS sample, INS ones included: handed over at every poll, its batches held 47
   // returns on average (bench_dds), and each hand-over costs two locks and a wake-up.
   static constexpr std::size_t kHandOverReturns = 1000;
+  // The scan trigonometry goes back to the aligner's thread once more batches than this wait for
+  // the window's (scan_trig_on_aligner_). bench_monitor --throughput, two threads, four runs of
+  // each in turn (2026-12-25): boresight 9.8-10.7 M returns/s with it always on the aligner's, and
+  // 11.3-11.9, 11.9-12.3 and 11.8-12.3 at one, three and seven batches; 13 parameters, whose
+  // window is the slower stage, 8.9-9.1 and 8.5-9.0 at three (unchanged within the runs' spread).
+  static constexpr std::size_t kTrigBackQueued = 3;
   mutable Batch next_;
+  // Whether this thread's aligner sets each observation's scan cosine and sine, or leaves them to
+  // the window's thread (the geolocator then takes them, the same functions of the same angle,
+  // so the same bits). Moved at each hand-over towards the stage that waits (hand_over): the
+  // trigonometry is about 20 ns of a return's 60-90 on either thread.
+  mutable bool scan_trig_on_aligner_ = true;
   double latency_s_ = 0.0;  // the window's linearisation latency after its last batch
 };
 

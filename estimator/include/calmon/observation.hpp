@@ -39,7 +39,9 @@ struct Observation {
   double scan_angle_rad = 0.0;     // scan azimuth (Palmer) or beam angle (fan), reported
   // Its cosine and sine, valid while scan_trig_of_rad == scan_angle_rad (set_scan_angle): the
   // geolocator then forms the beam without trigonometry. A scan angle changed in place is seen
-  // by that comparison, never by a stale cosine.
+  // by that comparison, never by a stale cosine. Left out (NaN), the geolocator takes them
+  // itself, the same functions of the same angle: the same beam to the bit (the two-thread
+  // monitor leaves them to the window's thread when the aligner's is the slower, Monitor).
   double scan_cos = 1.0, scan_sin = 0.0;
   double scan_trig_of_rad = std::numeric_limits<double>::quiet_NaN();
   Eigen::Matrix3d R_n_b = Eigen::Matrix3d::Identity();  // INS attitude at t + latency_lin_s

@@ -71,6 +71,7 @@ class StreamAligner {
   bool waiting_for_latency() const { return waiting_for_latency_; }
   /// The block of the last released return (min: none yet).
   std::int64_t last_block() const { return frame_block_; }
+  void set_scan_trig(bool on) { scan_trig_ = on; }
   /// Releases every return that can be decided now, in time order.
   void release(const Sink& sink);
   /// End of stream: decides every pending return.
@@ -89,6 +90,7 @@ class StreamAligner {
   // block_latency_ does not know it yet.
   bool latency_for(const ReturnSample& r);
   AlignerOptions opt_;
+  bool scan_trig_ = true;
   Trajectory trajectory_;
   std::size_t capacity_;
   // Sorted by time. Room for capacity_ + 1, allocated once: a return beyond capacity_ drops the
