@@ -17,6 +17,7 @@ add_library(calmon_estimator
   src/assess.cpp
   src/trend.cpp
   src/memory.cpp
+  src/dispatch.cpp
 )
 add_library(calmon::estimator ALIAS calmon_estimator)
 target_include_directories(calmon_estimator PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

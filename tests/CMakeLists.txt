@@ -63,6 +63,13 @@ if(NOT CALMON_SANITIZE)  # the package is built from the release build only
   add_test(NAME deb_package COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/deb_package.sh ${PROJECT_BINARY_DIR})
   set_tests_properties(deb_package PROPERTIES LABELS integration TIMEOUT 300 RUN_SERIAL TRUE)
 endif()
+# The kernels' other clones, on CPUs emulated by QEMU (the native run reaches this CPU's clone
+# only). The clones exist in g++'s x86-64 builds only (estimator/src/dispatch.hpp).
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64" AND NOT CALMON_SANITIZE)
+  add_test(NAME kernel_clone_x86_64_v3 COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/kernel_clones.sh ${PROJECT_BINARY_DIR} max,-avx512f x86-64-v3)
+  add_test(NAME kernel_clone_x86_64 COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/kernel_clones.sh ${PROJECT_BINARY_DIR} qemu64 x86-64)
+  set_tests_properties(kernel_clone_x86_64_v3 kernel_clone_x86_64 PROPERTIES LABELS unit TIMEOUT 300)
+endif()
 add_test(NAME e2e_journal COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/e2e_journal.sh ${PROJECT_BINARY_DIR})
 set_tests_properties(e2e_journal PROPERTIES LABELS integration TIMEOUT 60 SKIP_RETURN_CODE 77 RUN_SERIAL TRUE)
 add_test(NAME e2e_faults COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/e2e_faults.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})

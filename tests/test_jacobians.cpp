@@ -1,11 +1,13 @@
 // Analytic partials of the geolocation and of the surface condition against central differences,
 // for every one of the 13 parameters and 8 observables, for both sensor models.
 #include "calmon/block_statistics.hpp"
+#include "calmon/kernel_clone.hpp"
 #include "calmon/normal_equations.hpp"
 #include "calmon/observation.hpp"
 
 #include <gtest/gtest.h>
 
+#include <cstdlib>
 #include <numbers>
 #include <random>
 #include <string>
@@ -416,6 +418,26 @@ TEST_P(Jacobians, FourLanesEqualOneByOne) {
 }
 
 INSTANTIATE_TEST_SUITE_P(SensorModels, Jacobians, ::testing::Values(0, 1));
+
+// The clone of the per-return kernels that this run's kernel tests exercise.
+// tests/kernel_clones.sh runs them on emulated CPUs and names the clone each must reach
+// (CALMON_EXPECT_CLONE): a run that took another clone would test other code than it says.
+// Without a name, the CPU's best clone by its feature levels.
+TEST(KernelClone, IsTheOneThisCpuCallsFor) {
+  const std::string clone(kernel_clone());
+  if (const char* want = std::getenv("CALMON_EXPECT_CLONE")) {
+    EXPECT_EQ(clone, want);
+    return;
+  }
+  if (clone == "single") GTEST_SKIP() << "the kernels are compiled once in this build";
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+  __builtin_cpu_init();
+  const char* best = __builtin_cpu_supports("x86-64-v4")   ? "x86-64-v4"
+                     : __builtin_cpu_supports("x86-64-v3") ? "x86-64-v3"
+                                                           : "x86-64";
+  EXPECT_EQ(clone, best);
+#endif
+}
 
 TEST(SensorModels, BeamsFollowTheConventions) {
   const double nu = 20 * kDeg, az = 0.7;

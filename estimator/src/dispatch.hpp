@@ -7,13 +7,15 @@
 // this project's EPYC until a profile showed it). The v4 clone made the window's update 13 %
 // faster on the 2-core EPYC (AMD family 26, whose AVX-512 is full width): its rank updates of
 // 16 and 25 entries a column take eight doubles an instruction (README, Speed of the monitor).
-// The tests run the clone of the machine they run on. Not under the sanitizers (their runtimes
+// The tests run the clone of the machine they run on, and the other two under QEMU's user-mode
+// emulation of CPUs without AVX-512 and without AVX (tests/kernel_clones.sh). Not under the sanitizers (their runtimes
 // and clones do not mix) nor with clang.
 #pragma once
 
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(__SANITIZE_ADDRESS__) && \
     !defined(__SANITIZE_THREAD__)
 #define CALMON_CLONES __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
+#define CALMON_CLONES_ON 1  // kernel_clone() names the clone the loader chose (dispatch.cpp)
 #else
 #define CALMON_CLONES
 #endif
