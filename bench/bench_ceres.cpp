@@ -201,7 +201,7 @@ int main(int argc, char** argv) {
   if (lengths.empty()) lengths = {12.0, 60.0, 200.0};
   std::printf("calmon batch against Ceres Solver %s on the same observations\nmachine: %s\n", CERES_VERSION_STRING,
               bench::machine_description().c_str());
-  std::printf("host before: %s\n", bench::describe(bench::probe_host()).c_str());
+  bench::print_host("before");
   std::printf("10 kHz production line, 1 m sea, POS AV-class INS; boresight roll, pitch and yaw, one surface per 10 s "
               "segment; same weights, tilt prior, outlier gate off; one thread; three runs each, in turn, medians.\n\n");
   std::printf("| returns | segments | calmon adjust s | passes | iterations | Ceres 1/block s | iterations | Ceres 64/block s "
@@ -274,6 +274,6 @@ int main(int argc, char** argv) {
   }
   std::printf("\n(\"max diff / sigma\": the largest difference of the Ceres estimates from calmon's in calmon's formal sigma;\n"
               "the weights differ in that calmon re-linearises them at each iteration, Ceres keeps the start's.)\n");
-  std::printf("host after: %s\n", bench::describe(bench::probe_host()).c_str());
+  bench::print_host("after");
   return 0;
 }

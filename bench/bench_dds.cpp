@@ -235,7 +235,7 @@ int main(int argc, char** argv) {
   if (!std::getenv("CYCLONEDDS_URI")) setenv("CYCLONEDDS_URI", ("file://" + (src / "deploy/cyclonedds/loopback.xml").string()).c_str(), 1);
   const std::uint32_t domain = 210 + static_cast<std::uint32_t>(getpid() % 20);  // not the tests' domains
   std::printf("calmon DDS benchmark\nmachine: %s\n", bench::machine_description().c_str());
-  std::printf("host before: %s\n", bench::describe(bench::probe_host()).c_str());
+  bench::print_host("before");
   const Data data = make_data(seconds, 10'000.0, 0.0, 0.0, 1);
   std::printf("data: %.0f s of a 10 kHz production line: %zu returns in 1000-return batches, %zu INS solutions\n\n", seconds,
               data.returns.size(), data.ins.size());
@@ -367,6 +367,6 @@ int main(int argc, char** argv) {
   kill(daemon, SIGTERM);
   waitpid(daemon, nullptr, 0);
   fs::remove_all(dir);
-  std::printf("host after: %s\n", bench::describe(bench::probe_host()).c_str());
+  bench::print_host("after");
   return 0;
 }

@@ -249,14 +249,18 @@ int main(int argc, char** argv) {
   // The two-thread figures below are the host's as much as calmon's: how it let both cores work
   // just before and just after them.
   const bool profiling = g_window_only || g_monitor_threads_only != 0;
-  if (!profiling) std::printf("host before: %s\n\n", bench::describe(bench::probe_host()).c_str());
+  if (!profiling) {
+    bench::print_host("before");
+    std::printf("\n");
+  }
   std::printf("Throughput (one core)\n");
   throughput("boresight", kBoresight);
   if (profiling) return 0;
   ParamMask all{};
   all.fill(true);
   throughput("all thirteen parameters", all);
-  std::printf("\nhost after: %s\n", bench::describe(bench::probe_host()).c_str());
+  std::printf("\n");
+  bench::print_host("after");
   if (throughput_only) return 0;
 
   std::printf("\nSigma honesty of the 60 s window (POS AV-class INS, white 0.05 m surface; 1.00 is honest)\n");

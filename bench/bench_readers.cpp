@@ -107,7 +107,8 @@ int main(int argc, char** argv) {
   fs::create_directories(dir);
   std::printf("calmon replay-reader benchmark\nmachine: %s\nfiles in %s\n\n", bench::machine_description().c_str(),
               dir.c_str());
-  std::printf("host before: %s\n\n", bench::describe(bench::probe_host()).c_str());
+  bench::print_host("before");
+  std::printf("\n");
 
   // A production sortie from the simulator, written by calmon's writers: lidar returns at the
   // scenario's rate, the INS at 200 Hz, and the same INS as an SBET; a multibeam transect run.
@@ -136,7 +137,7 @@ int main(int argc, char** argv) {
   report("pings.csv", pings, runs, [&] { return read_pings_csv(pings).beams.size(); });
   report("SBET", sbet, runs, [&] { return read_sbet(sbet, 0, defaults).size(); });
   std::printf("\npeak RSS %.0f MiB\n", bench::peak_rss_mib());
-  std::printf("host after: %s\n", bench::describe(bench::probe_host()).c_str());
+  bench::print_host("after");
   std::error_code ec;
   fs::remove_all(dir, ec);
   return 0;

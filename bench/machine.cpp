@@ -193,4 +193,6 @@ std::string describe(const HostState& h) {
   return line;
 }
 
+void print_host(const char* when) { std::printf("host %s: %s\n", when, describe(probe_host()).c_str()); }
+
 }  // namespace calmon::bench

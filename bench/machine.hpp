@@ -30,4 +30,7 @@ struct HostState {
 };
 HostState probe_host();
 std::string describe(const HostState& h);  // one line, for a benchmark's header and footer
+// Probes the host and prints "host <when>: <describe>" and a newline: the line a benchmark prints
+// before and after its runs.
+void print_host(const char* when);
 }  // namespace calmon::bench
