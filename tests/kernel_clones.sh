@@ -5,7 +5,7 @@
 # references (and the fast paths to the plain ones) on a CPU emulated by QEMU's user mode: with
 # `-cpu max,-avx512f` (AVX2 and FMA, no AVX-512) the x86-64-v3 clone, with `-cpu qemu64` the
 # generic one. Each run first checks that it reached the clone it names (KernelClone test).
-# About 18 times slower than native: some 25 s a clone on 2 cores.
+# About 18 times slower than native: 25-36 s a clone on 2 cores.
 #   tests/kernel_clones.sh BUILD_DIR QEMU_CPU EXPECTED_CLONE
 set -euo pipefail
 build=$1 cpu=$2 expect=$3

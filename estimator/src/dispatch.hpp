@@ -8,8 +8,8 @@
 // faster on the 2-core EPYC (AMD family 26, whose AVX-512 is full width): its rank updates of
 // 16 and 25 entries a column take eight doubles an instruction (README, Speed of the monitor).
 // The tests run the clone of the machine they run on, and the other two under QEMU's user-mode
-// emulation of CPUs without AVX-512 and without AVX (tests/kernel_clones.sh). Not under the sanitizers (their runtimes
-// and clones do not mix) nor with clang.
+// emulation of CPUs without AVX-512 and without AVX (tests/kernel_clones.sh). Not under the
+// sanitizers (their runtimes and clones do not mix) nor with clang.
 #pragma once
 
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(__SANITIZE_ADDRESS__) && \

@@ -404,10 +404,10 @@ void Monitor::hand_over(std::vector<MonitorUpdate>* results) const {
   // it waits for work (this thread is the slower stage); this one, once batches queue up.
   if (w.worker_waiting) {
     scan_trig_on_aligner_ = false;
+    w.work.notify_one();
   } else if (w.queued.size() > kTrigBackQueued) {
     scan_trig_on_aligner_ = true;
   }
-  if (w.worker_waiting) w.work.notify_one();
   if (results != nullptr) w.take_results(*results);
 }
 

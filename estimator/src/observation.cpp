@@ -69,18 +69,13 @@ Eigen::Vector3d Geolocator::offset(const Observation& obs, GeolocationJacobians*
 }
 
 Beam Geolocator::beam_at(const Observation& obs) const {
-  const bool trig = obs.scan_trig_of_rad == obs.scan_angle_rad;
-  switch (kind_) {
-    case Kind::palmer:
-      return trig ? PalmerScanner::cone_beam_trig(obs.scan_cos, obs.scan_sin, beam_terms_)
-                  : PalmerScanner::cone_beam_trig(std::cos(obs.scan_angle_rad), std::sin(obs.scan_angle_rad), beam_terms_);
-    case Kind::fan:
-      return trig ? MultibeamFan::fan_beam_trig(obs.scan_cos, obs.scan_sin, beam_terms_)
-                  : MultibeamFan::fan_beam_trig(std::cos(obs.scan_angle_rad), std::sin(obs.scan_angle_rad), beam_terms_);
-    case Kind::other:
-      break;
-  }
-  return sensor_.beam(obs.scan_angle_rad, beam_terms_);
+  if (kind_ == Kind::other) return sensor_.beam(obs.scan_angle_rad, beam_terms_);
+  // The cached cosine and sine, or, left out (the two-thread monitor's window thread), the same
+  // function of the same angle.
+  const ScanTrig t = obs.scan_trig_of_rad == obs.scan_angle_rad ? ScanTrig{obs.scan_cos, obs.scan_sin}
+                                                                 : scan_trig(obs.scan_angle_rad);
+  return kind_ == Kind::palmer ? PalmerScanner::cone_beam_trig(t.cos, t.sin, beam_terms_)
+                               : MultibeamFan::fan_beam_trig(t.cos, t.sin, beam_terms_);
 }
 
 Geolocator::Ray Geolocator::ray(const Observation& obs) const {

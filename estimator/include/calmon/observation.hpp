@@ -66,11 +66,19 @@ struct Observation {
   double ins_fraction = 0.0;
 };
 
+/// A scan angle's cosine and sine, as set_scan_angle caches them and as the geolocator takes them
+/// when they are not cached: one function, so that both form the same beam to the bit.
+struct ScanTrig {
+  double cos, sin;
+};
+inline ScanTrig scan_trig(double angle_rad) { return {std::cos(angle_rad), std::sin(angle_rad)}; }
+
 /// Sets the scan angle with its cosine and sine.
 inline void set_scan_angle(Observation& obs, double angle_rad) {
   obs.scan_angle_rad = angle_rad;
-  obs.scan_cos = std::cos(angle_rad);
-  obs.scan_sin = std::sin(angle_rad);
+  const ScanTrig t = scan_trig(angle_rad);
+  obs.scan_cos = t.cos;
+  obs.scan_sin = t.sin;
   obs.scan_trig_of_rad = angle_rad;
 }
 
