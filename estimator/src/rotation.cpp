@@ -71,11 +71,4 @@ Eigen::Matrix3d so3_exp(const Eigen::Vector3d& phi) {
   return R;
 }
 
-double wrap_pi(double a) {
-  // Almost every angle is already in range (differences of nearby longitudes): no division.
-  if (a > -std::numbers::pi && a <= std::numbers::pi) return a;
-  a = std::remainder(a, 2.0 * std::numbers::pi);
-  return a <= -std::numbers::pi ? a + 2.0 * std::numbers::pi : a;
-}
-
 }  // namespace calmon

@@ -7,6 +7,7 @@
 #include <Eigen/Core>
 
 #include <cmath>
+#include <numbers>
 
 namespace calmon {
 
@@ -36,8 +37,13 @@ Eigen::Matrix3d skew(const Eigen::Vector3d& w);
 /// Rotation angle vector of R (SO(3) logarithm), |result| in [0, pi].
 Eigen::Vector3d so3_log(const Eigen::Matrix3d& R);
 
-/// Wraps an angle to (-pi, pi].
-double wrap_pi(double angle_rad);
+/// Wraps an angle to (-pi, pi]. Inline: the aligner calls it twice a return (the longitude's
+/// interpolation and its offset from the block's origin), almost always on an angle in range.
+inline double wrap_pi(double a) {
+  if (a > -std::numbers::pi && a <= std::numbers::pi) return a;
+  a = std::remainder(a, 2.0 * std::numbers::pi);
+  return a <= -std::numbers::pi ? a + 2.0 * std::numbers::pi : a;
+}
 
 /// exp of a rotation vector (Rodrigues); below 0.01 rad by the series of sin and 1 - cos to the
 /// eighth order (error below 1e-19), so the INS interpolation needs no trigonometry.
