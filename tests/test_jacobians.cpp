@@ -281,7 +281,6 @@ TEST_P(Jacobians, WindowRowIsTheSameWhicheverThreadTookTheScanTrigonometry) {
       Observation cached = c.obs;
       set_scan_angle(cached, c.obs.scan_angle_rad);
       Observation left = c.obs;
-      left.scan_angle_rad = c.obs.scan_angle_rad;
       left.scan_trig_of_rad = std::numeric_limits<double>::quiet_NaN();
       std::array<double, kMaxAccumulation> row_cached{}, row_left{};
       WindowRowExtras x_cached, x_left;

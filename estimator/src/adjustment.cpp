@@ -1296,11 +1296,11 @@ void propagate_tpu(const SensorModel& sensor, const ParamVector& x,
 }
 
 Observation make_observation(const ReturnSample& r, const InterpolatedPose& pose, double latency_lin_s,
-                             double north_m, double east_m, std::int32_t segment, bool scan_trig) {
+                             double north_m, double east_m, std::int32_t segment, bool with_scan_trig) {
   Observation o;
   o.time_ns = r.time_ns;
   o.range_m = r.range_m;
-  if (scan_trig) {
+  if (with_scan_trig) {
     set_scan_angle(o, r.scan_angle_rad);
   } else {
     o.scan_angle_rad = r.scan_angle_rad;

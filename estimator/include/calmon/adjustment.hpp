@@ -277,9 +277,10 @@ struct PreparedData : PreparationCounts {
 };
 
 /// One return with the INS pose it was interpolated at (t + latency_lin_s), its segment and
-/// its INS point's coordinates in the segment's frame.
+/// its INS point's coordinates in the segment's frame; without with_scan_trig its scan cosine
+/// and sine are left for the geolocator to take (the two-thread monitor, Monitor::hand_over).
 Observation make_observation(const ReturnSample& r, const InterpolatedPose& pose, double latency_lin_s,
-                             double north_m, double east_m, std::int32_t segment, bool scan_trig = true);
+                             double north_m, double east_m, std::int32_t segment, bool with_scan_trig = true);
 
 /// Georeferences returns with the trajectory and assigns surface segments (by time).
 PreparedData prepare_observations(const Trajectory& trajectory, std::span<const ReturnSample> returns,

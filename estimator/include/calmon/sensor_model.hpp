@@ -62,7 +62,8 @@ class PalmerScanner final : public SensorModel {
   BeamTerms terms(double azimuth_offset_rad, double nadir_offset_rad) const override;
   Beam beam(double scan_azimuth_rad, const BeamTerms& terms) const override { return cone_beam(scan_azimuth_rad, terms); }
   using SensorModel::beam;
-  /// The same, inline: what the per-return kernels call once they know the sensor.
+  /// The same, inline, from the angle plus its offset (beam()). The per-return kernels take the
+  /// reported angle's cosine and sine instead (cone_beam_trig), cached or not (Geolocator::beam_at).
   static Beam cone_beam(double az, const BeamTerms& t) {
     const double a = az + t.angle_offset_rad;
     return cone_beam_of(std::cos(a), std::sin(a), t);
