@@ -703,8 +703,17 @@ bool Adjuster::initial_surfaces(const ParamVector& x, std::vector<SurfaceSegment
     h.height.push_back(lr.point_height_m);
     h.weight.push_back(lr.weight);
     if (fusing) {
-      h.rows.insert(h.rows.end(), lr.a.data(), lr.a.data() + n_);
-      h.rows.insert(h.rows.end(), {lr.d_dsurface[0], lr.d_dsurface[1], lr.d_dsurface[2], lr.weight, o.range_m});
+      // Written in place: two range inserts a return were a tenth of the adjusting thread's
+      // first pass (perf), most of it in the generic insert's bookkeeping.
+      const std::size_t at = h.rows.size();
+      h.rows.resize(at + stride);
+      double* r = h.rows.data() + at;
+      for (int j = 0; j < n_; ++j) r[j] = lr.a[j];
+      r[n_] = lr.d_dsurface[0];
+      r[n_ + 1] = lr.d_dsurface[1];
+      r[n_ + 2] = lr.d_dsurface[2];
+      r[n_ + 3] = lr.weight;
+      r[n_ + 4] = o.range_m;
     }
   });
   growing_ = false;
