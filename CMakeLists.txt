@@ -80,7 +80,7 @@ set(CPACK_PACKAGE_CONTACT "calmon developers <calmon@localhost>")
 set(CPACK_PACKAGE_DESCRIPTION_SUMMARY "Real-time background calibration monitor for airborne bathymetric lidar")
 set(CPACK_DEBIAN_PACKAGE_SHLIBDEPS ON)
 set(CPACK_DEBIAN_PACKAGE_SECTION science)
-set(CPACK_DEBIAN_PACKAGE_DEPENDS "adduser")  # postinst creates the calmon system user with it
+set(CPACK_DEBIAN_PACKAGE_DEPENDS "adduser, tzdata")  # postinst creates the calmon system user with adduser; tzdata: leap seconds
 set(CPACK_DEBIAN_PACKAGE_CONTROL_EXTRA ${PROJECT_SOURCE_DIR}/deploy/debian/postinst ${PROJECT_SOURCE_DIR}/deploy/debian/prerm
                                        ${PROJECT_SOURCE_DIR}/deploy/debian/postrm ${PROJECT_SOURCE_DIR}/deploy/debian/conffiles)
 set(CPACK_DEBIAN_PACKAGE_CONTROL_STRICT_PERMISSION TRUE)

@@ -22,6 +22,7 @@ packages=(
   help2man                      # the man pages of the four programs, from their --help
   adduser                       # the package's postinst creates the calmon user with it (tests/deb_package.sh)
   chromium fonts-dejavu-core    # renders the HTML sortie report in a real browser (tests/report_browser.sh)
+  tzdata                        # leap seconds (leap-seconds.list): a CARIS cast's UTC time as GPS time
   qemu-user                     # runs the kernels' AVX2 and generic clones on emulated CPUs (tests/kernel_clones.sh)
 )
 missing=()

@@ -205,9 +205,38 @@ set +e
   --svp "$dir/svp/day.svp" --json >/dev/null 2>"$dir/err"
 status=$?
 set -e
-[ "$status" -eq 2 ] || { echo "two casts without --svp-cast: exit $status, not 2"; cat "$dir/err"; exit 1; }
-grep -q "day.svp: 2 casts; calmon refracts a run through one profile" "$dir/err"
-grep -q "cast 2, line 6: Section 2024-100 12:00:00" "$dir/err"
+[ "$status" -eq 2 ] || { echo "two casts dated 38 days before the pings: exit $status, not 2"; cat "$dir/err"; exit 1; }
+grep -q "day.svp: its 2 casts are dated (GPS .*) are more than a week from all of them: are their times GPS seconds since 1980-01-06? Choose the cast with --svp-cast K" "$dir/err"
+# Casts dated around the pings (GPS time_s = UTC + 18 s): the profile of svp.csv ten minutes
+# before the line, a wrong one a second after it. Previous in time, every ping takes the first:
+# the parameters of svp.csv to the last digit; nearest in time, every ping is nearer the second
+# (its midpoint lies before the line), and the parameters move.
+python3 - "$dir/svp/pings.csv" "$dir/svp/svp.csv" "$dir/svp/dated.svp" <<'PY'
+import csv, datetime, sys
+times = [float(r["time_s"]) for r in csv.DictReader(open(sys.argv[1]))]
+def section(gps_s):
+    utc = datetime.datetime(1980, 1, 6, tzinfo=datetime.timezone.utc) + datetime.timedelta(seconds=gps_s - 18)
+    return utc.strftime("Section %Y-%j %H:%M:%S 45:00:00 -64:00:00")
+rows = [l.strip().replace(",", " ") for l in open(sys.argv[2]).readlines()[1:]]
+with open(sys.argv[3], "w") as f:
+    f.write("[SVP_VERSION_2]\ndated.svp\n" + section(round(min(times)) - 600) + "\n" + "\n".join(rows) + "\n")
+    f.write(section(round(max(times)) + 1) + "\n0 1500\n50 1490\n")
+PY
+"$calmon" calibrate --config "$dir/svp/calmon.toml" --ins "$dir/svp/ins.csv" --pings "$dir/svp/pings.csv" \
+  --svp "$dir/svp/dated.svp" --fit-sound-speed --json >"$dir/svp_dated.json" 2>"$dir/err"
+grep -q "dated.svp: 2 casts, each ping refracted through the previous in time:" "$dir/err"
+"$calmon" calibrate --config "$dir/svp/calmon.toml" --ins "$dir/svp/ins.csv" --pings "$dir/svp/pings.csv" \
+  --svp "$dir/svp/dated.svp" --svp-select nearest --json >"$dir/svp_nearest.json" 2>"$dir/err"
+python3 - "$dir/svp.json" "$dir/svp_dated.json" "$dir/svp_nearest.json" <<'PY'
+import json, sys
+a, prev, near = (json.load(open(f)) for f in sys.argv[1:])
+assert a["parameters"] == prev["parameters"], "previous in time: not svp.csv's parameters"
+beams = lambda j: [c["beams"] for c in j["sound_speed_casts"]["casts"]]
+assert prev["sound_speed_casts"]["selection"] == "previous_in_time" and beams(prev)[1] == 0 < beams(prev)[0], prev["sound_speed_casts"]
+assert near["sound_speed_casts"]["selection"] == "nearest_in_time" and beams(near)[0] == 0 < beams(near)[1], near["sound_speed_casts"]
+assert near["parameters"]["boresight_roll"]["value"] != a["parameters"]["boresight_roll"]["value"]
+print("CARIS casts by time ok:", beams(prev), beams(near))
+PY
 if "$calmon" calibrate --config "$dir/mb/calmon.toml" --ins "$dir/mb/ins.csv" --pings "$dir/mb/pings.csv" --fit-sound-speed 2>"$dir/err"; then exit 1; fi
 grep -q "needs two-way travel times" "$dir/err"
 # pings.csv needs the fan model; --returns and --pings exclude each other.

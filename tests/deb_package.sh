@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The Debian package: built with cpack from this build, it depends on adduser (postinst creates
-# the calmon user with it), carries prerm/postrm, the copyright file and the four man pages.
+# the calmon user with it) and tzdata (leap seconds), carries prerm/postrm, the copyright file and the four man pages.
 # As root on a machine without calmon installed, it is also installed, removed (the sortie logs
 # and the user stay) and purged (both go), and the machine is left as it was.
 set -euo pipefail
@@ -27,6 +27,7 @@ fail() {
 deb=$(ls "$dir"/*.deb | head -1)
 [ -f "$deb" ] || fail "no .deb"
 dpkg-deb -f "$deb" Depends | grep -q "adduser" || fail "Depends lacks adduser: $(dpkg-deb -f "$deb" Depends)"
+dpkg-deb -f "$deb" Depends | grep -q "tzdata" || fail "Depends lacks tzdata (the leap seconds of CARIS casts): $(dpkg-deb -f "$deb" Depends)"
 dpkg-deb -e "$deb" "$dir/control"
 for s in postinst prerm postrm conffiles; do [ -f "$dir/control/$s" ] || fail "no $s in the package"; done
 dpkg-deb -c "$deb" >"$dir/files"

@@ -800,6 +800,56 @@ TEST(Adjustment, MultibeamTravelTimesRefractedThroughTheProfileRecoverTheMisalig
   EXPECT_GT(std::abs(u.estimate[index(roll)] - sc.truth[index(roll)]), 10.0 * r.sigma[index(roll)]);
 }
 
+// The water changes half-way through the line (a blow mixes the summer column down to 35 m: 1505
+// m/s above a thermocline at 35-45 m, where it was 1520 above one at 8-20 m), and a second cast
+// records it. Each ping refracted through the cast of its time (previous in time, CARIS HIPS's
+// default) recovers roll and yaw within 4 honest sigmas, with a misfit the noise explains
+// (sigma0^2 0.97; below 1.3 allowed, for the straight-beam equivalent's approximations). Through
+// the first cast alone, the second half's travel times are bent through the wrong water: its
+// misfit is 4.5 times that (more than 3 asked). refract_beams over the two casts gives each beam,
+// to the bit, what refracting it through its own cast alone gives.
+TEST(Adjustment, EachPingRefractedThroughTheCastOfItsTime) {
+  sim::Scenario sc = sim::multibeam_svp();
+  const std::vector<SoundSpeedSample> front = {{0.0, 1505.0}, {35.0, 1503.0}, {45.0, 1486.0}, {120.0, 1484.5}};
+  sc.sonar.later_svp = {{30.0, front}};
+  const sim::SimulatedSortie s = sim::simulate(sc);
+  ASSERT_EQ(s.twtt_s.size(), s.returns.size());
+  const Trajectory traj(s.ins, 50'000'000);
+  AdjustmentOptions o = options_for(sc, kBoresight);
+  o.surface_roughness_m = sc.surface_white_noise_m;
+  const MultibeamFan fan;
+  const std::int64_t change_ns = sc.start_time_ns + 30'000'000'000;
+  // The first cast taken ten minutes before the line, the second as the water changed.
+  const SoundSpeedCasts casts({{change_ns, SoundSpeedProfile(front), "front"},
+                               {sc.start_time_ns - 600'000'000'000, SoundSpeedProfile(sc.sonar.svp), "summer"}},
+                              CastSelection::previous_in_time);
+  ASSERT_EQ(casts.casts().front().label, "summer");  // sorted by time
+  const AdjustmentResult r =
+      calibrate_refracted(fan, traj, s.returns, s.twtt_s, casts, sc.sonar.draft_m, PreparationOptions{}, o);
+  ASSERT_EQ(r.status, AdjustmentStatus::ok);
+  for (Param p : {Param::boresight_roll, Param::boresight_yaw}) {
+    EXPECT_LT(std::abs(r.estimate[index(p)] - sc.truth[index(p)]), 4.0 * r.sigma[index(p)]) << name(p);
+  }
+  const AdjustmentResult one = calibrate_refracted(fan, traj, s.returns, s.twtt_s, SoundSpeedProfile(sc.sonar.svp),
+                                                   sc.sonar.draft_m, PreparationOptions{}, o);
+  EXPECT_LT(r.sigma0_squared, 1.3);
+  EXPECT_GT(one.sigma0_squared, 3.0 * r.sigma0_squared);
+  // Beam by beam: the cast's own refraction, to the bit.
+  std::vector<ReturnSample> both = s.returns, summer = s.returns, later = s.returns;
+  refract_beams(fan, traj, sc.truth, casts, sc.sonar.draft_m, s.twtt_s, both);
+  refract_beams(fan, traj, sc.truth, SoundSpeedProfile(sc.sonar.svp), sc.sonar.draft_m, s.twtt_s, summer);
+  refract_beams(fan, traj, sc.truth, SoundSpeedProfile(front), sc.sonar.draft_m, s.twtt_s, later);
+  std::size_t after = 0;
+  for (std::size_t i = 0; i < both.size(); ++i) {
+    const ReturnSample& want = s.returns[i].time_ns >= change_ns ? later[i] : summer[i];
+    after += s.returns[i].time_ns >= change_ns;
+    ASSERT_EQ(both[i].range_m, want.range_m) << i;
+    ASSERT_EQ(both[i].scan_angle_rad, want.scan_angle_rad) << i;
+  }
+  EXPECT_GT(after, both.size() / 3);
+  EXPECT_LT(after, 2 * both.size() / 3);
+}
+
 // A sonar that steered its beams with a surface sound speed 2 m/s too fast (a drifting probe):
 // the beams left at asin(sin(beta) c / (c + 2)), so the outer beams point steeper than reported
 // and the seafloor "smiles". Processed as reported, roll is biased by several sigmas (the roll

@@ -827,6 +827,79 @@ TEST(RealSvp, ACarisCastIsReadAsItsSamples) {
   fs::remove_all(d);
 }
 
+// A CARIS Section line's time is UTC ("YYYY-DDD HH:MM:SS"); held here against libc's timegm of
+// the calendar date (2018-298 is 25 October), and turned into GPS time with tzdata's leap seconds:
+// GPS ran 18 s ahead of UTC from 2017 on, 13 s in 1999-2005, 0 at its epoch (1980-01-06).
+TEST(Replay, CarisSectionTimesAreUtcTurnedIntoGpsTime) {
+  auto utc = [](int y, int mon, int d, int h, int m, int sec) {
+    std::tm t{};
+    t.tm_year = y - 1900;
+    t.tm_mon = mon - 1;
+    t.tm_mday = d;
+    t.tm_hour = h;
+    t.tm_min = m;
+    t.tm_sec = sec;
+    return static_cast<std::int64_t>(timegm(&t));
+  };
+  EXPECT_EQ(caris_section_utc_s("Section 2018-298 15:12:46 0:0:0 0:0:0"), utc(2018, 10, 25, 15, 12, 46));
+  EXPECT_EQ(caris_section_utc_s("Section 2024-060 08:00 45:00:00 -64:00:00"), utc(2024, 2, 29, 8, 0, 0));  // leap year, no seconds
+  EXPECT_EQ(caris_section_utc_s("Section 2023-365 23:59:59"), utc(2023, 12, 31, 23, 59, 59));
+  for (const char* bad : {"Section 2023-366 00:00:00", "Section 2018-298", "Section 2018-298 24:00:00", "Section 18-298 10:00:00",
+                          "Section 2018-298T15:12:46", "Section 2018/298 15:12:46", "Section 2018-298 15:61:00", "Cast 2018-298 15:12:46"}) {
+    EXPECT_FALSE(caris_section_utc_s(bad)) << bad;
+  }
+  const std::int64_t gps_epoch = utc(1980, 1, 6, 0, 0, 0);
+  EXPECT_EQ(gps_ns_from_utc(gps_epoch), 0);
+  EXPECT_EQ(gps_ns_from_utc(utc(2018, 10, 25, 15, 12, 46)), (utc(2018, 10, 25, 15, 12, 46) - gps_epoch + 18) * 1'000'000'000);
+  EXPECT_EQ(gps_ns_from_utc(utc(2000, 6, 1, 0, 0, 0)), (utc(2000, 6, 1, 0, 0, 0) - gps_epoch + 13) * 1'000'000'000);
+  EXPECT_EQ(gps_ns_from_utc(utc(2016, 12, 31, 23, 59, 59)), (utc(2016, 12, 31, 23, 59, 59) - gps_epoch + 17) * 1'000'000'000);
+  EXPECT_EQ(gps_ns_from_utc(utc(2017, 1, 1, 0, 0, 0)), (utc(2017, 1, 1, 0, 0, 0) - gps_epoch + 18) * 1'000'000'000);
+  EXPECT_NE(error_of([&] { gps_ns_from_utc(gps_epoch - 1); }).find("before the GPS epoch"), std::string::npos);
+  EXPECT_NE(error_of([&] { gps_ns_from_utc(gps_epoch, "/nonexistent/leap-seconds.list"); })
+                .find("cannot read the leap seconds (/nonexistent/leap-seconds.list, Debian's tzdata)"),
+            std::string::npos);
+}
+
+// A file of several casts, each ping to take its own by time: every cast read, at its Section
+// line's GPS time, labelled with it; one cast or svp.csv is one profile for every ping. A Section
+// time that cannot be read, or two casts at one time, are refused with the line.
+TEST(Replay, ASvpFileOfSeveralCastsIsReadWithTheCastsTimes) {
+  const fs::path d = temp_dir();
+  auto write = [&](const char* name, const std::string& text) {
+    std::ofstream(d / name, std::ios::binary) << text;
+    return d / name;
+  };
+  const auto two = write("two.svp", "[SVP_VERSION_2]\ntwo.svp\nSection 2018-298 18:40:02 0:0:0 0:0:0\n0.5 1451\n12 1456\n"
+                                    "Section 2018-298 15:12:46 0:0:0 0:0:0\n0.5 1450\n10 1455\n");
+  const SoundSpeedCasts c = read_svp_casts(two, CastSelection::nearest_in_time);
+  ASSERT_EQ(c.size(), 2u);
+  EXPECT_EQ(c.selection(), CastSelection::nearest_in_time);
+  // In time order (the file's second cast first), at their GPS times.
+  EXPECT_EQ(c.casts()[0].time_ns, gps_ns_from_utc(*caris_section_utc_s("Section 2018-298 15:12:46")));
+  EXPECT_EQ(c.casts()[1].time_ns - c.casts()[0].time_ns, (3 * 3600 + 27 * 60 + 16) * 1'000'000'000LL);
+  EXPECT_EQ(c.casts()[0].label, "cast 2 (Section 2018-298 15:12:46 0:0:0 0:0:0)");
+  EXPECT_EQ(c.casts()[0].profile.samples()[1].depth_m, 10.0);
+  EXPECT_EQ(c.casts()[1].profile.samples()[1].depth_m, 12.0);
+  // One cast, or svp.csv: one profile, whatever its Section says.
+  EXPECT_EQ(read_svp_casts(write("one.svp", "[SVP_VERSION_2]\none.svp\nSection when?\n0.5 1450\n10 1455\n"),
+                           CastSelection::previous_in_time)
+                .size(),
+            1u);
+  EXPECT_EQ(read_svp_casts(write("p.csv", "depth_m,sound_speed_mps\n0,1500\n20,1490\n"), CastSelection::previous_in_time).size(), 1u);
+  const auto undated = write("undated.svp", "[SVP_VERSION_2]\nu.svp\nSection 2018-298 15:12:46\n0.5 1450\nSection morning\n0.5 1451\n");
+  EXPECT_NE(error_of([&] { read_svp_casts(undated, CastSelection::previous_in_time); })
+                .find("undated.svp:5: 'Section morning': expected 'Section YYYY-DDD HH:MM:SS' (UTC)"),
+            std::string::npos);
+  const auto same = write("same.svp", "[SVP_VERSION_2]\ns.svp\nSection 2018-298 15:12:46\n0.5 1450\nSection 2018-298 15:12:46\n0.5 1451\n");
+  EXPECT_NE(error_of([&] { read_svp_casts(same, CastSelection::previous_in_time); })
+                .find("same.svp:5: cast 2 has the time of cast 1"),
+            std::string::npos);
+  const auto empty = write("empty.svp", "[SVP_VERSION_2]\ne.svp\nSection 2018-298 15:12:46\n0.5 1450\nSection 2018-298 16:00:00\n");
+  EXPECT_NE(error_of([&] { read_svp_casts(empty, CastSelection::previous_in_time); }).find("empty.svp:5: cast 2 has no sound-speed samples"),
+            std::string::npos);
+  fs::remove_all(d);
+}
+
 // A CARIS SVP file that calmon cannot use is refused with the file, the line and what is wrong;
 // one of several casts is not chosen silently, and each can be chosen.
 TEST(Replay, CarisSvpErrorsNameTheLineAndSeveralCastsAreRefused) {
@@ -838,7 +911,8 @@ TEST(Replay, CarisSvpErrorsNameTheLineAndSeveralCastsAreRefused) {
   const std::string head = "[SVP_VERSION_2]\ncast.svp\nSection 2018-298 15:12:46 0:0:0 0:0:0\n";
   const auto two = write("two.svp", head + "0.5 1450\n10 1455\nSection 2018-298 18:40:02 0:0:0 0:0:0\n0.5 1451\n12 1456\n");
   const std::string e2 = error_of([&] { read_svp(two); });
-  EXPECT_NE(e2.find("two.svp: 2 casts; calmon refracts a run through one profile: choose the one that fits the pings (--svp-cast K)"),
+  EXPECT_NE(e2.find("two.svp: 2 casts; one profile was asked for: choose the cast (--svp-cast K), or let each ping take its "
+                    "cast by time (without --svp-cast; --svp-select)"),
             std::string::npos)
       << e2;
   EXPECT_NE(e2.find("cast 1, line 3: Section 2018-298 15:12:46"), std::string::npos) << e2;
@@ -862,7 +936,7 @@ TEST(Replay, CarisSvpErrorsNameTheLineAndSeveralCastsAreRefused) {
   const auto early = write("early.svp", "[SVP_VERSION_2]\ncast.svp\n0.5 1450\n");
   EXPECT_NE(error_of([&] { read_svp(early); }).find("early.svp:3: samples before the first Section line"), std::string::npos);
   const auto none = write("none.svp", head);
-  EXPECT_NE(error_of([&] { read_svp(none); }).find("none.svp: no sound-speed samples"), std::string::npos);
+  EXPECT_NE(error_of([&] { read_svp(none); }).find("none.svp:3: cast 1 has no sound-speed samples"), std::string::npos);
   EXPECT_NE(error_of([&] { read_caris_svp(write("csv.svp", "depth_m,sound_speed_mps\n0,1500\n")); })
                 .find("csv.svp:1: expected [SVP_VERSION_1] or [SVP_VERSION_2]"),
             std::string::npos);

@@ -176,5 +176,38 @@ TEST(SoundSpeed, ARealCastsManyLayersMatchTheIntegratedRay) {
   }
 }
 
+// Which cast a ping takes, by time: previous in time (the newest at or before it; before all,
+// the first), nearest in time (a tie to the earlier); casts given in any order; one profile for
+// every ping; two casts at one time refused.
+TEST(SoundSpeedCasts, EachPingTakesItsCastByTime) {
+  auto profile = [](double c) { return SoundSpeedProfile({{0.0, c}, {50.0, c - 10.0}}); };
+  const std::int64_t s = 1'000'000'000;
+  std::vector<SoundSpeedCast> given = {{200 * s, profile(1510), "b"}, {100 * s, profile(1500), "a"}, {400 * s, profile(1520), "c"}};
+  const SoundSpeedCasts previous(given, CastSelection::previous_in_time), nearest(given, CastSelection::nearest_in_time);
+  ASSERT_EQ(previous.size(), 3u);
+  EXPECT_EQ(previous.casts()[0].label, "a");
+  EXPECT_EQ(previous.casts()[2].label, "c");
+  struct Case {
+    std::int64_t t;
+    std::size_t previous, nearest;
+  };
+  for (const Case& c : {Case{0, 0, 0}, Case{100 * s - 1, 0, 0}, Case{100 * s, 0, 0}, Case{149 * s, 0, 0},
+                        Case{150 * s, 0, 0} /* a tie: the earlier */, Case{150 * s + 1, 0, 1}, Case{200 * s, 1, 1},
+                        Case{399 * s, 1, 2}, Case{400 * s, 2, 2}, Case{10'000 * s, 2, 2}}) {
+    EXPECT_EQ(previous.index_at(c.t), c.previous) << c.t;
+    EXPECT_EQ(nearest.index_at(c.t), c.nearest) << c.t;
+  }
+  EXPECT_EQ(previous.at(250 * s).speed_at(0.0), 1510.0);
+  EXPECT_EQ(nearest.at(350 * s).speed_at(0.0), 1520.0);
+  const SoundSpeedCasts one(profile(1490));
+  EXPECT_EQ(one.index_at(-5 * s), 0u);
+  EXPECT_EQ(one.at(5'000 * s).speed_at(0.0), 1490.0);
+  given.push_back({200 * s, profile(1530), "d"});
+  EXPECT_THROW(SoundSpeedCasts(given, CastSelection::nearest_in_time), std::invalid_argument);
+  EXPECT_EQ(cast_selection_from("previous"), CastSelection::previous_in_time);
+  EXPECT_EQ(cast_selection_from("nearest"), CastSelection::nearest_in_time);
+  EXPECT_FALSE(cast_selection_from("closest"));
+}
+
 }  // namespace
 }  // namespace calmon

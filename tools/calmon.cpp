@@ -38,7 +38,8 @@ namespace {
 
 struct CalibrateArgs {
   fs::path config, ins, sbet, returns, pings, svp, las, smrmsg;
-  int svp_cast = 0;  // a CARIS SVP file's cast, from 1 (0: its only one)
+  int svp_cast = 0;  // a CARIS SVP file's cast, from 1 (0: each ping takes its cast by time)
+  std::string svp_select = "previous";  // previous (CARIS HIPS's default) or nearest in time
   std::optional<int> las_epsg;
   double las_height_offset_m = 0.0;
   bool json = false;
@@ -201,7 +202,47 @@ bool streams(const CalibrateArgs& a) {
 }
 
 int report_calibration(const CalibrateArgs& a, const Config& cfg, const AdjustmentResult& r, const PreparationCounts& data,
-                       const std::optional<SteeringFit>& steering, const nlohmann::json& streamed);
+                       const std::optional<SteeringFit>& steering, const nlohmann::json& streamed,
+                       const nlohmann::json& casts = nullptr);
+
+// The casts a run's pings refract through, and how many beams took each, for the report; a
+// file of several casts whose times no ping comes near (the pings' times are then not GPS
+// seconds since 1980-01-06: seconds of a week, or a relative clock) is refused (nullopt).
+std::optional<nlohmann::json> cast_usage(const SoundSpeedCasts& casts, std::span<const ReturnSample> beams,
+                                         const fs::path& file) {
+  nlohmann::json j = nullptr;
+  if (casts.size() < 2 || beams.empty()) return j;
+  std::vector<std::size_t> used(casts.size(), 0);
+  std::size_t before_first = 0;
+  for (const ReturnSample& b : beams) {
+    ++used[casts.index_at(b.time_ns)];
+    if (b.time_ns < casts.casts().front().time_ns) ++before_first;
+  }
+  const auto [lo, hi] = std::minmax_element(beams.begin(), beams.end(),
+                                            [](const auto& x, const auto& y) { return x.time_ns < y.time_ns; });
+  constexpr std::int64_t kWeekNs = 7LL * 86400 * 1'000'000'000;
+  const std::int64_t first = casts.casts().front().time_ns, last = casts.casts().back().time_ns;
+  if (hi->time_ns < first - kWeekNs || lo->time_ns > last + kWeekNs) {
+    std::cerr << "calmon calibrate: " << file.string() << ": its " << casts.size() << " casts are dated (GPS "
+              << format_time_s(first) << " to " << format_time_s(last) << " s), and the pings (time_s "
+              << format_time_s(lo->time_ns) << " to " << format_time_s(hi->time_ns)
+              << ") are more than a week from all of them: are their times GPS seconds since 1980-01-06? Choose the cast "
+                 "with --svp-cast K\n";
+    return std::nullopt;
+  }
+  j = {{"file", file.string()}, {"selection", std::string(to_string(casts.selection())) + "_in_time"},
+       {"beams_before_first_cast", before_first}, {"casts", nlohmann::json::array()}};
+  std::cerr << "calmon calibrate: " << file.string() << ": " << casts.size() << " casts, each ping refracted through the "
+            << (casts.selection() == CastSelection::nearest_in_time ? "nearest" : "previous") << " in time:";
+  for (std::size_t k = 0; k < casts.size(); ++k) {
+    const SoundSpeedCast& c = casts.casts()[k];
+    j["casts"].push_back({{"label", c.label}, {"time_s", format_time_s(c.time_ns)}, {"beams", used[k]}});
+    std::cerr << "\n  " << c.label << ": " << used[k] << " beams";
+  }
+  if (before_first > 0) std::cerr << "\n  (" << before_first << " beams before the first cast took it)";
+  std::cerr << '\n';
+  return j;
+}
 
 // The batch over streams: returns and INS read again on every pass, in bounded memory.
 int calibrate_streaming(const CalibrateArgs& a, const Config& cfg, const TimeSelection& sel, const TimeSelection& ins_sel) {
@@ -330,10 +371,16 @@ int calibrate(const CalibrateArgs& a) {
   options.on_pass = [&](int n) { passes.update(n); };
   AdjustmentResult r;
   std::optional<SteeringFit> steering;
+  nlohmann::json casts_used = nullptr;
   if (pings.twtt_s.empty()) {
     r = calibrate_batch(*sensor, traj, pings.beams, preparation_options(cfg), options, &data);
   } else {
-    const SoundSpeedProfile svp = a.svp.empty() ? SoundSpeedProfile::uniform(cfg.sound_speed_mps) : read_svp(a.svp, a.svp_cast);
+    const SoundSpeedCasts svp = a.svp.empty()   ? SoundSpeedCasts(SoundSpeedProfile::uniform(cfg.sound_speed_mps))
+                                : a.svp_cast > 0 ? SoundSpeedCasts(read_svp(a.svp, a.svp_cast))
+                                                 : read_svp_casts(a.svp, *cast_selection_from(a.svp_select));
+    const auto usage = cast_usage(svp, pings.beams, a.svp);
+    if (!usage) return 2;
+    casts_used = *usage;
     if (a.fit_sound_speed) {
       steering = fit_steering_error(*sensor, traj, pings.beams, pings.twtt_s, svp, cfg.transducer_draft_m,
                                     preparation_options(cfg), options, cfg.steering_sound_speed_error_mps, 1.0,
@@ -345,16 +392,18 @@ int calibrate(const CalibrateArgs& a) {
     }
   }
   passes.finish();
-  return report_calibration(a, cfg, r, data, steering, nullptr);
+  return report_calibration(a, cfg, r, data, steering, nullptr, casts_used);
 }
 
 // Prints a batch result (table or JSON) and gives the exit status.
 int report_calibration(const CalibrateArgs& a, const Config& cfg, const AdjustmentResult& r, const PreparationCounts& data,
-                       const std::optional<SteeringFit>& steering, const nlohmann::json& streamed) {
+                       const std::optional<SteeringFit>& steering, const nlohmann::json& streamed,
+                       const nlohmann::json& casts) {
   if (a.json) {
     nlohmann::json j = to_json(r, data);
     j["streamed"] = !streamed.is_null();
     if (!streamed.is_null()) j["streaming"] = streamed;
+    if (!casts.is_null()) j["sound_speed_casts"] = casts;
     if (steering) {
       j["steering_sound_speed"] = {{"observable", steering->observable},
                                    {"error_mps", steering->error_mps},
@@ -558,7 +607,15 @@ int main(int argc, char** argv) {
                   "Added to the LAS heights to make them ellipsoidal (the geoid height for an orthometric file)");
   auto* svp_option =
       cal->add_option("--svp", ca.svp, "Sound-velocity profile (svp.csv, or a CARIS .svp) to refract the pings' twtt_s")->check(CLI::ExistingFile);
-  cal->add_option("--svp-cast", ca.svp_cast, "Which cast of a CARIS .svp of several (from 1)")->check(CLI::PositiveNumber)->needs(svp_option);
+  cal->add_option("--svp-cast", ca.svp_cast, "One cast of a CARIS .svp of several for every ping (from 1); without it each ping takes its cast by time")
+      ->check(CLI::PositiveNumber)
+      ->needs(svp_option);
+  cal->add_option("--svp-select", ca.svp_select,
+                  "How a ping takes its cast from a CARIS .svp of several, by the casts' times: previous (the newest at or "
+                  "before the ping, as CARIS HIPS by default) or nearest")
+      ->check(CLI::IsMember({"previous", "nearest"}))
+      ->capture_default_str()
+      ->needs(svp_option);
   cal->add_option("--gps-week", ca.gps_week,
                   "GPS week of the SBET's time of week (added to ins.sbet_time_offset_s, exactly)")
       ->check(CLI::Range(0, 14000));

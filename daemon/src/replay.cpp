@@ -19,6 +19,7 @@
 #include <thread>
 #include <type_traits>
 #include <charconv>
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -492,15 +493,21 @@ SoundSpeedProfile read_svp_csv(const std::filesystem::path& file) {
 }
 
 
-SoundSpeedProfile read_caris_svp(const std::filesystem::path& file, int cast) {
-  if (cast < 0) throw ReplayError(file.string() + ": cast " + std::to_string(cast) + ": casts count from 1");
+namespace {
+// A CARIS SVP file's casts: each Section line (its line number and text) and the samples below
+// it, checked. Errors name the file and the line.
+struct CarisCast {
+  unsigned line = 0;
+  std::string section;
+  std::vector<SoundSpeedSample> samples;
+};
+std::vector<CarisCast> read_caris_casts(const std::filesystem::path& file) {
   std::ifstream in(file, std::ios::binary);
   if (!in) throw ReplayError(file.string() + ": cannot open");
   auto bad = [&](unsigned line, const std::string& why) {
     return ReplayError(file.string() + ":" + std::to_string(line) + ": " + why);
   };
-  std::vector<SoundSpeedSample> samples;
-  std::vector<std::string> sections;  // "line N: Section ..."
+  std::vector<CarisCast> casts;
   std::string line;
   unsigned n = 0;
   while (std::getline(in, line)) {
@@ -515,13 +522,11 @@ SoundSpeedProfile read_caris_svp(const std::filesystem::path& file, int cast) {
     const std::size_t first = line.find_first_not_of(" \t");
     if (first == std::string::npos) continue;
     if (line.compare(first, 7, "Section") == 0) {
-      sections.push_back("line " + std::to_string(n) + ": " + line.substr(first, 80));
+      const std::size_t last = line.find_last_not_of(" \t");
+      casts.push_back({n, line.substr(first, std::min<std::size_t>(last + 1 - first, 80)), {}});
       continue;
     }
-    if (sections.empty()) throw bad(n, "samples before the first Section line");
-    // Only the cast wanted is read (without a choice, the first: a file of several is refused
-    // below, with every cast's Section line).
-    if (static_cast<int>(sections.size()) != std::max(cast, 1)) continue;
+    if (casts.empty()) throw bad(n, "samples before the first Section line");
     // "depth speed", separated by spaces or tabs (CARIS writes no more columns in these files).
     std::istringstream fields(line);
     std::string d, c;
@@ -536,20 +541,120 @@ SoundSpeedProfile read_caris_svp(const std::filesystem::path& file, int cast) {
       }
     }
     const SoundSpeedSample s{depth, speed};
+    auto& samples = casts.back().samples;
     if (const auto p = svp_sample_problem(s, samples)) throw bad(n, std::string(p->name) + ": " + std::string(p->why));
     samples.push_back(s);
   }
   if (n == 0) throw ReplayError(file.string() + ": empty, not a CARIS SVP file");
-  if ((cast == 0 && sections.size() > 1) || cast > static_cast<int>(sections.size())) {
-    std::string list;
-    for (std::size_t k = 0; k < sections.size(); ++k) list += "\n  cast " + std::to_string(k + 1) + ", " + sections[k];
-    throw ReplayError(file.string() + ": " + std::to_string(sections.size()) + (sections.size() == 1 ? " cast" : " casts") +
-                      (cast == 0 ? "; calmon refracts a run through one profile: choose the one that fits the pings (--svp-cast K)"
-                                 : "; no cast " + std::to_string(cast)) +
-                      list);
+  for (std::size_t k = 0; k < casts.size(); ++k) {
+    if (casts[k].samples.empty()) {
+      throw ReplayError(file.string() + ":" + std::to_string(casts[k].line) + ": cast " + std::to_string(k + 1) +
+                        " has no sound-speed samples");
+    }
   }
-  if (samples.empty()) throw ReplayError(file.string() + ": no sound-speed samples");
-  return SoundSpeedProfile(std::move(samples));
+  if (casts.empty()) throw ReplayError(file.string() + ": no sound-speed samples");
+  return casts;
+}
+
+std::string cast_list(const std::vector<CarisCast>& casts) {
+  std::string list;
+  for (std::size_t k = 0; k < casts.size(); ++k) {
+    list += "\n  cast " + std::to_string(k + 1) + ", line " + std::to_string(casts[k].line) + ": " + casts[k].section;
+  }
+  return list;
+}
+}  // namespace
+
+SoundSpeedProfile read_caris_svp(const std::filesystem::path& file, int cast) {
+  if (cast < 0) throw ReplayError(file.string() + ": cast " + std::to_string(cast) + ": casts count from 1");
+  std::vector<CarisCast> casts = read_caris_casts(file);
+  if ((cast == 0 && casts.size() > 1) || cast > static_cast<int>(casts.size())) {
+    throw ReplayError(file.string() + ": " + std::to_string(casts.size()) + (casts.size() == 1 ? " cast" : " casts") +
+                      (cast == 0 ? "; one profile was asked for: choose the cast (--svp-cast K), or let each ping take "
+                                   "its cast by time (without --svp-cast; --svp-select)"
+                                 : "; no cast " + std::to_string(cast)) +
+                      cast_list(casts));
+  }
+  return SoundSpeedProfile(std::move(casts[static_cast<std::size_t>(std::max(cast, 1) - 1)].samples));
+}
+
+std::optional<std::int64_t> caris_section_utc_s(std::string_view section) {
+  // "Section YYYY-DDD HH:MM:SS ...": the year, the day of the year, the time of day (UTC).
+  std::istringstream f{std::string(section)};
+  std::string word, date, clock;
+  if (!(f >> word >> date >> clock) || word != "Section") return std::nullopt;
+  int y = 0, doy = 0, h = 0, m = 0, sec = 0;
+  char dash = 0, c1 = 0, c2 = 0;
+  std::istringstream d(date), t(clock);
+  if (!(d >> y >> dash >> doy) || dash != '-' || d.peek() != EOF) return std::nullopt;
+  if (!(t >> h >> c1 >> m) || c1 != ':') return std::nullopt;
+  if (t.peek() != EOF && (!(t >> c2 >> sec) || c2 != ':' || t.peek() != EOF)) return std::nullopt;
+  using namespace std::chrono;
+  if (y < 1980 || y > 2200 || doy < 1 || doy > (year{y}.is_leap() ? 366 : 365)) return std::nullopt;
+  if (h < 0 || h > 23 || m < 0 || m > 59 || sec < 0 || sec > 59) return std::nullopt;
+  const sys_days day = sys_days{year{y} / January / 1} + days{doy - 1};
+  return static_cast<std::int64_t>(day.time_since_epoch().count()) * 86400 + h * 3600 + m * 60 + sec;
+}
+
+std::int64_t gps_ns_from_utc(std::int64_t utc_s, const std::filesystem::path& leap_seconds) {
+  // The IERS list: "NTP seconds (from 1900) TAI-UTC" per line from 1972, comments after '#'.
+  constexpr std::int64_t kNtpToUnix = 2'208'988'800, kGpsEpochUnix = 315'964'800;  // 1980-01-06
+  if (utc_s < kGpsEpochUnix) throw ReplayError("a UTC time before the GPS epoch (1980-01-06)");
+  std::ifstream in(leap_seconds);
+  if (!in) {
+    throw ReplayError("cannot read the leap seconds (" + leap_seconds.string() +
+                      ", Debian's tzdata) to turn UTC into GPS time");
+  }
+  std::optional<int> tai_utc;
+  for (std::string line; std::getline(in, line);) {
+    if (line.empty() || line[0] == '#') continue;
+    std::istringstream f(line);
+    std::int64_t ntp = 0;
+    int offset = 0;
+    if (!(f >> ntp >> offset)) continue;
+    if (ntp - kNtpToUnix <= utc_s) tai_utc = offset;
+  }
+  if (!tai_utc) throw ReplayError(leap_seconds.string() + ": no leap second entry before the time asked for");
+  // GPS time runs 19 s behind TAI.
+  return (utc_s - kGpsEpochUnix + (*tai_utc - 19)) * 1'000'000'000;
+}
+
+SoundSpeedCasts read_svp_casts(const std::filesystem::path& file, CastSelection selection,
+                               const std::filesystem::path& leap_seconds) {
+  {
+    std::ifstream in(file, std::ios::binary);
+    std::string first;
+    if (!(in && std::getline(in, first) && starts_caris(first))) return SoundSpeedCasts(read_svp_csv(file));
+  }
+  std::vector<CarisCast> casts = read_caris_casts(file);
+  if (casts.size() == 1) {
+    return SoundSpeedCasts({{0, SoundSpeedProfile(std::move(casts[0].samples)), casts[0].section}}, selection);
+  }
+  std::vector<SoundSpeedCast> dated;
+  for (std::size_t k = 0; k < casts.size(); ++k) {
+    const auto utc = caris_section_utc_s(casts[k].section);
+    if (!utc) {
+      throw ReplayError(file.string() + ":" + std::to_string(casts[k].line) + ": '" + casts[k].section +
+                        "': expected 'Section YYYY-DDD HH:MM:SS' (UTC); the casts are chosen by their times "
+                        "(or choose one with --svp-cast K)");
+    }
+    try {
+      dated.push_back({gps_ns_from_utc(*utc, leap_seconds), SoundSpeedProfile(std::move(casts[k].samples)),
+                       "cast " + std::to_string(k + 1) + " (" + casts[k].section + ")"});
+    } catch (const ReplayError& e) {
+      throw ReplayError(file.string() + ":" + std::to_string(casts[k].line) + ": " + e.what());
+    }
+  }
+  for (std::size_t k = 1; k < dated.size(); ++k) {
+    for (std::size_t j = 0; j < k; ++j) {
+      if (dated[j].time_ns == dated[k].time_ns) {
+        throw ReplayError(file.string() + ":" + std::to_string(casts[k].line) + ": cast " + std::to_string(k + 1) +
+                          " has the time of cast " + std::to_string(j + 1) + ": which one a ping takes is not decided" +
+                          cast_list(casts));
+      }
+    }
+  }
+  return SoundSpeedCasts(std::move(dated), selection);
 }
 
 SoundSpeedProfile read_svp(const std::filesystem::path& file, int cast) {

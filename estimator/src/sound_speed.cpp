@@ -109,11 +109,46 @@ std::optional<EquivalentBeam> equivalent_beam(const SoundSpeedProfile& svp, doub
   return b;
 }
 
+std::string_view to_string(CastSelection s) {
+  return s == CastSelection::nearest_in_time ? "nearest" : "previous";
+}
+
+std::optional<CastSelection> cast_selection_from(std::string_view text) {
+  if (text == "previous") return CastSelection::previous_in_time;
+  if (text == "nearest") return CastSelection::nearest_in_time;
+  return std::nullopt;
+}
+
+SoundSpeedCasts::SoundSpeedCasts(SoundSpeedProfile single) { casts_.push_back({0, std::move(single), {}}); }
+
+SoundSpeedCasts::SoundSpeedCasts(std::vector<SoundSpeedCast> casts, CastSelection selection)
+    : casts_(std::move(casts)), selection_(selection) {
+  if (casts_.empty()) throw std::invalid_argument("no sound-speed casts");
+  std::stable_sort(casts_.begin(), casts_.end(), [](const auto& a, const auto& b) { return a.time_ns < b.time_ns; });
+  for (std::size_t k = 1; k < casts_.size(); ++k) {
+    if (casts_[k].time_ns == casts_[k - 1].time_ns) throw std::invalid_argument("two sound-speed casts at the same time");
+  }
+}
+
+std::size_t SoundSpeedCasts::index_at(std::int64_t t_ns) const {
+  if (casts_.size() == 1) return 0;
+  // The first cast after t.
+  const auto after = std::upper_bound(casts_.begin(), casts_.end(), t_ns,
+                                      [](std::int64_t t, const SoundSpeedCast& c) { return t < c.time_ns; });
+  if (after == casts_.begin()) return 0;  // before every cast: the first
+  const auto k = static_cast<std::size_t>(after - casts_.begin()) - 1;  // the newest at or before t
+  if (selection_ == CastSelection::previous_in_time || after == casts_.end()) return k;
+  // Nearest: the later one only when strictly nearer (differences of int64 times within +-9e18).
+  return after->time_ns - t_ns < t_ns - casts_[k].time_ns ? k + 1 : k;
+}
+
 std::size_t refract_beams(const SensorModel& fan, const Trajectory& trajectory, const ParamVector& x,
-                          const SoundSpeedProfile& svp, double draft_m, std::span<const double> twtt_s,
+                          const SoundSpeedCasts& casts, double draft_m, std::span<const double> twtt_s,
                           std::vector<ReturnSample>& beams, double steering_error_mps) {
   std::size_t refused = 0;
-  const double c_transducer = svp.speed_at(draft_m);
+  // The cast (and its speed at the transducer) of the ping before, kept while pings choose it.
+  std::size_t cast = casts.index_at(beams.empty() ? 0 : beams.front().time_ns);
+  double c_transducer = casts.casts()[cast].profile.speed_at(draft_m);
   const Eigen::Matrix3d R_b_s =
       euler_zyx(x[index(Param::boresight_roll)], x[index(Param::boresight_pitch)], x[index(Param::boresight_yaw)]);
   const BeamTerms terms = fan.terms(x[index(Param::scan_azimuth_offset)], x[index(Param::nadir_angle_offset)]);
@@ -122,6 +157,11 @@ std::size_t refract_beams(const SensorModel& fan, const Trajectory& trajectory, 
   for (std::size_t i = 0; i < beams.size() && i < twtt_s.size(); ++i) {
     ReturnSample& r = beams[i];
     const double t = twtt_s[i];
+    if (const std::size_t k = casts.index_at(r.time_ns); k != cast) {
+      cast = k;
+      c_transducer = casts.casts()[cast].profile.speed_at(draft_m);
+    }
+    const SoundSpeedProfile& svp = casts.casts()[cast].profile;
     auto refuse = [&] {
       r.range_m = 0.0;
       ++refused;
@@ -176,7 +216,7 @@ double steered_beam_angle(double reported_rad, double c_transducer_mps, double s
 
 AdjustmentResult calibrate_refracted(const SensorModel& fan, const Trajectory& trajectory,
                                      std::span<const ReturnSample> beams, std::span<const double> twtt_s,
-                                     const SoundSpeedProfile& svp, double draft_m,
+                                     const SoundSpeedCasts& svp, double draft_m,
                                      const PreparationOptions& preparation, const AdjustmentOptions& options,
                                      double steering_error_mps, PreparedData* prepared) {
   ParamVector at = options.initial;
@@ -197,7 +237,7 @@ AdjustmentResult calibrate_refracted(const SensorModel& fan, const Trajectory& t
 
 SteeringFit fit_steering_error(const SensorModel& fan, const Trajectory& trajectory,
                                std::span<const ReturnSample> beams, std::span<const double> twtt_s,
-                               const SoundSpeedProfile& svp, double draft_m,
+                               const SoundSpeedCasts& svp, double draft_m,
                                const PreparationOptions& preparation, const AdjustmentOptions& options,
                                double start_mps, double max_sigma_mps, PreparedData* prepared) {
   SteeringFit fit;

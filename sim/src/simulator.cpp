@@ -117,6 +117,14 @@ struct SortieSimulator::Impl {
   bool line_started = false;
   SeaSurface sea;
   std::optional<SoundSpeedProfile> svp;  // a sonar's layered water column
+  std::vector<std::pair<double, SoundSpeedProfile>> later_svp;  // and its later ones, by start time
+  const SoundSpeedProfile& column_at(double t) const {
+    const SoundSpeedProfile* c = &*svp;
+    for (const auto& [from_s, p] : later_svp) {
+      if (t >= from_s) c = &p;
+    }
+    return *c;
+  }
 
   explicit Impl(Scenario s)
       : sc(std::move(s)),
@@ -125,7 +133,11 @@ struct SortieSimulator::Impl {
         ins_rng(sc.seed),
         laser_rng(sc.seed ^ 0x9e3779b97f4a7c15ULL),
         sea(sc.sea, sc.seed) {
-    if (sc.sonar.enabled && !sc.sonar.svp.empty()) svp.emplace(sc.sonar.svp);
+    if (sc.sonar.enabled && !sc.sonar.svp.empty()) {
+      svp.emplace(sc.sonar.svp);
+      for (const auto& l : sc.sonar.later_svp) later_svp.emplace_back(l.from_s, SoundSpeedProfile(l.svp));
+      std::sort(later_svp.begin(), later_svp.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+    }
     att_markov.init(sc.ins.markov_attitude_rad, sc.ins.markov_attitude_tau_s, ins_rng);
     pos_markov.init(sc.ins.markov_position_m, sc.ins.markov_position_tau_s, ins_rng);
   }
@@ -233,9 +245,10 @@ struct SortieSimulator::Impl {
       Eigen::Vector2d horiz(dir_n.x(), dir_n.y());
       horiz = horiz.norm() > 1e-12 ? Eigen::Vector2d(horiz.normalized()) : Eigen::Vector2d(1.0, 0.0);
       double depth = sc.sonar.water_depth_m + roughness;
+      const SoundSpeedProfile& column = column_at(t);
       std::optional<RayPoint> ray;
       for (int it = 0; it < 4; ++it) {
-        ray = svp->trace_to_depth(z_t, launch, depth);
+        ray = column.trace_to_depth(z_t, launch, depth);
         if (!ray) return false;
         const Eigen::Vector3d end_n = origin_n + Eigen::Vector3d(ray->horizontal_m * horiz.x(), ray->horizontal_m * horiz.y(),
                                                                  depth - z_t);
@@ -244,7 +257,7 @@ struct SortieSimulator::Impl {
       }
       out.time_ns = to_ns(t);
       out.range_m = 0.0;
-      twtt_out = 2.0 * ray->time_s + 2.0 * sc.sigma_range_m / svp->speed_at(z_t) * n01(rng);
+      twtt_out = 2.0 * ray->time_s + 2.0 * sc.sigma_range_m / column.speed_at(z_t) * n01(rng);
       out.scan_angle_rad = az_true - x[index(Param::scan_azimuth_offset)] + sc.sigma_scan_angle_rad * n01(rng);
       out.flags = kFlagWaterSurface;
       is_outlier = false;

@@ -79,6 +79,19 @@ SoundSpeedProfile read_caris_svp(const std::filesystem::path& file, int cast = 0
 /// svp.csv, or a CARIS SVP file when its first line says so (cast: as read_caris_svp; an svp.csv
 /// is one profile, cast 0 or 1).
 SoundSpeedProfile read_svp(const std::filesystem::path& file, int cast = 0);
+/// Every cast of a CARIS SVP file, each at the time of its Section line ("Section YYYY-DDD
+/// HH:MM:SS", UTC, turned into GPS time), for the pings to take theirs by time (selection); an
+/// svp.csv or a file of one cast is one profile for every ping. A Section time that cannot be
+/// read, or two casts at one time, are refused with the line.
+inline constexpr const char* kLeapSecondsList = "/usr/share/zoneinfo/leap-seconds.list";
+SoundSpeedCasts read_svp_casts(const std::filesystem::path& file, CastSelection selection,
+                               const std::filesystem::path& leap_seconds = kLeapSecondsList);
+/// The UTC time (s since 1970, POSIX: without leap seconds) of a CARIS Section line, or nullopt.
+std::optional<std::int64_t> caris_section_utc_s(std::string_view section);
+/// GPS time (ns since 1980-01-06 00:00, the sensor time base with an absolute GPS epoch) of a UTC
+/// time, with the IERS leap-second list as Debian's tzdata installs it (GPS = TAI - 19 s).
+/// Throws ReplayError when the list cannot be read or the time precedes the GPS epoch.
+std::int64_t gps_ns_from_utc(std::int64_t utc_s, const std::filesystem::path& leap_seconds = kLeapSecondsList);
 /// SBET: 17 little-endian float64 per record (time of week s, lat, lon rad, height m, 3 velocities,
 /// roll, pitch, platform heading, wander angle rad, 3 accelerations, 3 angular rates). Heading is
 /// platform heading minus wander angle. time_offset_s is added to the time of week.

@@ -16,8 +16,11 @@
 #include "calmon/sensor_model.hpp"
 #include "calmon/trajectory.hpp"
 
+#include <cstdint>
 #include <optional>
 #include <span>
+#include <string>
+#include <string_view>
 #include <vector>
 
 namespace calmon {
@@ -57,6 +60,41 @@ class SoundSpeedProfile {
   std::vector<SoundSpeedSample> samples_;
 };
 
+/// Which of several casts a ping refracts through (CARIS HIPS's profile selection methods by
+/// time): previous_in_time, the newest cast taken at or before the ping (HIPS's default; a ping
+/// before every cast takes the first); nearest_in_time, the cast nearest in time before or after
+/// (on a tie, the earlier).
+enum class CastSelection { previous_in_time, nearest_in_time };
+std::string_view to_string(CastSelection s);
+std::optional<CastSelection> cast_selection_from(std::string_view text);  // "previous", "nearest"
+
+/// One cast: its profile and when it was taken (ns of the sensor time base, GPS).
+struct SoundSpeedCast {
+  std::int64_t time_ns = 0;
+  SoundSpeedProfile profile;
+  std::string label;  // for people: where it came from (a CARIS file's Section line)
+};
+
+/// The profiles a run refracts through: one (a single cast, or svp.csv), or several taken at
+/// different times, chosen per ping by time. A single profile converts to it.
+class SoundSpeedCasts {
+ public:
+  SoundSpeedCasts(SoundSpeedProfile single);  // NOLINT(google-explicit-constructor): one cast for every ping
+  /// Casts in any order (sorted here by time; two at the same time: std::invalid_argument).
+  SoundSpeedCasts(std::vector<SoundSpeedCast> casts, CastSelection selection);
+
+  /// The index of the cast a ping at t_ns refracts through.
+  std::size_t index_at(std::int64_t t_ns) const;
+  const SoundSpeedProfile& at(std::int64_t t_ns) const { return casts_[index_at(t_ns)].profile; }
+  const std::vector<SoundSpeedCast>& casts() const { return casts_; }
+  CastSelection selection() const { return selection_; }
+  std::size_t size() const { return casts_.size(); }
+
+ private:
+  std::vector<SoundSpeedCast> casts_;  // by time
+  CastSelection selection_ = CastSelection::previous_in_time;
+};
+
 /// A ray's end point as calmon's straight-beam geometry sees it: the straight line from the
 /// transducer to where the ray is after the given one-way time. range_m is its length,
 /// depression_change_rad the angle by which it is steeper (negative) or shallower than the
@@ -70,7 +108,8 @@ std::optional<EquivalentBeam> equivalent_beam(const SoundSpeedProfile& svp, doub
 
 /// Two-way travel times to straight-beam returns: each beam is launched from the transducer at
 /// draft_m below the water surface in the direction R_n_b R_b_s u_s(beam angle) of calibration x
-/// (the INS interpolated at t + latency), refracted through svp for half its two-way time, and
+/// (the INS interpolated at t + latency), refracted for half its two-way time through the cast
+/// its ping's time chooses (svp.at(t): the one profile, when there is one), and
 /// replaced by the straight beam in the fan's plane that reaches the same depth at the same
 /// distance: range_m the equivalent range, scan_angle_rad the equivalent beam angle. The beam
 /// angle is the steered one (steering uses the speed at the transducer, which the profile gives).
@@ -81,7 +120,7 @@ std::optional<EquivalentBeam> equivalent_beam(const SoundSpeedProfile& svp, doub
 /// beta with speed c + e leaves at asin(sin(beta) c / (c + e)) in the array's plane (Snell at the
 /// array: the steering delays fix sin(beta) / c).
 std::size_t refract_beams(const SensorModel& fan, const Trajectory& trajectory, const ParamVector& x,
-                          const SoundSpeedProfile& svp, double draft_m, std::span<const double> twtt_s,
+                          const SoundSpeedCasts& svp, double draft_m, std::span<const double> twtt_s,
                           std::vector<ReturnSample>& beams, double steering_error_mps = 0.0);
 
 /// The beam angle a beam actually left at when the sonar steered it to reported_rad with a sound
@@ -94,7 +133,7 @@ double steered_beam_angle(double reported_rad, double c_transducer_mps, double s
 /// rounds are needed once the misalignment is more than a few tenths of a degree.
 AdjustmentResult calibrate_refracted(const SensorModel& fan, const Trajectory& trajectory,
                                      std::span<const ReturnSample> beams, std::span<const double> twtt_s,
-                                     const SoundSpeedProfile& svp, double draft_m,
+                                     const SoundSpeedCasts& svp, double draft_m,
                                      const PreparationOptions& preparation, const AdjustmentOptions& options,
                                      double steering_error_mps = 0.0, PreparedData* prepared = nullptr);
 
@@ -116,7 +155,7 @@ struct SteeringFit {
 };
 SteeringFit fit_steering_error(const SensorModel& fan, const Trajectory& trajectory,
                                std::span<const ReturnSample> beams, std::span<const double> twtt_s,
-                               const SoundSpeedProfile& svp, double draft_m,
+                               const SoundSpeedCasts& svp, double draft_m,
                                const PreparationOptions& preparation, const AdjustmentOptions& options,
                                double start_mps = 0.0, double max_sigma_mps = 1.0,
                                PreparedData* prepared = nullptr);

@@ -79,6 +79,13 @@ struct MultibeamSonar {
   // otherwise each beam is refracted through it and its two-way travel time reported.
   std::vector<SoundSpeedSample> svp;
   double draft_m = 0.0;           // the INS reference point below the water line (with svp)
+  // The water column changing during the sortie: from from_s (seconds after the start) on, the
+  // pings are refracted through svp instead (a front, a tide's water: what a new cast records).
+  struct LaterColumn {
+    double from_s = 0.0;
+    std::vector<SoundSpeedSample> svp;
+  };
+  std::vector<LaterColumn> later_svp;
 };
 
 struct Scenario {
