@@ -5,6 +5,8 @@
 #include "calmon/replay.hpp"
 #include "fuzz_common.hpp"
 
+#include <string_view>
+
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   calmon::fuzz::MemFile f(data, size);
   for (int k = 0; k < 2; ++k) {
@@ -21,6 +23,10 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     } catch (const calmon::ReplayError&) {
     }
   }
+  // Casts by time, for the CARIS bytes only (read_svp above has put the others through svp.csv's
+  // reader, whose 48 MB buffer would be most of each run).
+  constexpr std::string_view kCaris = "[SVP_VERSION_";
+  if (size < kCaris.size() || std::string_view(reinterpret_cast<const char*>(data), kCaris.size()) != kCaris) return 0;
   for (const auto selection : {calmon::CastSelection::previous_in_time, calmon::CastSelection::nearest_in_time}) {
     try {
       const calmon::SoundSpeedCasts casts = calmon::read_svp_casts(f.path(), selection);

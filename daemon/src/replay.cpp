@@ -556,11 +556,14 @@ std::vector<CarisCast> read_caris_casts(const std::filesystem::path& file) {
   return casts;
 }
 
+// The casts' Section lines, for an error: the first 20, and how many more.
 std::string cast_list(const std::vector<CarisCast>& casts) {
   std::string list;
-  for (std::size_t k = 0; k < casts.size(); ++k) {
+  constexpr std::size_t kListed = 20;
+  for (std::size_t k = 0; k < casts.size() && k < kListed; ++k) {
     list += "\n  cast " + std::to_string(k + 1) + ", line " + std::to_string(casts[k].line) + ": " + casts[k].section;
   }
+  if (casts.size() > kListed) list += "\n  and " + std::to_string(casts.size() - kListed) + " more";
   return list;
 }
 }  // namespace
@@ -596,27 +599,42 @@ std::optional<std::int64_t> caris_section_utc_s(std::string_view section) {
   return static_cast<std::int64_t>(day.time_since_epoch().count()) * 86400 + h * 3600 + m * 60 + sec;
 }
 
-std::int64_t gps_ns_from_utc(std::int64_t utc_s, const std::filesystem::path& leap_seconds) {
-  // The IERS list: "NTP seconds (from 1900) TAI-UTC" per line from 1972, comments after '#'.
-  constexpr std::int64_t kNtpToUnix = 2'208'988'800, kGpsEpochUnix = 315'964'800;  // 1980-01-06
-  if (utc_s < kGpsEpochUnix) throw ReplayError("a UTC time before the GPS epoch (1980-01-06)");
-  std::ifstream in(leap_seconds);
+namespace {
+constexpr std::int64_t kGpsEpochUnix = 315'964'800;  // 1980-01-06 00:00 UTC, in POSIX seconds
+
+// The IERS list as tzdata installs it: "NTP seconds (from 1900) TAI-UTC" per line from 1972,
+// comments after '#'. As (POSIX seconds from which, TAI - UTC), in time order.
+std::vector<std::pair<std::int64_t, int>> leap_seconds_of(const std::filesystem::path& file) {
+  constexpr std::int64_t kNtpToUnix = 2'208'988'800;
+  std::ifstream in(file);
   if (!in) {
-    throw ReplayError("cannot read the leap seconds (" + leap_seconds.string() +
-                      ", Debian's tzdata) to turn UTC into GPS time");
+    throw ReplayError("cannot read the leap seconds (" + file.string() + ", Debian's tzdata) to turn UTC into GPS time");
   }
-  std::optional<int> tai_utc;
+  std::vector<std::pair<std::int64_t, int>> table;
   for (std::string line; std::getline(in, line);) {
     if (line.empty() || line[0] == '#') continue;
     std::istringstream f(line);
     std::int64_t ntp = 0;
     int offset = 0;
-    if (!(f >> ntp >> offset)) continue;
-    if (ntp - kNtpToUnix <= utc_s) tai_utc = offset;
+    if (f >> ntp >> offset) table.emplace_back(ntp - kNtpToUnix, offset);
   }
-  if (!tai_utc) throw ReplayError(leap_seconds.string() + ": no leap second entry before the time asked for");
+  std::sort(table.begin(), table.end());
+  if (table.empty()) throw ReplayError(file.string() + ": no leap second entries");
+  return table;
+}
+
+std::int64_t gps_ns_from_utc(std::int64_t utc_s, const std::vector<std::pair<std::int64_t, int>>& table) {
+  if (utc_s < kGpsEpochUnix) throw ReplayError("a UTC time before the GPS epoch (1980-01-06)");
+  const auto after = std::upper_bound(table.begin(), table.end(), std::pair{utc_s, std::numeric_limits<int>::max()});
+  if (after == table.begin()) throw ReplayError("no leap second entry before the time asked for");
   // GPS time runs 19 s behind TAI.
-  return (utc_s - kGpsEpochUnix + (*tai_utc - 19)) * 1'000'000'000;
+  return (utc_s - kGpsEpochUnix + (std::prev(after)->second - 19)) * 1'000'000'000;
+}
+}  // namespace
+
+std::int64_t gps_ns_from_utc(std::int64_t utc_s, const std::filesystem::path& leap_seconds) {
+  if (utc_s < kGpsEpochUnix) throw ReplayError("a UTC time before the GPS epoch (1980-01-06)");
+  return gps_ns_from_utc(utc_s, leap_seconds_of(leap_seconds));
 }
 
 SoundSpeedCasts read_svp_casts(const std::filesystem::path& file, CastSelection selection,
@@ -630,6 +648,7 @@ SoundSpeedCasts read_svp_casts(const std::filesystem::path& file, CastSelection 
   if (casts.size() == 1) {
     return SoundSpeedCasts({{0, SoundSpeedProfile(std::move(casts[0].samples)), casts[0].section}}, selection);
   }
+  const auto leaps = leap_seconds_of(leap_seconds);
   std::vector<SoundSpeedCast> dated;
   for (std::size_t k = 0; k < casts.size(); ++k) {
     const auto utc = caris_section_utc_s(casts[k].section);
@@ -639,19 +658,24 @@ SoundSpeedCasts read_svp_casts(const std::filesystem::path& file, CastSelection 
                         "(or choose one with --svp-cast K)");
     }
     try {
-      dated.push_back({gps_ns_from_utc(*utc, leap_seconds), SoundSpeedProfile(std::move(casts[k].samples)),
+      dated.push_back({gps_ns_from_utc(*utc, leaps), SoundSpeedProfile(std::move(casts[k].samples)),
                        "cast " + std::to_string(k + 1) + " (" + casts[k].section + ")"});
     } catch (const ReplayError& e) {
       throw ReplayError(file.string() + ":" + std::to_string(casts[k].line) + ": " + e.what());
     }
   }
-  for (std::size_t k = 1; k < dated.size(); ++k) {
-    for (std::size_t j = 0; j < k; ++j) {
-      if (dated[j].time_ns == dated[k].time_ns) {
-        throw ReplayError(file.string() + ":" + std::to_string(casts[k].line) + ": cast " + std::to_string(k + 1) +
-                          " has the time of cast " + std::to_string(j + 1) + ": which one a ping takes is not decided" +
-                          cast_list(casts));
-      }
+  // Two casts at one time: the later in the file is named (sorted by time, then by place).
+  std::vector<std::size_t> order(dated.size());
+  for (std::size_t k = 0; k < order.size(); ++k) order[k] = k;
+  std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
+    return dated[a].time_ns != dated[b].time_ns ? dated[a].time_ns < dated[b].time_ns : a < b;
+  });
+  for (std::size_t i = 1; i < order.size(); ++i) {
+    const std::size_t j = order[i - 1], k = order[i];
+    if (dated[j].time_ns == dated[k].time_ns) {
+      throw ReplayError(file.string() + ":" + std::to_string(casts[k].line) + ": cast " + std::to_string(k + 1) +
+                        " has the time of cast " + std::to_string(j + 1) + ": which one a ping takes is not decided" +
+                        cast_list(casts));
     }
   }
   return SoundSpeedCasts(std::move(dated), selection);
