@@ -770,13 +770,25 @@ TEST(Adjustment, MultibeamSeedRecoversTheMisalignmentWithAnHonestSigma) {
 // surface, 1486 m/s below a thermocline), two-way travel times refracted by calmon's ray tracing
 // (two rounds: at the start values, then at the estimate) recover roll and yaw within 4 honest
 // sigmas; treating the same times as a uniform 1500 m/s column misses roll by more than ten.
+// A simulated multibeam sortie with two-way travel times, its trajectory, and the boresight
+// adjustment's options for it (the surface roughness its floor was simulated with).
+struct TravelTimes {
+  explicit TravelTimes(const sim::Scenario& sc)
+      : s(sim::simulate(sc)), traj(s.ins, 50'000'000), o(options_for(sc, kBoresight)) {
+    o.surface_roughness_m = sc.surface_white_noise_m;
+  }
+  sim::SimulatedSortie s;
+  Trajectory traj;
+  AdjustmentOptions o;
+};
+
 TEST(Adjustment, MultibeamTravelTimesRefractedThroughTheProfileRecoverTheMisalignment) {
   const sim::Scenario sc = sim::multibeam_svp();
-  const sim::SimulatedSortie s = sim::simulate(sc);
+  const TravelTimes tt(sc);
+  const sim::SimulatedSortie& s = tt.s;
   ASSERT_EQ(s.twtt_s.size(), s.returns.size());
-  const Trajectory traj(s.ins, 50'000'000);
-  AdjustmentOptions o = options_for(sc, kBoresight);
-  o.surface_roughness_m = sc.surface_white_noise_m;
+  const Trajectory& traj = tt.traj;
+  const AdjustmentOptions& o = tt.o;
   const MultibeamFan fan;
   auto run_with = [&](const SoundSpeedProfile& svp) {
     ParamVector at = o.initial;
@@ -812,11 +824,11 @@ TEST(Adjustment, EachPingRefractedThroughTheCastOfItsTime) {
   sim::Scenario sc = sim::multibeam_svp();
   const std::vector<SoundSpeedSample> front = {{0.0, 1505.0}, {35.0, 1503.0}, {45.0, 1486.0}, {120.0, 1484.5}};
   sc.sonar.later_svp = {{30.0, front}};
-  const sim::SimulatedSortie s = sim::simulate(sc);
+  const TravelTimes tt(sc);
+  const sim::SimulatedSortie& s = tt.s;
   ASSERT_EQ(s.twtt_s.size(), s.returns.size());
-  const Trajectory traj(s.ins, 50'000'000);
-  AdjustmentOptions o = options_for(sc, kBoresight);
-  o.surface_roughness_m = sc.surface_white_noise_m;
+  const Trajectory& traj = tt.traj;
+  const AdjustmentOptions& o = tt.o;
   const MultibeamFan fan;
   const std::int64_t change_ns = sc.start_time_ns + 30'000'000'000;
   // The first cast taken ten minutes before the line, the second as the water changed.
