@@ -785,10 +785,10 @@ struct TravelTimes {
 TEST(Adjustment, MultibeamTravelTimesRefractedThroughTheProfileRecoverTheMisalignment) {
   const sim::Scenario sc = sim::multibeam_svp();
   const TravelTimes tt(sc);
-  const sim::SimulatedSortie& s = tt.s;
-  ASSERT_EQ(s.twtt_s.size(), s.returns.size());
+  const sim::SimulatedSortie& s = tt.s;  // named, not bound: clang 14 cannot capture a structured binding
   const Trajectory& traj = tt.traj;
   const AdjustmentOptions& o = tt.o;
+  ASSERT_EQ(s.twtt_s.size(), s.returns.size());
   const MultibeamFan fan;
   auto run_with = [&](const SoundSpeedProfile& svp) {
     ParamVector at = o.initial;
@@ -825,10 +825,8 @@ TEST(Adjustment, EachPingRefractedThroughTheCastOfItsTime) {
   const std::vector<SoundSpeedSample> front = {{0.0, 1505.0}, {35.0, 1503.0}, {45.0, 1486.0}, {120.0, 1484.5}};
   sc.sonar.later_svp = {{30.0, front}};
   const TravelTimes tt(sc);
-  const sim::SimulatedSortie& s = tt.s;
+  const auto& [s, traj, o] = tt;
   ASSERT_EQ(s.twtt_s.size(), s.returns.size());
-  const Trajectory& traj = tt.traj;
-  const AdjustmentOptions& o = tt.o;
   const MultibeamFan fan;
   const std::int64_t change_ns = sc.start_time_ns + 30'000'000'000;
   // The first cast taken ten minutes before the line, the second as the water changed.
