@@ -230,10 +230,11 @@ std::optional<nlohmann::json> cast_usage(const SoundSpeedCasts& casts, std::span
                  "with --svp-cast K\n";
     return std::nullopt;
   }
-  j = {{"file", file.string()}, {"selection", std::string(to_string(casts.selection())) + "_in_time"},
-       {"beams_before_first_cast", before_first}, {"casts", nlohmann::json::array()}};
+  const std::string how(to_string(casts.selection()));  // previous, nearest
+  j = {{"file", file.string()}, {"selection", how + "_in_time"}, {"beams_before_first_cast", before_first},
+       {"casts", nlohmann::json::array()}};
   std::cerr << "calmon calibrate: " << file.string() << ": " << casts.size() << " casts, each ping refracted through the "
-            << (casts.selection() == CastSelection::nearest_in_time ? "nearest" : "previous") << " in time:";
+            << how << " in time:";
   for (std::size_t k = 0; k < casts.size(); ++k) {
     const SoundSpeedCast& c = casts.casts()[k];
     j["casts"].push_back({{"label", c.label}, {"time_s", format_time_s(c.time_ns)}, {"beams", used[k]}});
@@ -607,15 +608,18 @@ int main(int argc, char** argv) {
                   "Added to the LAS heights to make them ellipsoidal (the geoid height for an orthometric file)");
   auto* svp_option =
       cal->add_option("--svp", ca.svp, "Sound-velocity profile (svp.csv, or a CARIS .svp) to refract the pings' twtt_s")->check(CLI::ExistingFile);
-  cal->add_option("--svp-cast", ca.svp_cast, "One cast of a CARIS .svp of several for every ping (from 1); without it each ping takes its cast by time")
-      ->check(CLI::PositiveNumber)
-      ->needs(svp_option);
+  auto* svp_cast = cal->add_option("--svp-cast", ca.svp_cast,
+                                   "One cast of a CARIS .svp of several for every ping (from 1); without it each ping "
+                                   "takes its cast by time")
+                       ->check(CLI::PositiveNumber)
+                       ->needs(svp_option);
   cal->add_option("--svp-select", ca.svp_select,
                   "How a ping takes its cast from a CARIS .svp of several, by the casts' times: previous (the newest at or "
                   "before the ping, as CARIS HIPS by default) or nearest")
       ->check(CLI::IsMember({"previous", "nearest"}))
       ->capture_default_str()
-      ->needs(svp_option);
+      ->needs(svp_option)
+      ->excludes(svp_cast);
   cal->add_option("--gps-week", ca.gps_week,
                   "GPS week of the SBET's time of week (added to ins.sbet_time_offset_s, exactly)")
       ->check(CLI::Range(0, 14000));
