@@ -471,6 +471,12 @@ std::optional<SvpSampleProblem> svp_sample_problem(const SoundSpeedSample& s, co
 }
 
 bool starts_caris(const std::string& line) { return line.rfind("[SVP_VERSION_", 0) == 0; }
+// Whether a file's first line says CARIS SVP (otherwise --svp reads it as svp.csv).
+bool is_caris_file(const std::filesystem::path& file) {
+  std::ifstream in(file, std::ios::binary);
+  std::string first;
+  return in && std::getline(in, first) && starts_caris(first);
+}
 }  // namespace
 
 SoundSpeedProfile read_svp_csv(const std::filesystem::path& file) {
@@ -633,17 +639,12 @@ std::int64_t gps_ns_from_utc(std::int64_t utc_s, const std::vector<std::pair<std
 }  // namespace
 
 std::int64_t gps_ns_from_utc(std::int64_t utc_s, const std::filesystem::path& leap_seconds) {
-  if (utc_s < kGpsEpochUnix) throw ReplayError("a UTC time before the GPS epoch (1980-01-06)");
   return gps_ns_from_utc(utc_s, leap_seconds_of(leap_seconds));
 }
 
 SoundSpeedCasts read_svp_casts(const std::filesystem::path& file, CastSelection selection,
                                const std::filesystem::path& leap_seconds) {
-  {
-    std::ifstream in(file, std::ios::binary);
-    std::string first;
-    if (!(in && std::getline(in, first) && starts_caris(first))) return SoundSpeedCasts(read_svp_csv(file));
-  }
+  if (!is_caris_file(file)) return SoundSpeedCasts(read_svp_csv(file));
   std::vector<CarisCast> casts = read_caris_casts(file);
   if (casts.size() == 1) {
     return SoundSpeedCasts({{0, SoundSpeedProfile(std::move(casts[0].samples)), casts[0].section}}, selection);
@@ -682,9 +683,7 @@ SoundSpeedCasts read_svp_casts(const std::filesystem::path& file, CastSelection 
 }
 
 SoundSpeedProfile read_svp(const std::filesystem::path& file, int cast) {
-  std::ifstream in(file, std::ios::binary);
-  std::string first;
-  if (in && std::getline(in, first) && starts_caris(first)) return read_caris_svp(file, cast);
+  if (is_caris_file(file)) return read_caris_svp(file, cast);
   if (cast > 1) throw ReplayError(file.string() + ": an svp.csv is one profile; no cast " + std::to_string(cast));
   return read_svp_csv(file);
 }

@@ -146,9 +146,6 @@ std::size_t refract_beams(const SensorModel& fan, const Trajectory& trajectory, 
                           const SoundSpeedCasts& casts, double draft_m, std::span<const double> twtt_s,
                           std::vector<ReturnSample>& beams, double steering_error_mps) {
   std::size_t refused = 0;
-  // The cast (and its speed at the transducer) of the ping before, kept while pings choose it.
-  std::size_t cast = casts.index_at(beams.empty() ? 0 : beams.front().time_ns);
-  double c_transducer = casts.casts()[cast].profile.speed_at(draft_m);
   const Eigen::Matrix3d R_b_s =
       euler_zyx(x[index(Param::boresight_roll)], x[index(Param::boresight_pitch)], x[index(Param::boresight_yaw)]);
   const BeamTerms terms = fan.terms(x[index(Param::scan_azimuth_offset)], x[index(Param::nadir_angle_offset)]);
@@ -157,11 +154,7 @@ std::size_t refract_beams(const SensorModel& fan, const Trajectory& trajectory, 
   for (std::size_t i = 0; i < beams.size() && i < twtt_s.size(); ++i) {
     ReturnSample& r = beams[i];
     const double t = twtt_s[i];
-    if (const std::size_t k = casts.index_at(r.time_ns); k != cast) {
-      cast = k;
-      c_transducer = casts.casts()[cast].profile.speed_at(draft_m);
-    }
-    const SoundSpeedProfile& svp = casts.casts()[cast].profile;
+    const SoundSpeedProfile& svp = casts.at(r.time_ns);
     auto refuse = [&] {
       r.range_m = 0.0;
       ++refused;
@@ -170,7 +163,9 @@ std::size_t refract_beams(const SensorModel& fan, const Trajectory& trajectory, 
       refuse();
       continue;
     }
-    if (steering_error_mps != 0.0) r.scan_angle_rad = steered_beam_angle(r.scan_angle_rad, c_transducer, steering_error_mps);
+    if (steering_error_mps != 0.0) {
+      r.scan_angle_rad = steered_beam_angle(r.scan_angle_rad, svp.speed_at(draft_m), steering_error_mps);
+    }
     if (!std::isfinite(r.scan_angle_rad)) {
       r.scan_angle_rad = 0.0;
       refuse();
